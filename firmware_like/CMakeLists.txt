@@ -1,0 +1,1 @@
+# firmware_like: see below
