@@ -1,5 +1,14 @@
-# drystone_model: the shared vocabulary under every other module.
+# drystone_model: the shared vocabulary under every other module (geometry, meshes, point clouds,
+# stones, the site, the machine model). Depends on nothing of drystone.
+file(GLOB model_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 drystone_add_library(model
-  SOURCES
-    src/assert.cpp
-  PUBLIC_DEPS Eigen3::Eigen spdlog::spdlog)
+  SOURCES ${model_sources}
+  PUBLIC_DEPS Eigen3::Eigen spdlog::spdlog
+  PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json)
+
+# The PCL bridge lives in its own small library so that only modules that really use PCL pay for
+# its headers and link line.
+drystone_add_library(model_pcl
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/pcl/pcl_bridge.cpp
+  PUBLIC_DEPS drystone::model ${PCL_COMMON_LIBRARIES})
+target_include_directories(drystone_model_pcl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/pcl/include ${PCL_INCLUDE_DIRS})
