@@ -1,1 +1,21 @@
-# drystone_hal: no code yet (see README.md for what this module will hold).
+# drystone_hal: machine interfaces, the HEAP CAN protocol (hal/dbc/heap.dbc), CAN transports and
+# the HEAP CAN driver. drystone_hal_mock: in-memory arm/grapple/LiDAR/pose with fault knobs.
+drystone_add_library(hal
+  SOURCES
+    src/can_uri.cpp
+    src/candump_log.cpp
+    src/cannelloni_bus.cpp
+    src/crc8.cpp
+    src/dbc.cpp
+    src/e2e.cpp
+    src/fault_injecting_bus.cpp
+    src/hal_strings.cpp
+    src/heap_can_driver.cpp
+    src/heap_protocol.cpp
+    src/inproc_bus.cpp
+    src/lifecycle.cpp
+    src/socketcan_bus.cpp
+  PUBLIC_DEPS drystone::model Eigen3::Eigen
+  PRIVATE_DEPS spdlog::spdlog)
+target_compile_definitions(drystone_hal PRIVATE
+  DRYSTONE_HAL_DBC_PATH="${CMAKE_CURRENT_SOURCE_DIR}/dbc/heap.dbc")

@@ -1,0 +1,526 @@
+#include "drystone/hal/heap_protocol.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <initializer_list>
+#include <numbers>
+
+#include "drystone/model/assert.hpp"
+
+namespace drystone::hal {
+
+namespace {
+
+struct JointSignalNames {
+  std::string_view position_message;
+  std::string_view position;
+  std::string_view velocity_message;
+  std::string_view velocity;
+  std::size_t command_part;
+  std::string_view setpoint;
+};
+
+// Indexed by model::JointId; the only place that maps joints to DBC signals.
+constexpr std::array<JointSignalNames, model::kJointCount> kJointSignalNames = {{
+    {"JOINT_POS_1", "SlewPosition", "JOINT_VEL_1", "SlewVelocity", 0, "SlewSetpoint"},
+    {"JOINT_POS_1", "BoomPosition", "JOINT_VEL_1", "BoomVelocity", 0, "BoomSetpoint"},
+    {"JOINT_POS_1", "DipperPosition", "JOINT_VEL_1", "DipperVelocity", 0, "DipperSetpoint"},
+    {"JOINT_POS_2", "TelescopePosition", "JOINT_VEL_2", "TelescopeVelocity", 1,
+     "TelescopeSetpoint"},
+    {"JOINT_POS_2", "GrapplePitchPosition", "JOINT_VEL_2", "GrapplePitchVelocity", 1,
+     "GrapplePitchSetpoint"},
+    {"JOINT_POS_2", "GrappleRollPosition", "JOINT_VEL_2", "GrappleRollVelocity", 1,
+     "GrappleRollSetpoint"},
+    {"JOINT_YAW", "GrappleYawPosition", "JOINT_YAW", "GrappleYawVelocity", 2, "GrappleYawSetpoint"},
+}};
+
+bool is_continuous(std::size_t joint) {
+  return joint == model::index(model::JointId::kCabinSlew) ||
+         joint == model::index(model::JointId::kGrappleYaw);
+}
+
+// Missing messages/signals are configuration errors: stop start-up naming them.
+const MessageDef* require(const Dbc& dbc, std::string_view message,
+                          std::initializer_list<std::string_view> signals) {
+  const MessageDef& m = dbc.message(message);
+  for (auto s : signals) {
+    if (m.find_signal(s) == nullptr) {
+      throw DbcError(dbc.source_name(), m.source_line,
+                     "message " + m.name + " lacks required signal " + std::string(s));
+    }
+  }
+  if (m.find_signal("Counter") == nullptr) {
+    throw DbcError(dbc.source_name(), m.source_line,
+                   "message " + m.name + " must be protected (Counter and Crc8 signals)");
+  }
+  return &m;
+}
+
+std::array<JointSignals, model::kJointCount> resolve_joints(const Dbc& dbc) {
+  std::array<JointSignals, model::kJointCount> joints{};
+  for (std::size_t i = 0; i < model::kJointCount; ++i) {
+    const auto& n = kJointSignalNames[i];
+    joints[i].position_message = require(dbc, n.position_message, {n.position});
+    joints[i].position = joints[i].position_message->find_signal(n.position);
+    joints[i].velocity_message = require(dbc, n.velocity_message, {n.velocity});
+    joints[i].velocity = joints[i].velocity_message->find_signal(n.velocity);
+    joints[i].command_part = n.command_part;
+    const MessageDef* cmd = require(dbc, heap_dbc::kArmCommand[n.command_part], {n.setpoint});
+    joints[i].setpoint = cmd->find_signal(n.setpoint);
+  }
+  return joints;
+}
+
+// Encodes one signal, keeping the first failure in `status`.
+void put(const MessageDef& m, std::string_view signal, double value, CanFrame& frame,
+         CodecStatus& status) {
+  if (status != CodecStatus::kOk) return;
+  status = m.find_signal(signal)->encode(value, frame.bytes());
+}
+
+double get(const MessageDef& m, std::string_view signal, const CanFrame& frame) {
+  return m.find_signal(signal)->decode(frame.bytes());
+}
+
+bool same_message(const MessageDef* m, const CanFrame& frame) {
+  return m->id == frame.id && m->extended == frame.extended;
+}
+
+// Intrinsic Z-Y-X (yaw, pitch, roll), the convention of CABIN_POSE_ORIENTATION.
+Eigen::Vector3d roll_pitch_yaw(const Eigen::Matrix3d& r) {
+  const double pitch = std::asin(std::clamp(-r(2, 0), -1.0, 1.0));
+  return {std::atan2(r(2, 1), r(2, 2)), pitch, std::atan2(r(1, 0), r(0, 0))};
+}
+
+Eigen::Matrix3d rotation_from_rpy(const Eigen::Vector3d& rpy) {
+  return (Eigen::AngleAxisd(rpy.z(), Eigen::Vector3d::UnitZ()) *
+          Eigen::AngleAxisd(rpy.y(), Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(rpy.x(), Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+}  // namespace
+
+double wrap_angle(double angle) {
+  if (!std::isfinite(angle)) return angle;
+  double wrapped = std::remainder(angle, 2.0 * std::numbers::pi);
+  if (wrapped < -std::numbers::pi) wrapped += 2.0 * std::numbers::pi;
+  return wrapped;
+}
+
+// ---- controller side
+// -------------------------------------------------------------------------------
+
+ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc)
+    : ControllerSideProtocol(dbc, ProtocolConfig::from_dbc(dbc)) {}
+
+ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc, ProtocolConfig config)
+    : dbc_(dbc), e2e_(dbc, heap_dbc::kControllerNode, config), joints_(resolve_joints(dbc)) {
+  for (std::size_t i = 0; i < 3; ++i)
+    arm_cmd_[i] = require(dbc, heap_dbc::kArmCommand[i], {"CommandMode"});
+  for (std::size_t i = 0; i < 5; ++i)
+    joint_state_msgs_[i] = require(dbc, heap_dbc::kJointState[i], {});
+  grapple_cmd_ =
+      require(dbc, heap_dbc::kGrappleCommand, {"GrappleMode", "TargetOpening", "ClosingPressure"});
+  heartbeat_ =
+      require(dbc, heap_dbc::kControllerHeartbeat, {"ControllerUptime", "ControllerState"});
+  alert_ = require(dbc, heap_dbc::kOperatorAlert, {"AlertId", "Severity", "AlertCode"});
+  machine_heartbeat_ = require(dbc, heap_dbc::kMachineHeartbeat, {"MachineUptime"});
+  machine_status_ = require(dbc, heap_dbc::kMachineStatus,
+                            {"EstopActive", "PilotPressureEnabled", "ControllerTimeout",
+                             "MachineMode", "FaultCode", "SystemPressure"});
+  grapple_state_ = require(dbc, heap_dbc::kGrappleState,
+                           {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
+  pose_position_ = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
+  pose_orientation_ =
+      require(dbc, heap_dbc::kPoseOrientation, {"Roll", "Pitch", "Yaw", "PoseValid", "GnssFix"});
+  ack_ = require(dbc, heap_dbc::kOperatorAck, {"AlertId", "AckKind"});
+  supervised_ = {machine_heartbeat_, machine_status_, grapple_state_, pose_position_,
+                 pose_orientation_};
+  supervised_.insert(supervised_.end(), joint_state_msgs_.begin(), joint_state_msgs_.end());
+}
+
+CodecStatus ControllerSideProtocol::encode_arm_command(const JointCommand& command,
+                                                       std::array<CanFrame, 3>& frames) {
+  std::array<CanFrame, 3> out;
+  CodecStatus status = CodecStatus::kOk;
+  for (std::size_t p = 0; p < 3; ++p) {
+    out[p] = E2eEndpoint::blank_frame(*arm_cmd_[p]);
+    put(*arm_cmd_[p], "CommandMode", static_cast<double>(command.mode), out[p], status);
+  }
+  for (std::size_t j = 0; j < model::kJointCount && status == CodecStatus::kOk; ++j) {
+    double value = command.setpoint[j];
+    if (command.mode == JointCommandMode::kPosition && is_continuous(j)) value = wrap_angle(value);
+    status = joints_[j].setpoint->encode(value, out[joints_[j].command_part].bytes());
+  }
+  if (status != CodecStatus::kOk) return status;
+  for (std::size_t p = 0; p < 3; ++p) e2e_.protect(*arm_cmd_[p], out[p]);
+  frames = out;
+  return CodecStatus::kOk;
+}
+
+CodecStatus ControllerSideProtocol::encode_grapple_command(const GrappleCommand& command,
+                                                           CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*grapple_cmd_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*grapple_cmd_, "GrappleMode", static_cast<double>(command.mode), out, status);
+  put(*grapple_cmd_, "TargetOpening", command.target_opening, out, status);
+  put(*grapple_cmd_, "ClosingPressure", command.closing_pressure, out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*grapple_cmd_, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus ControllerSideProtocol::encode_heartbeat(Duration uptime, LifecycleState state,
+                                                     CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*heartbeat_);
+  CodecStatus status = CodecStatus::kOk;
+  // The uptime field wraps after ~49.7 days; it is informative, the counter carries liveness.
+  const double uptime_s = std::fmod(to_seconds(uptime), 4294967.296);
+  put(*heartbeat_, "ControllerUptime", uptime_s, out, status);
+  put(*heartbeat_, "ControllerState", static_cast<double>(state), out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*heartbeat_, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus ControllerSideProtocol::encode_alert(const Alert& alert, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*alert_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*alert_, "AlertId", alert.id, out, status);
+  put(*alert_, "Severity", static_cast<double>(alert.severity), out, status);
+  put(*alert_, "AlertCode", alert.code, out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*alert_, out);
+  frame = out;
+  return status;
+}
+
+FrameVerdict ControllerSideProtocol::handle(const CanFrame& frame, Time now) {
+  const FrameVerdict verdict = e2e_.check(frame, now);
+  if (verdict != FrameVerdict::kAccepted) return verdict;
+  for (std::size_t j = 0; j < model::kJointCount; ++j) {
+    const JointSignals& js = joints_[j];
+    if (same_message(js.position_message, frame))
+      joints_decoded_.position[j] = js.position->decode(frame.bytes());
+    if (same_message(js.velocity_message, frame))
+      joints_decoded_.velocity[j] = js.velocity->decode(frame.bytes());
+  }
+  if (same_message(machine_status_, frame)) {
+    status_decoded_.estop_active = get(*machine_status_, "EstopActive", frame) != 0.0;
+    status_decoded_.pilot_pressure_enabled =
+        get(*machine_status_, "PilotPressureEnabled", frame) != 0.0;
+    status_decoded_.controller_timeout = get(*machine_status_, "ControllerTimeout", frame) != 0.0;
+    status_decoded_.mode = static_cast<MachineMode>(get(*machine_status_, "MachineMode", frame));
+    status_decoded_.fault_code =
+        static_cast<std::uint8_t>(get(*machine_status_, "FaultCode", frame));
+    status_decoded_.system_pressure = get(*machine_status_, "SystemPressure", frame);
+  } else if (same_message(grapple_state_, frame)) {
+    grapple_decoded_.opening = get(*grapple_state_, "Opening", frame);
+    grapple_decoded_.pressure = get(*grapple_state_, "MeasuredPressure", frame);
+    grapple_decoded_.holding = get(*grapple_state_, "Holding", frame) != 0.0;
+    grapple_decoded_.active_mode =
+        static_cast<GrappleMode>(get(*grapple_state_, "ActiveMode", frame));
+  } else if (same_message(pose_position_, frame)) {
+    position_decoded_ = {get(*pose_position_, "East", frame), get(*pose_position_, "North", frame),
+                         get(*pose_position_, "Up", frame)};
+  } else if (same_message(pose_orientation_, frame)) {
+    rpy_decoded_ = {get(*pose_orientation_, "Roll", frame), get(*pose_orientation_, "Pitch", frame),
+                    get(*pose_orientation_, "Yaw", frame)};
+    pose_valid_flag_ = get(*pose_orientation_, "PoseValid", frame) != 0.0;
+    fix_decoded_ = static_cast<GnssFix>(get(*pose_orientation_, "GnssFix", frame));
+  } else if (same_message(ack_, frame)) {
+    OperatorAck ack;
+    ack.alert_id = static_cast<std::uint16_t>(get(*ack_, "AlertId", frame));
+    ack.kind = static_cast<AckKind>(get(*ack_, "AckKind", frame));
+    ack.stamp = now;
+    acks_.push_back(ack);
+  }
+  return verdict;
+}
+
+JointState ControllerSideProtocol::joint_state(Time now) const {
+  JointState state = joints_decoded_;
+  state.valid = true;
+  Time newest{0};
+  for (const MessageDef* m : joint_state_msgs_) {
+    state.valid = state.valid && e2e_.fresh(*m, now);
+    if (auto t = e2e_.last_accepted(*m)) newest = std::max(newest, *t);
+  }
+  state.stamp = newest;
+  return state;
+}
+
+GrappleState ControllerSideProtocol::grapple_state(Time now) const {
+  GrappleState state = grapple_decoded_;
+  state.valid = e2e_.fresh(*grapple_state_, now);
+  state.stamp = e2e_.last_accepted(*grapple_state_).value_or(Time{0});
+  return state;
+}
+
+MachinePose ControllerSideProtocol::machine_pose(Time now) const {
+  MachinePose pose;
+  pose.cabin_in_site.linear() = rotation_from_rpy(rpy_decoded_);
+  pose.cabin_in_site.translation() = position_decoded_;
+  pose.fix = fix_decoded_;
+  pose.valid =
+      pose_valid_flag_ && e2e_.fresh(*pose_position_, now) && e2e_.fresh(*pose_orientation_, now);
+  pose.stamp = std::max(e2e_.last_accepted(*pose_position_).value_or(Time{0}),
+                        e2e_.last_accepted(*pose_orientation_).value_or(Time{0}));
+  return pose;
+}
+
+MachineStatus ControllerSideProtocol::machine_status(Time now) const {
+  MachineStatus status = status_decoded_;
+  status.valid = e2e_.fresh(*machine_status_, now);
+  status.stamp = e2e_.last_accepted(*machine_status_).value_or(Time{0});
+  return status;
+}
+
+std::optional<OperatorAck> ControllerSideProtocol::take_acknowledgement() {
+  if (acks_.empty()) return std::nullopt;
+  OperatorAck ack = acks_.front();
+  acks_.pop_front();
+  return ack;
+}
+
+Duration ControllerSideProtocol::oldest_state_age(Time now) const {
+  Duration oldest{0};
+  for (const MessageDef* m : supervised_) oldest = std::max(oldest, e2e_.age(*m, now));
+  return oldest;
+}
+
+bool ControllerSideProtocol::communication_lost(Time now) const {
+  return oldest_state_age(now) > e2e_.config().deadman;
+}
+
+// ---- machine side
+// ----------------------------------------------------------------------------------
+
+MachineSideProtocol::MachineSideProtocol(const Dbc& dbc)
+    : MachineSideProtocol(dbc, ProtocolConfig::from_dbc(dbc)) {}
+
+MachineSideProtocol::MachineSideProtocol(const Dbc& dbc, ProtocolConfig config)
+    : dbc_(dbc), e2e_(dbc, heap_dbc::kMachineNode, config), joints_(resolve_joints(dbc)) {
+  for (std::size_t i = 0; i < 3; ++i)
+    arm_cmd_[i] = require(dbc, heap_dbc::kArmCommand[i], {"CommandMode"});
+  for (std::size_t i = 0; i < 5; ++i)
+    joint_state_msgs_[i] = require(dbc, heap_dbc::kJointState[i], {});
+  grapple_cmd_ =
+      require(dbc, heap_dbc::kGrappleCommand, {"GrappleMode", "TargetOpening", "ClosingPressure"});
+  controller_heartbeat_ =
+      require(dbc, heap_dbc::kControllerHeartbeat, {"ControllerUptime", "ControllerState"});
+  alert_ = require(dbc, heap_dbc::kOperatorAlert, {"AlertId", "Severity", "AlertCode"});
+  heartbeat_ = require(dbc, heap_dbc::kMachineHeartbeat, {"MachineUptime"});
+  status_ = require(dbc, heap_dbc::kMachineStatus,
+                    {"EstopActive", "PilotPressureEnabled", "ControllerTimeout", "MachineMode",
+                     "FaultCode", "SystemPressure"});
+  grapple_state_ = require(dbc, heap_dbc::kGrappleState,
+                           {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
+  pose_position_ = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
+  pose_orientation_ =
+      require(dbc, heap_dbc::kPoseOrientation, {"Roll", "Pitch", "Yaw", "PoseValid", "GnssFix"});
+  ack_ = require(dbc, heap_dbc::kOperatorAck, {"AlertId", "AckKind"});
+}
+
+CodecStatus MachineSideProtocol::encode_joint_state(const JointState& state,
+                                                    std::array<CanFrame, 5>& frames) {
+  std::array<CanFrame, 5> out;
+  for (std::size_t i = 0; i < 5; ++i) out[i] = E2eEndpoint::blank_frame(*joint_state_msgs_[i]);
+  auto frame_of = [&](const MessageDef* m) -> CanFrame& {
+    for (std::size_t i = 0; i < 5; ++i) {
+      if (joint_state_msgs_[i] == m) return out[i];
+    }
+    DRYSTONE_DEMAND(false, "joint signal in a message outside the joint-state group");
+    return out[0];
+  };
+  for (std::size_t j = 0; j < model::kJointCount; ++j) {
+    const double position = is_continuous(j) ? wrap_angle(state.position[j]) : state.position[j];
+    CodecStatus status =
+        joints_[j].position->encode(position, frame_of(joints_[j].position_message).bytes());
+    if (status == CodecStatus::kOk) {
+      status = joints_[j].velocity->encode(state.velocity[j],
+                                           frame_of(joints_[j].velocity_message).bytes());
+    }
+    if (status != CodecStatus::kOk) return status;
+  }
+  for (std::size_t i = 0; i < 5; ++i) e2e_.protect(*joint_state_msgs_[i], out[i]);
+  frames = out;
+  return CodecStatus::kOk;
+}
+
+CodecStatus MachineSideProtocol::encode_grapple_state(const GrappleState& state, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*grapple_state_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*grapple_state_, "Opening", state.opening, out, status);
+  put(*grapple_state_, "MeasuredPressure", state.pressure, out, status);
+  put(*grapple_state_, "Holding", state.holding ? 1.0 : 0.0, out, status);
+  put(*grapple_state_, "ActiveMode", static_cast<double>(state.active_mode), out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*grapple_state_, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus MachineSideProtocol::encode_machine_pose(const MachinePose& pose,
+                                                     std::array<CanFrame, 2>& frames) {
+  std::array<CanFrame, 2> out{E2eEndpoint::blank_frame(*pose_position_),
+                              E2eEndpoint::blank_frame(*pose_orientation_)};
+  CodecStatus status = CodecStatus::kOk;
+  const Eigen::Vector3d p = pose.cabin_in_site.translation();
+  put(*pose_position_, "East", p.x(), out[0], status);
+  put(*pose_position_, "North", p.y(), out[0], status);
+  put(*pose_position_, "Up", p.z(), out[0], status);
+  const Eigen::Vector3d rpy = roll_pitch_yaw(pose.cabin_in_site.linear());
+  put(*pose_orientation_, "Roll", rpy.x(), out[1], status);
+  put(*pose_orientation_, "Pitch", rpy.y(), out[1], status);
+  put(*pose_orientation_, "Yaw", rpy.z(), out[1], status);
+  put(*pose_orientation_, "PoseValid", pose.valid ? 1.0 : 0.0, out[1], status);
+  put(*pose_orientation_, "GnssFix", static_cast<double>(pose.fix), out[1], status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*pose_position_, out[0]);
+  e2e_.protect(*pose_orientation_, out[1]);
+  frames = out;
+  return status;
+}
+
+CodecStatus MachineSideProtocol::encode_machine_status(const MachineStatus& s, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*status_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*status_, "EstopActive", s.estop_active ? 1.0 : 0.0, out, status);
+  put(*status_, "PilotPressureEnabled", s.pilot_pressure_enabled ? 1.0 : 0.0, out, status);
+  put(*status_, "ControllerTimeout", s.controller_timeout ? 1.0 : 0.0, out, status);
+  put(*status_, "MachineMode", static_cast<double>(s.mode), out, status);
+  put(*status_, "FaultCode", s.fault_code, out, status);
+  put(*status_, "SystemPressure", s.system_pressure, out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*status_, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus MachineSideProtocol::encode_heartbeat(Duration uptime, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*heartbeat_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*heartbeat_, "MachineUptime", std::fmod(to_seconds(uptime), 4294967.296), out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*heartbeat_, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus MachineSideProtocol::encode_acknowledgement(const OperatorAck& ack, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*ack_);
+  CodecStatus status = CodecStatus::kOk;
+  put(*ack_, "AlertId", ack.alert_id, out, status);
+  put(*ack_, "AckKind", static_cast<double>(ack.kind), out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*ack_, out);
+  frame = out;
+  return status;
+}
+
+bool MachineSideProtocol::append_due_frames(Time now, const MachineSnapshot& snapshot,
+                                            std::vector<CanFrame>& out) {
+  // One entry per group of messages encoded together; the group's first message sets the cycle.
+  if (!emitted_once_) {
+    last_emitted_ = {{heartbeat_, now},
+                     {status_, now},
+                     {joint_state_msgs_[0], now},
+                     {grapple_state_, now},
+                     {pose_position_, now}};
+  }
+  bool all_ok = true;
+  for (auto& [message, last] : last_emitted_) {
+    const Duration cycle = std::chrono::milliseconds(message->cycle_time_ms);
+    if (emitted_once_ && now - last < cycle) continue;
+    // Keep the cadence without drift, but never try to catch up on missed cycles.
+    if (emitted_once_) last = (now - last >= 2 * cycle) ? now : last + cycle;
+    CodecStatus status = CodecStatus::kOk;
+    if (message == heartbeat_) {
+      CanFrame f;
+      status = encode_heartbeat(snapshot.uptime, f);
+      if (status == CodecStatus::kOk) out.push_back(f);
+    } else if (message == status_) {
+      CanFrame f;
+      status = encode_machine_status(snapshot.status, f);
+      if (status == CodecStatus::kOk) out.push_back(f);
+    } else if (message == joint_state_msgs_[0]) {
+      std::array<CanFrame, 5> f;
+      status = encode_joint_state(snapshot.joints, f);
+      if (status == CodecStatus::kOk) out.insert(out.end(), f.begin(), f.end());
+    } else if (message == grapple_state_) {
+      CanFrame f;
+      status = encode_grapple_state(snapshot.grapple, f);
+      if (status == CodecStatus::kOk) out.push_back(f);
+    } else {
+      std::array<CanFrame, 2> f;
+      status = encode_machine_pose(snapshot.pose, f);
+      if (status == CodecStatus::kOk) out.insert(out.end(), f.begin(), f.end());
+    }
+    all_ok = all_ok && status == CodecStatus::kOk;
+  }
+  emitted_once_ = true;
+  return all_ok;
+}
+
+FrameVerdict MachineSideProtocol::handle(const CanFrame& frame, Time now) {
+  const FrameVerdict verdict = e2e_.check(frame, now);
+  if (verdict != FrameVerdict::kAccepted) return verdict;
+  for (std::size_t p = 0; p < 3; ++p) {
+    if (!same_message(arm_cmd_[p], frame)) continue;
+    part_mode_[p] = static_cast<JointCommandMode>(get(*arm_cmd_[p], "CommandMode", frame));
+    for (std::size_t j = 0; j < model::kJointCount; ++j) {
+      if (joints_[j].command_part == p) setpoints_[j] = joints_[j].setpoint->decode(frame.bytes());
+    }
+  }
+  if (same_message(grapple_cmd_, frame)) {
+    grapple_decoded_.mode = static_cast<GrappleMode>(get(*grapple_cmd_, "GrappleMode", frame));
+    grapple_decoded_.target_opening = get(*grapple_cmd_, "TargetOpening", frame);
+    grapple_decoded_.closing_pressure = get(*grapple_cmd_, "ClosingPressure", frame);
+  } else if (same_message(controller_heartbeat_, frame)) {
+    controller_state_ =
+        static_cast<LifecycleState>(get(*controller_heartbeat_, "ControllerState", frame));
+  } else if (same_message(alert_, frame)) {
+    Alert alert;
+    alert.id = static_cast<std::uint16_t>(get(*alert_, "AlertId", frame));
+    alert.severity = static_cast<AlertSeverity>(get(*alert_, "Severity", frame));
+    alert.code = static_cast<std::uint16_t>(get(*alert_, "AlertCode", frame));
+    alerts_.push_back(alert);
+  }
+  return verdict;
+}
+
+std::optional<JointCommand> MachineSideProtocol::arm_command(Time now) const {
+  const Duration deadman = e2e_.config().deadman;
+  for (std::size_t p = 0; p < 3; ++p) {
+    if (!e2e_.last_accepted(*arm_cmd_[p]) || e2e_.age(*arm_cmd_[p], now) > deadman)
+      return std::nullopt;
+    if (part_mode_[p] != part_mode_[0]) return std::nullopt;
+  }
+  return JointCommand{part_mode_[0], setpoints_};
+}
+
+std::optional<GrappleCommand> MachineSideProtocol::grapple_command(Time now) const {
+  if (!e2e_.last_accepted(*grapple_cmd_) || e2e_.age(*grapple_cmd_, now) > e2e_.config().deadman) {
+    return std::nullopt;
+  }
+  return grapple_decoded_;
+}
+
+bool MachineSideProtocol::controller_timed_out(Time now) const {
+  const bool heartbeat_fresh = e2e_.last_accepted(*controller_heartbeat_).has_value() &&
+                               e2e_.age(*controller_heartbeat_, now) <= e2e_.config().deadman;
+  return !heartbeat_fresh || !arm_command(now).has_value();
+}
+
+std::optional<Alert> MachineSideProtocol::take_alert() {
+  if (alerts_.empty()) return std::nullopt;
+  Alert alert = alerts_.front();
+  alerts_.pop_front();
+  return alert;
+}
+
+}  // namespace drystone::hal
