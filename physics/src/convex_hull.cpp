@@ -7,9 +7,11 @@ extern "C" {
 }
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -137,6 +139,74 @@ ConvexHull compute_convex_hull(std::span<const Vector3> points) {
   std::sort(hull.faces.begin(), hull.faces.end(),
             [](const HullFace& a, const HullFace& b) { return a.vertices < b.vertices; });
   return hull;
+}
+
+namespace {
+
+// Unit directions of an icosahedron subdivided `level` times (vertices only).
+std::vector<Vector3> sphere_directions(int level) {
+  const double t = (1.0 + std::sqrt(5.0)) / 2.0;
+  std::vector<Vector3> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0},
+                            {0, -1, t}, {0, 1, t}, {0, -1, -t}, {0, 1, -t},
+                            {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+  std::vector<std::array<std::uint32_t, 3>> f = {
+      {0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+      {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
+      {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
+  for (Vector3& p : v) p.normalize();
+  for (int l = 0; l < level; ++l) {
+    std::map<std::pair<std::uint32_t, std::uint32_t>, std::uint32_t> midpoints;
+    auto midpoint = [&](std::uint32_t a, std::uint32_t b) {
+      const auto key = std::minmax(a, b);
+      auto [it, inserted] = midpoints.emplace(key, static_cast<std::uint32_t>(v.size()));
+      if (inserted) v.push_back((v[a] + v[b]).normalized());
+      return it->second;
+    };
+    std::vector<std::array<std::uint32_t, 3>> next;
+    for (const auto& tri : f) {
+      const std::uint32_t ab = midpoint(tri[0], tri[1]);
+      const std::uint32_t bc = midpoint(tri[1], tri[2]);
+      const std::uint32_t ca = midpoint(tri[2], tri[0]);
+      next.push_back({tri[0], ab, ca});
+      next.push_back({tri[1], bc, ab});
+      next.push_back({tri[2], ca, bc});
+      next.push_back({ab, bc, ca});
+    }
+    f.swap(next);
+  }
+  return v;
+}
+
+}  // namespace
+
+ConvexHull compute_simplified_hull(std::span<const Vector3> points, int level) {
+  DRYSTONE_DEMAND(level >= 0 && level <= 5, "simplified hull level must be in [0, 5]");
+  if (level == 0 || points.size() < 4) return compute_convex_hull(points);
+  // Support points of the exact hull's vertices only (fewer than the input, same supports).
+  const ConvexHull exact = compute_convex_hull(points);
+  std::vector<bool> chosen(exact.vertices.size(), false);
+  for (const Vector3& d : sphere_directions(level)) {
+    std::size_t best = 0;
+    double best_dot = -std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i < exact.vertices.size(); ++i) {
+      const double dot = exact.vertices[i].dot(d);
+      if (dot > best_dot) {
+        best_dot = dot;
+        best = i;
+      }
+    }
+    chosen[best] = true;
+  }
+  std::vector<Vector3> support;
+  for (std::size_t i = 0; i < exact.vertices.size(); ++i) {
+    if (chosen[i]) support.push_back(exact.vertices[i]);
+  }
+  if (support.size() == exact.vertices.size()) return exact;
+  try {
+    return compute_convex_hull(support);
+  } catch (const std::invalid_argument&) {
+    return exact;  // e.g. a very flat hull whose supports collapse onto a plane
+  }
 }
 
 ConvexHull make_box_hull(const Vector3& half_extents) {

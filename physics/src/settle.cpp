@@ -26,7 +26,8 @@ const char* to_string(SettleStatus status) {
   return "unknown";
 }
 
-SettleScene::SettleScene(model::Heightfield terrain, std::span<const PlacedStone> placed)
+SettleScene::SettleScene(model::Heightfield terrain, std::span<const PlacedStone> placed,
+                         int hull_level)
     : terrain_(std::move(terrain)) {
   placed_.reserve(placed.size());
   for (const PlacedStone& p : placed) {
@@ -34,7 +35,7 @@ SettleScene::SettleScene(model::Heightfield terrain, std::span<const PlacedStone
     Placed out;
     out.id = p.stone->id;
     try {
-      out.hull = compute_convex_hull(p.stone->mesh);
+      out.hull = compute_simplified_hull(p.stone->mesh.vertices, hull_level);
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument("SettleScene: placed stone '" + out.id + "': " + e.what());
     }
@@ -50,7 +51,7 @@ SettleResult SettleScene::validate(const model::Stone& candidate, const Transfor
                                    const SettleParameters& parameters) const {
   ConvexHull hull;
   try {
-    hull = compute_convex_hull(candidate.mesh);
+    hull = compute_simplified_hull(candidate.mesh.vertices, parameters.world.stone_hull_level);
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument("SettleScene::validate: candidate '" + candidate.id +
                                 "': " + e.what());

@@ -492,7 +492,7 @@ BodyId PhysicsWorld::add_stone(const model::Stone& stone, const Transform& site_
   detail::ensure_ode_for_this_thread();
   ConvexHull hull;
   try {
-    hull = compute_convex_hull(stone.mesh);
+    hull = compute_simplified_hull(stone.mesh.vertices, impl_->settings.stone_hull_level);
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument("PhysicsWorld::add_stone: stone '" + stone.id + "': " + e.what());
   }

@@ -41,6 +41,14 @@ struct ConvexHull {
 /// collinear input) or contain non-finite coordinates.
 ConvexHull compute_convex_hull(std::span<const Vector3> points);
 
+/// Simplified hull for collision: the hull of the points' support points in the 10*4^level+2
+/// directions of a subdivided icosahedron (level 2: 162, level 3: 642). Contained in the exact
+/// hull; for a smooth boulder of radius R the gap is about R * (1 - cos(half the direction
+/// spacing)), e.g. ~4 mm (level 2) and ~1 mm (level 3) for R = 0.6 m. Level 0 returns the
+/// exact hull. Generated boulders have ~1000-vertex exact hulls: simplifying makes contacts several
+/// times cheaper. Throws like compute_convex_hull; DEMAND 0 <= level <= 5.
+ConvexHull compute_simplified_hull(std::span<const Vector3> points, int level);
+
 /// Hull of a mesh's vertices.
 inline ConvexHull compute_convex_hull(const model::TriangleMesh& mesh) {
   return compute_convex_hull(mesh.vertices);

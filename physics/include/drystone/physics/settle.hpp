@@ -88,9 +88,11 @@ class SettleScene {
   /// Copies the terrain and each placed stone's id, hull, mass properties and pose.
   /// DEMAND: every PlacedStone::stone is non-null. Throws std::invalid_argument (naming the
   /// stone) when a hull is degenerate.
-  SettleScene(model::Heightfield terrain, std::span<const PlacedStone> placed);
+  /// `hull_level`: collision hull detail of the placed stones (compute_simplified_hull).
+  SettleScene(model::Heightfield terrain, std::span<const PlacedStone> placed, int hull_level = 3);
 
-  /// Simulates one candidate (its hull computed here). Thread-safe.
+  /// Simulates one candidate (hull computed here at parameters.world.stone_hull_level).
+  /// Thread-safe.
   SettleResult validate(const model::Stone& candidate, const Transform& site_T_candidate,
                         const SettleParameters& parameters = {}) const;
   /// Same with the candidate's hull precomputed (canonical frame), e.g. cached per stone.

@@ -80,6 +80,8 @@ struct WorldSettings {
   double angular_damping{1e-3};     ///< fraction of angular velocity removed per step
   int max_contacts_per_pair{8};     ///< kept after manifold reduction (>= 1)
   double terrain_thickness_m{1.0};  ///< solid depth under the lowest terrain sample
+  /// Collision hull detail for add_stone (see compute_simplified_hull): 0 = exact hull.
+  int stone_hull_level{3};
   AutoDisableSettings auto_disable{};
   std::uint32_t solver_seed{0};  ///< seed of QuickStep's constraint-order randomisation
 };
@@ -143,7 +145,8 @@ class PhysicsWorld {
   BodyId set_terrain(const model::Heightfield& terrain);
   BodyId terrain() const;  ///< invalid when no terrain is set
 
-  /// Adds a stone with its convex hull (computed here) and its mass properties (inertia about the
+  /// Adds a stone with its convex hull (computed here, simplified to `stone_hull_level`) and its
+  /// mass properties (inertia about the
   /// centre of mass, canonical axes). `site_T_stone` maps canonical coordinates into the site.
   /// Throws std::invalid_argument (naming stone.id) for non-positive mass or a non-positive-
   /// definite inertia (dynamic stones only) or a degenerate hull.
