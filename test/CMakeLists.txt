@@ -16,12 +16,16 @@ function(drystone_add_test NAME)
     DRYSTONE_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared"
     DRYSTONE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   set_target_properties(${NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/test-bin)
+  # CMake 3.25's gtest_discover_tests keeps only the first of several labels, so the labels are
+  # joined into one ("unit:model:long"); `ctest -L unit`, `-L model` and `-LE long` match it as
+  # the regular expressions they are.
+  string(REPLACE ";" ":" escaped_labels "${ARG_LABELS}")
   gtest_discover_tests(${NAME}
     TEST_PREFIX "${NAME}."
     DISCOVERY_MODE PRE_TEST
     DISCOVERY_TIMEOUT 120
     WORKING_DIRECTORY ${CMAKE_BINARY_DIR}
-    PROPERTIES LABELS "${ARG_LABELS}")
+    PROPERTIES LABELS "${escaped_labels}")
 endfunction()
 
 # Each tier folder holds one sub-folder per module (test/unit/model, test/unit/hal, ...).

@@ -96,12 +96,12 @@ Stone generate_stone(std::string id, double mass_kg, std::uint64_t seed, double 
     double offset;
   };
   std::vector<Plane> planes;
-  // Six box faces, each tilted up to ~20 degrees and pulled in a little: flat-ish, not parallel.
+  // Six box faces, each tilted up to ~14 degrees and pulled in a little: flat-ish, not parallel.
   for (int axis = 0; axis < 3; ++axis) {
     for (double sign : {-1.0, 1.0}) {
       Vector3 n = Vector3::Zero();
       n[axis] = sign;
-      n = (n + 0.35 * uniform(0.0, 1.0) * random_unit(rng)).normalized();
+      n = (n + 0.25 * uniform(0.0, 1.0) * random_unit(rng)).normalized();
       const double support = half.cwiseProduct(n.cwiseAbs()).sum();
       planes.push_back({n, support * uniform(0.88, 1.0)});
     }
@@ -113,9 +113,9 @@ Stone generate_stone(std::string id, double mass_kg, std::uint64_t seed, double 
     const double ellipsoid_support = half.cwiseProduct(n).norm();
     planes.push_back({n, ellipsoid_support * uniform(0.9, 1.08)});
   }
-  // p-norm smooth minimum: p around 10 gives edges rounded over ~10% of the size, p around 24
+  // p-norm smooth minimum: p around 12 gives edges rounded over ~10% of the size, p around 28
   // sharper arrises.
-  const double p = uniform(9.0, 22.0);
+  const double p = uniform(12.0, 28.0);
   // Surface noise: a few random low-frequency spherical waves.
   struct Wave {
     Vector3 direction;

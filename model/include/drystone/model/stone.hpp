@@ -3,7 +3,8 @@
 /// A stone of the inventory: an id, a closed mesh and its mass properties.
 ///
 /// Frames: `mesh` is stored in the stone's canonical frame (centroid at the origin, principal axes
-/// of the vertex PCA along x, y, z with extents sorted largest-first on x). `canonical_T_source`
+/// of the vertex PCA along x, y, z, ordered by decreasing vertex variance, so x is the long axis
+/// and z the short one). `canonical_T_source`
 /// records how the source mesh (as loaded or reconstructed) maps into that frame. A stone's pose in
 /// the site is `site_T_stone`, mapping canonical coordinates into the site frame.
 
