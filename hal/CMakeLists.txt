@@ -5,6 +5,7 @@ drystone_add_library(hal
     src/can_uri.cpp
     src/candump_log.cpp
     src/cannelloni_bus.cpp
+    src/command_limits.cpp
     src/crc8.cpp
     src/dbc.cpp
     src/e2e.cpp
@@ -19,3 +20,8 @@ drystone_add_library(hal
   PRIVATE_DEPS spdlog::spdlog)
 target_compile_definitions(drystone_hal PRIVATE
   DRYSTONE_HAL_DBC_PATH="${CMAKE_CURRENT_SOURCE_DIR}/dbc/heap.dbc")
+
+# The HAL mock is a product (ros2_control mock_components): built and tested like every backend.
+add_library(drystone_hal_mock src/mock/mock_machine.cpp)
+add_library(drystone::hal_mock ALIAS drystone_hal_mock)
+target_link_libraries(drystone_hal_mock PUBLIC drystone::hal PRIVATE drystone_warnings)

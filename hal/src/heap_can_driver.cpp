@@ -1,5 +1,7 @@
 #include "drystone/hal/heap_can_driver.hpp"
 
+#include "drystone/hal/command_limits.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -11,12 +13,6 @@ namespace {
 
 // Bounded drain: a flooded bus must not starve the control loop of its other work.
 constexpr int kMaxFramesPerUpdate = 4096;
-constexpr double kLimitSlack = 1e-9;
-
-bool continuous(const model::JointLimit& limit, std::size_t joint) {
-  return limit.continuous || joint == model::index(model::JointId::kCabinSlew) ||
-         joint == model::index(model::JointId::kGrappleYaw);
-}
 
 void check_limits(const model::JointLimits& limits) {
   for (std::size_t j = 0; j < model::kJointCount; ++j) {
@@ -185,43 +181,14 @@ MachineStatus HeapCanDriver::machine_status() const {
 }
 
 CommandStatus HeapCanDriver::validate(const JointCommand& command, Time now) const {
-  for (double v : command.setpoint) {
-    if (!std::isfinite(v)) return CommandStatus::kNotFinite;
-  }
   const JointState measured = protocol_.joint_state(now);
   if (!measured.valid) return CommandStatus::kCommunicationLost;
-  const bool follows_previous = last_command_time_ && now >= *last_command_time_ &&
-                                now - *last_command_time_ <= config_.protocol.deadman &&
-                                last_command_.mode == command.mode;
-  const double dt = follows_previous ? to_seconds(now - *last_command_time_)
-                                     : to_seconds(config_.nominal_command_period);
-  for (std::size_t j = 0; j < model::kJointCount; ++j) {
-    const model::JointLimit& limit = config_.joint_limits[j];
-    const bool is_continuous = continuous(limit, j);
-    const double setpoint = command.setpoint[j];
-    if (command.mode == JointCommandMode::kPosition) {
-      if (!is_continuous &&
-          (setpoint < limit.lower - kLimitSlack || setpoint > limit.upper + kLimitSlack)) {
-        return CommandStatus::kPositionLimit;
-      }
-      const double reference = follows_previous ? last_command_.setpoint[j] : measured.position[j];
-      const double step = is_continuous ? wrap_angle(setpoint - reference) : setpoint - reference;
-      // A streamed position setpoint must be reachable at max_velocity within one period.
-      if (std::abs(step) > limit.max_velocity * dt + kLimitSlack) return CommandStatus::kRateLimit;
-    } else {
-      if (std::abs(setpoint) > limit.max_velocity + kLimitSlack)
-        return CommandStatus::kVelocityLimit;
-      if (!is_continuous && ((measured.position[j] <= limit.lower && setpoint < 0.0) ||
-                             (measured.position[j] >= limit.upper && setpoint > 0.0))) {
-        return CommandStatus::kPositionLimit;
-      }
-      const double reference = follows_previous ? last_command_.setpoint[j] : measured.velocity[j];
-      if (std::abs(setpoint - reference) > limit.max_acceleration * dt + kLimitSlack) {
-        return CommandStatus::kRateLimit;
-      }
-    }
-  }
-  return CommandStatus::kAccepted;
+  const bool recent = last_command_time_ && now >= *last_command_time_ &&
+                      now - *last_command_time_ <= config_.protocol.deadman;
+  const double dt =
+      recent ? to_seconds(now - *last_command_time_) : to_seconds(config_.nominal_command_period);
+  return check_joint_command(command, measured, config_.joint_limits,
+                             recent ? std::optional(last_command_) : std::nullopt, dt);
 }
 
 CommandStatus HeapCanDriver::command_joints(const JointCommand& command, Time now) {
