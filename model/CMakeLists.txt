@@ -4,7 +4,7 @@ file(GLOB model_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 drystone_add_library(model
   SOURCES ${model_sources}
   PUBLIC_DEPS Eigen3::Eigen spdlog::spdlog
-  PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json urdfdom::urdfdom_model)
 
 # The PCL bridge lives in its own small library so that only modules that really use PCL pay for
 # its headers and link line.
@@ -12,3 +12,11 @@ drystone_add_library(model_pcl
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/pcl/pcl_bridge.cpp
   PUBLIC_DEPS drystone::model ${PCL_COMMON_LIBRARIES})
 target_include_directories(drystone_model_pcl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/pcl/include ${PCL_INCLUDE_DIRS})
+
+# The ray caster (Embree 3) is its own small library for the same reason.
+find_package(embree 3 REQUIRED)
+drystone_add_library(raycast
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/raycast/raycast.cpp
+  PUBLIC_DEPS drystone::model
+  PRIVATE_DEPS embree)
+target_include_directories(drystone_raycast PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/raycast/include)
