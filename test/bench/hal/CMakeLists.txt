@@ -1,0 +1,5 @@
+if(DRYSTONE_BUILD_BENCHMARKS)
+  add_executable(bench_hal bench_hal.cpp)
+  target_link_libraries(bench_hal PRIVATE drystone::hal benchmark::benchmark_main drystone_warnings)
+  set_target_properties(bench_hal PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench-bin)
+endif()
