@@ -32,10 +32,9 @@
 
 namespace drystone::hal {
 
-using namespace std::chrono_literals;
-
 struct ProtocolConfig {
-  Duration deadman{100ms};  ///< communication-loss time; from_dbc() reads DrystoneDeadmanTimeMs
+  Duration deadman{std::chrono::milliseconds(
+      100)};  ///< communication-loss time; from_dbc() reads DrystoneDeadmanTimeMs
   double stale_after_cycles{2.5};  ///< a periodic message older than this many cycles is stale
   unsigned max_counter_delta{3};   ///< accepted counter jump (up to 2 lost frames in a row)
   unsigned fault_threshold{5};     ///< leaky per-id rejection count that latches integrity_fault
