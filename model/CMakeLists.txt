@@ -11,7 +11,9 @@ drystone_add_library(model
 drystone_add_library(model_pcl
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/pcl/pcl_bridge.cpp
   PUBLIC_DEPS drystone::model ${PCL_COMMON_LIBRARIES})
-target_include_directories(drystone_model_pcl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/pcl/include ${PCL_INCLUDE_DIRS})
+target_include_directories(drystone_model_pcl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/pcl/include)
+# SYSTEM: warnings inside PCL's (and, through it, Eigen's) headers are not ours to fix.
+target_include_directories(drystone_model_pcl SYSTEM PUBLIC ${PCL_INCLUDE_DIRS})
 
 # The ray caster (Embree 3) is its own small library for the same reason.
 find_package(embree 3 REQUIRED)

@@ -17,8 +17,8 @@ wall:
   kind: parametric            # parametric | mesh (face_files: [left.ply, right.ply], height_m)
   centreline_m: [[5.0, -2.5], [5.0, 2.5]]   # 5 m long, in front of the machine
   height_m: 3.0
-  base_width_m: 1.3           # near-vertical faces: 10 cm batter per side over 3 m
-  top_width_m: 1.1
+  base_width_m: 1.2           # near-vertical faces: 15 cm batter per side over 3 m (3 deg)
+  top_width_m: 0.9            # mean 1.05 m: the paper's 40 stones fill 3 m at ~30% voids
 
 machine:
   base_position_m: [0.0, 0.0, 0.0]

@@ -22,6 +22,7 @@ int run_cli(int argc, char** argv) {
   app.parse_complete_callback([&] { spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info); });
   add_stones_commands(app);
   add_site_commands(app);
+  add_plan_command(app);
 
   try {
     app.parse(argc, argv);

@@ -102,8 +102,8 @@ TEST(Site, TerrainTargetWallAndStaging) {
     const double x_bottom = face.bounds().min.z();
     (void)x_bottom;
   }
-  // Battered: 1.3 m apart at the base, 1.1 m at the top.
-  EXPECT_NEAR(wall.faces[1].bounds().max.x() - wall.faces[0].bounds().min.x(), 1.3, 0.02);
+  // Battered: 1.2 m apart at the base, 0.9 m at the top.
+  EXPECT_NEAR(wall.faces[1].bounds().max.x() - wall.faces[0].bounds().min.x(), 1.2, 0.02);
 
   const auto stones = build_inventory(site.inventory);
   const auto poses = staging_poses(site, stones, terrain);
@@ -148,8 +148,8 @@ TEST(Site, MeshWallAndDirectoryInventory) {
   write_obj(dir / "stones/b.obj", testing::box_mesh(0.09, 0.07, 0.06));
   auto text = replace(paper_wall_text(), "kind: parametric", "kind: mesh\n  face_files: [left.ply, right.ply]\n  #");
   text = replace(text, "  centreline_m: [[5.0, -2.5], [5.0, 2.5]]", "");
-  text = replace(text, "  base_width_m: 1.3", "");
-  text = replace(text, "  top_width_m: 1.1", "");
+  text = replace(text, "  base_width_m: 1.2", "");
+  text = replace(text, "  top_width_m: 0.9", "");
   text = replace(text, "kind: generated", "kind: directory\n  directory: stones\n  scale: 10\n  #");
   text = replace(text, "  count: 40\n  seed: 1\n  mass_min_kg: 230\n  mass_max_kg: 1548\n", "");
   testing::write_text(dir / "site.yaml", text);

@@ -26,6 +26,8 @@ class BadInput : public std::runtime_error {
 void add_stones_commands(CLI::App& app);
 /// Adds `drystone site check`.
 void add_site_commands(CLI::App& app);
+/// Adds `drystone plan` (virtual wall build with the geometric planner).
+void add_plan_command(CLI::App& app);
 
 /// Runs the whole command line; returns the exit status. Never throws.
 int run_cli(int argc, char** argv);

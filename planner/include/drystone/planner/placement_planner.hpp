@@ -1,0 +1,108 @@
+#pragma once
+/// @file placement_planner.hpp
+/// The geometric planner (paper 3.3): given the inventory's attributes, the terrain, the target
+/// wall and the as-built stones, find where and how to place the next stone. Cheap checks first,
+/// expensive ones only on the few survivors:
+///   rim candidates -> FPFH kNN matches against every stone edge -> poses (edge tangent to the
+///   rim, a stone face on the target face, both orientations) -> stability and fit heuristics
+///   (d/h, exposed top normal, interpenetration, protrusion) -> ICP refinement against the
+///   surroundings and the goal surface -> best N by ICP score -> ODE settle validation (in
+///   parallel) -> scoring (gap volume under the stone + volume between its face and the target).
+///
+/// Frames: site. Units: SI. Deterministic for the same inputs (the physics is deterministic and
+/// candidates are processed in a fixed order whatever the thread count).
+/// Thread-safety: plan() is const and uses `threads` worker threads internally.
+
+#include "drystone/physics/settle.hpp"
+#include "drystone/planner/search_space.hpp"
+#include "drystone/planner/stone_attributes.hpp"
+#include "drystone/planner/wall_geometry.hpp"
+
+#include <map>
+#include <string>
+#include <vector>
+
+namespace drystone::planner {
+
+struct PlannerSettings {
+  SearchSpaceSettings search{};
+  int knn{10};  ///< matches per candidate rim point (paper: k about 10)
+  /// FPFH radius for the rim points; must equal AttributeSettings::fpfh_radius_m.
+  double fpfh_radius_m{0.18};
+  /// Heuristics (paper eq. 1 and 2) and fit tolerances.
+  double min_horizontal_vertical_ratio{0.5};
+  double min_top_normal_up{0.7};           ///< n_g . n > this
+  double min_top_normal_inward{0.0};       ///< n_w . n >= this
+  double max_penetration_before_icp_m{0.06};
+  double max_penetration_m{0.03};
+  double max_protrusion_m{0.04};           ///< beyond a target face
+  double max_end_protrusion_m{0.15};       ///< beyond the wall's end planes
+  double face_inset_m{0.01};               ///< stones are posed this far inside the face
+  double min_other_face_down{0.5};         ///< the non-face side of the edge must point down
+  /// ICP refinement.
+  double icp_max_correspondence_m{0.05};
+  int icp_iterations{15};
+  double min_icp_inlier_fraction{0.05};
+  /// Candidates kept for physics after sorting by ICP score.
+  int max_physics_candidates{12};
+  physics::SettleParameters settle{};
+  /// Scoring weights (lower score is better): mean gap under the stone and mean gap between the
+  /// stone and the target face over the stone's extent on that face.
+  double weight_under_gap{1.0};
+  double weight_face_gap{1.0};
+  double scoring_cell_m{0.04};
+  int threads{2};
+};
+
+enum class PlanStatus {
+  kPlaced,              ///< a best placement was found
+  kInventoryEmpty,      ///< no stone left to place
+  kNoCandidate,         ///< no rim candidate or no descriptor match
+  kAllRejected,         ///< every pose failed the geometric heuristics or ICP
+  kAllUnstable,         ///< every remaining candidate failed the physics validation
+};
+const char* to_string(PlanStatus status);
+
+struct CandidateMetrics {
+  double icp_fitness_m2{0.0};
+  double under_gap_m{0.0};
+  double face_gap_m{0.0};
+  double score{0.0};
+  physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
+};
+
+struct Placement {
+  std::size_t stone_index{0};  ///< into the attributes list given to plan()
+  std::string stone_id;
+  model::Transform site_T_stone{model::Transform::Identity()};    ///< planned (after ICP)
+  model::Transform settled_site_T_stone{model::Transform::Identity()};  ///< after ODE settling
+  std::size_t rim_index{0};
+  CandidateMetrics metrics;
+};
+
+struct PlanResult {
+  PlanStatus status{PlanStatus::kNoCandidate};
+  std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
+  /// Candidates left after each stage, in order (rim_points, candidates, matches, poses,
+  /// heuristics, icp, physics_input, stable).
+  std::vector<std::pair<std::string, std::size_t>> stage_counts;
+  std::string reason;  ///< human-readable, for kNo*/kAll* statuses
+};
+
+class PlacementPlanner {
+ public:
+  PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain, PlannerSettings settings = {});
+
+  /// Plans the next stone among `available` (indices into `attributes`) given the as-built wall.
+  PlanResult plan(const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+                  std::span<const physics::PlacedStone> placed) const;
+
+  const PlannerSettings& settings() const { return settings_; }
+
+ private:
+  const WallGeometry& wall_;
+  const model::Heightfield& terrain_;
+  PlannerSettings settings_;
+};
+
+}  // namespace drystone::planner

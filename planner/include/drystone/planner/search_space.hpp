@@ -1,0 +1,87 @@
+#pragma once
+/// @file search_space.hpp
+/// The planner's search space (paper 3.3 "Search space"): the region bounded by the target faces
+/// and, below, by the terrain plus the upper surface of the as-built wall. The upper surface is
+/// found by casting rays down from above onto the placed stones' meshes and the terrain (the
+/// paper's "simulated LiDAR" step), which yields one continuous 2.5D surface. The rim path is
+/// where that surface meets each target face; keypoints are rim points where the supporting
+/// body changes (between two stones, stone to ground) and the wall ends; the candidate positions
+/// are the low rim samples near keypoints.
+///
+/// Frames: site. Units: m. Deterministic. Not thread-safe while building; const queries are.
+
+#include "drystone/model/stone.hpp"
+#include "drystone/model/terrain.hpp"
+#include "drystone/physics/settle.hpp"
+#include "drystone/planner/stone_attributes.hpp"
+#include "drystone/planner/wall_geometry.hpp"
+
+#include <vector>
+
+namespace drystone::planner {
+
+inline constexpr int kTerrainSupport = -1;
+
+/// The upper surface over the wall footprint (plus a margin), on a regular grid.
+class SurfaceMap {
+ public:
+  /// `placed` poses and meshes give the as-built wall; support ids index into `placed`.
+  SurfaceMap(const WallGeometry& wall, const model::Heightfield& terrain,
+             std::span<const physics::PlacedStone> placed, double cell_m, double margin_m);
+
+  double height_at(double x, double y) const;          ///< bilinear
+  int support_at(double x, double y) const;            ///< nearest cell: kTerrainSupport or placed index
+  model::Vector3 normal_at(double x, double y) const;  ///< upward unit normal
+  bool contains(double x, double y) const;
+  double cell() const { return cell_; }
+  Eigen::Vector2d origin() const { return origin_; }
+  int columns() const { return columns_; }
+  int rows() const { return rows_; }
+  double height(int i, int j) const { return heights_[std::size_t(j) * columns_ + i]; }
+
+ private:
+  Eigen::Vector2d origin_{0, 0};
+  double cell_{0.05};
+  int columns_{0}, rows_{0};
+  std::vector<double> heights_;
+  std::vector<int> support_;
+};
+
+struct RimPoint {
+  int side{0};
+  double u{0.0};
+  model::Vector3 position{model::Vector3::Zero()};
+  model::Vector3 tangent{model::Vector3::UnitX()};       ///< unit, along +u, with the local slope
+  model::Vector3 face_normal{model::Vector3::Zero()};    ///< outward target face normal here
+  int support{kTerrainSupport};
+  bool keypoint{false};
+};
+
+struct SearchSpaceSettings {
+  double surface_cell_m{0.05};
+  double rim_step_m{0.05};          ///< even sampling of the rim path
+  double keypoint_window_m{0.45};   ///< candidates lie within this arc distance of a keypoint
+  double low_band_m{0.25};          ///< and no higher than the lowest rim point plus this
+  double candidate_spacing_m{0.15}; ///< thinning of the candidates along each face
+  double tangent_window_m{0.2};     ///< half window for the rim tangent's slope fit
+  double max_tangent_slope_rad{30.0 * M_PI / 180.0};
+  double descriptor_sample_m{0.04}; ///< spacing of the boundary samples FPFH is computed on
+};
+
+struct SearchSpace {
+  std::vector<RimPoint> rim;          ///< both faces, ordered by side then u
+  std::vector<std::size_t> candidates;  ///< indices into rim
+  std::vector<Fpfh> candidate_descriptors;
+  /// Boundary samples of the search space (upper surface inside the wall with normals pointing
+  /// down, out of the search space; target faces above the rim with outward normals): the
+  /// "negative geometry" the stones are matched against, and the ICP target.
+  std::vector<model::Vector3> boundary_points;
+  std::vector<model::Vector3> boundary_normals;
+  double lowest_rim_z{0.0};
+};
+
+/// Builds rim, keypoints, candidates and their FPFH descriptors (radius from the attributes).
+SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surface,
+                               const SearchSpaceSettings& settings, double fpfh_radius_m);
+
+}  // namespace drystone::planner

@@ -1,0 +1,339 @@
+#include "drystone/planner/placement_planner.hpp"
+
+#include "parallel.hpp"
+#include "pcl_tools.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <optional>
+
+namespace drystone::planner {
+
+using model::Transform;
+using model::Vector3;
+
+const char* to_string(PlanStatus status) {
+  switch (status) {
+    case PlanStatus::kPlaced: return "placed";
+    case PlanStatus::kInventoryEmpty: return "inventory_empty";
+    case PlanStatus::kNoCandidate: return "no_candidate";
+    case PlanStatus::kAllRejected: return "all_rejected";
+    case PlanStatus::kAllUnstable: return "all_unstable";
+  }
+  return "unknown";
+}
+
+PlacementPlanner::PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain, PlannerSettings settings)
+    : wall_(wall), terrain_(terrain), settings_(std::move(settings)) {}
+
+namespace {
+
+struct PoseCandidate {
+  std::size_t stone{0};  // index into attributes
+  std::size_t edge{0};
+  std::size_t rim{0};
+  Transform pose{Transform::Identity()};
+  double icp_fitness{0.0};
+  bool alive{true};
+};
+
+// Edge frame -> rim frame: the edge runs along the rim tangent (sign picks the orientation), the
+// chosen face's normal goes onto the target face's outward normal.
+std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a, double sign, const RimPoint& rim,
+                                         double inset) {
+  const Vector3 e = sign * edge.direction;
+  const Vector3 n_face = use_face_a ? edge.normal_a : edge.normal_b;
+  const Vector3 n_stone_raw = n_face - n_face.dot(e) * e;
+  const Vector3 t = rim.tangent;
+  const Vector3 n_target_raw = rim.face_normal - rim.face_normal.dot(t) * t;
+  // A face normal (nearly) along its own edge gives no frame: skip that pairing.
+  if (n_stone_raw.norm() < 0.2 || n_target_raw.norm() < 0.2) return std::nullopt;
+  const Vector3 n_stone = n_stone_raw.normalized();
+  const Vector3 n_target = n_target_raw.normalized();
+  model::Matrix3 source, target;
+  source << e, n_stone, e.cross(n_stone);
+  target << t, n_target, t.cross(n_target);
+  Transform pose = Transform::Identity();
+  pose.linear() = target * source.transpose();
+  pose.translation() = rim.position - pose.linear() * edge.midpoint - inset * rim.face_normal;
+  return pose;
+}
+
+double squared_distance(const Fpfh& a, const Fpfh& b) {
+  double sum = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const double d = double(a[i]) - double(b[i]);
+    sum += d * d;
+  }
+  return sum;
+}
+
+bool is_zero(const Fpfh& f) {
+  return std::all_of(f.begin(), f.end(), [](float v) { return v == 0.f; });
+}
+
+}  // namespace
+
+PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+                                  std::span<const physics::PlacedStone> placed) const {
+  const auto& s = settings_;
+  PlanResult result;
+  auto stage = [&](const char* name, std::size_t count) { result.stage_counts.emplace_back(name, count); };
+  if (available.empty()) {
+    result.status = PlanStatus::kInventoryEmpty;
+    result.reason = "no stone left in the inventory";
+    return result;
+  }
+
+  // --- search space, rim path, candidates ------------------------------------------------------
+  const SurfaceMap surface(wall_, terrain_, placed, s.search.surface_cell_m, 0.6);
+  const SearchSpace space = build_search_space(wall_, surface, s.search, s.fpfh_radius_m);
+  stage("rim_points", space.rim.size());
+  stage("candidates", space.candidates.size());
+  if (space.candidates.empty()) {
+    result.status = PlanStatus::kNoCandidate;
+    result.reason = "the rim path has no low point near a keypoint";
+    return result;
+  }
+
+  // --- fit estimation: kNN of rim descriptors against every available stone edge ---------------
+  struct EdgeRef {
+    std::size_t stone, edge;
+  };
+  std::vector<EdgeRef> edges;
+  for (auto stone : available)
+    for (std::size_t e = 0; e < attributes[stone].edges.size(); ++e)
+      if (!is_zero(attributes[stone].edge_descriptors[e])) edges.push_back({stone, e});
+  std::vector<PoseCandidate> poses;
+  std::size_t matches = 0;
+  for (std::size_t c = 0; c < space.candidates.size(); ++c) {
+    const Fpfh& query = space.candidate_descriptors[c];
+    if (is_zero(query) || edges.empty()) continue;
+    std::vector<std::pair<double, std::size_t>> distances(edges.size());
+    for (std::size_t k = 0; k < edges.size(); ++k)
+      distances[k] = {squared_distance(query, attributes[edges[k].stone].edge_descriptors[edges[k].edge]), k};
+    const auto k = std::min<std::size_t>(static_cast<std::size_t>(s.knn), distances.size());
+    std::partial_sort(distances.begin(), distances.begin() + static_cast<std::ptrdiff_t>(k), distances.end());
+    const RimPoint& rim = space.rim[space.candidates[c]];
+    for (std::size_t m = 0; m < k; ++m) {
+      ++matches;
+      const auto& ref = edges[distances[m].second];
+      const StoneEdge& edge = attributes[ref.stone].edges[ref.edge];
+      // Both orientations of the edge along the rim, and either of its faces on the target face.
+      for (double sign : {1.0, -1.0}) {
+        for (bool face_a : {true, false}) {
+          const auto maybe_pose = edge_to_rim_pose(edge, face_a, sign, rim, s.face_inset_m);
+          if (!maybe_pose) continue;
+          const Transform& pose = *maybe_pose;
+          const Vector3 other = pose.linear() * (face_a ? edge.normal_b : edge.normal_a);
+          if (-other.z() < s.min_other_face_down) continue;  // the other face must sit on the rim
+          poses.push_back({ref.stone, ref.edge, space.candidates[c], pose});
+        }
+      }
+    }
+  }
+  stage("matches", matches);
+  stage("poses", poses.size());
+  if (poses.empty()) {
+    result.status = PlanStatus::kNoCandidate;
+    result.reason = "no stone edge matched a rim candidate";
+    return result;
+  }
+
+  // --- stability and fit heuristics (paper eq. 1 and 2) -----------------------------------------
+  auto penetration_of = [&](const StoneAttributes& a, const Transform& pose) {
+    double worst = -1e300;
+    for (std::size_t i = 0; i < a.samples.size(); i += 3) {
+      const Vector3 p = pose * a.samples[i];
+      if (!surface.contains(p.x(), p.y())) continue;
+      worst = std::max(worst, surface.height_at(p.x(), p.y()) - p.z());
+    }
+    return worst;
+  };
+  auto protrusion_ok = [&](const StoneAttributes& a, const Transform& pose) {
+    for (const auto& v : a.hull.vertices) {
+      const Vector3 p = pose * v;
+      const WallCoordinates w = wall_.to_wall(p);
+      if (std::abs(w.s) - wall_.half_width(w.z) > s.max_protrusion_m) return false;
+      if (std::max(-w.u, w.u - wall_.length()) > s.max_end_protrusion_m) return false;
+    }
+    return true;
+  };
+  auto heuristics_ok = [&](const PoseCandidate& candidate) {
+    const StoneAttributes& a = attributes[candidate.stone];
+    const RimPoint& rim = space.rim[candidate.rim];
+    const Vector3 centroid = candidate.pose.translation();
+    const double d = (centroid - rim.position).head<2>().norm();
+    const double h = std::abs(centroid.z() - rim.position.z());
+    if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return false;  // eq. 1
+    if (!protrusion_ok(a, candidate.pose)) return false;
+    if (penetration_of(a, candidate.pose) > s.max_penetration_before_icp_m) return false;
+    // Mean exposed top normal by rays from above over the stone's footprint (eq. 2).
+    const Transform stone_T_site = candidate.pose.inverse();
+    model::Aabb box;
+    for (const auto& v : a.hull.vertices) box.extend(candidate.pose * v);
+    Vector3 sum = Vector3::Zero();
+    int hits = 0;
+    const double cell = 0.06;
+    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
+      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
+        model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5), stone_T_site.linear() * Vector3(0, 0, -1)};
+        const auto hit = a.caster->cast(ray);
+        if (!hit.hit()) continue;
+        sum += candidate.pose.linear() * hit.normal;
+        ++hits;
+      }
+    }
+    if (hits == 0) return false;
+    const Vector3 n = sum.normalized();
+    Vector3 inward = -rim.face_normal;
+    inward.z() = 0.0;
+    inward.normalize();
+    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up;
+  };
+  std::vector<char> passed(poses.size(), 0);
+  detail::parallel_for(poses.size(), s.threads, [&](std::size_t i) { passed[i] = heuristics_ok(poses[i]) ? 1 : 0; });
+  std::vector<PoseCandidate> survivors;
+  for (std::size_t i = 0; i < poses.size(); ++i)
+    if (passed[i]) survivors.push_back(poses[i]);
+  stage("heuristics", survivors.size());
+  if (survivors.empty()) {
+    result.status = PlanStatus::kAllRejected;
+    result.reason = "every pose failed the stability or fit heuristics";
+    return result;
+  }
+
+  // --- ICP refinement against the surroundings and the goal surface ------------------------------
+  detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
+    auto& candidate = survivors[i];
+    const StoneAttributes& a = attributes[candidate.stone];
+    const Vector3 centre = candidate.pose.translation();
+    const double reach = a.hull.radius_about(Vector3::Zero()) + 0.1;
+    std::vector<Vector3> target_points, target_normals, source_points, source_normals;
+    for (std::size_t k = 0; k < space.boundary_points.size(); ++k) {
+      if ((space.boundary_points[k] - centre).squaredNorm() > reach * reach) continue;
+      target_points.push_back(space.boundary_points[k]);
+      target_normals.push_back(space.boundary_normals[k]);
+    }
+    for (std::size_t k = 0; k < a.samples.size(); k += 2) {
+      source_points.push_back(candidate.pose * a.samples[k]);
+      source_normals.push_back(candidate.pose.linear() * a.sample_normals[k]);
+    }
+    const auto icp = detail::point_to_plane_icp(source_points, source_normals, target_points, target_normals,
+                                                s.icp_max_correspondence_m, s.icp_iterations);
+    if (!icp.converged || icp.inlier_fraction < s.min_icp_inlier_fraction) {
+      candidate.alive = false;
+      return;
+    }
+    const Transform refined = icp.target_T_source * candidate.pose;
+    if (penetration_of(a, refined) > s.max_penetration_m || !protrusion_ok(a, refined)) {
+      candidate.alive = false;
+      return;
+    }
+    candidate.pose = refined;
+    candidate.icp_fitness = icp.fitness_m2;
+  });
+  std::vector<PoseCandidate> refined;
+  for (auto& c : survivors)
+    if (c.alive) refined.push_back(c);
+  stage("icp", refined.size());
+  if (refined.empty()) {
+    result.status = PlanStatus::kAllRejected;
+    result.reason = "no pose survived ICP refinement within the penetration and protrusion tolerances";
+    return result;
+  }
+  // Sort by ICP score; drop near-duplicates (same stone, nearly the same pose) to keep variety.
+  std::stable_sort(refined.begin(), refined.end(), [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
+  std::vector<PoseCandidate> shortlist;
+  for (const auto& c : refined) {
+    const bool duplicate = std::any_of(shortlist.begin(), shortlist.end(), [&](const PoseCandidate& o) {
+      return o.stone == c.stone && (o.pose.translation() - c.pose.translation()).norm() < 0.05 &&
+             model::rotation_angle_between(o.pose, c.pose) < 5.0 * M_PI / 180.0;
+    });
+    if (!duplicate) shortlist.push_back(c);
+    if (static_cast<int>(shortlist.size()) >= s.max_physics_candidates) break;
+  }
+  stage("physics_input", shortlist.size());
+
+  // --- physics validation with ODE, in parallel ---------------------------------------------------
+  const physics::SettleScene scene(terrain_, placed, 3);
+  std::vector<physics::SettleResult> settled(shortlist.size());
+  detail::parallel_for(shortlist.size(), s.threads, [&](std::size_t i) {
+    const auto& a = attributes[shortlist[i].stone];
+    settled[i] = scene.validate(*a.stone, a.hull, shortlist[i].pose, s.settle);
+  });
+
+  // --- scoring ---------------------------------------------------------------------------------
+  auto score = [&](const PoseCandidate& c, const Transform& pose, CandidateMetrics& metrics) {
+    const StoneAttributes& a = attributes[c.stone];
+    const Transform stone_T_site = pose.inverse();
+    model::Aabb box;
+    for (const auto& v : a.hull.vertices) box.extend(pose * v);
+    const double cell = s.scoring_cell_m;
+    // Gap between the stone's underside and what supports it (the pre-placement surface).
+    double gap_sum = 0.0;
+    int gap_count = 0;
+    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
+      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
+        model::Ray ray{stone_T_site * Vector3(x, y, box.min.z() - 0.5), stone_T_site.linear() * Vector3::UnitZ()};
+        const auto hit = a.caster->cast(ray);
+        if (!hit.hit()) continue;
+        const double bottom = box.min.z() - 0.5 + hit.distance;
+        gap_sum += std::max(0.0, bottom - surface.height_at(x, y));
+        ++gap_count;
+      }
+    }
+    metrics.under_gap_m = gap_count > 0 ? gap_sum / gap_count : 1.0;
+    // Gap between the target face and the stone over the stone's extent on that face.
+    const int side = space.rim[c.rim].side;
+    double u_min = 1e300, u_max = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const auto w = wall_.to_wall(pose * v);
+      u_min = std::min(u_min, w.u), u_max = std::max(u_max, w.u);
+    }
+    u_min = std::max(u_min, 0.0), u_max = std::min(u_max, wall_.length());
+    double face_sum = 0.0;
+    int face_count = 0;
+    for (double u = u_min + cell / 2; u < u_max; u += cell) {
+      const Vector3 foot = wall_.face_point(side, u, wall_.base_z());
+      const double rim_z = surface.height_at(foot.x(), foot.y());
+      for (double z = std::max(rim_z, box.min.z()) + cell / 2; z < box.max.z(); z += cell) {
+        const Vector3 n = wall_.face_normal(side, u, z);
+        const Vector3 origin = wall_.face_point(side, u, z) + 0.3 * n;
+        model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
+        const auto hit = a.caster->cast(ray);
+        face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
+        ++face_count;
+      }
+    }
+    metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
+    metrics.score = s.weight_under_gap * metrics.under_gap_m + s.weight_face_gap * metrics.face_gap_m;
+  };
+  for (std::size_t i = 0; i < shortlist.size(); ++i) {
+    if (settled[i].status != physics::SettleStatus::kStable) continue;
+    const auto& c = shortlist[i];
+    Placement placement;
+    placement.stone_index = c.stone;
+    placement.stone_id = attributes[c.stone].stone->id;
+    placement.site_T_stone = c.pose;
+    placement.settled_site_T_stone = settled[i].settled_site_T_candidate;
+    placement.rim_index = c.rim;
+    placement.metrics.icp_fitness_m2 = c.icp_fitness;
+    placement.metrics.settle = settled[i].status;
+    score(c, placement.settled_site_T_stone, placement.metrics);
+    result.ranked.push_back(placement);
+  }
+  stage("stable", result.ranked.size());
+  if (result.ranked.empty()) {
+    result.status = PlanStatus::kAllUnstable;
+    result.reason = "every candidate failed the physics validation";
+    return result;
+  }
+  std::stable_sort(result.ranked.begin(), result.ranked.end(),
+                   [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
+  result.status = PlanStatus::kPlaced;
+  return result;
+}
+
+}  // namespace drystone::planner

@@ -1,0 +1,172 @@
+#include "drystone/planner/search_space.hpp"
+
+#include "drystone/model/raycast.hpp"
+#include "pcl_tools.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace drystone::planner {
+
+using model::Vector3;
+
+SurfaceMap::SurfaceMap(const WallGeometry& wall, const model::Heightfield& terrain,
+                       std::span<const physics::PlacedStone> placed, double cell_m, double margin_m)
+    : cell_(cell_m) {
+  // Footprint of the wall (its faces at the base) plus the margin, as an axis-aligned box.
+  model::Aabb box;
+  for (int side = 0; side < 2; ++side)
+    for (double u = 0.0; u <= wall.length() + 1e-9; u += 0.25) box.extend(wall.face_point(side, std::min(u, wall.length()), wall.base_z()));
+  origin_ = box.min.head<2>() - Eigen::Vector2d::Constant(margin_m);
+  const Eigen::Vector2d size = box.max.head<2>() - box.min.head<2>() + Eigen::Vector2d::Constant(2 * margin_m);
+  columns_ = static_cast<int>(std::ceil(size.x() / cell_m)) + 1;
+  rows_ = static_cast<int>(std::ceil(size.y() / cell_m)) + 1;
+  heights_.assign(std::size_t(columns_) * rows_, 0.0);
+  support_.assign(heights_.size(), kTerrainSupport);
+
+  model::RayCaster caster;
+  for (const auto& p : placed) caster.add_mesh(p.stone->mesh, p.site_T_stone);
+  caster.commit();
+  double top = wall.top_z() + 5.0;
+  for (const auto& p : placed) top = std::max(top, p.site_T_stone.translation().z() + 5.0);
+  for (int j = 0; j < rows_; ++j) {
+    for (int i = 0; i < columns_; ++i) {
+      const double x = origin_.x() + cell_m * i, y = origin_.y() + cell_m * j;
+      const double ground = terrain.height_at(x, y);
+      double z = ground;
+      int support = kTerrainSupport;
+      if (!placed.empty()) {
+        const auto hit = caster.cast({Vector3(x, y, top), Vector3(0, 0, -1)});
+        if (hit.hit() && hit.point.z() > ground) z = hit.point.z(), support = hit.geometry;
+      }
+      heights_[std::size_t(j) * columns_ + i] = z;
+      support_[std::size_t(j) * columns_ + i] = support;
+    }
+  }
+}
+
+bool SurfaceMap::contains(double x, double y) const {
+  const double u = (x - origin_.x()) / cell_, v = (y - origin_.y()) / cell_;
+  return u >= 0 && v >= 0 && u <= columns_ - 1 && v <= rows_ - 1;
+}
+
+double SurfaceMap::height_at(double x, double y) const {
+  const double u = std::clamp((x - origin_.x()) / cell_, 0.0, double(columns_ - 1));
+  const double v = std::clamp((y - origin_.y()) / cell_, 0.0, double(rows_ - 1));
+  const int i = std::min(int(u), columns_ - 2), j = std::min(int(v), rows_ - 2);
+  const double fu = u - i, fv = v - j;
+  return (1 - fu) * (1 - fv) * height(i, j) + fu * (1 - fv) * height(i + 1, j) + (1 - fu) * fv * height(i, j + 1) +
+         fu * fv * height(i + 1, j + 1);
+}
+
+int SurfaceMap::support_at(double x, double y) const {
+  const int i = std::clamp(int(std::lround((x - origin_.x()) / cell_)), 0, columns_ - 1);
+  const int j = std::clamp(int(std::lround((y - origin_.y()) / cell_)), 0, rows_ - 1);
+  return support_[std::size_t(j) * columns_ + i];
+}
+
+Vector3 SurfaceMap::normal_at(double x, double y) const {
+  const double e = cell_;
+  const double dx = (height_at(x + e, y) - height_at(x - e, y)) / (2 * e);
+  const double dy = (height_at(x, y + e) - height_at(x, y - e)) / (2 * e);
+  return Vector3(-dx, -dy, 1.0).normalized();
+}
+
+SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surface, const SearchSpaceSettings& settings,
+                               double fpfh_radius_m) {
+  SearchSpace space;
+  const int steps = std::max(1, int(std::round(wall.length() / settings.rim_step_m)));
+  for (int side = 0; side < 2; ++side) {
+    const std::size_t first = space.rim.size();
+    for (int k = 0; k <= steps; ++k) {
+      const double u = wall.length() * k / steps;
+      // The face point moves with z (batter): iterate z = surface(face_point(z)) to its fixed point.
+      double z = wall.base_z();
+      Vector3 p = wall.face_point(side, u, z);
+      for (int it = 0; it < 6; ++it) {
+        z = surface.height_at(p.x(), p.y());
+        p = wall.face_point(side, u, z);
+      }
+      RimPoint rim;
+      rim.side = side;
+      rim.u = u;
+      rim.position = p;
+      rim.face_normal = wall.face_normal(side, u, z);
+      // Sample the support slightly inside the wall: exactly on the face it is ambiguous.
+      const Vector3 inside = p - 0.03 * wall.face_normal(side, u, z);
+      rim.support = surface.support_at(inside.x(), inside.y());
+      space.rim.push_back(rim);
+    }
+    // Tangents: the horizontal face direction tilted by the least-squares slope of the rim
+    // heights in a window (clamped: at a step between a stone and the ground it is not a slope).
+    for (std::size_t i = first; i < space.rim.size(); ++i) {
+      double su = 0, sz = 0, suu = 0, suz = 0, n = 0;
+      for (std::size_t j = first; j < space.rim.size(); ++j) {
+        const double du = space.rim[j].u - space.rim[i].u;
+        if (std::abs(du) > settings.tangent_window_m) continue;
+        const double dz = space.rim[j].position.z() - space.rim[i].position.z();
+        su += du, sz += dz, suu += du * du, suz += du * dz, n += 1;
+      }
+      const double denominator = n * suu - su * su;
+      double slope = denominator > 1e-12 ? (n * suz - su * sz) / denominator : 0.0;
+      slope = std::clamp(slope, -std::tan(settings.max_tangent_slope_rad), std::tan(settings.max_tangent_slope_rad));
+      Vector3 t = wall.tangent(space.rim[i].u);
+      t.z() = slope;
+      space.rim[i].tangent = t.normalized();
+    }
+    // Keypoints: the wall ends and every change of supporting body along the rim.
+    space.rim[first].keypoint = true;
+    space.rim.back().keypoint = true;
+    for (std::size_t i = first + 1; i < space.rim.size(); ++i) {
+      if (space.rim[i].support != space.rim[i - 1].support) {
+        space.rim[i].keypoint = true;
+        space.rim[i - 1].keypoint = true;
+      }
+    }
+  }
+  space.lowest_rim_z = 1e300;
+  for (const auto& r : space.rim) space.lowest_rim_z = std::min(space.lowest_rim_z, r.position.z());
+
+  // Candidates: low rim samples within the keypoint window, thinned along each face.
+  double last_u[2] = {-1e300, -1e300};
+  for (std::size_t i = 0; i < space.rim.size(); ++i) {
+    const auto& r = space.rim[i];
+    if (r.position.z() > space.lowest_rim_z + settings.low_band_m) continue;
+    bool near_keypoint = false;
+    for (std::size_t j = 0; j < space.rim.size() && !near_keypoint; ++j)
+      near_keypoint = space.rim[j].keypoint && space.rim[j].side == r.side && std::abs(space.rim[j].u - r.u) <= settings.keypoint_window_m;
+    if (!near_keypoint) continue;
+    if (r.u - last_u[r.side] < settings.candidate_spacing_m - 1e-9) continue;
+    last_u[r.side] = r.u;
+    space.candidates.push_back(i);
+  }
+
+  // Boundary samples: the upper surface inside the wall (normal down, out of the search space)
+  // and each face above its rim (outward normal).
+  const double step = settings.descriptor_sample_m;
+  for (double y = surface.origin().y(); y <= surface.origin().y() + surface.cell() * (surface.rows() - 1); y += step) {
+    for (double x = surface.origin().x(); x <= surface.origin().x() + surface.cell() * (surface.columns() - 1); x += step) {
+      const Vector3 p(x, y, surface.height_at(x, y));
+      if (wall.outside_distance(p) > 0.0) continue;
+      space.boundary_points.push_back(p);
+      space.boundary_normals.push_back(-surface.normal_at(x, y));
+    }
+  }
+  const int face_steps = std::max(1, int(std::round(wall.length() / step)));
+  for (int side = 0; side < 2; ++side) {
+    for (int k = 0; k <= face_steps; ++k) {
+      const double u = wall.length() * k / face_steps;
+      const auto& rim = space.rim[std::size_t(side) * (steps + 1) + std::size_t(std::lround(u / wall.length() * steps))];
+      for (double z = rim.position.z() + 0.5 * step; z <= wall.top_z(); z += step) {
+        space.boundary_points.push_back(wall.face_point(side, u, z));
+        space.boundary_normals.push_back(wall.face_normal(side, u, z));
+      }
+    }
+  }
+  std::vector<Vector3> queries;
+  for (auto i : space.candidates) queries.push_back(space.rim[i].position);
+  space.candidate_descriptors = detail::compute_fpfh(space.boundary_points, space.boundary_normals, queries, fpfh_radius_m);
+  return space;
+}
+
+}  // namespace drystone::planner
