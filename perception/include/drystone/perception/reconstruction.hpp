@@ -1,0 +1,71 @@
+#pragma once
+/// @file reconstruction.hpp
+/// In-grapple reconstruction (paper 3.2, "Reconstruction"): while the grapple spins the held stone
+/// in front of the LiDARs, each scan is moved into the grapple frame, the grapple's own points are
+/// removed using its known geometry, the accumulated cloud is downsampled and cleaned of outliers,
+/// normals are estimated and oriented outwards (away from the centroid), and PCL's Poisson surface
+/// reconstruction produces a watertight surface. The surface is then cleaned (model::clean_stone_mesh:
+/// weld, degenerate faces, disjoint remnants, orientation) and trimmed to the support of the points:
+/// vertices farther than trim_distance_m from every measured point (e.g. Poisson's extrapolation
+/// behind the jaws) are pulled back towards their nearest point, which keeps the surface closed.
+/// A result that is not a closed, consistently oriented single solid is reported as kNotClosed,
+/// never returned as a stone.
+///
+/// Frames: scans in the site frame, site_T_grapple per scan; outputs in the grapple frame except
+/// the Stone, which is canonical (grapple_T_stone maps it back). Thread-safe (pure function).
+
+#include "drystone/model/point_cloud.hpp"
+#include "drystone/model/stone.hpp"
+#include "drystone/perception/params.hpp"
+#include "drystone/perception/self_filter.hpp"
+
+#include <optional>
+#include <span>
+#include <string>
+
+namespace drystone::perception {
+
+enum class ReconstructionStatus {
+  kOk,
+  kEmptyInput,     ///< no scans or no finite point near the grapple
+  kTooFewPoints,   ///< fewer than min_points after filtering (stone not in view?)
+  kPoissonFailed,  ///< Poisson produced no surface
+  kNotClosed,      ///< the cleaned surface is not a closed single solid (mesh still returned)
+};
+const char* to_string(ReconstructionStatus status);
+
+/// One scan of the held stone: LiDAR returns in the site frame and the grapple's pose at that time.
+struct GrappleScan {
+  model::PointCloud points_site;
+  model::Transform site_T_grapple{model::Transform::Identity()};
+};
+
+struct ReconstructionResult {
+  ReconstructionStatus status{ReconstructionStatus::kEmptyInput};
+  model::PointCloud points_grapple;  ///< the filtered cloud the surface was fitted to
+  model::TriangleMesh mesh_grapple;  ///< cleaned surface, grapple frame
+  model::MeshReport report;
+  std::optional<model::Stone> stone;  ///< kOk only: canonical mesh + mass properties
+  model::Transform grapple_T_stone{model::Transform::Identity()};  ///< kOk only
+  std::size_t input_points{0};
+  std::size_t dropped_non_finite{0};
+  std::size_t dropped_outside_roi{0};
+  std::size_t dropped_self{0};
+  double trimmed_vertex_fraction{0.0};  ///< share of vertices pulled back to the support
+  std::string message;
+};
+
+/// Reconstructs the held stone. `grapple_geometry`: the grapple's jaws/body as polytopes in the
+/// grapple frame. `stone_id` names the resulting inventory stone.
+ReconstructionResult reconstruct_held_stone(std::span<const GrappleScan> scans,
+                                            std::span<const ConvexPolytope> grapple_geometry,
+                                            const std::string& stone_id,
+                                            const ReconstructionParams& params = {});
+
+/// The same from an already accumulated cloud in the grapple frame (e.g. a PCD file).
+ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapple,
+                                            std::span<const ConvexPolytope> grapple_geometry,
+                                            const std::string& stone_id,
+                                            const ReconstructionParams& params = {});
+
+}  // namespace drystone::perception

@@ -1,0 +1,164 @@
+// The "Done when" measurements on the simulated paper-wall site with ground truth
+// (label long). Each test prints its figures; assertions are the targets.
+#include "drystone/model/stone_generator.hpp"
+#include "drystone/perception/reconstruction.hpp"
+#include "drystone/perception/refinement.hpp"
+#include "perception_test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <iostream>
+
+namespace drystone::perception {
+namespace {
+
+using namespace drystone::perception::test;
+
+constexpr int kSlewSteps = 36;  // 10 deg per scan over a full cabin revolution
+
+TEST(Measurements, SceneMapErrorAfterAFullSlewWithPoseNoise) {
+  const auto scene = testing::staging_scene(paper_wall(), 1, 40);
+  const testing::SurfaceDistance truth(scene.ground_truth_mesh());
+  const double sigma = scene.site.sensors.lidar_range_noise_m;
+  MapParams without;
+  without.register_scans = false;
+  auto registered = build_map(scene, 0.0, 2.0 * M_PI, kSlewSteps, noise_for(scene), 7);
+  auto accumulated = build_map(scene, 0.0, 2.0 * M_PI, kSlewSteps, noise_for(scene), 7, without);
+  const double e_reg = truth.mean_distance(registered.map.cloud());
+  const double e_acc = truth.mean_distance(accumulated.map.cloud());
+  std::printf("MEASURE map: full slew %d scans, range noise %.3f m, pose noise %.3f m / %.2f deg + drift\n", kSlewSteps,
+              sigma, scene.site.sensors.pose_noise_position_m, scene.site.sensors.pose_noise_yaw_rad * 180 / M_PI);
+  std::printf("MEASURE map: registered %zu/%d, rejected %zu; mean point-to-surface error %.4f m (%.2f x noise); "
+              "without registration %.4f m (%.2f x)\n",
+              registered.registered, kSlewSteps, registered.rejected, e_reg, e_reg / sigma, e_acc, e_acc / sigma);
+  EXPECT_LE(e_reg, 1.5 * sigma);
+}
+
+TEST(Measurements, DetectionOnThePaperWallSiteFiveSeeds) {
+  int perfect = 0;
+  for (std::uint64_t seed = 1; seed <= 5; ++seed) {
+    const auto scene = testing::staging_scene(paper_wall(), seed, 40);
+    const auto run = build_map(scene, 0.0, 2.0 * M_PI, kSlewSteps, noise_for(scene), seed);
+    const auto result = detect_stones(run.map.cloud(), noisy_priors(scene, 0.1, seed));
+    ASSERT_EQ(result.status, DetectionStatus::kOk) << result.message;
+    const auto s = score_detections(scene, result);
+    std::printf("MEASURE detection seed %llu: %d stones, %d detected once, %d missed, %d splits, %d merges, %d ghosts, "
+                "%d associated correctly (%zu detections)\n",
+                (unsigned long long)seed, s.stones, s.detected_once, s.missed, s.splits, s.merges, s.ghosts,
+                s.associated_correctly, result.detections.size());
+    perfect += s.detected_once == 40 && s.missed + s.splits + s.merges + s.ghosts == 0;
+    EXPECT_EQ(s.detected_once, 40);
+    EXPECT_EQ(s.missed + s.splits + s.merges + s.ghosts, 0);
+  }
+  std::printf("MEASURE detection: %d of 5 seeds perfect\n", perfect);
+}
+
+TEST(Measurements, ReconstructionOfTwentyGeneratedStones) {
+  model::StoneGeneratorSettings settings;
+  settings.count = 20;
+  settings.seed = 2024;
+  const auto stones = model::generate_stones(settings);
+  int ok = 0;
+  double worst_distance = 0.0, worst_volume = 0.0;
+  for (const auto& truth : stones) {
+    const auto held = testing::hold_stone(truth);
+    const auto scans = testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, {}, 11);
+    const auto r = reconstruct_held_stone(scans, held.grapple_geometry(), truth.id);
+    double distance = 1e9, volume_error = 1e9;
+    const bool closed = r.status == ReconstructionStatus::kOk && r.stone && model::analyze_mesh(r.stone->mesh).is_valid_solid();
+    if (closed) {
+      volume_error = std::abs(r.stone->mass_properties.volume / truth.mass_properties.volume - 1.0);
+      distance = testing::mean_surface_distance(r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 20000);
+    }
+    std::printf("MEASURE reconstruction %s %.0f kg: %s, closed %d, mean surface distance %.4f m, volume error %.2f%%, "
+                "%zu points, trimmed %.1f%%\n",
+                truth.id.c_str(), truth.mass(), to_string(r.status), int(closed), distance, 100 * volume_error,
+                r.points_grapple.size(), 100 * r.trimmed_vertex_fraction);
+    ok += closed && distance <= 0.02 && volume_error <= 0.05;
+    worst_distance = std::max(worst_distance, distance);
+    worst_volume = std::max(worst_volume, volume_error);
+  }
+  std::printf("MEASURE reconstruction: %d of 20 within targets; worst distance %.4f m, worst volume error %.2f%%\n", ok,
+              worst_distance, 100 * worst_volume);
+  EXPECT_EQ(ok, 20);
+}
+
+struct Tally {
+  int trials{0}, ok{0}, ambiguous{0}, not_found{0};
+  double worst_t{0}, worst_r{0};
+  void add(const RefinementResult& r, const model::Transform& truth) {
+    ++trials;
+    ok += r.ok() && pose_ok(r.pose, truth);
+    ambiguous += r.status == RefinementStatus::kAmbiguous;
+    not_found += r.status == RefinementStatus::kNotFound;
+    worst_t = std::max(worst_t, (r.pose.translation() - truth.translation()).norm());
+    worst_r = std::max(worst_r, model::rotation_angle_between(r.pose, truth) * 180 / M_PI);
+  }
+  void print(const char* what) const {
+    std::printf("MEASURE refinement %s: %d/%d within 2 cm / 2 deg (%.1f%%), %d ambiguous, %d not found, worst %.3f m / %.1f deg\n",
+                what, ok, trials, 100.0 * ok / std::max(1, trials), ambiguous, not_found, worst_t, worst_r);
+  }
+};
+
+TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
+  std::mt19937_64 rng(99);
+  Tally terrain, wall, flipped;
+  const double max_t = 0.2, max_r = 20.0 * M_PI / 180.0;
+  const auto cube = cube_rotations();
+  std::uniform_int_distribution<std::size_t> pick_cube(1, cube.size() - 1);  // not the identity
+  {
+    const auto scene = testing::staging_scene(paper_wall(), 1, 40);
+    const auto run = build_map(scene, 0.0, 2.0 * M_PI, kSlewSteps, noise_for(scene), 1);
+    const auto map = run.map.cloud();
+    for (int t = 0; t < 100; ++t) {
+      const std::size_t i = t % scene.stones.size();
+      const auto prior = perturb(scene.poses[i], max_t, max_r, rng);
+      terrain.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kKnown), scene.poses[i]);
+    }
+    for (int t = 0; t < 30; ++t) {
+      const std::size_t i = t % scene.stones.size();
+      model::Transform wrong = scene.poses[i];
+      wrong.linear() = scene.poses[i].linear() * cube[pick_cube(rng)].transpose();
+      const auto prior = perturb(wrong, max_t, max_r, rng);
+      flipped.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kUnknown), scene.poses[i]);
+    }
+  }
+  {
+    // The wall seen from the machine while the cabin sweeps across it; every other stone of the
+    // wall counts as already refined (its points are removed before ICP).
+    const auto scene = testing::wall_scene(paper_wall(), 3);
+    const auto run = build_map(scene, -70.0 * M_PI / 180.0, 70.0 * M_PI / 180.0, 15, noise_for(scene), 2);
+    const auto map = run.map.cloud();
+    std::printf("MEASURE wall: %zu stones in course 1, %zu in course 2\n", scene.first_course.size(),
+                scene.second_course.size());
+    for (int t = 0; t < 100; ++t) {
+      const std::size_t i = t % scene.stones.size();
+      std::vector<KnownStonePose> refined;
+      for (std::size_t j = 0; j < scene.stones.size(); ++j)
+        if (j != i) refined.push_back({&scene.stones[j], scene.poses[j]});
+      const auto prior = perturb(scene.poses[i], max_t, max_r, rng);
+      wall.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kKnown), scene.poses[i]);
+    }
+    for (int t = 0; t < 20; ++t) {
+      const std::size_t i = t % scene.stones.size();
+      std::vector<KnownStonePose> refined;
+      for (std::size_t j = 0; j < scene.stones.size(); ++j)
+        if (j != i) refined.push_back({&scene.stones[j], scene.poses[j]});
+      model::Transform wrong = scene.poses[i];
+      wrong.linear() = scene.poses[i].linear() * cube[pick_cube(rng)].transpose();
+      const auto prior = perturb(wrong, max_t, max_r, rng);
+      flipped.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kUnknown), scene.poses[i]);
+    }
+  }
+  terrain.print("on terrain");
+  wall.print("in the wall");
+  const int ok = terrain.ok + wall.ok, trials = terrain.trials + wall.trials;
+  std::printf("MEASURE refinement total: %d/%d (%.1f%%)\n", ok, trials, 100.0 * ok / trials);
+  flipped.print("multi-start, overturned");
+  EXPECT_GE(ok, int(0.95 * trials));
+  EXPECT_GE(flipped.ok, int(std::ceil(0.9 * flipped.trials)));
+}
+
+}  // namespace
+}  // namespace drystone::perception

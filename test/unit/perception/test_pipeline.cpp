@@ -1,0 +1,118 @@
+// Fast end-to-end checks of each perception step on a small simulated scene (8 stones of the
+// paper-wall site, one cabin slew). The full measurements live in test_measurements.cpp.
+#include "drystone/model/stone_generator.hpp"
+#include "drystone/perception/reconstruction.hpp"
+#include "drystone/perception/refinement.hpp"
+#include "perception_test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <iostream>
+
+namespace drystone::perception {
+namespace {
+
+using namespace drystone::perception::test;
+
+class SmallSite : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    scene_ = new testing::Scene(testing::staging_scene(paper_wall(), 21, 8));
+    run_ = new MapRun(build_map(*scene_, 0.0, 2.0 * M_PI, 24, noise_for(*scene_), 5));
+  }
+  static void TearDownTestSuite() {
+    delete run_;
+    delete scene_;
+  }
+  static testing::Scene* scene_;
+  static MapRun* run_;
+};
+testing::Scene* SmallSite::scene_ = nullptr;
+MapRun* SmallSite::run_ = nullptr;
+
+TEST_F(SmallSite, MapAfterANoisySlewIsWithinOneAndAHalfRangeNoise) {
+  const auto cloud = run_->map.cloud();
+  const testing::SurfaceDistance truth(scene_->ground_truth_mesh());
+  const double error = truth.mean_distance(cloud);
+  std::cout << "map: " << cloud.size() << " voxels, mean error " << error << " m, " << run_->registered
+            << " registered, " << run_->rejected << " rejected\n";
+  EXPECT_EQ(run_->inserted, 24u);
+  EXPECT_GE(run_->registered, 20u);
+  EXPECT_LE(error, 1.5 * scene_->site.sensors.lidar_range_noise_m);
+}
+
+TEST_F(SmallSite, DetectsEveryStoneOnceAndAssociatesIt) {
+  const auto priors = noisy_priors(*scene_, 0.1, 3);
+  const auto result = detect_stones(run_->map.cloud(), priors);
+  ASSERT_EQ(result.status, DetectionStatus::kOk) << result.message;
+  const auto s = score_detections(*scene_, result);
+  EXPECT_EQ(s.detected_once, 8);
+  EXPECT_EQ(s.splits + s.merges + s.ghosts + s.missed, 0);
+  EXPECT_EQ(s.associated_correctly, 8);
+  EXPECT_TRUE(result.unmatched_stones.empty());
+  for (const auto& d : result.detections) {
+    EXPECT_GT(d.box.half_extents.minCoeff(), 0.05);
+    EXPECT_GT(d.height_above_ground_m, 0.12);
+  }
+}
+
+TEST_F(SmallSite, RefinesStonesOnTheTerrainFromPerturbedPriors) {
+  std::mt19937_64 rng(17);
+  std::vector<KnownStonePose> others;
+  int ok = 0;
+  for (std::size_t i = 0; i < scene_->stones.size(); ++i) {
+    const auto prior = perturb(scene_->poses[i], 0.2, 20.0 * M_PI / 180.0, rng);
+    const auto r = refine_in_map(scene_->stones[i], prior, run_->map.cloud(), others, OrientationPrior::kKnown);
+    ok += r.ok() && pose_ok(r.pose, scene_->poses[i]);
+    EXPECT_TRUE(r.ok()) << r.message;
+  }
+  EXPECT_GE(ok, 7);
+}
+
+TEST_F(SmallSite, MultiStartFindsAnOverturnedStone) {
+  std::mt19937_64 rng(23);
+  const auto cube = cube_rotations();
+  ASSERT_EQ(cube.size(), 24u);
+  int ok = 0;
+  for (std::size_t i = 0; i < 4; ++i) {
+    // The inventory believes a different resting face: truth = prior * C for a cube rotation C.
+    model::Transform wrong = scene_->poses[i];
+    wrong.linear() = scene_->poses[i].linear() * cube[5 + 4 * i].transpose();
+    const auto prior = perturb(wrong, 0.2, 20.0 * M_PI / 180.0, rng);
+    const auto r = refine_in_map(scene_->stones[i], prior, run_->map.cloud(), {}, OrientationPrior::kUnknown);
+    ok += r.ok() && pose_ok(r.pose, scene_->poses[i]);
+    EXPECT_EQ(r.starts, 24u);
+  }
+  EXPECT_GE(ok, 3);
+}
+
+TEST(Reconstruction, HeldStoneBecomesAClosedInventoryStone) {
+  const auto truth = model::generate_stone("held", 600.0, 77, model::kGneissDensity_kg_m3);
+  const auto held = testing::hold_stone(truth);
+  testing::SpinPlan plan;
+  plan.steps_per_revolution = 32;
+  const auto scans = testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, plan, 3);
+  const auto r = reconstruct_held_stone(scans, held.grapple_geometry(), "held");
+  ASSERT_EQ(r.status, ReconstructionStatus::kOk) << r.message;
+  ASSERT_TRUE(r.stone.has_value());
+  EXPECT_TRUE(model::analyze_mesh(r.stone->mesh).is_valid_solid());
+  const double volume_error = std::abs(r.stone->mass_properties.volume / truth.mass_properties.volume - 1.0);
+  const double distance =
+      testing::mean_surface_distance(r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 10000);
+  std::cout << r.message << "\nvolume error " << volume_error << ", mean surface distance " << distance << " m\n";
+  EXPECT_LE(volume_error, 0.05);
+  EXPECT_LE(distance, 0.02);
+  // No grapple points survived the self filter.
+  for (const auto& q : r.points_grapple)
+    for (const auto& shape : held.grapple_geometry()) EXPECT_FALSE(shape.contains(q.as_vector(), 0.0));
+
+  // The held stone's pose in the grapple cloud can be refined against its (true) mesh.
+  std::mt19937_64 rng(4);
+  const auto prior = perturb(held.grapple_T_stone, 0.1, 10.0 * M_PI / 180.0, rng);
+  const auto refined = refine_in_cloud(truth, prior, r.points_grapple, OrientationPrior::kKnown);
+  EXPECT_TRUE(refined.ok()) << refined.message;
+  EXPECT_TRUE(pose_ok(refined.pose, held.grapple_T_stone)) << refined.message;
+}
+
+}  // namespace
+}  // namespace drystone::perception
