@@ -1,1 +1,13 @@
-# drystone_sim: no code yet (see README.md for what this module will hold).
+# drystone_sim: the simulated HEAP (ODE machine, hydraulic-like arm, gripping grapple, two
+# simulated VLP-16s) speaking the real CAN (hal/dbc/heap.dbc) and VLP-16 packet bytes, plus the
+# `drystone heap-sim` subcommand (add_heap_sim_command). Also holds the VLP-16 packet codec the
+# controller side decodes with (it moves to hal/ once hal is settled).
+drystone_add_library(sim
+  SOURCES
+    src/heap_sim_command.cpp
+    src/heap_simulator.cpp
+    src/hydraulic_arm.cpp
+    src/simulated_vlp16.cpp
+    src/vlp16.cpp
+  PUBLIC_DEPS drystone::model drystone::physics drystone::hal drystone::raycast CLI11::CLI11
+  PRIVATE_DEPS spdlog::spdlog nlohmann_json::nlohmann_json)
