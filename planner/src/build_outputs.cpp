@@ -1,0 +1,260 @@
+#include "drystone/planner/build_outputs.hpp"
+
+#include "drystone/model/assert.hpp"
+#include "drystone/model/errors.hpp"
+#include "drystone/model/mesh_io.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <set>
+
+namespace drystone::planner {
+namespace {
+
+// ordered_json keeps fields in the order written: the report reads top-down like its definition.
+using Json = nlohmann::ordered_json;
+
+double finite(double value, const std::string& field) {
+  if (!std::isfinite(value)) throw InputError("report.json: " + field + ": not finite");
+  return value;
+}
+
+Json pose_json(const model::Transform& pose, const std::string& field) {
+  const Eigen::Matrix4d m = pose.matrix();
+  if (!m.allFinite()) throw InputError("report.json: " + field + ": pose not finite");
+  Eigen::Quaterniond q(pose.linear());
+  q.normalize();
+  if (q.w() < 0.0) q.coeffs() = -q.coeffs();  // one of the two equal quaternions, for diffs
+  Json matrix = Json::array();
+  for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  return Json{{"position_m", {m(0, 3), m(1, 3), m(2, 3)}},
+              {"quaternion_xyzw", {q.x(), q.y(), q.z(), q.w()}},
+              {"matrix", matrix}};
+}
+
+Json stats_json(const DeviationStats& s, const std::string& field) {
+  return Json{{"p50", finite(s.p50, field + ".p50")},
+              {"p95", finite(s.p95, field + ".p95")},
+              {"max", finite(s.max, field + ".max")}};
+}
+
+Json timing_json(const TimingSummary& t) {
+  return Json{{"median", t.median}, {"p95", t.p95}, {"total", t.total}};
+}
+
+void require_stone_id(const std::string& id) {
+  if (!is_valid_stone_file_id(id))
+    throw InputError("stone id '" + id + "': cannot be used as a file name (stones/ID.ply)");
+}
+
+void make_directories(const std::filesystem::path& dir) {
+  std::filesystem::create_directories(dir);
+  std::filesystem::create_directories(dir / "stones");
+}
+
+}  // namespace
+
+TimingSummary summarize_times(std::span<const double> seconds) {
+  TimingSummary t;
+  t.count = seconds.size();
+  if (seconds.empty()) return t;
+  t.median = percentile(seconds, 0.5);
+  t.p95 = percentile(seconds, 0.95);
+  for (double s : seconds) t.total += s;
+  return t;
+}
+
+bool is_valid_stone_file_id(const std::string& id) {
+  if (id.empty() || id == "." || id == "..") return false;
+  for (unsigned char c : id)
+    if (c < 0x20 || c == 0x7f || c == '/' || c == '\\') return false;
+  return true;
+}
+
+std::string report_json(const BuildReport& report) {
+  const WallMetrics& m = report.metrics;
+  std::vector<double> planning, execution;
+  bool every_executed = !report.placements.empty();
+  bool any_alert_count = false;
+  std::size_t alerts = 0;
+  for (std::size_t i = 0; i < report.placements.size(); ++i) {
+    const BuildRecord& r = report.placements[i];
+    planning.push_back(finite(r.planning_s, "placements[" + std::to_string(i) + "].planning_s"));
+    if (r.execution_s)
+      execution.push_back(*r.execution_s);
+    else
+      every_executed = false;
+    if (r.alert_count) any_alert_count = true, alerts += *r.alert_count;
+  }
+
+  Json j;
+  j["format"] = "drystone.build_report";
+  j["version"] = 1;
+  j["site"] = report.site_name;
+  j["seed"] = report.seed;
+  j["stones_available"] = report.stones_available;
+  j["stones_placed"] = report.placements.size();
+  j["stop_reason"] = report.stop_reason;
+  j["wall_height_m"] = finite(m.wall_height_m, "wall_height_m");
+  j["face_deviation_m"] = stats_json(m.face_deviation_m, "face_deviation_m");
+  Json signed_stats = stats_json(m.signed_deviation_m, "face_deviation_signed_m");
+  signed_stats["min"] = finite(m.signed_deviation_min_m, "face_deviation_signed_m.min");
+  j["face_deviation_signed_m"] = signed_stats;
+  j["face_coverage"] = finite(m.face_coverage, "face_coverage");
+  j["void_fraction"] = finite(m.void_fraction, "void_fraction");
+  j["stable"] = report.stability.stable;
+  j["max_settle_displacement_m"] =
+      finite(report.stability.max_settle_displacement_m, "max_settle_displacement_m");
+  j["planning_s"] = timing_json(summarize_times(planning));
+  if (every_executed) {
+    for (std::size_t i = 0; i < execution.size(); ++i)
+      finite(execution[i], "placements[" + std::to_string(i) + "].execution_s");
+    j["execution_s"] = timing_json(summarize_times(execution));
+  }
+  if (any_alert_count) j["alerts_total"] = alerts;
+
+  j["samples"] = Json{{"face_samples", m.face_samples},
+                      {"below_wall_height", m.samples_below_height},
+                      {"with_hit", m.deviation_samples},
+                      {"covered", m.covered_samples},
+                      {"clamped", m.clamped_samples},
+                      {"top_cap_m", m.top_cap_m},
+                      {"void_volume_points", m.void_volume_points},
+                      {"void_solid_points", m.void_solid_points},
+                      {"void_parity_failures", m.parity_failures},
+                      {"wall_volume_m3", m.wall_volume_m3}};
+  Json bands = Json::array();
+  for (const BandCoverage& b : m.bands)
+    bands.push_back(Json{{"bottom_m", b.bottom_m},
+                         {"samples", {b.samples[0], b.samples[1]}},
+                         {"covered", {b.covered[0], b.covered[1]}}});
+  j["bands"] = bands;
+  const MetricsSettings& s = report.metrics_settings;
+  j["definitions"] = Json{{"face_grid_m", s.face_grid_m},
+                          {"ray_start_outside_m", s.ray_start_outside_m},
+                          {"max_depth_behind_face_m", s.max_depth_behind_face_m},
+                          {"covered_within_m", s.covered_within_m},
+                          {"band_height_m", s.band_height_m},
+                          {"band_min_coverage", s.band_min_coverage},
+                          {"void_grid_m", s.void_grid_m},
+                          {"percentiles", "linear interpolation between order statistics"},
+                          {"heights", "above the terrain under each sample or lattice point"},
+                          {"stability_seconds", report.stability_seconds},
+                          {"stability_threshold_m", report.stability_threshold_m},
+                          {"settle_displacement", "centre-of-mass translation"}};
+
+  Json stones = Json::array();
+  for (const StoneMovement& mv : report.stability.stones)
+    stones.push_back(Json{{"id", mv.id},
+                          {"translation_m", finite(mv.translation_m, "stability " + mv.id)},
+                          {"rotation_rad", finite(mv.rotation_rad, "stability " + mv.id)}});
+  j["stability"] = Json{{"most_moved_id", report.stability.most_moved_id},
+                        {"simulated_s", report.stability.simulated_s},
+                        {"stones", stones}};
+
+  Json placements = Json::array();
+  for (std::size_t i = 0; i < report.placements.size(); ++i) {
+    const BuildRecord& r = report.placements[i];
+    const std::string field = "placements[" + std::to_string(i) + "]";
+    Json terms = Json::object();
+    for (const ScoreTerm& t : r.score_terms)
+      terms[t.name] = finite(t.value, field + ".score_terms." + t.name);
+    Json candidates = Json::object();
+    for (const StageCount& c : r.candidates) candidates[c.stage] = c.candidates;
+    Json p{{"index", i},
+           {"stone_id", r.stone_id},
+           {"pose", pose_json(r.site_T_stone, field + ".pose")},
+           {"score", finite(r.score, field + ".score")},
+           {"score_terms", terms},
+           {"candidates", candidates},
+           {"planning_s", r.planning_s}};
+    if (r.execution_s) p["execution_s"] = *r.execution_s;
+    if (r.alert_count) p["alert_count"] = *r.alert_count;
+    placements.push_back(std::move(p));
+  }
+  j["placements"] = placements;
+  return j.dump(2) + "\n";
+}
+
+std::string placements_json(std::span<const physics::PlacedStone> placed) {
+  Json by_id = Json::object();
+  for (std::size_t i = 0; i < placed.size(); ++i) {
+    DRYSTONE_DEMAND(placed[i].stone != nullptr, "PlacedStone::stone must not be null");
+    const std::string& id = placed[i].stone->id;
+    if (by_id.contains(id)) throw InputError("placements.json: stone id '" + id + "' placed twice");
+    Json entry = pose_json(placed[i].site_T_stone, "placements." + id);
+    Json out{{"index", i}};
+    out.update(entry);
+    by_id[id] = out;
+  }
+  Json j{{"frame", "site"},
+         {"convention",
+          "site_T_stone: maps the stone's canonical frame (stones/ID.ply) into the site frame"},
+         {"placements", by_id}};
+  return j.dump(2) + "\n";
+}
+
+model::TriangleMesh asbuilt_mesh(std::span<const physics::PlacedStone> placed) {
+  model::TriangleMesh mesh;
+  for (const auto& p : placed) {
+    DRYSTONE_DEMAND(p.stone != nullptr, "PlacedStone::stone must not be null");
+    mesh.append(p.stone->mesh.transformed(p.site_T_stone));
+  }
+  return mesh;
+}
+
+void write_report(const std::filesystem::path& dir, const BuildReport& report) {
+  const std::string text = report_json(report);  // validate before touching the directory
+  make_directories(dir);
+  model::write_file_atomically(dir / "report.json", text);
+}
+
+void write_placements(const std::filesystem::path& dir,
+                      std::span<const physics::PlacedStone> placed) {
+  const std::string text = placements_json(placed);
+  make_directories(dir);
+  model::write_file_atomically(dir / "placements.json", text);
+}
+
+void write_asbuilt(const std::filesystem::path& dir, std::span<const physics::PlacedStone> placed) {
+  const model::TriangleMesh mesh = asbuilt_mesh(placed);
+  make_directories(dir);
+  model::write_ply(dir / "asbuilt.ply", mesh);
+}
+
+void write_target(const std::filesystem::path& dir, const model::TargetWall& target) {
+  make_directories(dir);
+  model::write_ply(dir / "target.ply", target.combined());
+}
+
+void write_stones(const std::filesystem::path& dir, std::span<const physics::PlacedStone> placed,
+                  std::span<const model::Stone> more) {
+  std::vector<const model::Stone*> stones;
+  std::set<std::string> seen;
+  for (const auto& p : placed) {
+    DRYSTONE_DEMAND(p.stone != nullptr, "PlacedStone::stone must not be null");
+    if (seen.insert(p.stone->id).second) stones.push_back(p.stone);
+  }
+  for (const auto& s : more)
+    if (seen.insert(s.id).second) stones.push_back(&s);
+  for (const model::Stone* s : stones) require_stone_id(s->id);
+  make_directories(dir);
+  for (const model::Stone* s : stones) model::write_ply(dir / "stones" / (s->id + ".ply"), s->mesh);
+}
+
+void write_build_outputs(const std::filesystem::path& dir, const model::TargetWall& target,
+                         std::span<const physics::PlacedStone> placed, const BuildReport& report,
+                         std::span<const model::Stone> more) {
+  // Render both JSON texts first: bad values throw before any file is written.
+  const std::string report_text = report_json(report);
+  const std::string placements_text = placements_json(placed);
+  write_stones(dir, placed, more);
+  write_target(dir, target);
+  write_asbuilt(dir, placed);
+  model::write_file_atomically(dir / "placements.json", placements_text);
+  // The report last: its presence says the build directory is complete.
+  model::write_file_atomically(dir / "report.json", report_text);
+}
+
+}  // namespace drystone::planner
