@@ -109,15 +109,23 @@ HeapSimulator::HeapSimulator(const model::SiteSpec& site, const model::MachineMo
   opening_ = std::clamp(config_.initial_opening_m, 0.0, machine_.grapple().max_opening);
   target_opening_ = opening_;
   const model::LinkPoses lp = link_poses();
-  housing_ =
-      world_.add_kinematic_convex("grapple_housing", link_vertices(machine_, MachineLink::kGrapple),
-                                  site_T_base_ * lp[model::index(MachineLink::kGrapple)]);
-  jaw_left_ =
-      world_.add_kinematic_convex("jaw_left", link_vertices(machine_, MachineLink::kJawLeft),
-                                  site_T_base_ * lp[model::index(MachineLink::kJawLeft)]);
-  jaw_right_ =
-      world_.add_kinematic_convex("jaw_right", link_vertices(machine_, MachineLink::kJawRight),
-                                  site_T_base_ * lp[model::index(MachineLink::kJawRight)]);
+  // ODE's convex geometry needs its body origin inside the solid (a jaw's link frame lies on its
+  // inner face), so each body frame is its solid's centroid: link_T_body = translation(centroid).
+  auto add_grapple_body = [&](const char* body_name, MachineLink link) {
+    std::vector<Vector3> v = link_vertices(machine_, link);
+    Vector3 centroid = Vector3::Zero();
+    for (const Vector3& p : v) centroid += p;
+    centroid /= static_cast<double>(v.size());
+    for (Vector3& p : v) p -= centroid;
+    const Transform link_T_body{Eigen::Translation3d(centroid)};
+    const physics::BodyId body = world_.add_kinematic_convex(
+        body_name, v, site_T_base_ * lp[model::index(link)] * link_T_body);
+    grapple_bodies_.push_back({link, link_T_body, body});
+    return body;
+  };
+  housing_ = add_grapple_body("grapple_housing", MachineLink::kGrapple);
+  jaw_left_ = add_grapple_body("jaw_left", MachineLink::kJawLeft);
+  jaw_right_ = add_grapple_body("jaw_right", MachineLink::kJawRight);
 
   // The LiDARs see the arm from the boom on (base and cabin are static in the sensors' view and
   // cropped by any self-filter anyway).
@@ -246,9 +254,9 @@ void HeapSimulator::physics_substep(double h) {
     opening_ = std::max(0.0, opening_ - rate * h);
   }
   const model::LinkPoses lp = link_poses();
-  world_.drive_kinematic(housing_, site_T_base_ * lp[model::index(MachineLink::kGrapple)]);
-  world_.drive_kinematic(jaw_left_, site_T_base_ * lp[model::index(MachineLink::kJawLeft)]);
-  world_.drive_kinematic(jaw_right_, site_T_base_ * lp[model::index(MachineLink::kJawRight)]);
+  for (const GrappleBody& g : grapple_bodies_) {
+    world_.drive_kinematic(g.body, site_T_base_ * lp[model::index(g.link)] * g.link_T_body);
+  }
   if (held_) {
     world_.drive_kinematic(
         stones_[*held_].body,

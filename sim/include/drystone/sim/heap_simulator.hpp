@@ -165,6 +165,12 @@ class HeapSimulator {
   model::Transform site_T_base_{model::Transform::Identity()};
   HydraulicArm arm_;
   std::vector<SimStone> stones_;
+  struct GrappleBody {
+    model::MachineLink link;
+    model::Transform link_T_body;
+    physics::BodyId body;
+  };
+  std::vector<GrappleBody> grapple_bodies_;
   physics::BodyId jaw_left_, jaw_right_, housing_;
   model::RayCaster scene_;
   std::vector<LinkGeometry> link_geometry_;
