@@ -22,3 +22,11 @@ drystone_add_library(raycast
   PUBLIC_DEPS drystone::model
   PRIVATE_DEPS embree)
 target_include_directories(drystone_raycast PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/raycast/include)
+
+# The headless preview renderer (ray casting + PNG), also its own small library.
+find_package(PNG REQUIRED)
+drystone_add_library(render
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/render/render.cpp
+  PUBLIC_DEPS drystone::model
+  PRIVATE_DEPS drystone::raycast PNG::PNG)
+target_include_directories(drystone_render PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/render/include)

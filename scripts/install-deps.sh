@@ -8,7 +8,7 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
   # libraries found by CMake
   libeigen3-dev libpcl-dev libode-dev libccd-dev libompl-dev libfcl-dev
-  libqhull-dev libembree-dev liburdfdom-dev libspdlog-dev libfmt-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
+  libqhull-dev libembree-dev liburdfdom-dev libspdlog-dev libfmt-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libpng-dev
   libgtest-dev libgmock-dev libbenchmark-dev libboost-dev
   # independent DBC decoder used by the CAN tests
   python3 python3-can python3-canmatrix
