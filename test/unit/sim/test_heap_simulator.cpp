@@ -167,3 +167,36 @@ TEST(HeapSimulator, DeterministicForASeed) {
   EXPECT_NE(a.second, c.second);
   EXPECT_GT(a.second.size(), 700u);  // ~754 packets/s per sensor
 }
+
+TEST(HeapSimulator, TwoLidarsAndACabinSlewCoverAStonesSurface) {
+  Rig rig(4, 0, true);
+  std::vector<dm::Vector3> cloud;
+  rig.sim->set_lidar_sink([&](std::size_t s, const ds::Vlp16Bytes& bytes) {
+    ds::Vlp16Packet p;
+    ASSERT_TRUE(ds::decode_vlp16_packet(bytes, p).ok());
+    std::vector<dh::LidarPoint> pts;
+    ds::vlp16_points(p, pts);
+    const dm::Transform site_T_sensor = rig.sim->site_T_sensor(s);  // end of the 10 ms step
+    for (const auto& q : pts) cloud.push_back(site_T_sensor * dm::Vector3(q.x, q.y, q.z));
+  });
+  rig.controller->arm_command.setpoint[0] = 1.0;  // one full cabin turn
+  ds::testing::hold_for(*rig.sim, *rig.controller, 2 * M_PI / 1.0 + 1.0);
+  // The upper half of every stone is seen except its far side, which no roof-mounted sensor
+  // can see from one machine position (measured: 67-90 % of the upper-half vertices).
+  for (std::size_t i = 0; i < rig.sim->stone_count(); ++i) {
+    const dm::Transform pose = rig.sim->stone_pose(i);
+    std::size_t upper = 0, seen = 0;
+    for (const auto& v : rig.sim->stone(i).mesh.vertices) {
+      const dm::Vector3 p = pose * v;
+      if (p.z() < pose.translation().z()) continue;
+      ++upper;
+      for (const auto& c : cloud) {
+        if ((c - p).squaredNorm() < 0.12 * 0.12) {
+          ++seen;
+          break;
+        }
+      }
+    }
+    EXPECT_GT(double(seen) / double(upper), 0.55) << rig.sim->stone(i).id;
+  }
+}
