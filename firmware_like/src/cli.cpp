@@ -1,6 +1,7 @@
 #include "drystone/firmware_like/cli.hpp"
 
 #include "drystone/model/errors.hpp"
+#include "drystone/sim/heap_sim_command.hpp"
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -23,6 +24,8 @@ int run_cli(int argc, char** argv) {
   add_stones_commands(app);
   add_site_commands(app);
   add_plan_command(app);
+  add_render_command(app);
+  drystone::sim::add_heap_sim_command(app);
 
   try {
     app.parse(argc, argv);

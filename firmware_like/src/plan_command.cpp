@@ -36,7 +36,9 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 std::string stage_summary(const planner::PlanResult& result) {
   std::string text;
   for (const auto& [name, count] : result.stage_counts) text += fmt::format("{}{}={}", text.empty() ? "" : " ", name, count);
-  return text;
+  std::string rejected;
+  for (const auto& [name, count] : result.rejections) rejected += fmt::format("{}{}={}", rejected.empty() ? "" : " ", name, count);
+  return rejected.empty() ? text : text + "; rejected: " + rejected;
 }
 
 void run_plan(CLI::App& command, const PlanOptions& o) {

@@ -60,6 +60,42 @@ std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a
   return pose;
 }
 
+// Signed distance of point q inside the convex polygon (counter-clockwise), negative outside.
+double inside_margin(const std::vector<Eigen::Vector2d>& polygon, const Eigen::Vector2d& q) {
+  if (polygon.size() < 3) return -1e300;
+  double margin = 1e300;
+  for (std::size_t i = 0; i < polygon.size(); ++i) {
+    const Eigen::Vector2d a = polygon[i], b = polygon[(i + 1) % polygon.size()];
+    const Eigen::Vector2d edge = b - a;
+    const double length = edge.norm();
+    if (length < 1e-12) continue;
+    // Left of a->b is inside for a counter-clockwise polygon.
+    margin = std::min(margin, (edge.x() * (q.y() - a.y()) - edge.y() * (q.x() - a.x())) / length);
+  }
+  return margin;
+}
+
+// Andrew's monotone chain: convex hull, counter-clockwise.
+std::vector<Eigen::Vector2d> convex_hull_2d(std::vector<Eigen::Vector2d> points) {
+  std::sort(points.begin(), points.end(), [](const auto& a, const auto& b) { return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y()); });
+  if (points.size() < 3) return points;
+  auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+  };
+  std::vector<Eigen::Vector2d> hull(2 * points.size());
+  std::size_t k = 0;
+  for (const auto& p : points) {
+    while (k >= 2 && cross(hull[k - 2], hull[k - 1], p) <= 0) --k;
+    hull[k++] = p;
+  }
+  for (std::size_t i = points.size() - 1, t = k + 1; i-- > 0;) {
+    while (k >= t && cross(hull[k - 2], hull[k - 1], points[i]) <= 0) --k;
+    hull[k++] = points[i];
+  }
+  hull.resize(k - 1);
+  return hull;
+}
+
 double squared_distance(const Fpfh& a, const Fpfh& b) {
   double sum = 0.0;
   for (std::size_t i = 0; i < a.size(); ++i) {
@@ -79,7 +115,6 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
                                   std::span<const physics::PlacedStone> placed) const {
   const auto& s = settings_;
   PlanResult result;
-  auto stage = [&](const char* name, std::size_t count) { result.stage_counts.emplace_back(name, count); };
   if (available.empty()) {
     result.status = PlanStatus::kInventoryEmpty;
     result.reason = "no stone left in the inventory";
@@ -88,7 +123,27 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
 
   // --- search space, rim path, candidates ------------------------------------------------------
   const SurfaceMap surface(wall_, terrain_, placed, s.search.surface_cell_m, 0.6);
-  const SearchSpace space = build_search_space(wall_, surface, s.search, s.fpfh_radius_m);
+  // Candidates are the low rim points; when nothing fits there (a course is full), the band is
+  // widened step by step so the next course can start on top of the stones.
+  PlanResult last;
+  for (double band_scale : {1.0, 2.0, 4.0, 1000.0}) {
+    SearchSpaceSettings search = s.search;
+    search.low_band_m *= band_scale;
+    PlanResult attempt = plan_in_band(build_search_space(wall_, surface, search, s.fpfh_radius_m), surface, attributes, available, placed);
+    attempt.stage_counts.insert(attempt.stage_counts.begin(), {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
+    if (attempt.status == PlanStatus::kPlaced) return attempt;
+    last = std::move(attempt);
+  }
+  return last;
+}
+
+PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
+                                          const std::vector<StoneAttributes>& attributes,
+                                          std::span<const std::size_t> available,
+                                          std::span<const physics::PlacedStone> placed) const {
+  const auto& s = settings_;
+  PlanResult result;
+  auto stage = [&](const char* name, std::size_t count) { result.stage_counts.emplace_back(name, count); };
   stage("rim_points", space.rim.size());
   stage("candidates", space.candidates.size());
   if (space.candidates.empty()) {
@@ -160,15 +215,73 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     }
     return true;
   };
-  auto heuristics_ok = [&](const PoseCandidate& candidate) {
+  enum Verdict : char { kPass = 0, kRatio, kProtrusion, kPenetration, kTopNormal, kSupport };
+  // Whether the centre of mass projects inside the contact polygon (static stability).
+  auto supported = [&](const StoneAttributes& a, const Transform& pose) {
+    std::vector<Eigen::Vector2d> contacts;
+    for (std::size_t i = 0; i < a.samples.size(); i += 2) {
+      const Vector3 p = pose * a.samples[i];
+      if (!surface.contains(p.x(), p.y())) continue;
+      if (p.z() - surface.height_at(p.x(), p.y()) <= s.contact_band_m) contacts.push_back(p.head<2>());
+    }
+    return inside_margin(convex_hull_2d(std::move(contacts)), pose.translation().head<2>()) >= s.support_margin_m;
+  };
+  // Largest lateral protrusion of the hull beyond the target faces, m.
+  auto protrusion_of = [&](const StoneAttributes& a, const Transform& pose) {
+    double worst = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall_.to_wall(pose * v);
+      worst = std::max(worst, std::abs(w.s) - wall_.half_width(w.z));
+    }
+    return worst;
+  };
+  // Smallest clearance between the stone's samples and the upper surface (< 0: penetration).
+  auto clearance_of = [&](const StoneAttributes& a, const Transform& pose) { return -penetration_of(a, pose); };
+  auto adjust = [&](PoseCandidate& candidate) -> bool {
     const StoneAttributes& a = attributes[candidate.stone];
     const RimPoint& rim = space.rim[candidate.rim];
+    Transform& pose = candidate.pose;
+    auto shift = [&](const Vector3& d) { pose.translation() += d; };
+    Vector3 inward = -rim.face_normal;
+    inward.z() = 0.0;
+    inward.normalize();
+    const double protrusion = protrusion_of(a, pose) + s.face_inset_m;
+    if (protrusion > s.max_inward_shift_m) return false;
+    if (protrusion > 0.0) shift(protrusion * inward);
+    // Slide along the rim (horizontal tangent) to the nearest position where the stone, lowered
+    // or lifted onto what lies below it, rises at most max_rise_m: it sits in the gap rather than
+    // climbing onto its neighbour.
+    Vector3 along = rim.tangent;
+    along.z() = 0.0;
+    along.normalize();
+    // Of all slide positions, take the one needing the least lift (a small preference for short
+    // slides breaks ties), so a stone drops into a gap where one fits and bridges a joint of the
+    // course below where none does.
+    const Transform start = pose;
+    double best_cost = 1e300, best_d = 0.0, best_clearance = 0.0;
+    for (double d = -s.max_slide_m; d <= s.max_slide_m + 1e-9; d += s.slide_step_m) {
+      pose = start;
+      shift(d * along);
+      const double clearance = clearance_of(a, pose);
+      const double cost = std::max(0.0, -clearance) + 0.05 * std::abs(d);
+      if (-clearance <= s.max_rise_m && cost < best_cost) best_cost = cost, best_d = d, best_clearance = clearance;
+    }
+    pose = start;
+    if (best_cost >= 1e299) return false;
+    shift(best_d * along + Vector3(0, 0, -best_clearance));
+    return true;
+  };
+  auto heuristics_verdict = [&](PoseCandidate& candidate) -> Verdict {
+    const StoneAttributes& a = attributes[candidate.stone];
+    const RimPoint& rim = space.rim[candidate.rim];
+    if (!adjust(candidate)) return kPenetration;
     const Vector3 centroid = candidate.pose.translation();
     const double d = (centroid - rim.position).head<2>().norm();
     const double h = std::abs(centroid.z() - rim.position.z());
-    if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return false;  // eq. 1
-    if (!protrusion_ok(a, candidate.pose)) return false;
-    if (penetration_of(a, candidate.pose) > s.max_penetration_before_icp_m) return false;
+    if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
+    if (!protrusion_ok(a, candidate.pose)) return kProtrusion;
+    if (penetration_of(a, candidate.pose) > s.max_penetration_before_icp_m) return kPenetration;
+    if (!supported(a, candidate.pose)) return kSupport;
     // Mean exposed top normal by rays from above over the stone's footprint (eq. 2).
     const Transform stone_T_site = candidate.pose.inverse();
     model::Aabb box;
@@ -185,18 +298,21 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
         ++hits;
       }
     }
-    if (hits == 0) return false;
+    if (hits == 0) return kTopNormal;
     const Vector3 n = sum.normalized();
     Vector3 inward = -rim.face_normal;
     inward.z() = 0.0;
     inward.normalize();
-    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up;
+    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up ? kPass : kTopNormal;  // eq. 2
   };
-  std::vector<char> passed(poses.size(), 0);
-  detail::parallel_for(poses.size(), s.threads, [&](std::size_t i) { passed[i] = heuristics_ok(poses[i]) ? 1 : 0; });
+  std::vector<char> verdicts(poses.size(), kPass);
+  detail::parallel_for(poses.size(), s.threads, [&](std::size_t i) { verdicts[i] = heuristics_verdict(poses[i]); });
   std::vector<PoseCandidate> survivors;
-  for (std::size_t i = 0; i < poses.size(); ++i)
-    if (passed[i]) survivors.push_back(poses[i]);
+  static constexpr const char* kVerdictNames[] = {"pass", "ratio", "protrusion", "penetration", "top_normal", "support"};
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    if (verdicts[i] == kPass) survivors.push_back(poses[i]);
+    else ++result.rejections[kVerdictNames[int(verdicts[i])]];
+  }
   stage("heuristics", survivors.size());
   if (survivors.empty()) {
     result.status = PlanStatus::kAllRejected;
@@ -224,19 +340,29 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
                                                 s.icp_max_correspondence_m, s.icp_iterations);
     if (!icp.converged || icp.inlier_fraction < s.min_icp_inlier_fraction) {
       candidate.alive = false;
+      candidate.icp_fitness = -1.0;  // marks "ICP failed" for the rejection count
       return;
     }
-    const Transform refined = icp.target_T_source * candidate.pose;
-    if (penetration_of(a, refined) > s.max_penetration_m || !protrusion_ok(a, refined)) {
+    // ICP may pull the stone into its neighbours: re-adjust (push in, slide, lower) the refined
+    // pose; if it still overlaps, keep the adjusted pre-ICP pose, which passed the heuristics.
+    PoseCandidate refined = candidate;
+    refined.pose = icp.target_T_source * candidate.pose;
+    auto acceptable = [&](const Transform& pose) {
+      return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) && supported(a, pose);
+    };
+    if (adjust(refined) && acceptable(refined.pose)) {
+      candidate.pose = refined.pose;
+    } else if (!acceptable(candidate.pose)) {
       candidate.alive = false;
       return;
     }
-    candidate.pose = refined;
     candidate.icp_fitness = icp.fitness_m2;
   });
   std::vector<PoseCandidate> refined;
-  for (auto& c : survivors)
+  for (auto& c : survivors) {
     if (c.alive) refined.push_back(c);
+    else ++result.rejections[c.icp_fitness < 0.0 ? "icp_failed" : "icp_fit"];
+  }
   stage("icp", refined.size());
   if (refined.empty()) {
     result.status = PlanStatus::kAllRejected;
@@ -311,7 +437,10 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     metrics.score = s.weight_under_gap * metrics.under_gap_m + s.weight_face_gap * metrics.face_gap_m;
   };
   for (std::size_t i = 0; i < shortlist.size(); ++i) {
-    if (settled[i].status != physics::SettleStatus::kStable) continue;
+    if (settled[i].status != physics::SettleStatus::kStable) {
+      ++result.rejections[std::string("physics_") + physics::to_string(settled[i].status)];
+      continue;
+    }
     const auto& c = shortlist[i];
     Placement placement;
     placement.stone_index = c.stone;

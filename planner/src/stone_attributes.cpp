@@ -91,8 +91,12 @@ StoneAttributes compute_stone_attributes(const model::Stone& stone, const Attrib
     Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
     for (const auto& [p, q] : boundary.segments) {
       const Vector3 c = 0.5 * (p + q);
-      if ((c - mean).squaredNorm() < best) best = (c - mean).squaredNorm(), edge.midpoint = c;
-      scatter += (c - mean) * (c - mean).transpose() * (q - p).norm();
+      // Closest point of this segment to the mean.
+      const Vector3 d = q - p;
+      const double t = d.squaredNorm() > 0 ? std::clamp((mean - p).dot(d) / d.squaredNorm(), 0.0, 1.0) : 0.0;
+      const Vector3 foot = p + t * d;
+      if ((foot - mean).squaredNorm() < best) best = (foot - mean).squaredNorm(), edge.midpoint = foot;
+      scatter += (c - mean) * (c - mean).transpose() * d.norm();
     }
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(scatter);
     Vector3 along = solver.eigenvectors().col(2);

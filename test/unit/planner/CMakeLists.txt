@@ -5,3 +5,9 @@ drystone_add_test(test_unit_planner_metrics
   SOURCES test_wall_metrics.cpp test_build_outputs.cpp
   LIBS drystone::planner nlohmann_json::nlohmann_json
   LABELS "unit;planner")
+
+# The geometric planner: VSA, stone edges, search space and rim path, heuristics, scoring.
+drystone_add_test(test_unit_planner_geometric
+  SOURCES test_vsa_and_attributes.cpp test_search_space.cpp test_placement_planner.cpp
+  LIBS drystone::planner
+  LABELS "unit;planner")

@@ -28,6 +28,8 @@ void add_stones_commands(CLI::App& app);
 void add_site_commands(CLI::App& app);
 /// Adds `drystone plan` (virtual wall build with the geometric planner).
 void add_plan_command(CLI::App& app);
+/// Adds `drystone render` (headless PNG previews of meshes).
+void add_render_command(CLI::App& app);
 
 /// Runs the whole command line; returns the exit status. Never throws.
 int run_cli(int argc, char** argv);

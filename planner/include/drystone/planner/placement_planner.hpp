@@ -39,13 +39,26 @@ struct PlannerSettings {
   double max_end_protrusion_m{0.15};       ///< beyond the wall's end planes
   double face_inset_m{0.01};               ///< stones are posed this far inside the face
   double min_other_face_down{0.5};         ///< the non-face side of the edge must point down
+  /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
+  /// outward point is on the target face, then slide it along the rim (at most max_slide_m) to
+  /// the nearest place where, set down onto what lies below, it rises at most max_rise_m.
+  double max_slide_m{0.7};
+  double slide_step_m{0.025};
+  double max_inward_shift_m{0.15};
+  double max_rise_m{0.20};  ///< lift needed to clear what lies below, at the chosen slide
+  /// Static support check before physics (not in the paper): the stone's centre of mass must
+  /// project inside the convex hull of its contact points (samples within contact_band_m of
+  /// the upper surface) by at least support_margin_m; a stone resting on one point would roll.
+  double contact_band_m{0.02};
+  double support_margin_m{0.03};
   /// ICP refinement.
   double icp_max_correspondence_m{0.05};
   int icp_iterations{15};
   double min_icp_inlier_fraction{0.05};
   /// Candidates kept for physics after sorting by ICP score.
   int max_physics_candidates{12};
-  physics::SettleParameters settle{};
+  /// Physics validation; a placed stone may shift up to 3 cm when a heavy stone lands on it.
+  physics::SettleParameters settle{.max_placed_translation_m = 0.03};
   /// Scoring weights (lower score is better): mean gap under the stone and mean gap between the
   /// stone and the target face over the stone's extent on that face.
   double weight_under_gap{1.0};
@@ -86,6 +99,9 @@ struct PlanResult {
   /// Candidates left after each stage, in order (rim_points, candidates, matches, poses,
   /// heuristics, icp, physics_input, stable).
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
+  /// Why poses were rejected in the heuristics stage (ratio, protrusion, penetration, top_normal)
+  /// and after ICP (icp_failed, icp_penetration), and in physics (the settle status names).
+  std::map<std::string, std::size_t> rejections;
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
 };
 
@@ -100,6 +116,10 @@ class PlacementPlanner {
   const PlannerSettings& settings() const { return settings_; }
 
  private:
+  PlanResult plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
+                          const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+                          std::span<const physics::PlacedStone> placed) const;
+
   const WallGeometry& wall_;
   const model::Heightfield& terrain_;
   PlannerSettings settings_;

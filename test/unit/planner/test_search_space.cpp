@@ -1,0 +1,80 @@
+#include "drystone/planner/search_space.hpp"
+
+#include "planner_test_helpers.hpp"
+
+#include <gtest/gtest.h>
+
+namespace drystone::planner {
+namespace {
+
+using model::Vector3;
+
+TEST(SearchSpace, RimOfFlatTerrainUnderAStraightWallIsTheTwoFaceLines) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SurfaceMap surface(wall, terrain, {}, 0.05, 0.5);
+  const auto space = build_search_space(wall, surface, {}, 0.18);
+  ASSERT_FALSE(space.rim.empty());
+  for (const auto& r : space.rim) {
+    EXPECT_NEAR(r.position.z(), 0.0, 1e-9);
+    EXPECT_NEAR(r.position.y(), r.side == 0 ? 0.5 : -0.5, 1e-9);  // left face at +y
+    EXPECT_NEAR(r.tangent.x(), 1.0, 1e-9);
+    EXPECT_EQ(r.support, kTerrainSupport);
+  }
+  // Keypoints only at the wall ends (2 per face), so candidates only near the ends.
+  std::size_t keypoints = 0;
+  for (const auto& r : space.rim) keypoints += r.keypoint ? 1 : 0;
+  EXPECT_EQ(keypoints, 4u);
+  for (auto i : space.candidates) EXPECT_TRUE(space.rim[i].u <= 0.46 || space.rim[i].u >= 4.0 - 0.46);
+  EXPECT_EQ(space.candidate_descriptors.size(), space.candidates.size());
+}
+
+TEST(SearchSpace, KeypointsAppearAtAPlacedStonesEnds) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  // A 0.8 m long box against the left face, from x = 1.6 to 2.4.
+  const auto stone = model::make_stone("box", testing::centred_box(0.8, 0.4, 0.3));
+  model::Transform pose = model::Transform::Identity();
+  pose.linear() = stone.canonical_T_source.linear().transpose();  // back to the box's own axes
+  pose.translation() = Vector3(2.0, 0.3, 0.15);
+  const physics::PlacedStone placed{&stone, pose};
+  const SurfaceMap surface(wall, terrain, std::span(&placed, 1), 0.05, 0.5);
+  const auto space = build_search_space(wall, surface, {}, 0.18);
+  std::vector<double> left_keys;
+  for (const auto& r : space.rim)
+    if (r.side == 0 && r.keypoint) left_keys.push_back(r.u);
+  // Ends of the wall plus the two stone ends (each marked on both sides of the change).
+  ASSERT_GE(left_keys.size(), 4u);
+  auto near = [&](double u) {
+    return std::any_of(left_keys.begin(), left_keys.end(), [&](double k) { return std::abs(k - u) <= 0.06; });
+  };
+  EXPECT_TRUE(near(1.6));
+  EXPECT_TRUE(near(2.4));
+  // The rim runs over the stone's top between its ends.
+  for (const auto& r : space.rim)
+    if (r.side == 0 && r.u > 1.7 && r.u < 2.3) EXPECT_NEAR(r.position.z(), 0.3, 0.02);
+}
+
+TEST(WallGeometry, OutsideDistanceAndBatter) {
+  const auto terrain = testing::flat_terrain();
+  auto spec = testing::straight_wall();
+  spec.top_width_m = 0.6;
+  const WallGeometry wall(spec, terrain);
+  EXPECT_NEAR(wall.half_width(0.0), 0.5, 1e-12);
+  EXPECT_NEAR(wall.half_width(2.0), 0.3, 1e-12);
+  EXPECT_NEAR(wall.outside_distance(Vector3(2, 0.6, 0.0)), 0.1, 1e-9);
+  EXPECT_NEAR(wall.outside_distance(Vector3(2, 0.0, 1.0)), -0.4, 1e-9);
+  EXPECT_NEAR(wall.outside_distance(Vector3(4.3, 0.0, 1.0)), 0.3, 1e-9);  // past the end
+  const Vector3 n = wall.face_normal(0, 1.0, 1.0);
+  EXPECT_GT(n.y(), 0.9);
+  EXPECT_GT(n.z(), 0.0);  // the face leans back, so its normal tilts up
+}
+
+TEST(WallGeometry, MeshTargetIsRefusedClearly) {
+  auto spec = testing::straight_wall();
+  spec.kind = model::WallSpec::Kind::kMesh;
+  EXPECT_THROW(WallGeometry(spec, testing::flat_terrain()), InputError);
+}
+
+}  // namespace
+}  // namespace drystone::planner
