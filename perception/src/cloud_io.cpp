@@ -20,6 +20,13 @@ std::string extension(const std::filesystem::path& path) {
   return e;
 }
 
+bool has_xyz(const pcl::PCLPointCloud2& blob) {
+  auto has = [&](const char* field) {
+    return std::any_of(blob.fields.begin(), blob.fields.end(), [&](const pcl::PCLPointField& f) { return f.name == field; });
+  };
+  return has("x") && has("y") && has("z");
+}
+
 }  // namespace
 
 model::PointCloud read_cloud(const std::filesystem::path& path) {
@@ -30,7 +37,17 @@ model::PointCloud read_cloud(const std::filesystem::path& path) {
   pcl::PCLPointCloud2 blob;
   int rc = -1;
   if (ext == ".pcd") {
+    // PCL's PCDReader::read crashes on some malformed headers (e.g. no FIELDS): check the header
+    // first and only read bodies whose header makes sense.
     pcl::PCDReader reader;
+    Eigen::Vector4f origin;
+    Eigen::Quaternionf orientation;
+    int version = 0, data_type = 0;
+    unsigned int data_index = 0;
+    if (reader.readHeader(name, blob, origin, orientation, version, data_type, data_index) < 0)
+      throw InputError(name + ": not a valid PCD header");
+    if (!has_xyz(blob)) throw InputError(name + ": the cloud has no x/y/z fields");
+    if (std::size_t(blob.width) * blob.height == 0) return {};
     rc = reader.read(name, blob);
   } else if (ext == ".ply") {
     pcl::PLYReader reader;
@@ -39,10 +56,7 @@ model::PointCloud read_cloud(const std::filesystem::path& path) {
     throw InputError(name + ": unsupported cloud format '" + ext + "' (expected .pcd or .ply)");
   }
   if (rc < 0) throw InputError(name + ": cannot parse the " + ext.substr(1) + " file");
-  auto has = [&](const char* field) {
-    return std::any_of(blob.fields.begin(), blob.fields.end(), [&](const pcl::PCLPointField& f) { return f.name == field; });
-  };
-  if (!has("x") || !has("y") || !has("z")) throw InputError(name + ": the cloud has no x/y/z fields");
+  if (!has_xyz(blob)) throw InputError(name + ": the cloud has no x/y/z fields");
   pcl::PointCloud<pcl::PointXYZ> xyz;
   pcl::fromPCLPointCloud2(blob, xyz);
   return model::from_pcl(xyz);

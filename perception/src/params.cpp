@@ -50,6 +50,9 @@ Section map_section(MapParams& p) {
   d("min_range_m", p.min_range_m);
   d("max_range_m", p.max_range_m);
   d("self_filter_margin_m", p.self_filter_margin_m);
+  s.keys["anchor_to_prior_mean"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.anchor_to_prior_mean = scalar<bool>(n, w);
+  };
   s.keys["register_scans"] = [&p](const YAML::Node& n, const std::string& w) { p.register_scans = scalar<bool>(n, w); };
   d("registration_voxel_m", p.registration_voxel_m);
   d("registration_max_correspondence_m", p.registration_max_correspondence_m);
@@ -58,6 +61,8 @@ Section map_section(MapParams& p) {
   };
   s.keys["normal_neighbours"] = [&p](const YAML::Node& n, const std::string& w) { p.normal_neighbours = scalar<int>(n, w); };
   d("registration_crop_margin_m", p.registration_crop_margin_m);
+  d("prior_translation_sigma_m", p.prior_translation_sigma_m);
+  deg("prior_rotation_sigma_deg", p.prior_rotation_sigma_rad);
   d("max_correction_translation_m", p.max_correction_translation_m);
   deg("max_correction_rotation_deg", p.max_correction_rotation_rad);
   d("inlier_distance_m", p.inlier_distance_m);
@@ -200,6 +205,8 @@ std::string validate(const PerceptionParams& p) {
       positive("map.registration_max_iterations", p.map.registration_max_iterations),
       p.map.normal_neighbours >= 3 ? "" : "map.normal_neighbours: must be >= 3 (got " + fmt(p.map.normal_neighbours) + ")",
       positive("map.inlier_distance_m", p.map.inlier_distance_m),
+      positive("map.prior_translation_sigma_m", p.map.prior_translation_sigma_m),
+      positive("map.prior_rotation_sigma_deg", p.map.prior_rotation_sigma_rad),
       fraction("map.min_overlap_fraction", p.map.min_overlap_fraction),
       positive("detection.tile_size_m", p.detection.tile_size_m),
       positive("detection.ground_distance_m", p.detection.ground_distance_m),

@@ -136,32 +136,40 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
     r.message = "reconstruction: Poisson produced no surface from " + std::to_string(oriented->size()) + " points";
     return r;
   }
-  model::clean_stone_mesh(r.mesh_grapple);
+  // Marching cubes leaves slivers whose vertices nearly coincide; dropping them as degenerate
+  // would open holes, merging their vertices first collapses them cleanly.
+  model::weld_vertices(r.mesh_grapple, 1e-3 * p.voxel_size_m * (1 << std::max(0, 9 - p.poisson_depth)));
+  const auto poisson_report = model::clean_stone_mesh(r.mesh_grapple);
 
   // Trim to the support: Poisson extrapolates where nothing was measured (behind the jaws, the
-  // unseen underside); pull such vertices back to within trim_distance_m of their nearest point.
-  // Moving vertices instead of deleting faces keeps the surface closed.
+  // unseen underside). Vertices farther than trim_distance_m from every point are moved towards
+  // the centroid by the excess: moving instead of deleting keeps the surface closed, and moving
+  // radially (not onto the nearest point) keeps neighbouring vertices apart, so no face collapses.
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(clean);
   pcl::Indices k(1);
   std::vector<float> d2(1);
   std::size_t trimmed = 0;
+  const Eigen::Vector3d c = centroid.cast<double>();
   for (auto& v : r.mesh_grapple.vertices) {
     const pcl::PointXYZ q(float(v.x()), float(v.y()), float(v.z()));
     if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
     const double d = std::sqrt(double(d2[0]));
     if (d <= p.trim_distance_m) continue;
-    const Eigen::Vector3d nearest = (*clean)[k[0]].getVector3fMap().cast<double>();
-    v = nearest + (v - nearest) * (p.trim_distance_m / d);
+    const Eigen::Vector3d radial = v - c;
+    const double length = radial.norm();
+    if (length <= 0.0) continue;
+    v = c + radial * (std::max(0.2 * length, length - (d - p.trim_distance_m)) / length);
     ++trimmed;
   }
   r.trimmed_vertex_fraction =
       r.mesh_grapple.vertices.empty() ? 0.0 : double(trimmed) / double(r.mesh_grapple.vertices.size());
+  model::weld_vertices(r.mesh_grapple, 1e-4);
   r.report = model::clean_stone_mesh(r.mesh_grapple);
   if (!r.report.is_valid_solid()) {
     r.status = ReconstructionStatus::kNotClosed;
-    r.message = "reconstruction: the surface is not a closed solid (" + std::to_string(r.report.boundary_edges) +
-                " boundary edges, " + std::to_string(r.report.non_manifold_edges) + " non-manifold edges, " +
+    r.message = std::string("reconstruction: the surface is not a closed solid") +
+                (poisson_report.closed() ? " after trimming (" : " (Poisson output already open; ") + std::to_string(r.report.boundary_edges) + " boundary edges, " + std::to_string(r.report.non_manifold_edges) + " non-manifold edges, " +
                 std::to_string(r.report.components) + " components); not added to the inventory";
     return r;
   }

@@ -4,12 +4,14 @@
 #include "cloud_ops.hpp"
 #include "drystone/model/assert.hpp"
 
-#include <pcl/features/normal_3d.h>
 #include <pcl/point_types.h>
-#include <pcl/registration/icp.h>
+#include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/search/kdtree.h>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
+#include <limits>
 #include <cmath>
 #include <unordered_map>
 
@@ -31,31 +33,113 @@ namespace {
 
 using NormalCloud = pcl::PointCloud<pcl::PointNormal>;
 
+// Normals for point-to-plane. A single VLP-16 ring on the ground is a line: its neighbourhood's
+// covariance has two small eigenvalues and PCL's normal (and "curvature") would look fine but point
+// anywhere about the line. Only neighbourhoods that are really planar get a normal.
 NormalCloud::Ptr with_normals(const model::PointCloud& cloud, int k) {
+  auto out = pcl::make_shared<NormalCloud>();
+  if (cloud.size() < 3) return out;
   auto xyz = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
   xyz->resize(cloud.size());
   for (std::size_t i = 0; i < cloud.size(); ++i) (*xyz)[i] = pcl::PointXYZ(cloud[i].x, cloud[i].y, cloud[i].z);
-  pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
-  ne.setInputCloud(xyz);
-  ne.setSearchMethod(pcl::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
-  ne.setKSearch(std::min<int>(k, static_cast<int>(cloud.size()) - 1));
-  pcl::PointCloud<pcl::Normal> normals;
-  ne.compute(normals);
-  auto out = pcl::make_shared<NormalCloud>();
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(xyz);
+  const int kk = std::min<int>(k, static_cast<int>(cloud.size()));
+  pcl::Indices idx(kk);
+  std::vector<float> d2(kk);
   out->reserve(cloud.size());
   for (std::size_t i = 0; i < cloud.size(); ++i) {
-    if (!std::isfinite(normals[i].normal_x)) continue;  // too few neighbours: useless for point-to-plane
+    if (tree.nearestKSearch((*xyz)[i], kk, idx, d2) < 3) continue;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (int j : idx) mean += cloud[j].as_vector();
+    mean /= double(idx.size());
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    for (int j : idx) {
+      const Eigen::Vector3d d = cloud[j].as_vector() - mean;
+      cov += d * d.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+    const Eigen::Vector3d l = eig.eigenvalues();  // ascending
     pcl::PointNormal p;
-    p.x = cloud[i].x;
-    p.y = cloud[i].y;
-    p.z = cloud[i].z;
-    p.normal_x = normals[i].normal_x;
-    p.normal_y = normals[i].normal_y;
-    p.normal_z = normals[i].normal_z;
-    p.curvature = normals[i].curvature;
+    p.getVector3fMap() = cloud[i].as_vector().cast<float>();
+    // Kept without a normal (NaN): it still answers "nearest map point", but is not used.
+    p.getNormalVector3fMap() = (l[1] >= 0.05 * l[2] && l[0] <= 0.3 * l[1])
+                                   ? Eigen::Vector3f(eig.eigenvectors().col(0).cast<float>())
+                                   : Eigen::Vector3f::Constant(std::numeric_limits<float>::quiet_NaN());
+    p.curvature = float(l[0] / l.sum());
     out->push_back(p);
   }
   return out;
+}
+
+}  // namespace
+
+namespace {
+
+// Point-to-plane Gauss-Newton ICP with a zero-mean Gaussian prior on the step. Terrain-dominated
+// scans leave x, y and yaw weakly observed; the prior keeps those directions at the machine's pose
+// estimate instead of letting them slide, while well-observed directions follow the data.
+model::Transform register_point_to_plane(const model::PointCloud& source, const NormalCloud& target, const MapParams& p,
+                                         std::size_t& inliers, double& sq) {
+  pcl::KdTreeFLANN<pcl::PointNormal> tree;
+  tree.setInputCloud(pcl::make_shared<NormalCloud>(target));
+  const double sigma_r = 0.5 * p.inlier_distance_m;
+  Eigen::Matrix<double, 6, 6> prior = Eigen::Matrix<double, 6, 6>::Zero();
+  prior.diagonal().head<3>().setConstant(1.0 / (p.prior_rotation_sigma_rad * p.prior_rotation_sigma_rad));
+  prior.diagonal().tail<3>().setConstant(1.0 / (p.prior_translation_sigma_m * p.prior_translation_sigma_m));
+  Eigen::Matrix<double, 6, 1> total = Eigen::Matrix<double, 6, 1>::Zero();  // rotation vector, translation
+  model::Transform t = model::Transform::Identity();
+  pcl::Indices k(1);
+  std::vector<float> d2(1);
+  const double distances[2] = {p.registration_max_correspondence_m, p.registration_max_correspondence_m / 3.0};
+  for (double max_distance : distances) {
+    for (int iteration = 0; iteration < p.registration_max_iterations; ++iteration) {
+      Eigen::Matrix<double, 6, 6> h = prior;
+      Eigen::Matrix<double, 6, 1> b = -prior * total;
+      for (const auto& q : source) {
+        const Eigen::Vector3d x = t * q.as_vector();
+        pcl::PointNormal s;
+        s.getVector3fMap() = x.cast<float>();
+        if (tree.nearestKSearch(s, 1, k, d2) < 1 || d2[0] > max_distance * max_distance) continue;
+        const auto& m = target[k[0]];
+        const Eigen::Vector3d n = m.getNormalVector3fMap().cast<double>();
+        if (!n.allFinite()) continue;
+        const double r = n.dot(x - m.getVector3fMap().cast<double>());
+        Eigen::Matrix<double, 6, 1> j;
+        j << x.cross(n), n;
+        // Huber weight: robust to the points on surfaces the map has not seen yet.
+        const double w = (std::abs(r) < 2.0 * sigma_r ? 1.0 : 2.0 * sigma_r / std::abs(r)) / (sigma_r * sigma_r);
+        h += w * j * j.transpose();
+        b -= w * j * r;
+      }
+      const Eigen::Matrix<double, 6, 1> dx = h.ldlt().solve(b);
+      if (!dx.allFinite()) return model::Transform::Identity();
+      model::Transform step = model::Transform::Identity();
+      if (dx.head<3>().norm() > 0.0)
+        step.linear() = Eigen::AngleAxisd(dx.head<3>().norm(), dx.head<3>().normalized()).toRotationMatrix();
+      step.translation() = dx.tail<3>();
+      t = step * t;
+      total.head<3>() = Eigen::AngleAxisd(t.linear()).angle() * Eigen::AngleAxisd(t.linear()).axis();
+      total.tail<3>() = t.translation();
+      if (dx.head<3>().norm() < 1e-6 && dx.tail<3>().norm() < 1e-5) break;
+    }
+  }
+  inliers = 0;
+  sq = 0.0;
+  for (const auto& q : source) {
+    const Eigen::Vector3d x = t * q.as_vector();
+    pcl::PointNormal s;
+    s.getVector3fMap() = x.cast<float>();
+    if (tree.nearestKSearch(s, 1, k, d2) < 1 || d2[0] > float(4.0 * p.registration_voxel_m * p.registration_voxel_m)) continue;
+    const auto& m = target[k[0]];
+    if (!m.getNormalVector3fMap().allFinite()) continue;
+    const double e = std::abs(m.getNormalVector3fMap().cast<double>().dot(x - m.getVector3fMap().cast<double>()));
+    if (e < p.inlier_distance_m) {
+      ++inliers;
+      sq += e * e;
+    }
+  }
+  return t;
 }
 
 }  // namespace
@@ -70,6 +154,41 @@ struct SceneMap::Impl {
   std::unordered_map<std::uint64_t, Voxel> voxels;
   std::size_t next_order{0};
   model::Transform correction{model::Transform::Identity()};
+  // Running sums of the accepted corrections (rotation vector, translation) for re-anchoring.
+  Eigen::Vector3d sum_rotation{Eigen::Vector3d::Zero()}, sum_translation{Eigen::Vector3d::Zero()};
+  std::size_t anchored{0};
+
+  // The first scan would otherwise fix the map frame with its own pose error for good. The
+  // machine's pose estimate is unbiased, so the mean of all accepted corrections estimates the
+  // map frame's error; the whole map is moved back by it (exact for voxel sums: a rigid map of
+  // each sum) and re-keyed.
+  void reanchor(const model::Transform& accepted) {
+    const Eigen::AngleAxisd aa(accepted.linear());
+    sum_rotation += aa.angle() * aa.axis();
+    sum_translation += accepted.translation();
+    ++anchored;
+    const Eigen::Vector3d w = sum_rotation / double(anchored), t = sum_translation / double(anchored);
+    model::Transform mean = model::Transform::Identity();
+    if (w.norm() > 0.0) mean.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+    mean.translation() = t;
+    const model::Transform a = mean.inverse();
+    std::unordered_map<std::uint64_t, Voxel> moved;
+    moved.reserve(voxels.size());
+    for (auto& [key, v] : voxels) {
+      Voxel m = v;
+      m.sum = a.linear() * v.sum + double(v.count) * a.translation();
+      auto [it, inserted] = moved.try_emplace(detail::voxel_key(m.sum / double(m.count), params.voxel_size_m), m);
+      if (!inserted) {
+        it->second.sum += m.sum;
+        it->second.count += m.count;
+        it->second.order = std::min(it->second.order, m.order);
+      }
+    }
+    voxels = std::move(moved);
+    correction = a * correction;
+    sum_rotation -= double(anchored) * w;
+    sum_translation -= double(anchored) * t;
+  }
 
   void add(const model::PointCloud& cloud) {
     for (const auto& p : cloud) {
@@ -112,6 +231,9 @@ model::PointCloud SceneMap::cloud() const { return impl_->points(nullptr); }
 model::Transform SceneMap::last_correction() const { return impl_->correction; }
 void SceneMap::clear() {
   impl_->voxels.clear();
+  impl_->sum_rotation.setZero();
+  impl_->sum_translation.setZero();
+  impl_->anchored = 0;
   impl_->correction = model::Transform::Identity();
 }
 void SceneMap::erase(const model::Aabb& region) {
@@ -171,51 +293,12 @@ MapUpdate SceneMap::insert(const model::PointCloud& scan_site, const model::Vect
     crop.min.array() -= p.registration_crop_margin_m;
     crop.max.array() += p.registration_crop_margin_m;
     const model::PointCloud target = detail::voxel_downsample(impl_->points(&crop), p.registration_voxel_m);
-    auto source_n = with_normals(source, p.normal_neighbours);
     auto target_n = with_normals(target, p.normal_neighbours);
     model::Transform delta = model::Transform::Identity();
-    bool icp_ok = source_n->size() >= 20 && target_n->size() >= 20;
-    if (icp_ok) {
-      pcl::IterativeClosestPointWithNormals<pcl::PointNormal, pcl::PointNormal, double> icp;
-      icp.setInputSource(source_n);
-      icp.setInputTarget(target_n);
-      icp.setMaximumIterations(p.registration_max_iterations);
-      icp.setTransformationEpsilon(1e-10);
-      icp.setEuclideanFitnessEpsilon(1e-10);
-      Eigen::Matrix4d guess = Eigen::Matrix4d::Identity();
-      NormalCloud aligned;
-      for (double distance : {p.registration_max_correspondence_m, p.registration_max_correspondence_m / 3.0}) {
-        icp.setMaxCorrespondenceDistance(distance);
-        icp.align(aligned, guess);
-        guess = icp.getFinalTransformation();
-      }
-      delta.matrix() = guess;
-      icp_ok = guess.allFinite();
-    }
-    // Overlap and RMSE after the step (point-to-plane distance to the nearest map point).
     std::size_t inliers = 0;
     double sq = 0.0;
-    if (icp_ok) {
-      pcl::search::KdTree<pcl::PointNormal> tree;
-      tree.setInputCloud(target_n);
-      pcl::Indices k(1);
-      std::vector<float> d2(1);
-      for (const auto& q : source) {
-        const Eigen::Vector3d v = delta * q.as_vector();
-        pcl::PointNormal s;
-        s.x = float(v.x());
-        s.y = float(v.y());
-        s.z = float(v.z());
-        if (tree.nearestKSearch(s, 1, k, d2) < 1) continue;
-        const auto& t = (*target_n)[k[0]];
-        if (d2[0] > float(4.0 * p.registration_voxel_m * p.registration_voxel_m)) continue;
-        const double e = std::abs(t.getNormalVector3fMap().cast<double>().dot(v - t.getVector3fMap().cast<double>()));
-        if (e < p.inlier_distance_m) {
-          ++inliers;
-          sq += e * e;
-        }
-      }
-    }
+    const bool icp_ok = source.size() >= 20 && target_n->size() >= 20;
+    if (icp_ok) delta = register_point_to_plane(source, *target_n, p, inliers, sq);
     u.overlap_fraction = source.empty() ? 0.0 : double(inliers) / double(source.size());
     u.rmse_m = inliers ? std::sqrt(sq / double(inliers)) : 0.0;
     const double step_t = delta.translation().norm();
@@ -235,6 +318,10 @@ MapUpdate SceneMap::insert(const model::PointCloud& scan_site, const model::Vect
   }
   const model::PointCloud corrected = scan.transformed(u.correction);
   impl_->add(corrected);
+  if (p.anchor_to_prior_mean && (u.status == MapStatus::kInitialised || u.status == MapStatus::kRegistered)) {
+    impl_->reanchor(u.correction);
+    u.correction = impl_->correction;
+  }
   u.inserted_points = corrected.size();
   if (u.message.empty())
     u.message = std::string("map: scan ") + to_string(u.status) + ", " + std::to_string(u.inserted_points) +

@@ -8,6 +8,8 @@
 #include "drystone/perception/testing/surface_distance.hpp"
 
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <random>
 
@@ -48,6 +50,11 @@ inline MapRun build_map(const testing::Scene& scene, double slew_from, double sl
     run.registered += u.status == MapStatus::kRegistered;
     run.rejected += u.status == MapStatus::kRegistrationRejected;
     run.inserted += u.inserted();
+    if (std::getenv("DRYSTONE_DEBUG_MAP")) {
+      const model::Transform err = (u.correction * s.prior_site_T_base) * s.true_site_T_base.inverse();
+      std::printf("%s | residual pose error %.4f m %.3f deg\n", u.message.c_str(), err.translation().norm(),
+                  Eigen::AngleAxisd(err.linear()).angle() * 180 / M_PI);
+    }
   }
   return run;
 }
@@ -76,6 +83,11 @@ inline DetectionScore score_detections(const testing::Scene& scene, const Detect
       ++votes[label + 1];
     }
     const int total = int(d.points.size());
+    if (std::getenv("DRYSTONE_DEBUG_SCORE")) {
+      std::printf("votes:");
+      for (int v : votes) std::printf(" %d", v);
+      std::printf(" (of %d)\n", total);
+    }
     const auto best = std::max_element(votes.begin() + 1, votes.end());
     if (best == votes.end() || *best < total / 2) {
       ++s.ghosts;

@@ -128,6 +128,8 @@ TEST(BadInput, CloudFilesThatCannotBeReadThrowInputErrorNamingTheFile) {
   }
   std::ofstream(dir / "garbage.pcd") << "this is not a pcd file\n";
   EXPECT_THROW(read_cloud(dir / "garbage.pcd"), InputError);
+  std::ofstream(dir / "garbage.ply") << "ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n";
+  EXPECT_THROW(read_cloud(dir / "garbage.ply"), InputError);
 }
 
 TEST(CloudIo, PcdAndPlyRoundTrip) {

@@ -46,6 +46,13 @@ TEST_F(SmallSite, DetectsEveryStoneOnceAndAssociatesIt) {
   const auto result = detect_stones(run_->map.cloud(), priors);
   ASSERT_EQ(result.status, DetectionStatus::kOk) << result.message;
   const auto s = score_detections(*scene_, result);
+  std::cout << result.message << "\n";
+  for (std::size_t i = 0; i < scene_->stones.size(); ++i)
+    std::cout << "stone " << i << " at " << scene_->poses[i].translation().transpose() << " extents "
+              << scene_->stones[i].extents().transpose() << "\n";
+  for (const auto& d : result.detections)
+    std::cout << "detection " << d.points.size() << " pts at " << d.box.pose.translation().transpose() << " size "
+              << d.box.extents().transpose() << " h " << d.height_above_ground_m << "\n";
   EXPECT_EQ(s.detected_once, 8);
   EXPECT_EQ(s.splits + s.merges + s.ghosts + s.missed, 0);
   EXPECT_EQ(s.associated_correctly, 8);

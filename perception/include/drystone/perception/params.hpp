@@ -27,15 +27,23 @@ struct MapParams {
   double max_range_m{40.0};         ///< returns farther than this are dropped (sparse, noisy)
   double self_filter_margin_m{0.05};  ///< inflation of the self geometry (arm, grapple, held stone)
   bool register_scans{true};        ///< false: trust the prior pose (pure accumulation)
-  double registration_voxel_m{0.10};  ///< scan and map are downsampled to this for ICP
-  double registration_max_correspondence_m{0.25};  ///< first ICP stage; the second uses 1/3 of it
-  int registration_max_iterations{30};             ///< per stage
+  double registration_voxel_m{0.07};  ///< scan and map are downsampled to this for ICP
+  double registration_max_correspondence_m{0.15};  ///< first ICP stage; the second uses 1/3 of it
+  int registration_max_iterations{15};             ///< per stage (Gauss-Newton steps)
   int normal_neighbours{12};                       ///< k for the point-to-plane normals
   double registration_crop_margin_m{1.0};          ///< map cropped to the scan's box + this
+  /// 1-sigma prior on each scan's correction step (relative to the previous correction): what the
+  /// machine's pose estimate is trusted to between two scans. Keeps unobserved directions (flat
+  /// ground: x, y, yaw) at the prior instead of letting ICP slide.
+  double prior_translation_sigma_m{0.02};
+  double prior_rotation_sigma_rad{0.2 * kDegToRad};
+  /// Re-anchor the map after each registration so that the mean correction is zero: the map frame
+  /// becomes the average of the (unbiased) pose priors instead of the first scan's pose.
+  bool anchor_to_prior_mean{true};
   double max_correction_translation_m{0.30};  ///< per-scan ICP step beyond this -> rejected
   double max_correction_rotation_rad{3.0 * kDegToRad};
-  double inlier_distance_m{0.06};     ///< scan point with a map point this close counts as overlap
-  double min_overlap_fraction{0.35};  ///< below this the registration is rejected (prior kept)
+  double inlier_distance_m{0.04};     ///< point-to-plane distance that counts as overlap
+  double min_overlap_fraction{0.10};  ///< below this the registration is rejected (prior kept)
   std::size_t min_scan_points{100};   ///< fewer usable returns -> status kTooFewPoints
 };
 
