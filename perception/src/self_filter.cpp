@@ -35,6 +35,50 @@ ConvexPolytope ConvexPolytope::from_convex_mesh(const model::TriangleMesh& mesh,
   return p;
 }
 
+ConvexPolytope ConvexPolytope::from_vertices(std::span<const model::Vector3> v) {
+  ConvexPolytope p;
+  const std::size_t n = v.size();
+  double scale = 0.0;
+  for (const auto& a : v) scale = std::max(scale, a.cwiseAbs().maxCoeff());
+  const double eps = 1e-9 * std::max(1.0, scale);
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j)
+      for (std::size_t k = j + 1; k < n; ++k) {
+        model::Vector3 normal = (v[j] - v[i]).cross(v[k] - v[i]);
+        if (normal.norm() < eps) continue;
+        normal.normalize();
+        double d = -normal.dot(v[i]);
+        bool above = false, below = false;
+        for (const auto& q : v) {
+          const double s = normal.dot(q) + d;
+          above |= s > eps;
+          below |= s < -eps;
+        }
+        if (above && below) continue;
+        if (above) {  // all on the positive side: flip so that the inside is negative
+          normal = -normal;
+          d = -d;
+        }
+        const bool duplicate = std::any_of(p.planes.begin(), p.planes.end(), [&](const Eigen::Vector4d& q) {
+          return q.head<3>().dot(normal) > 1.0 - 1e-9 && std::abs(q[3] - d) < eps;
+        });
+        if (!duplicate) p.planes.emplace_back(normal.x(), normal.y(), normal.z(), d);
+      }
+  return p;
+}
+
+std::vector<ConvexPolytope> machine_self_geometry(const model::MachineModel& machine, const model::JointVector& q,
+                                                  double opening, const model::Transform& site_T_base,
+                                                  bool include_undercarriage) {
+  std::vector<ConvexPolytope> out;
+  for (const auto& c : machine.posed_collisions(q, opening)) {
+    if (!include_undercarriage && (c.link == model::MachineLink::kBase || c.link == model::MachineLink::kCabin)) continue;
+    const auto site = c.polytope.transformed(site_T_base);
+    out.push_back(ConvexPolytope::from_vertices(site.vertices));
+  }
+  return out;
+}
+
 bool ConvexPolytope::contains(const model::Vector3& point, double margin_m) const {
   if (planes.empty()) return false;
   for (const auto& q : planes) {
