@@ -138,7 +138,8 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
   }
   // Marching cubes leaves slivers whose vertices nearly coincide; dropping them as degenerate
   // would open holes, merging their vertices first collapses them cleanly.
-  model::weld_vertices(r.mesh_grapple, 1e-3 * p.voxel_size_m * (1 << std::max(0, 9 - p.poisson_depth)));
+  const double cell = r.points_grapple.bounds().size().maxCoeff() / double(1 << p.poisson_depth);
+  model::weld_vertices(r.mesh_grapple, 0.05 * cell);
   const auto poisson_report = model::clean_stone_mesh(r.mesh_grapple);
 
   // Trim to the support: Poisson extrapolates where nothing was measured (behind the jaws, the

@@ -75,6 +75,7 @@ TEST(Measurements, ReconstructionOfTwentyGeneratedStones) {
                 "%zu points, trimmed %.1f%%\n",
                 truth.id.c_str(), truth.mass(), to_string(r.status), int(closed), distance, 100 * volume_error,
                 r.points_grapple.size(), 100 * r.trimmed_vertex_fraction);
+    if (!closed) std::printf("  %s\n", r.message.c_str());
     ok += closed && distance <= 0.02 && volume_error <= 0.05;
     worst_distance = std::max(worst_distance, distance);
     worst_volume = std::max(worst_volume, volume_error);
