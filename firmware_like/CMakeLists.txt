@@ -4,7 +4,7 @@
 file(GLOB firmware_like_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 drystone_add_library(firmware_like
   SOURCES ${firmware_like_sources}
-  PUBLIC_DEPS drystone::model drystone::planner drystone::render CLI11::CLI11
+  PUBLIC_DEPS drystone::model drystone::planner drystone::render drystone::perception CLI11::CLI11
   PRIVATE_DEPS drystone::sim nlohmann_json::nlohmann_json spdlog::spdlog)
 
 add_executable(drystone main.cpp)

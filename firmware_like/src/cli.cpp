@@ -1,4 +1,5 @@
 #include "drystone/firmware_like/cli.hpp"
+#include "drystone/firmware_like/perceive_commands.hpp"
 
 #include "drystone/model/errors.hpp"
 #include "drystone/sim/heap_sim_command.hpp"
@@ -23,6 +24,7 @@ int run_cli(int argc, char** argv) {
   app.parse_complete_callback([&] { spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info); });
   add_stones_commands(app);
   add_site_commands(app);
+  add_perceive_commands(app);
   add_plan_command(app);
   add_render_command(app);
   drystone::sim::add_heap_sim_command(app);

@@ -272,6 +272,15 @@ SiteSpec parse_site(const std::string& yaml_text, const std::filesystem::path& n
     spec.seed = s->get_or<std::uint64_t>("seed", spec.seed);
     s->finish();
   }
+  if (top.has("perception")) {
+    YAML::Emitter out;
+    YAML::Node section;
+    section["perception"] = top.raw("perception");
+    out << section;
+    site.perception_yaml = out.c_str();
+  } else {
+    top.raw("perception");  // marks the optional key as known
+  }
   top.finish();
   return site;
 }

@@ -74,6 +74,12 @@ TEST(Site, WrongTypeAndBadValues) {
   EXPECT_THROW(parse_site("name: [unclosed\n", "site.yaml"), SiteError);
 }
 
+TEST(Site, PerceptionSectionIsCarriedForThePerceptionModule) {
+  const auto site = parse_site(paper_wall_text() + "perception:\n  voxel_size_m: 0.02\n", "site.yaml");
+  EXPECT_NE(site.perception_yaml.find("voxel_size_m: 0.02"), std::string::npos);
+  EXPECT_TRUE(load_site(kPaperWall).perception_yaml.empty());
+}
+
 TEST(Site, FileNotFoundIsNamed) {
   expect_refused(replace(paper_wall_text(), "kind: generated", "kind: directory\n  directory: no/such/dir\n  scale: 1\n  #"),
                  "inventory.directory: directory not found");

@@ -51,8 +51,11 @@ TEST(SearchSpace, KeypointsAppearAtAPlacedStonesEnds) {
   EXPECT_TRUE(near(1.6));
   EXPECT_TRUE(near(2.4));
   // The rim runs over the stone's top between its ends.
-  for (const auto& r : space.rim)
-    if (r.side == 0 && r.u > 1.7 && r.u < 2.3) EXPECT_NEAR(r.position.z(), 0.3, 0.02);
+  for (const auto& r : space.rim) {
+    if (r.side == 0 && r.u > 1.7 && r.u < 2.3) {
+      EXPECT_NEAR(r.position.z(), 0.3, 0.02);
+    }
+  }
 }
 
 TEST(WallGeometry, OutsideDistanceAndBatter) {

@@ -96,6 +96,10 @@ struct SiteSpec {
   InventorySpec inventory;
   StagingSpec staging;
   SensorSpec sensors;
+  /// The optional `perception:` section as YAML text, validated strictly by the perception
+  /// module (perception::parse_perception_params) at start-up; empty when absent. The model
+  /// layer does not know perception's parameters, so it only carries the section.
+  std::string perception_yaml;
 };
 
 /// Loads and validates a site file; relative paths inside it resolve against its directory.
