@@ -114,30 +114,35 @@ double wrap_angle(double angle) {
 ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc)
     : ControllerSideProtocol(dbc, ProtocolConfig::from_dbc(dbc)) {}
 
-ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc, ProtocolConfig config)
-    : dbc_(dbc), e2e_(dbc, heap_dbc::kControllerNode, config), joints_(resolve_joints(dbc)) {
+HeapMessages::HeapMessages(const Dbc& dbc) {
   for (std::size_t i = 0; i < 3; ++i)
-    arm_cmd_[i] = require(dbc, heap_dbc::kArmCommand[i], {"CommandMode"});
-  for (std::size_t i = 0; i < 5; ++i)
-    joint_state_msgs_[i] = require(dbc, heap_dbc::kJointState[i], {});
-  grapple_cmd_ =
+    arm_command[i] = require(dbc, heap_dbc::kArmCommand[i], {"CommandMode"});
+  for (std::size_t i = 0; i < 5; ++i) joint_state[i] = require(dbc, heap_dbc::kJointState[i], {});
+  grapple_command =
       require(dbc, heap_dbc::kGrappleCommand, {"GrappleMode", "TargetOpening", "ClosingPressure"});
-  heartbeat_ =
+  controller_heartbeat =
       require(dbc, heap_dbc::kControllerHeartbeat, {"ControllerUptime", "ControllerState"});
-  alert_ = require(dbc, heap_dbc::kOperatorAlert, {"AlertId", "Severity", "AlertCode"});
-  machine_heartbeat_ = require(dbc, heap_dbc::kMachineHeartbeat, {"MachineUptime"});
-  machine_status_ = require(dbc, heap_dbc::kMachineStatus,
-                            {"EstopActive", "PilotPressureEnabled", "ControllerTimeout",
-                             "MachineMode", "FaultCode", "SystemPressure"});
-  grapple_state_ = require(dbc, heap_dbc::kGrappleState,
-                           {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
-  pose_position_ = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
-  pose_orientation_ =
+  operator_alert = require(dbc, heap_dbc::kOperatorAlert, {"AlertId", "Severity", "AlertCode"});
+  machine_heartbeat = require(dbc, heap_dbc::kMachineHeartbeat, {"MachineUptime"});
+  machine_status = require(dbc, heap_dbc::kMachineStatus,
+                           {"EstopActive", "PilotPressureEnabled", "ControllerTimeout",
+                            "MachineMode", "FaultCode", "SystemPressure"});
+  grapple_state = require(dbc, heap_dbc::kGrappleState,
+                          {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
+  pose_position = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
+  pose_orientation =
       require(dbc, heap_dbc::kPoseOrientation, {"Roll", "Pitch", "Yaw", "PoseValid", "GnssFix"});
-  ack_ = require(dbc, heap_dbc::kOperatorAck, {"AlertId", "AckKind"});
-  supervised_ = {machine_heartbeat_, machine_status_, grapple_state_, pose_position_,
-                 pose_orientation_};
-  supervised_.insert(supervised_.end(), joint_state_msgs_.begin(), joint_state_msgs_.end());
+  operator_ack = require(dbc, heap_dbc::kOperatorAck, {"AlertId", "AckKind"});
+}
+
+ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc, ProtocolConfig config)
+    : dbc_(dbc),
+      e2e_(dbc, heap_dbc::kControllerNode, config),
+      joints_(resolve_joints(dbc)),
+      m_(dbc) {
+  supervised_ = {m_.machine_heartbeat, m_.machine_status, m_.grapple_state, m_.pose_position,
+                 m_.pose_orientation};
+  supervised_.insert(supervised_.end(), m_.joint_state.begin(), m_.joint_state.end());
 }
 
 CodecStatus ControllerSideProtocol::encode_arm_command(const JointCommand& command,
@@ -145,8 +150,8 @@ CodecStatus ControllerSideProtocol::encode_arm_command(const JointCommand& comma
   std::array<CanFrame, 3> out;
   CodecStatus status = CodecStatus::kOk;
   for (std::size_t p = 0; p < 3; ++p) {
-    out[p] = E2eEndpoint::blank_frame(*arm_cmd_[p]);
-    put(*arm_cmd_[p], "CommandMode", static_cast<double>(command.mode), out[p], status);
+    out[p] = E2eEndpoint::blank_frame(*m_.arm_command[p]);
+    put(*m_.arm_command[p], "CommandMode", static_cast<double>(command.mode), out[p], status);
   }
   for (std::size_t j = 0; j < model::kJointCount && status == CodecStatus::kOk; ++j) {
     double value = command.setpoint[j];
@@ -154,46 +159,46 @@ CodecStatus ControllerSideProtocol::encode_arm_command(const JointCommand& comma
     status = joints_[j].setpoint->encode(value, out[joints_[j].command_part].bytes());
   }
   if (status != CodecStatus::kOk) return status;
-  for (std::size_t p = 0; p < 3; ++p) e2e_.protect(*arm_cmd_[p], out[p]);
+  for (std::size_t p = 0; p < 3; ++p) e2e_.protect(*m_.arm_command[p], out[p]);
   frames = out;
   return CodecStatus::kOk;
 }
 
 CodecStatus ControllerSideProtocol::encode_grapple_command(const GrappleCommand& command,
                                                            CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*grapple_cmd_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.grapple_command);
   CodecStatus status = CodecStatus::kOk;
-  put(*grapple_cmd_, "GrappleMode", static_cast<double>(command.mode), out, status);
-  put(*grapple_cmd_, "TargetOpening", command.target_opening, out, status);
-  put(*grapple_cmd_, "ClosingPressure", command.closing_pressure, out, status);
+  put(*m_.grapple_command, "GrappleMode", static_cast<double>(command.mode), out, status);
+  put(*m_.grapple_command, "TargetOpening", command.target_opening, out, status);
+  put(*m_.grapple_command, "ClosingPressure", command.closing_pressure, out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*grapple_cmd_, out);
+  e2e_.protect(*m_.grapple_command, out);
   frame = out;
   return status;
 }
 
 CodecStatus ControllerSideProtocol::encode_heartbeat(Duration uptime, LifecycleState state,
                                                      CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*heartbeat_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.controller_heartbeat);
   CodecStatus status = CodecStatus::kOk;
   // The uptime field wraps after ~49.7 days; it is informative, the counter carries liveness.
   const double uptime_s = std::fmod(to_seconds(uptime), 4294967.296);
-  put(*heartbeat_, "ControllerUptime", uptime_s, out, status);
-  put(*heartbeat_, "ControllerState", static_cast<double>(state), out, status);
+  put(*m_.controller_heartbeat, "ControllerUptime", uptime_s, out, status);
+  put(*m_.controller_heartbeat, "ControllerState", static_cast<double>(state), out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*heartbeat_, out);
+  e2e_.protect(*m_.controller_heartbeat, out);
   frame = out;
   return status;
 }
 
 CodecStatus ControllerSideProtocol::encode_alert(const Alert& alert, CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*alert_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.operator_alert);
   CodecStatus status = CodecStatus::kOk;
-  put(*alert_, "AlertId", alert.id, out, status);
-  put(*alert_, "Severity", static_cast<double>(alert.severity), out, status);
-  put(*alert_, "AlertCode", alert.code, out, status);
+  put(*m_.operator_alert, "AlertId", alert.id, out, status);
+  put(*m_.operator_alert, "Severity", static_cast<double>(alert.severity), out, status);
+  put(*m_.operator_alert, "AlertCode", alert.code, out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*alert_, out);
+  e2e_.protect(*m_.operator_alert, out);
   frame = out;
   return status;
 }
@@ -208,33 +213,35 @@ FrameVerdict ControllerSideProtocol::handle(const CanFrame& frame, Time now) {
     if (same_message(js.velocity_message, frame))
       joints_decoded_.velocity[j] = js.velocity->decode(frame.bytes());
   }
-  if (same_message(machine_status_, frame)) {
-    status_decoded_.estop_active = get(*machine_status_, "EstopActive", frame) != 0.0;
+  if (same_message(m_.machine_status, frame)) {
+    status_decoded_.estop_active = get(*m_.machine_status, "EstopActive", frame) != 0.0;
     status_decoded_.pilot_pressure_enabled =
-        get(*machine_status_, "PilotPressureEnabled", frame) != 0.0;
-    status_decoded_.controller_timeout = get(*machine_status_, "ControllerTimeout", frame) != 0.0;
-    status_decoded_.mode = static_cast<MachineMode>(get(*machine_status_, "MachineMode", frame));
+        get(*m_.machine_status, "PilotPressureEnabled", frame) != 0.0;
+    status_decoded_.controller_timeout = get(*m_.machine_status, "ControllerTimeout", frame) != 0.0;
+    status_decoded_.mode = static_cast<MachineMode>(get(*m_.machine_status, "MachineMode", frame));
     status_decoded_.fault_code =
-        static_cast<std::uint8_t>(get(*machine_status_, "FaultCode", frame));
-    status_decoded_.system_pressure = get(*machine_status_, "SystemPressure", frame);
-  } else if (same_message(grapple_state_, frame)) {
-    grapple_decoded_.opening = get(*grapple_state_, "Opening", frame);
-    grapple_decoded_.pressure = get(*grapple_state_, "MeasuredPressure", frame);
-    grapple_decoded_.holding = get(*grapple_state_, "Holding", frame) != 0.0;
+        static_cast<std::uint8_t>(get(*m_.machine_status, "FaultCode", frame));
+    status_decoded_.system_pressure = get(*m_.machine_status, "SystemPressure", frame);
+  } else if (same_message(m_.grapple_state, frame)) {
+    grapple_decoded_.opening = get(*m_.grapple_state, "Opening", frame);
+    grapple_decoded_.pressure = get(*m_.grapple_state, "MeasuredPressure", frame);
+    grapple_decoded_.holding = get(*m_.grapple_state, "Holding", frame) != 0.0;
     grapple_decoded_.active_mode =
-        static_cast<GrappleMode>(get(*grapple_state_, "ActiveMode", frame));
-  } else if (same_message(pose_position_, frame)) {
-    position_decoded_ = {get(*pose_position_, "East", frame), get(*pose_position_, "North", frame),
-                         get(*pose_position_, "Up", frame)};
-  } else if (same_message(pose_orientation_, frame)) {
-    rpy_decoded_ = {get(*pose_orientation_, "Roll", frame), get(*pose_orientation_, "Pitch", frame),
-                    get(*pose_orientation_, "Yaw", frame)};
-    pose_valid_flag_ = get(*pose_orientation_, "PoseValid", frame) != 0.0;
-    fix_decoded_ = static_cast<GnssFix>(get(*pose_orientation_, "GnssFix", frame));
-  } else if (same_message(ack_, frame)) {
+        static_cast<GrappleMode>(get(*m_.grapple_state, "ActiveMode", frame));
+  } else if (same_message(m_.pose_position, frame)) {
+    position_decoded_ = {get(*m_.pose_position, "East", frame),
+                         get(*m_.pose_position, "North", frame),
+                         get(*m_.pose_position, "Up", frame)};
+  } else if (same_message(m_.pose_orientation, frame)) {
+    rpy_decoded_ = {get(*m_.pose_orientation, "Roll", frame),
+                    get(*m_.pose_orientation, "Pitch", frame),
+                    get(*m_.pose_orientation, "Yaw", frame)};
+    pose_valid_flag_ = get(*m_.pose_orientation, "PoseValid", frame) != 0.0;
+    fix_decoded_ = static_cast<GnssFix>(get(*m_.pose_orientation, "GnssFix", frame));
+  } else if (same_message(m_.operator_ack, frame)) {
     OperatorAck ack;
-    ack.alert_id = static_cast<std::uint16_t>(get(*ack_, "AlertId", frame));
-    ack.kind = static_cast<AckKind>(get(*ack_, "AckKind", frame));
+    ack.alert_id = static_cast<std::uint16_t>(get(*m_.operator_ack, "AlertId", frame));
+    ack.kind = static_cast<AckKind>(get(*m_.operator_ack, "AckKind", frame));
     ack.stamp = now;
     acks_.push_back(ack);
   }
@@ -245,7 +252,7 @@ JointState ControllerSideProtocol::joint_state(Time now) const {
   JointState state = joints_decoded_;
   state.valid = true;
   Time newest{0};
-  for (const MessageDef* m : joint_state_msgs_) {
+  for (const MessageDef* m : m_.joint_state) {
     state.valid = state.valid && e2e_.fresh(*m, now);
     if (auto t = e2e_.last_accepted(*m)) newest = std::max(newest, *t);
   }
@@ -255,8 +262,8 @@ JointState ControllerSideProtocol::joint_state(Time now) const {
 
 GrappleState ControllerSideProtocol::grapple_state(Time now) const {
   GrappleState state = grapple_decoded_;
-  state.valid = e2e_.fresh(*grapple_state_, now);
-  state.stamp = e2e_.last_accepted(*grapple_state_).value_or(Time{0});
+  state.valid = e2e_.fresh(*m_.grapple_state, now);
+  state.stamp = e2e_.last_accepted(*m_.grapple_state).value_or(Time{0});
   return state;
 }
 
@@ -265,17 +272,17 @@ MachinePose ControllerSideProtocol::machine_pose(Time now) const {
   pose.cabin_in_site.linear() = rotation_from_rpy(rpy_decoded_);
   pose.cabin_in_site.translation() = position_decoded_;
   pose.fix = fix_decoded_;
-  pose.valid =
-      pose_valid_flag_ && e2e_.fresh(*pose_position_, now) && e2e_.fresh(*pose_orientation_, now);
-  pose.stamp = std::max(e2e_.last_accepted(*pose_position_).value_or(Time{0}),
-                        e2e_.last_accepted(*pose_orientation_).value_or(Time{0}));
+  pose.valid = pose_valid_flag_ && e2e_.fresh(*m_.pose_position, now) &&
+               e2e_.fresh(*m_.pose_orientation, now);
+  pose.stamp = std::max(e2e_.last_accepted(*m_.pose_position).value_or(Time{0}),
+                        e2e_.last_accepted(*m_.pose_orientation).value_or(Time{0}));
   return pose;
 }
 
 MachineStatus ControllerSideProtocol::machine_status(Time now) const {
   MachineStatus status = status_decoded_;
-  status.valid = e2e_.fresh(*machine_status_, now);
-  status.stamp = e2e_.last_accepted(*machine_status_).value_or(Time{0});
+  status.valid = e2e_.fresh(*m_.machine_status, now);
+  status.stamp = e2e_.last_accepted(*m_.machine_status).value_or(Time{0});
   return status;
 }
 
@@ -303,35 +310,15 @@ MachineSideProtocol::MachineSideProtocol(const Dbc& dbc)
     : MachineSideProtocol(dbc, ProtocolConfig::from_dbc(dbc)) {}
 
 MachineSideProtocol::MachineSideProtocol(const Dbc& dbc, ProtocolConfig config)
-    : dbc_(dbc), e2e_(dbc, heap_dbc::kMachineNode, config), joints_(resolve_joints(dbc)) {
-  for (std::size_t i = 0; i < 3; ++i)
-    arm_cmd_[i] = require(dbc, heap_dbc::kArmCommand[i], {"CommandMode"});
-  for (std::size_t i = 0; i < 5; ++i)
-    joint_state_msgs_[i] = require(dbc, heap_dbc::kJointState[i], {});
-  grapple_cmd_ =
-      require(dbc, heap_dbc::kGrappleCommand, {"GrappleMode", "TargetOpening", "ClosingPressure"});
-  controller_heartbeat_ =
-      require(dbc, heap_dbc::kControllerHeartbeat, {"ControllerUptime", "ControllerState"});
-  alert_ = require(dbc, heap_dbc::kOperatorAlert, {"AlertId", "Severity", "AlertCode"});
-  heartbeat_ = require(dbc, heap_dbc::kMachineHeartbeat, {"MachineUptime"});
-  status_ = require(dbc, heap_dbc::kMachineStatus,
-                    {"EstopActive", "PilotPressureEnabled", "ControllerTimeout", "MachineMode",
-                     "FaultCode", "SystemPressure"});
-  grapple_state_ = require(dbc, heap_dbc::kGrappleState,
-                           {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
-  pose_position_ = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
-  pose_orientation_ =
-      require(dbc, heap_dbc::kPoseOrientation, {"Roll", "Pitch", "Yaw", "PoseValid", "GnssFix"});
-  ack_ = require(dbc, heap_dbc::kOperatorAck, {"AlertId", "AckKind"});
-}
+    : dbc_(dbc), e2e_(dbc, heap_dbc::kMachineNode, config), joints_(resolve_joints(dbc)), m_(dbc) {}
 
 CodecStatus MachineSideProtocol::encode_joint_state(const JointState& state,
                                                     std::array<CanFrame, 5>& frames) {
   std::array<CanFrame, 5> out;
-  for (std::size_t i = 0; i < 5; ++i) out[i] = E2eEndpoint::blank_frame(*joint_state_msgs_[i]);
+  for (std::size_t i = 0; i < 5; ++i) out[i] = E2eEndpoint::blank_frame(*m_.joint_state[i]);
   auto frame_of = [&](const MessageDef* m) -> CanFrame& {
     for (std::size_t i = 0; i < 5; ++i) {
-      if (joint_state_msgs_[i] == m) return out[i];
+      if (m_.joint_state[i] == m) return out[i];
     }
     DRYSTONE_DEMAND(false, "joint signal in a message outside the joint-state group");
     return out[0];
@@ -346,78 +333,80 @@ CodecStatus MachineSideProtocol::encode_joint_state(const JointState& state,
     }
     if (status != CodecStatus::kOk) return status;
   }
-  for (std::size_t i = 0; i < 5; ++i) e2e_.protect(*joint_state_msgs_[i], out[i]);
+  for (std::size_t i = 0; i < 5; ++i) e2e_.protect(*m_.joint_state[i], out[i]);
   frames = out;
   return CodecStatus::kOk;
 }
 
 CodecStatus MachineSideProtocol::encode_grapple_state(const GrappleState& state, CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*grapple_state_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.grapple_state);
   CodecStatus status = CodecStatus::kOk;
-  put(*grapple_state_, "Opening", state.opening, out, status);
-  put(*grapple_state_, "MeasuredPressure", state.pressure, out, status);
-  put(*grapple_state_, "Holding", state.holding ? 1.0 : 0.0, out, status);
-  put(*grapple_state_, "ActiveMode", static_cast<double>(state.active_mode), out, status);
+  put(*m_.grapple_state, "Opening", state.opening, out, status);
+  put(*m_.grapple_state, "MeasuredPressure", state.pressure, out, status);
+  put(*m_.grapple_state, "Holding", state.holding ? 1.0 : 0.0, out, status);
+  put(*m_.grapple_state, "ActiveMode", static_cast<double>(state.active_mode), out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*grapple_state_, out);
+  e2e_.protect(*m_.grapple_state, out);
   frame = out;
   return status;
 }
 
 CodecStatus MachineSideProtocol::encode_machine_pose(const MachinePose& pose,
                                                      std::array<CanFrame, 2>& frames) {
-  std::array<CanFrame, 2> out{E2eEndpoint::blank_frame(*pose_position_),
-                              E2eEndpoint::blank_frame(*pose_orientation_)};
+  std::array<CanFrame, 2> out{E2eEndpoint::blank_frame(*m_.pose_position),
+                              E2eEndpoint::blank_frame(*m_.pose_orientation)};
   CodecStatus status = CodecStatus::kOk;
   const Eigen::Vector3d p = pose.cabin_in_site.translation();
-  put(*pose_position_, "East", p.x(), out[0], status);
-  put(*pose_position_, "North", p.y(), out[0], status);
-  put(*pose_position_, "Up", p.z(), out[0], status);
+  put(*m_.pose_position, "East", p.x(), out[0], status);
+  put(*m_.pose_position, "North", p.y(), out[0], status);
+  put(*m_.pose_position, "Up", p.z(), out[0], status);
   const Eigen::Vector3d rpy = roll_pitch_yaw(pose.cabin_in_site.linear());
-  put(*pose_orientation_, "Roll", rpy.x(), out[1], status);
-  put(*pose_orientation_, "Pitch", rpy.y(), out[1], status);
-  put(*pose_orientation_, "Yaw", rpy.z(), out[1], status);
-  put(*pose_orientation_, "PoseValid", pose.valid ? 1.0 : 0.0, out[1], status);
-  put(*pose_orientation_, "GnssFix", static_cast<double>(pose.fix), out[1], status);
+  put(*m_.pose_orientation, "Roll", rpy.x(), out[1], status);
+  put(*m_.pose_orientation, "Pitch", rpy.y(), out[1], status);
+  put(*m_.pose_orientation, "Yaw", rpy.z(), out[1], status);
+  put(*m_.pose_orientation, "PoseValid", pose.valid ? 1.0 : 0.0, out[1], status);
+  put(*m_.pose_orientation, "GnssFix", static_cast<double>(pose.fix), out[1], status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*pose_position_, out[0]);
-  e2e_.protect(*pose_orientation_, out[1]);
+  e2e_.protect(*m_.pose_position, out[0]);
+  e2e_.protect(*m_.pose_orientation, out[1]);
   frames = out;
   return status;
 }
 
 CodecStatus MachineSideProtocol::encode_machine_status(const MachineStatus& s, CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*status_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.machine_status);
   CodecStatus status = CodecStatus::kOk;
-  put(*status_, "EstopActive", s.estop_active ? 1.0 : 0.0, out, status);
-  put(*status_, "PilotPressureEnabled", s.pilot_pressure_enabled ? 1.0 : 0.0, out, status);
-  put(*status_, "ControllerTimeout", s.controller_timeout ? 1.0 : 0.0, out, status);
-  put(*status_, "MachineMode", static_cast<double>(s.mode), out, status);
-  put(*status_, "FaultCode", s.fault_code, out, status);
-  put(*status_, "SystemPressure", s.system_pressure, out, status);
+  put(*m_.machine_status, "EstopActive", s.estop_active ? 1.0 : 0.0, out, status);
+  put(*m_.machine_status, "PilotPressureEnabled", s.pilot_pressure_enabled ? 1.0 : 0.0, out,
+      status);
+  put(*m_.machine_status, "ControllerTimeout", s.controller_timeout ? 1.0 : 0.0, out, status);
+  put(*m_.machine_status, "MachineMode", static_cast<double>(s.mode), out, status);
+  put(*m_.machine_status, "FaultCode", s.fault_code, out, status);
+  put(*m_.machine_status, "SystemPressure", s.system_pressure, out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*status_, out);
+  e2e_.protect(*m_.machine_status, out);
   frame = out;
   return status;
 }
 
 CodecStatus MachineSideProtocol::encode_heartbeat(Duration uptime, CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*heartbeat_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.machine_heartbeat);
   CodecStatus status = CodecStatus::kOk;
-  put(*heartbeat_, "MachineUptime", std::fmod(to_seconds(uptime), 4294967.296), out, status);
+  put(*m_.machine_heartbeat, "MachineUptime", std::fmod(to_seconds(uptime), 4294967.296), out,
+      status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*heartbeat_, out);
+  e2e_.protect(*m_.machine_heartbeat, out);
   frame = out;
   return status;
 }
 
 CodecStatus MachineSideProtocol::encode_acknowledgement(const OperatorAck& ack, CanFrame& frame) {
-  CanFrame out = E2eEndpoint::blank_frame(*ack_);
+  CanFrame out = E2eEndpoint::blank_frame(*m_.operator_ack);
   CodecStatus status = CodecStatus::kOk;
-  put(*ack_, "AlertId", ack.alert_id, out, status);
-  put(*ack_, "AckKind", static_cast<double>(ack.kind), out, status);
+  put(*m_.operator_ack, "AlertId", ack.alert_id, out, status);
+  put(*m_.operator_ack, "AckKind", static_cast<double>(ack.kind), out, status);
   if (status != CodecStatus::kOk) return status;
-  e2e_.protect(*ack_, out);
+  e2e_.protect(*m_.operator_ack, out);
   frame = out;
   return status;
 }
@@ -426,11 +415,11 @@ bool MachineSideProtocol::append_due_frames(Time now, const MachineSnapshot& sna
                                             std::vector<CanFrame>& out) {
   // One entry per group of messages encoded together; the group's first message sets the cycle.
   if (!emitted_once_) {
-    last_emitted_ = {{heartbeat_, now},
-                     {status_, now},
-                     {joint_state_msgs_[0], now},
-                     {grapple_state_, now},
-                     {pose_position_, now}};
+    last_emitted_ = {{m_.machine_heartbeat, now},
+                     {m_.machine_status, now},
+                     {m_.joint_state[0], now},
+                     {m_.grapple_state, now},
+                     {m_.pose_position, now}};
   }
   bool all_ok = true;
   for (auto& [message, last] : last_emitted_) {
@@ -439,19 +428,19 @@ bool MachineSideProtocol::append_due_frames(Time now, const MachineSnapshot& sna
     // Keep the cadence without drift, but never try to catch up on missed cycles.
     if (emitted_once_) last = (now - last >= 2 * cycle) ? now : last + cycle;
     CodecStatus status = CodecStatus::kOk;
-    if (message == heartbeat_) {
+    if (message == m_.machine_heartbeat) {
       CanFrame f;
       status = encode_heartbeat(snapshot.uptime, f);
       if (status == CodecStatus::kOk) out.push_back(f);
-    } else if (message == status_) {
+    } else if (message == m_.machine_status) {
       CanFrame f;
       status = encode_machine_status(snapshot.status, f);
       if (status == CodecStatus::kOk) out.push_back(f);
-    } else if (message == joint_state_msgs_[0]) {
+    } else if (message == m_.joint_state[0]) {
       std::array<CanFrame, 5> f;
       status = encode_joint_state(snapshot.joints, f);
       if (status == CodecStatus::kOk) out.insert(out.end(), f.begin(), f.end());
-    } else if (message == grapple_state_) {
+    } else if (message == m_.grapple_state) {
       CanFrame f;
       status = encode_grapple_state(snapshot.grapple, f);
       if (status == CodecStatus::kOk) out.push_back(f);
@@ -470,24 +459,25 @@ FrameVerdict MachineSideProtocol::handle(const CanFrame& frame, Time now) {
   const FrameVerdict verdict = e2e_.check(frame, now);
   if (verdict != FrameVerdict::kAccepted) return verdict;
   for (std::size_t p = 0; p < 3; ++p) {
-    if (!same_message(arm_cmd_[p], frame)) continue;
-    part_mode_[p] = static_cast<JointCommandMode>(get(*arm_cmd_[p], "CommandMode", frame));
+    if (!same_message(m_.arm_command[p], frame)) continue;
+    part_mode_[p] = static_cast<JointCommandMode>(get(*m_.arm_command[p], "CommandMode", frame));
     for (std::size_t j = 0; j < model::kJointCount; ++j) {
       if (joints_[j].command_part == p) setpoints_[j] = joints_[j].setpoint->decode(frame.bytes());
     }
   }
-  if (same_message(grapple_cmd_, frame)) {
-    grapple_decoded_.mode = static_cast<GrappleMode>(get(*grapple_cmd_, "GrappleMode", frame));
-    grapple_decoded_.target_opening = get(*grapple_cmd_, "TargetOpening", frame);
-    grapple_decoded_.closing_pressure = get(*grapple_cmd_, "ClosingPressure", frame);
-  } else if (same_message(controller_heartbeat_, frame)) {
+  if (same_message(m_.grapple_command, frame)) {
+    grapple_decoded_.mode =
+        static_cast<GrappleMode>(get(*m_.grapple_command, "GrappleMode", frame));
+    grapple_decoded_.target_opening = get(*m_.grapple_command, "TargetOpening", frame);
+    grapple_decoded_.closing_pressure = get(*m_.grapple_command, "ClosingPressure", frame);
+  } else if (same_message(m_.controller_heartbeat, frame)) {
     controller_state_ =
-        static_cast<LifecycleState>(get(*controller_heartbeat_, "ControllerState", frame));
-  } else if (same_message(alert_, frame)) {
+        static_cast<LifecycleState>(get(*m_.controller_heartbeat, "ControllerState", frame));
+  } else if (same_message(m_.operator_alert, frame)) {
     Alert alert;
-    alert.id = static_cast<std::uint16_t>(get(*alert_, "AlertId", frame));
-    alert.severity = static_cast<AlertSeverity>(get(*alert_, "Severity", frame));
-    alert.code = static_cast<std::uint16_t>(get(*alert_, "AlertCode", frame));
+    alert.id = static_cast<std::uint16_t>(get(*m_.operator_alert, "AlertId", frame));
+    alert.severity = static_cast<AlertSeverity>(get(*m_.operator_alert, "Severity", frame));
+    alert.code = static_cast<std::uint16_t>(get(*m_.operator_alert, "AlertCode", frame));
     alerts_.push_back(alert);
   }
   return verdict;
@@ -496,7 +486,7 @@ FrameVerdict MachineSideProtocol::handle(const CanFrame& frame, Time now) {
 std::optional<JointCommand> MachineSideProtocol::arm_command(Time now) const {
   const Duration deadman = e2e_.config().deadman;
   for (std::size_t p = 0; p < 3; ++p) {
-    if (!e2e_.last_accepted(*arm_cmd_[p]) || e2e_.age(*arm_cmd_[p], now) > deadman)
+    if (!e2e_.last_accepted(*m_.arm_command[p]) || e2e_.age(*m_.arm_command[p], now) > deadman)
       return std::nullopt;
     if (part_mode_[p] != part_mode_[0]) return std::nullopt;
   }
@@ -504,15 +494,16 @@ std::optional<JointCommand> MachineSideProtocol::arm_command(Time now) const {
 }
 
 std::optional<GrappleCommand> MachineSideProtocol::grapple_command(Time now) const {
-  if (!e2e_.last_accepted(*grapple_cmd_) || e2e_.age(*grapple_cmd_, now) > e2e_.config().deadman) {
+  if (!e2e_.last_accepted(*m_.grapple_command) ||
+      e2e_.age(*m_.grapple_command, now) > e2e_.config().deadman) {
     return std::nullopt;
   }
   return grapple_decoded_;
 }
 
 bool MachineSideProtocol::controller_timed_out(Time now) const {
-  const bool heartbeat_fresh = e2e_.last_accepted(*controller_heartbeat_).has_value() &&
-                               e2e_.age(*controller_heartbeat_, now) <= e2e_.config().deadman;
+  const bool heartbeat_fresh = e2e_.last_accepted(*m_.controller_heartbeat).has_value() &&
+                               e2e_.age(*m_.controller_heartbeat, now) <= e2e_.config().deadman;
   return !heartbeat_fresh || !arm_command(now).has_value();
 }
 

@@ -60,6 +60,23 @@ struct JointSignals {
 };
 
 /// The controller's end: encodes commands/heartbeat/alerts, validates and decodes machine frames.
+/// The protocol's messages, looked up in a DBC once and checked for every signal the protocol
+/// uses (throws DbcError naming the first one missing). Both sides hold one.
+struct HeapMessages {
+  explicit HeapMessages(const Dbc& dbc);
+  std::array<const MessageDef*, 3> arm_command{};
+  std::array<const MessageDef*, 5> joint_state{};
+  const MessageDef* grapple_command{nullptr};
+  const MessageDef* controller_heartbeat{nullptr};
+  const MessageDef* operator_alert{nullptr};
+  const MessageDef* machine_heartbeat{nullptr};
+  const MessageDef* machine_status{nullptr};
+  const MessageDef* grapple_state{nullptr};
+  const MessageDef* pose_position{nullptr};
+  const MessageDef* pose_orientation{nullptr};
+  const MessageDef* operator_ack{nullptr};
+};
+
 class ControllerSideProtocol {
  public:
   explicit ControllerSideProtocol(const Dbc& dbc);
@@ -105,17 +122,7 @@ class ControllerSideProtocol {
   const Dbc& dbc_;
   E2eEndpoint e2e_;
   std::array<JointSignals, model::kJointCount> joints_{};
-  std::array<const MessageDef*, 3> arm_cmd_{};
-  std::array<const MessageDef*, 5> joint_state_msgs_{};
-  const MessageDef* grapple_cmd_{nullptr};
-  const MessageDef* heartbeat_{nullptr};
-  const MessageDef* alert_{nullptr};
-  const MessageDef* machine_heartbeat_{nullptr};
-  const MessageDef* machine_status_{nullptr};
-  const MessageDef* grapple_state_{nullptr};
-  const MessageDef* pose_position_{nullptr};
-  const MessageDef* pose_orientation_{nullptr};
-  const MessageDef* ack_{nullptr};
+  HeapMessages m_;
   std::vector<const MessageDef*> supervised_;  // deadman applies to these
 
   JointState joints_decoded_;
@@ -184,17 +191,7 @@ class MachineSideProtocol {
   const Dbc& dbc_;
   E2eEndpoint e2e_;
   std::array<JointSignals, model::kJointCount> joints_{};
-  std::array<const MessageDef*, 3> arm_cmd_{};
-  std::array<const MessageDef*, 5> joint_state_msgs_{};
-  const MessageDef* grapple_cmd_{nullptr};
-  const MessageDef* controller_heartbeat_{nullptr};
-  const MessageDef* alert_{nullptr};
-  const MessageDef* heartbeat_{nullptr};
-  const MessageDef* status_{nullptr};
-  const MessageDef* grapple_state_{nullptr};
-  const MessageDef* pose_position_{nullptr};
-  const MessageDef* pose_orientation_{nullptr};
-  const MessageDef* ack_{nullptr};
+  HeapMessages m_;
 
   std::array<JointCommandMode, 3> part_mode_{};
   model::JointVector setpoints_{};
