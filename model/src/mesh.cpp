@@ -54,6 +54,22 @@ void TriangleMesh::append(const TriangleMesh& other) {
   for (const auto& f : other.faces) faces.push_back({f[0] + offset, f[1] + offset, f[2] + offset});
 }
 
+TriangleMesh box_mesh(const Vector3& half) {
+  TriangleMesh mesh;
+  for (int i = 0; i < 8; ++i) {
+    mesh.vertices.emplace_back((i & 1) ? half.x() : -half.x(), (i & 2) ? half.y() : -half.y(),
+                               (i & 4) ? half.z() : -half.z());
+  }
+  // Quads counter-clockwise seen from outside, two triangles each.
+  const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                           {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  for (const auto& q : quads) {
+    mesh.faces.push_back({q[0], q[1], q[2]});
+    mesh.faces.push_back({q[0], q[2], q[3]});
+  }
+  return mesh;
+}
+
 namespace {
 
 using EdgeKey = std::pair<std::int32_t, std::int32_t>;

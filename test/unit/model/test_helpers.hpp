@@ -13,11 +13,10 @@ namespace drystone::model::testing {
 
 /// Axis-aligned box [0,a]x[0,b]x[0,c] shifted by `origin`, outward faces.
 inline TriangleMesh box_mesh(double a, double b, double c, Vector3 origin = Vector3::Zero()) {
-  TriangleMesh m;
-  for (int i = 0; i < 8; ++i)
-    m.vertices.push_back(origin + Vector3((i & 1) ? a : 0, (i & 2) ? b : 0, (i & 4) ? c : 0));
-  m.faces = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
-             {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
+  TriangleMesh m = model::box_mesh(Vector3(a, b, c) / 2);
+  Transform shift = Transform::Identity();
+  shift.translation() = origin + Vector3(a, b, c) / 2;
+  m.transform(shift);
   return m;
 }
 
@@ -36,7 +35,8 @@ inline TriangleMesh sphere_mesh(double r, int rings, int segments) {
     const double theta = M_PI * i / rings;
     for (int j = 0; j < segments; ++j) {
       const double phi = 2 * M_PI * j / segments;
-      m.vertices.push_back({r * std::sin(theta) * std::cos(phi), r * std::sin(theta) * std::sin(phi), r * std::cos(theta)});
+      m.vertices.push_back({r * std::sin(theta) * std::cos(phi),
+                            r * std::sin(theta) * std::sin(phi), r * std::cos(theta)});
     }
   }
   m.vertices.push_back({0, 0, -r});
@@ -48,7 +48,8 @@ inline TriangleMesh sphere_mesh(double r, int rings, int segments) {
       m.faces.push_back({ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)});
       m.faces.push_back({ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)});
     }
-  for (int j = 0; j < segments; ++j) m.faces.push_back({south, ring(rings - 1, j + 1), ring(rings - 1, j)});
+  for (int j = 0; j < segments; ++j)
+    m.faces.push_back({south, ring(rings - 1, j + 1), ring(rings - 1, j)});
   if (signed_volume(m) < 0) flip_faces(m);
   return m;
 }

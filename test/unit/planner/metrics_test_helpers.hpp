@@ -14,19 +14,7 @@
 namespace drystone::planner::test {
 
 inline model::TriangleMesh box_mesh(const model::Vector3& half) {
-  model::TriangleMesh mesh;
-  for (int i = 0; i < 8; ++i) {
-    mesh.vertices.emplace_back((i & 1) ? half.x() : -half.x(), (i & 2) ? half.y() : -half.y(),
-                               (i & 4) ? half.z() : -half.z());
-  }
-  // Quads counter-clockwise from outside, two triangles each.
-  const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
-                           {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
-  for (const auto& q : quads) {
-    mesh.faces.push_back({q[0], q[1], q[2]});
-    mesh.faces.push_back({q[0], q[2], q[3]});
-  }
-  return mesh;
+  return model::box_mesh(half);
 }
 
 /// A box stone centred on its frame, with exact box mass properties.

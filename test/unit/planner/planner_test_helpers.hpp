@@ -9,12 +9,7 @@ namespace drystone::planner::testing {
 
 /// Closed box [-a/2,a/2] x [-b/2,b/2] x [-c/2,c/2], outward faces.
 inline model::TriangleMesh centred_box(double a, double b, double c) {
-  model::TriangleMesh m;
-  for (int i = 0; i < 8; ++i)
-    m.vertices.push_back(model::Vector3((i & 1) ? a / 2 : -a / 2, (i & 2) ? b / 2 : -b / 2, (i & 4) ? c / 2 : -c / 2));
-  m.faces = {{0, 2, 1}, {1, 2, 3}, {4, 5, 6}, {5, 7, 6}, {0, 1, 4}, {1, 5, 4},
-             {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
-  return m;
+  return model::box_mesh(model::Vector3(a, b, c) / 2);
 }
 
 /// Splits every triangle into 4, `levels` times (VSA needs more than one triangle per face).

@@ -34,6 +34,9 @@ struct TriangleMesh {
   void append(const TriangleMesh& other);
 };
 
+/// Closed box centred at the origin with the given half extents (m), outward faces, 12 triangles.
+TriangleMesh box_mesh(const Vector3& half_extents);
+
 /// Topology and quality of a mesh, as reported by `drystone stones info` and required of stones.
 struct MeshReport {
   std::size_t vertex_count{0};
