@@ -8,6 +8,7 @@ drystone_add_library(perception
     ${CMAKE_CURRENT_SOURCE_DIR}/src/cloud_ops.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/cloud_io.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/detection.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/src/mesh_repair.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/params.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/reconstruction.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/refinement.cpp

@@ -44,7 +44,9 @@ Section map_section(MapParams& p) {
     s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<double>(n, w); };
   };
   auto deg = [&](const char* key, double& v) {
-    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<double>(n, w) * kDegToRad; };
+    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) {
+      v = scalar<double>(n, w) * kDegToRad;
+    };
   };
   d("voxel_size_m", p.voxel_size_m);
   d("min_range_m", p.min_range_m);
@@ -53,13 +55,17 @@ Section map_section(MapParams& p) {
   s.keys["anchor_to_prior_mean"] = [&p](const YAML::Node& n, const std::string& w) {
     p.anchor_to_prior_mean = scalar<bool>(n, w);
   };
-  s.keys["register_scans"] = [&p](const YAML::Node& n, const std::string& w) { p.register_scans = scalar<bool>(n, w); };
+  s.keys["register_scans"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.register_scans = scalar<bool>(n, w);
+  };
   d("registration_voxel_m", p.registration_voxel_m);
   d("registration_max_correspondence_m", p.registration_max_correspondence_m);
   s.keys["registration_max_iterations"] = [&p](const YAML::Node& n, const std::string& w) {
     p.registration_max_iterations = scalar<int>(n, w);
   };
-  s.keys["normal_neighbours"] = [&p](const YAML::Node& n, const std::string& w) { p.normal_neighbours = scalar<int>(n, w); };
+  s.keys["normal_neighbours"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.normal_neighbours = scalar<int>(n, w);
+  };
   d("registration_crop_margin_m", p.registration_crop_margin_m);
   d("prior_translation_sigma_m", p.prior_translation_sigma_m);
   deg("prior_rotation_sigma_deg", p.prior_rotation_sigma_rad);
@@ -79,14 +85,18 @@ Section detection_section(DetectionParams& p) {
     s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<double>(n, w); };
   };
   auto z = [&](const char* key, std::size_t& v) {
-    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<std::size_t>(n, w); };
+    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) {
+      v = scalar<std::size_t>(n, w);
+    };
   };
   d("tile_size_m", p.tile_size_m);
   d("ground_distance_m", p.ground_distance_m);
   s.keys["ground_max_tilt_deg"] = [&p](const YAML::Node& n, const std::string& w) {
     p.ground_max_tilt_rad = scalar<double>(n, w) * kDegToRad;
   };
-  s.keys["ransac_iterations"] = [&p](const YAML::Node& n, const std::string& w) { p.ransac_iterations = scalar<int>(n, w); };
+  s.keys["ransac_iterations"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.ransac_iterations = scalar<int>(n, w);
+  };
   z("min_tile_points", p.min_tile_points);
   d("max_tile_step_m", p.max_tile_step_m);
   d("max_below_fraction", p.max_below_fraction);
@@ -113,7 +123,8 @@ Section reconstruction_section(ReconstructionParams& p) {
   };
   s.keys["roi_center_grapple_m"] = [&p](const YAML::Node& n, const std::string& w) {
     if (!n.IsSequence() || n.size() != 3) throw InputError(w + ": expected [x, y, z]");
-    for (int k = 0; k < 3; ++k) p.roi_center_grapple_m[k] = scalar<double>(n[k], w + "[" + std::to_string(k) + "]");
+    for (int k = 0; k < 3; ++k)
+      p.roi_center_grapple_m[k] = scalar<double>(n[k], w + "[" + std::to_string(k) + "]");
   };
   d("roi_radius_m", p.roi_radius_m);
   d("self_filter_margin_m", p.self_filter_margin_m);
@@ -125,7 +136,18 @@ Section reconstruction_section(ReconstructionParams& p) {
   f("poisson_point_weight", p.poisson_point_weight);
   f("poisson_samples_per_node", p.poisson_samples_per_node);
   d("trim_distance_m", p.trim_distance_m);
-  s.keys["min_points"] = [&p](const YAML::Node& n, const std::string& w) { p.min_points = scalar<std::size_t>(n, w); };
+  s.keys["max_hole_edges"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.max_hole_edges = scalar<std::size_t>(n, w);
+  };
+  s.keys["poisson_retry_depths"] = [&p](const YAML::Node& n, const std::string& w) {
+    if (!n.IsSequence()) throw InputError(w + ": expected a list of octree depths, e.g. [8]");
+    p.poisson_retry_depths.clear();
+    for (std::size_t k = 0; k < n.size(); ++k)
+      p.poisson_retry_depths.push_back(scalar<int>(n[k], w + "[" + std::to_string(k) + "]"));
+  };
+  s.keys["min_points"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.min_points = scalar<std::size_t>(n, w);
+  };
   d("density_kg_m3", p.density_kg_m3);
   return s;
 }
@@ -136,7 +158,9 @@ Section refinement_section(RefinementParams& p) {
     s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<double>(n, w); };
   };
   auto z = [&](const char* key, std::size_t& v) {
-    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) { v = scalar<std::size_t>(n, w); };
+    s.keys[key] = [&v](const YAML::Node& n, const std::string& w) {
+      v = scalar<std::size_t>(n, w);
+    };
   };
   z("model_samples", p.model_samples);
   d("prior_error_margin_m", p.prior_error_margin_m);
@@ -145,16 +169,20 @@ Section refinement_section(RefinementParams& p) {
   s.keys["ground_max_tilt_deg"] = [&p](const YAML::Node& n, const std::string& w) {
     p.ground_max_tilt_rad = scalar<double>(n, w) * kDegToRad;
   };
-  s.keys["ransac_iterations"] = [&p](const YAML::Node& n, const std::string& w) { p.ransac_iterations = scalar<int>(n, w); };
+  s.keys["ransac_iterations"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.ransac_iterations = scalar<int>(n, w);
+  };
   d("refined_stone_margin_m", p.refined_stone_margin_m);
   d("cluster_tolerance_m", p.cluster_tolerance_m);
   z("min_cluster_points", p.min_cluster_points);
   d("max_cluster_distance_m", p.max_cluster_distance_m);
   s.keys["correspondence_schedule_m"] = [&p](const YAML::Node& n, const std::string& w) {
-    if (!n.IsSequence() || n.size() == 0) throw InputError(w + ": expected a non-empty list of distances");
+    if (!n.IsSequence() || n.size() == 0)
+      throw InputError(w + ": expected a non-empty list of distances");
     p.correspondence_schedule_m.clear();
     for (std::size_t k = 0; k < n.size(); ++k)
-      p.correspondence_schedule_m.push_back(scalar<double>(n[k], w + "[" + std::to_string(k) + "]"));
+      p.correspondence_schedule_m.push_back(
+          scalar<double>(n[k], w + "[" + std::to_string(k) + "]"));
   };
   s.keys["max_iterations_per_stage"] = [&p](const YAML::Node& n, const std::string& w) {
     p.max_iterations_per_stage = scalar<int>(n, w);
@@ -171,7 +199,9 @@ Section refinement_section(RefinementParams& p) {
     p.multistart_yaw_steps = scalar<int>(n, w);
   };
   z("multistart_keep", p.multistart_keep);
-  s.keys["seed"] = [&p](const YAML::Node& n, const std::string& w) { p.seed = scalar<std::uint64_t>(n, w); };
+  s.keys["seed"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.seed = scalar<std::uint64_t>(n, w);
+  };
   return s;
 }
 
@@ -192,7 +222,8 @@ std::string validate(const PerceptionParams& p) {
     return v > 0.0 ? "" : std::string(field) + ": must be > 0 (got " + fmt(v) + ")";
   };
   auto fraction = [](const char* field, double v) -> std::string {
-    return v >= 0.0 && v <= 1.0 ? "" : std::string(field) + ": must be in [0, 1] (got " + fmt(v) + ")";
+    return v >= 0.0 && v <= 1.0 ? ""
+                                : std::string(field) + ": must be in [0, 1] (got " + fmt(v) + ")";
   };
   const std::string checks[] = {
       positive("map.voxel_size_m", p.map.voxel_size_m),
@@ -203,7 +234,9 @@ std::string validate(const PerceptionParams& p) {
       positive("map.registration_voxel_m", p.map.registration_voxel_m),
       positive("map.registration_max_correspondence_m", p.map.registration_max_correspondence_m),
       positive("map.registration_max_iterations", p.map.registration_max_iterations),
-      p.map.normal_neighbours >= 3 ? "" : "map.normal_neighbours: must be >= 3 (got " + fmt(p.map.normal_neighbours) + ")",
+      p.map.normal_neighbours >= 3
+          ? ""
+          : "map.normal_neighbours: must be >= 3 (got " + fmt(p.map.normal_neighbours) + ")",
       positive("map.inlier_distance_m", p.map.inlier_distance_m),
       positive("map.prior_translation_sigma_m", p.map.prior_translation_sigma_m),
       positive("map.prior_rotation_sigma_deg", p.map.prior_rotation_sigma_rad),
@@ -218,32 +251,49 @@ std::string validate(const PerceptionParams& p) {
       positive("reconstruction.voxel_size_m", p.reconstruction.voxel_size_m),
       p.reconstruction.poisson_depth >= 4 && p.reconstruction.poisson_depth <= 11
           ? ""
-          : "reconstruction.poisson_depth: must be in [4, 11] (got " + fmt(p.reconstruction.poisson_depth) + ")",
+          : "reconstruction.poisson_depth: must be in [4, 11] (got " +
+                fmt(p.reconstruction.poisson_depth) + ")",
       p.reconstruction.normal_neighbours >= 3
           ? ""
-          : "reconstruction.normal_neighbours: must be >= 3 (got " + fmt(p.reconstruction.normal_neighbours) + ")",
+          : "reconstruction.normal_neighbours: must be >= 3 (got " +
+                fmt(p.reconstruction.normal_neighbours) + ")",
       positive("reconstruction.trim_distance_m", p.reconstruction.trim_distance_m),
+      [&]() -> std::string {
+        for (std::size_t k = 0; k < p.reconstruction.poisson_retry_depths.size(); ++k) {
+          const int depth = p.reconstruction.poisson_retry_depths[k];
+          if (depth < 4 || depth > 11)
+            return "reconstruction.poisson_retry_depths[" + std::to_string(k) +
+                   "]: must be in [4, 11] (got " + fmt(depth) + ")";
+        }
+        return "";
+      }(),
       positive("reconstruction.density_kg_m3", p.reconstruction.density_kg_m3),
-      p.refinement.model_samples >= 100
-          ? ""
-          : "refinement.model_samples: must be >= 100 (got " + fmt(double(p.refinement.model_samples)) + ")",
-      p.refinement.correspondence_schedule_m.empty() ? "refinement.correspondence_schedule_m: must not be empty" : "",
+      p.refinement.model_samples >= 100 ? ""
+                                        : "refinement.model_samples: must be >= 100 (got " +
+                                              fmt(double(p.refinement.model_samples)) + ")",
+      p.refinement.correspondence_schedule_m.empty()
+          ? "refinement.correspondence_schedule_m: must not be empty"
+          : "",
       positive("refinement.inlier_distance_m", p.refinement.inlier_distance_m),
       fraction("refinement.min_fitness", p.refinement.min_fitness),
       positive("refinement.max_iterations_per_stage", p.refinement.max_iterations_per_stage),
       p.refinement.multistart_yaw_steps >= 1
           ? ""
-          : "refinement.multistart_yaw_steps: must be >= 1 (got " + fmt(p.refinement.multistart_yaw_steps) + ")",
+          : "refinement.multistart_yaw_steps: must be >= 1 (got " +
+                fmt(p.refinement.multistart_yaw_steps) + ")",
       p.refinement.multistart_keep >= 1 ? "" : "refinement.multistart_keep: must be >= 1 (got 0)",
   };
   for (const auto& c : checks)
     if (!c.empty()) return c;
   for (double d : p.refinement.correspondence_schedule_m)
-    if (!(d > 0.0)) return "refinement.correspondence_schedule_m: every distance must be > 0 (got " + fmt(d) + ")";
+    if (!(d > 0.0))
+      return "refinement.correspondence_schedule_m: every distance must be > 0 (got " + fmt(d) +
+             ")";
   return "";
 }
 
-PerceptionParams parse_perception_params(const std::string& yaml_text, const std::filesystem::path& name) {
+PerceptionParams parse_perception_params(const std::string& yaml_text,
+                                         const std::filesystem::path& name) {
   const std::string file = name.string();
   YAML::Node root;
   try {
@@ -267,9 +317,11 @@ PerceptionParams parse_perception_params(const std::string& yaml_text, const std
     else if (key == "refinement")
       read_section(kv.second, refinement_section(params.refinement), where);
     else
-      throw InputError(where + ": unknown key (expected map, detection, reconstruction, refinement)");
+      throw InputError(where +
+                       ": unknown key (expected map, detection, reconstruction, refinement)");
   }
-  if (const auto error = validate(params); !error.empty()) throw InputError(file + ": perception." + error);
+  if (const auto error = validate(params); !error.empty())
+    throw InputError(file + ": perception." + error);
   return params;
 }
 

@@ -2,6 +2,7 @@
 #include "drystone/perception/reconstruction.hpp"
 
 #include "drystone/model/pcl_bridge.hpp"
+#include "drystone/perception/mesh_repair.hpp"
 
 #include <pcl/PolygonMesh.h>
 #include <pcl/conversions.h>
@@ -19,11 +20,16 @@ namespace drystone::perception {
 
 const char* to_string(ReconstructionStatus status) {
   switch (status) {
-    case ReconstructionStatus::kOk: return "ok";
-    case ReconstructionStatus::kEmptyInput: return "empty_input";
-    case ReconstructionStatus::kTooFewPoints: return "too_few_points";
-    case ReconstructionStatus::kPoissonFailed: return "poisson_failed";
-    case ReconstructionStatus::kNotClosed: return "not_closed";
+    case ReconstructionStatus::kOk:
+      return "ok";
+    case ReconstructionStatus::kEmptyInput:
+      return "empty_input";
+    case ReconstructionStatus::kTooFewPoints:
+      return "too_few_points";
+    case ReconstructionStatus::kPoissonFailed:
+      return "poisson_failed";
+    case ReconstructionStatus::kNotClosed:
+      return "not_closed";
   }
   return "unknown";
 }
@@ -41,16 +47,90 @@ model::TriangleMesh to_mesh(const pcl::PolygonMesh& polygons) {
   for (const auto& poly : polygons.polygons) {
     // Fan-triangulate (Poisson with output_polygons = false gives triangles already).
     for (std::size_t k = 1; k + 1 < poly.vertices.size(); ++k)
-      mesh.faces.push_back({static_cast<std::int32_t>(poly.vertices[0]), static_cast<std::int32_t>(poly.vertices[k]),
+      mesh.faces.push_back({static_cast<std::int32_t>(poly.vertices[0]),
+                            static_cast<std::int32_t>(poly.vertices[k]),
                             static_cast<std::int32_t>(poly.vertices[k + 1])});
   }
   return mesh;
 }
 
+struct Surface {
+  model::TriangleMesh mesh;
+  model::MeshReport report;
+  bool poisson_closed{false};  ///< the cleaned Poisson output (before trimming) had no boundary
+  double trimmed_fraction{0.0};
+  std::size_t holes_filled{0};
+  std::size_t largest_hole_edges{0};
+};
+
+// Fills boundary loops of at most max_edges edges and cleans again (fill_small_holes leaves
+// larger ones alone, so a real gap stays a gap).
+model::MeshReport fill_and_clean(model::TriangleMesh& mesh, const model::MeshReport& report,
+                                 std::size_t max_edges, Surface& s) {
+  if (report.boundary_edges == 0 || max_edges == 0) return report;
+  const HoleFillReport fill = fill_small_holes(mesh, max_edges);
+  s.holes_filled += fill.filled;
+  s.largest_hole_edges = std::max(s.largest_hole_edges, fill.largest_loop_edges);
+  if (fill.filled == 0) return report;
+  return model::clean_stone_mesh(mesh);
+}
+
+// One Poisson surface at `depth`: weld the marching-cubes slivers, clean, fill small holes, trim
+// to the support of the points, clean and fill again.
+Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
+                         const pcl::KdTreeFLANN<pcl::PointXYZ>& tree, const Eigen::Vector3d& c,
+                         const model::Aabb& bounds, int depth, const ReconstructionParams& p) {
+  Surface s;
+  pcl::Poisson<pcl::PointNormal> poisson;
+  poisson.setDepth(depth);
+  poisson.setPointWeight(p.poisson_point_weight);
+  poisson.setSamplesPerNode(p.poisson_samples_per_node);
+  poisson.setManifold(true);
+  poisson.setOutputPolygons(false);
+  poisson.setInputCloud(oriented);
+  pcl::PolygonMesh polygons;
+  poisson.reconstruct(polygons);
+  s.mesh = to_mesh(polygons);
+  if (s.mesh.empty()) return s;
+  // Marching cubes leaves slivers whose vertices nearly coincide; dropping them as degenerate
+  // would open holes, merging their vertices first collapses them cleanly.
+  const double cell = bounds.size().maxCoeff() / double(1 << depth);
+  model::weld_vertices(s.mesh, 0.05 * cell);
+  auto report = model::clean_stone_mesh(s.mesh);
+  report = fill_and_clean(s.mesh, report, p.max_hole_edges, s);
+  s.poisson_closed = report.closed();
+
+  // Trim to the support: Poisson extrapolates where nothing was measured (behind the jaws, the
+  // unseen underside). Vertices farther than trim_distance_m from every point are moved towards
+  // the centroid by the excess: moving instead of deleting keeps the surface closed, and moving
+  // radially (not onto the nearest point) keeps neighbouring vertices apart, so no face collapses.
+  pcl::Indices k(1);
+  std::vector<float> d2(1);
+  std::size_t trimmed = 0;
+  for (auto& v : s.mesh.vertices) {
+    const pcl::PointXYZ q(float(v.x()), float(v.y()), float(v.z()));
+    if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
+    const double d = std::sqrt(double(d2[0]));
+    if (d <= p.trim_distance_m) continue;
+    const Eigen::Vector3d radial = v - c;
+    const double length = radial.norm();
+    if (length <= 0.0) continue;
+    v = c + radial * (std::max(0.2 * length, length - (d - p.trim_distance_m)) / length);
+    ++trimmed;
+  }
+  s.trimmed_fraction =
+      s.mesh.vertices.empty() ? 0.0 : double(trimmed) / double(s.mesh.vertices.size());
+  model::weld_vertices(s.mesh, 1e-4);
+  report = model::clean_stone_mesh(s.mesh);
+  s.report = fill_and_clean(s.mesh, report, p.max_hole_edges, s);
+  return s;
+}
+
 }  // namespace
 
 ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapple,
-                                            std::span<const ConvexPolytope> grapple_geometry, const std::string& stone_id,
+                                            std::span<const ConvexPolytope> grapple_geometry,
+                                            const std::string& stone_id,
                                             const ReconstructionParams& p) {
   ReconstructionResult r;
   r.input_points = cloud_grapple.size();
@@ -61,16 +141,19 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
     const auto before = pts.size();
     const double r2 = p.roi_radius_m * p.roi_radius_m;
     pts.erase(std::remove_if(pts.begin(), pts.end(),
-                             [&](const model::CloudPoint& q) { return (q.as_vector() - p.roi_center_grapple_m).squaredNorm() > r2; }),
+                             [&](const model::CloudPoint& q) {
+                               return (q.as_vector() - p.roi_center_grapple_m).squaredNorm() > r2;
+                             }),
               pts.end());
     r.dropped_outside_roi = before - pts.size();
   }
   r.dropped_self = remove_points_inside(cloud, grapple_geometry, p.self_filter_margin_m);
   if (cloud.empty()) {
     r.status = ReconstructionStatus::kEmptyInput;
-    r.message = "reconstruction: no stone points near the grapple (" + std::to_string(r.input_points) + " in, " +
-                std::to_string(r.dropped_non_finite) + " NaN/Inf, " + std::to_string(r.dropped_outside_roi) +
-                " outside the " + std::to_string(p.roi_radius_m) + " m region, " + std::to_string(r.dropped_self) +
+    r.message = "reconstruction: no stone points near the grapple (" +
+                std::to_string(r.input_points) + " in, " + std::to_string(r.dropped_non_finite) +
+                " NaN/Inf, " + std::to_string(r.dropped_outside_roi) + " outside the " +
+                std::to_string(p.roi_radius_m) + " m region, " + std::to_string(r.dropped_self) +
                 " on the grapple); is a stone held and in view of the LiDARs?";
     return r;
   }
@@ -95,8 +178,9 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
   r.points_grapple = model::from_pcl(*clean);
   if (clean->size() < p.min_points) {
     r.status = ReconstructionStatus::kTooFewPoints;
-    r.message = "reconstruction: only " + std::to_string(clean->size()) + " stone points after filtering (need " +
-                std::to_string(p.min_points) + "); scan the stone longer or closer to the LiDARs";
+    r.message = "reconstruction: only " + std::to_string(clean->size()) +
+                " stone points after filtering (need " + std::to_string(p.min_points) +
+                "); scan the stone longer or closer to the LiDARs";
     return r;
   }
 
@@ -121,57 +205,53 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
     oriented->push_back(pn);
   }
 
-  pcl::Poisson<pcl::PointNormal> poisson;
-  poisson.setDepth(p.poisson_depth);
-  poisson.setPointWeight(p.poisson_point_weight);
-  poisson.setSamplesPerNode(p.poisson_samples_per_node);
-  poisson.setManifold(true);
-  poisson.setOutputPolygons(false);
-  poisson.setInputCloud(oriented);
-  pcl::PolygonMesh polygons;
-  poisson.reconstruct(polygons);
-  r.mesh_grapple = to_mesh(polygons);
-  if (r.mesh_grapple.empty()) {
-    r.status = ReconstructionStatus::kPoissonFailed;
-    r.message = "reconstruction: Poisson produced no surface from " + std::to_string(oriented->size()) + " points";
-    return r;
-  }
-  // Marching cubes leaves slivers whose vertices nearly coincide; dropping them as degenerate
-  // would open holes, merging their vertices first collapses them cleanly.
-  const double cell = r.points_grapple.bounds().size().maxCoeff() / double(1 << p.poisson_depth);
-  model::weld_vertices(r.mesh_grapple, 0.05 * cell);
-  const auto poisson_report = model::clean_stone_mesh(r.mesh_grapple);
-
-  // Trim to the support: Poisson extrapolates where nothing was measured (behind the jaws, the
-  // unseen underside). Vertices farther than trim_distance_m from every point are moved towards
-  // the centroid by the excess: moving instead of deleting keeps the surface closed, and moving
-  // radially (not onto the nearest point) keeps neighbouring vertices apart, so no face collapses.
+  // Poisson at the configured depth; if the surface is still not closed after cleaning, trimming
+  // and small-hole filling, the retry depths in turn. The first closed solid wins; otherwise the
+  // last attempt is returned as kNotClosed (never as a stone).
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(clean);
-  pcl::Indices k(1);
-  std::vector<float> d2(1);
-  std::size_t trimmed = 0;
-  const Eigen::Vector3d c = centroid.cast<double>();
-  for (auto& v : r.mesh_grapple.vertices) {
-    const pcl::PointXYZ q(float(v.x()), float(v.y()), float(v.z()));
-    if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
-    const double d = std::sqrt(double(d2[0]));
-    if (d <= p.trim_distance_m) continue;
-    const Eigen::Vector3d radial = v - c;
-    const double length = radial.norm();
-    if (length <= 0.0) continue;
-    v = c + radial * (std::max(0.2 * length, length - (d - p.trim_distance_m)) / length);
-    ++trimmed;
+  std::vector<int> depths{p.poisson_depth};
+  depths.insert(depths.end(), p.poisson_retry_depths.begin(), p.poisson_retry_depths.end());
+  std::string attempts;
+  bool any_surface = false;
+  for (const int depth : depths) {
+    auto attempt = surface_at_depth(oriented, tree, centroid.cast<double>(),
+                                    r.points_grapple.bounds(), depth, p);
+    if (!attempts.empty()) attempts += "; ";
+    attempts += "depth " + std::to_string(depth) + ": ";
+    if (attempt.mesh.empty()) {
+      attempts += "no surface";
+      continue;
+    }
+    any_surface = true;
+    r.poisson_depth_used = depth;
+    r.mesh_grapple = std::move(attempt.mesh);
+    r.report = attempt.report;
+    r.trimmed_vertex_fraction = attempt.trimmed_fraction;
+    r.holes_filled = attempt.holes_filled;
+    r.largest_hole_edges = attempt.largest_hole_edges;
+    if (r.report.is_valid_solid()) {
+      attempts += "closed";
+      break;
+    }
+    attempts +=
+        std::string(attempt.poisson_closed ? "open after trimming (" : "Poisson output open (") +
+        std::to_string(r.report.boundary_edges) + " boundary edges, largest hole " +
+        std::to_string(attempt.largest_hole_edges) + " edges, " +
+        std::to_string(r.report.non_manifold_edges) + " non-manifold edges, " +
+        std::to_string(r.report.components) + " components)";
   }
-  r.trimmed_vertex_fraction =
-      r.mesh_grapple.vertices.empty() ? 0.0 : double(trimmed) / double(r.mesh_grapple.vertices.size());
-  model::weld_vertices(r.mesh_grapple, 1e-4);
-  r.report = model::clean_stone_mesh(r.mesh_grapple);
+  if (!any_surface) {
+    r.status = ReconstructionStatus::kPoissonFailed;
+    r.message = "reconstruction: Poisson produced no surface from " +
+                std::to_string(oriented->size()) + " points (" + attempts + ")";
+    return r;
+  }
   if (!r.report.is_valid_solid()) {
     r.status = ReconstructionStatus::kNotClosed;
-    r.message = std::string("reconstruction: the surface is not a closed solid") +
-                (poisson_report.closed() ? " after trimming (" : " (Poisson output already open; ") + std::to_string(r.report.boundary_edges) + " boundary edges, " + std::to_string(r.report.non_manifold_edges) + " non-manifold edges, " +
-                std::to_string(r.report.components) + " components); not added to the inventory";
+    r.message = "reconstruction: the surface is not a closed solid after filling holes of up to " +
+                std::to_string(p.max_hole_edges) + " edges (" + attempts +
+                "); not added to the inventory";
     return r;
   }
   try {
@@ -184,15 +264,19 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
     return r;
   }
   r.status = ReconstructionStatus::kOk;
-  r.message = "reconstruction: closed mesh, " + std::to_string(r.mesh_grapple.faces.size()) + " faces, " +
-              std::to_string(r.stone->mass_properties.volume) + " m3, " + std::to_string(r.stone->mass()) + " kg from " +
-              std::to_string(clean->size()) + " points (" + std::to_string(int(100.0 * r.trimmed_vertex_fraction)) +
-              "% of vertices trimmed to the support)";
+  r.message = "reconstruction: closed mesh, " + std::to_string(r.mesh_grapple.faces.size()) +
+              " faces, " + std::to_string(r.stone->mass_properties.volume) + " m3, " +
+              std::to_string(r.stone->mass()) + " kg from " + std::to_string(clean->size()) +
+              " points (" + std::to_string(int(100.0 * r.trimmed_vertex_fraction)) +
+              "% of vertices trimmed to the support, Poisson depth " +
+              std::to_string(r.poisson_depth_used) + ", " + std::to_string(r.holes_filled) +
+              " small holes filled)";
   return r;
 }
 
 ReconstructionResult reconstruct_held_stone(std::span<const GrappleScan> scans,
-                                            std::span<const ConvexPolytope> grapple_geometry, const std::string& stone_id,
+                                            std::span<const ConvexPolytope> grapple_geometry,
+                                            const std::string& stone_id,
                                             const ReconstructionParams& p) {
   model::PointCloud accumulated;
   std::size_t total = 0;

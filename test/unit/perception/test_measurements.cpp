@@ -27,11 +27,16 @@ TEST(Measurements, SceneMapErrorAfterAFullSlewWithPoseNoise) {
   auto accumulated = build_map(scene, 0.0, 2.0 * M_PI, kSlewSteps, noise_for(scene), 7, without);
   const double e_reg = truth.mean_distance(registered.map.cloud());
   const double e_acc = truth.mean_distance(accumulated.map.cloud());
-  std::printf("MEASURE map: full slew %d scans, range noise %.3f m, pose noise %.3f m / %.2f deg + drift\n", kSlewSteps,
-              sigma, scene.site.sensors.pose_noise_position_m, scene.site.sensors.pose_noise_yaw_rad * 180 / M_PI);
-  std::printf("MEASURE map: registered %zu/%d, rejected %zu; mean point-to-surface error %.4f m (%.2f x noise); "
-              "without registration %.4f m (%.2f x)\n",
-              registered.registered, kSlewSteps, registered.rejected, e_reg, e_reg / sigma, e_acc, e_acc / sigma);
+  std::printf(
+      "MEASURE map: full slew %d scans, range noise %.3f m, pose noise %.3f m / %.2f deg + drift\n",
+      kSlewSteps, sigma, scene.site.sensors.pose_noise_position_m,
+      scene.site.sensors.pose_noise_yaw_rad * 180 / M_PI);
+  std::printf(
+      "MEASURE map: registered %zu/%d, rejected %zu; mean point-to-surface error %.4f m (%.2f x "
+      "noise); "
+      "without registration %.4f m (%.2f x)\n",
+      registered.registered, kSlewSteps, registered.rejected, e_reg, e_reg / sigma, e_acc,
+      e_acc / sigma);
   EXPECT_LE(e_reg, 1.5 * sigma);
 }
 
@@ -43,10 +48,12 @@ TEST(Measurements, DetectionOnThePaperWallSiteFiveSeeds) {
     const auto result = detect_stones(run.map.cloud(), noisy_priors(scene, 0.1, seed));
     ASSERT_EQ(result.status, DetectionStatus::kOk) << result.message;
     const auto s = score_detections(scene, result);
-    std::printf("MEASURE detection seed %llu: %d stones, %d detected once, %d missed, %d splits, %d merges, %d ghosts, "
-                "%d associated correctly (%zu detections)\n",
-                (unsigned long long)seed, s.stones, s.detected_once, s.missed, s.splits, s.merges, s.ghosts,
-                s.associated_correctly, result.detections.size());
+    std::printf(
+        "MEASURE detection seed %llu: %d stones, %d detected once, %d missed, %d splits, %d "
+        "merges, %d ghosts, "
+        "%d associated correctly (%zu detections)\n",
+        (unsigned long long)seed, s.stones, s.detected_once, s.missed, s.splits, s.merges, s.ghosts,
+        s.associated_correctly, result.detections.size());
     perfect += s.detected_once == 40 && s.missed + s.splits + s.merges + s.ghosts == 0;
     EXPECT_EQ(s.detected_once, 40);
     EXPECT_EQ(s.missed + s.splits + s.merges + s.ghosts, 0);
@@ -59,29 +66,41 @@ TEST(Measurements, ReconstructionOfTwentyGeneratedStones) {
   settings.count = 20;
   settings.seed = 2024;
   const auto stones = model::generate_stones(settings);
-  int ok = 0;
+  int ok = 0, retried = 0, filled = 0;
   double worst_distance = 0.0, worst_volume = 0.0;
   for (const auto& truth : stones) {
     const auto held = testing::hold_stone(truth);
-    const auto scans = testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, {}, 11);
+    const auto scans =
+        testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, {}, 11);
     const auto r = reconstruct_held_stone(scans, held.grapple_geometry(), truth.id);
     double distance = 1e9, volume_error = 1e9;
-    const bool closed = r.status == ReconstructionStatus::kOk && r.stone && model::analyze_mesh(r.stone->mesh).is_valid_solid();
+    const bool closed = r.status == ReconstructionStatus::kOk && r.stone &&
+                        model::analyze_mesh(r.stone->mesh).is_valid_solid();
     if (closed) {
       volume_error = std::abs(r.stone->mass_properties.volume / truth.mass_properties.volume - 1.0);
-      distance = testing::mean_surface_distance(r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 20000);
+      distance = testing::mean_surface_distance(
+          r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 20000);
     }
-    std::printf("MEASURE reconstruction %s %.0f kg: %s, closed %d, mean surface distance %.4f m, volume error %.2f%%, "
-                "%zu points, trimmed %.1f%%\n",
-                truth.id.c_str(), truth.mass(), to_string(r.status), int(closed), distance, 100 * volume_error,
-                r.points_grapple.size(), 100 * r.trimmed_vertex_fraction);
+    std::printf(
+        "MEASURE reconstruction %s %.0f kg: %s, closed %d, mean surface distance %.4f m, volume "
+        "error %.2f%%, "
+        "%zu points, trimmed %.1f%%, Poisson depth %d, %zu small holes filled (largest loop %zu "
+        "edges)\n",
+        truth.id.c_str(), truth.mass(), to_string(r.status), int(closed), distance,
+        100 * volume_error, r.points_grapple.size(), 100 * r.trimmed_vertex_fraction,
+        r.poisson_depth_used, r.holes_filled, r.largest_hole_edges);
+    retried += r.poisson_depth_used != ReconstructionParams{}.poisson_depth;
+    filled += r.holes_filled > 0;
     if (!closed) std::printf("  %s\n", r.message.c_str());
     ok += closed && distance <= 0.02 && volume_error <= 0.05;
     worst_distance = std::max(worst_distance, distance);
     worst_volume = std::max(worst_volume, volume_error);
   }
-  std::printf("MEASURE reconstruction: %d of 20 within targets; worst distance %.4f m, worst volume error %.2f%%\n", ok,
-              worst_distance, 100 * worst_volume);
+  std::printf(
+      "MEASURE reconstruction: %d of 20 within targets; worst distance %.4f m, worst volume error "
+      "%.2f%%; "
+      "%d needed small-hole filling, %d a Poisson retry at another depth\n",
+      ok, worst_distance, 100 * worst_volume, filled, retried);
   EXPECT_EQ(ok, 20);
 }
 
@@ -97,8 +116,10 @@ struct Tally {
     worst_r = std::max(worst_r, model::rotation_angle_between(r.pose, truth) * 180 / M_PI);
   }
   void print(const char* what) const {
-    std::printf("MEASURE refinement %s: %d/%d within 2 cm / 2 deg (%.1f%%), %d ambiguous, %d not found, worst %.3f m / %.1f deg\n",
-                what, ok, trials, 100.0 * ok / std::max(1, trials), ambiguous, not_found, worst_t, worst_r);
+    std::printf(
+        "MEASURE refinement %s: %d/%d within 2 cm / 2 deg (%.1f%%), %d ambiguous, %d not found, "
+        "worst %.3f m / %.1f deg\n",
+        what, ok, trials, 100.0 * ok / std::max(1, trials), ambiguous, not_found, worst_t, worst_r);
   }
 };
 
@@ -115,31 +136,35 @@ TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
     for (int t = 0; t < 100; ++t) {
       const std::size_t i = t % scene.stones.size();
       const auto prior = perturb(scene.poses[i], max_t, max_r, rng);
-      terrain.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kKnown), scene.poses[i]);
+      terrain.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kKnown),
+                  scene.poses[i]);
     }
     for (int t = 0; t < 30; ++t) {
       const std::size_t i = t % scene.stones.size();
       model::Transform wrong = scene.poses[i];
       wrong.linear() = scene.poses[i].linear() * cube[pick_cube(rng)].transpose();
       const auto prior = perturb(wrong, max_t, max_r, rng);
-      flipped.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kUnknown), scene.poses[i]);
+      flipped.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kUnknown),
+                  scene.poses[i]);
     }
   }
   {
     // The wall seen from the machine while the cabin sweeps across it; every other stone of the
     // wall counts as already refined (its points are removed before ICP).
     const auto scene = testing::wall_scene(paper_wall(), 3);
-    const auto run = build_map(scene, -70.0 * M_PI / 180.0, 70.0 * M_PI / 180.0, 15, noise_for(scene), 2);
+    const auto run =
+        build_map(scene, -70.0 * M_PI / 180.0, 70.0 * M_PI / 180.0, 15, noise_for(scene), 2);
     const auto map = run.map.cloud();
-    std::printf("MEASURE wall: %zu stones in course 1, %zu in course 2\n", scene.first_course.size(),
-                scene.second_course.size());
+    std::printf("MEASURE wall: %zu stones in course 1, %zu in course 2\n",
+                scene.first_course.size(), scene.second_course.size());
     for (int t = 0; t < 100; ++t) {
       const std::size_t i = t % scene.stones.size();
       std::vector<KnownStonePose> refined;
       for (std::size_t j = 0; j < scene.stones.size(); ++j)
         if (j != i) refined.push_back({&scene.stones[j], scene.poses[j]});
       const auto prior = perturb(scene.poses[i], max_t, max_r, rng);
-      wall.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kKnown), scene.poses[i]);
+      wall.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kKnown),
+               scene.poses[i]);
     }
     for (int t = 0; t < 20; ++t) {
       const std::size_t i = t % scene.stones.size();
@@ -149,7 +174,8 @@ TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
       model::Transform wrong = scene.poses[i];
       wrong.linear() = scene.poses[i].linear() * cube[pick_cube(rng)].transpose();
       const auto prior = perturb(wrong, max_t, max_r, rng);
-      flipped.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kUnknown), scene.poses[i]);
+      flipped.add(refine_in_map(scene.stones[i], prior, map, refined, OrientationPrior::kUnknown),
+                  scene.poses[i]);
     }
   }
   terrain.print("on terrain");

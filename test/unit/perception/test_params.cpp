@@ -11,10 +11,13 @@ namespace {
 
 using ::testing::HasSubstr;
 
-TEST(PerceptionParams, DefaultsAreValid) { EXPECT_EQ(validate(PerceptionParams{}), ""); }
+TEST(PerceptionParams, DefaultsAreValid) {
+  EXPECT_EQ(validate(PerceptionParams{}), "");
+}
 
 TEST(PerceptionParams, SiteFileWithoutSectionGivesDefaults) {
-  const auto p = load_perception_params(std::filesystem::path(DRYSTONE_SOURCE_DIR) / "config/sites/paper-wall.yaml");
+  const auto p = load_perception_params(std::filesystem::path(DRYSTONE_SOURCE_DIR) /
+                                        "config/sites/paper-wall.yaml");
   EXPECT_DOUBLE_EQ(p.map.voxel_size_m, MapParams{}.voxel_size_m);
   EXPECT_DOUBLE_EQ(p.detection.tile_size_m, DetectionParams{}.tile_size_m);
 }
@@ -25,7 +28,7 @@ name: x
 perception:
   map: {voxel_size_m: 0.04, register_scans: false, max_correction_rotation_deg: 5}
   detection: {tile_size_m: 3.0, min_cluster_points: 10}
-  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3]}
+  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6]}
   refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9}
 )",
                                          "inline.yaml");
@@ -36,6 +39,8 @@ perception:
   EXPECT_EQ(p.detection.min_cluster_points, 10u);
   EXPECT_EQ(p.reconstruction.poisson_depth, 8);
   EXPECT_DOUBLE_EQ(p.reconstruction.roi_center_grapple_m.z(), -0.3);
+  EXPECT_EQ(p.reconstruction.max_hole_edges, 8u);
+  EXPECT_EQ(p.reconstruction.poisson_retry_depths, (std::vector<int>{9, 6}));
   EXPECT_EQ(p.refinement.correspondence_schedule_m.size(), 2u);
   EXPECT_EQ(p.refinement.multistart_yaw_steps, 2);
   EXPECT_EQ(p.refinement.seed, 9u);
@@ -60,6 +65,19 @@ TEST(PerceptionParams, UnknownKeyWrongTypeAndBadValueNameTheField) {
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), HasSubstr("perception.map.voxel_size_m: must be > 0 (got -1)"));
   }
+  try {
+    parse_perception_params("perception:\n  reconstruction: {poisson_retry_depths: [8, 14]}\n",
+                            "site.yaml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_THAT(
+        e.what(),
+        HasSubstr(
+            "perception.reconstruction.poisson_retry_depths[1]: must be in [4, 11] (got 14)"));
+  }
+  EXPECT_THROW(parse_perception_params("perception:\n  reconstruction: {poisson_retry_depths: 8}\n",
+                                       "s.yaml"),
+               InputError);
   EXPECT_THROW(parse_perception_params("perception:\n  mapping: {}\n", "s.yaml"), InputError);
   EXPECT_THROW(parse_perception_params("perception: [1, 2\n", "s.yaml"), InputError);
   EXPECT_THROW(load_perception_params("/nonexistent/site.yaml"), InputError);

@@ -22,11 +22,11 @@ inline constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 
 /// Scene map (SceneMap): scan accumulation in the site frame with scan-to-map registration.
 struct MapParams {
-  double voxel_size_m{0.05};        ///< map resolution; each voxel stores the mean of its points
-  double min_range_m{1.5};          ///< returns closer than this to the scan origin are dropped (cabin)
-  double max_range_m{40.0};         ///< returns farther than this are dropped (sparse, noisy)
+  double voxel_size_m{0.05};  ///< map resolution; each voxel stores the mean of its points
+  double min_range_m{1.5};    ///< returns closer than this to the scan origin are dropped (cabin)
+  double max_range_m{40.0};   ///< returns farther than this are dropped (sparse, noisy)
   double self_filter_margin_m{0.05};  ///< inflation of the self geometry (arm, grapple, held stone)
-  bool register_scans{true};        ///< false: trust the prior pose (pure accumulation)
+  bool register_scans{true};          ///< false: trust the prior pose (pure accumulation)
   double registration_voxel_m{0.07};  ///< scan and map are downsampled to this for ICP
   double registration_max_correspondence_m{0.15};  ///< first ICP stage; the second uses 1/3 of it
   int registration_max_iterations{15};             ///< per stage (Gauss-Newton steps)
@@ -49,18 +49,18 @@ struct MapParams {
 
 /// Stone detection on the scene map: local ground planes, Euclidean clusters, association.
 struct DetectionParams {
-  double tile_size_m{2.0};           ///< ground planes are fitted per square tile in site xy
-  double ground_distance_m{0.05};    ///< RANSAC inlier distance; points below plane + this are ground
+  double tile_size_m{2.0};         ///< ground planes are fitted per square tile in site xy
+  double ground_distance_m{0.05};  ///< RANSAC inlier distance; points below plane + this are ground
   double ground_max_tilt_rad{30.0 * kDegToRad};  ///< tile planes steeper than this are not ground
   int ransac_iterations{300};
-  std::size_t min_tile_points{40};    ///< tiles with fewer points borrow a neighbour's plane
-  double max_tile_step_m{0.12};       ///< a tile plane this far above its neighbours' is a stone top
-  double max_below_fraction{0.05};    ///< a plane with more points this far below it is not ground
-  double cluster_tolerance_m{0.15};   ///< Euclidean clustering distance (stones are >= 0.3 m apart)
+  std::size_t min_tile_points{40};   ///< tiles with fewer points borrow a neighbour's plane
+  double max_tile_step_m{0.12};      ///< a tile plane this far above its neighbours' is a stone top
+  double max_below_fraction{0.05};   ///< a plane with more points this far below it is not ground
+  double cluster_tolerance_m{0.15};  ///< Euclidean clustering distance (stones are >= 0.3 m apart)
   std::size_t min_cluster_points{25};
   std::size_t max_cluster_points{500000};
-  double min_object_height_m{0.12};   ///< clusters lower than this above ground are clutter
-  double max_object_extent_m{3.0};    ///< clusters larger than this are not one loose stone
+  double min_object_height_m{0.12};        ///< clusters lower than this above ground are clutter
+  double max_object_extent_m{3.0};         ///< clusters larger than this are not one loose stone
   double association_max_distance_m{1.0};  ///< gate between a detection and an inventory prior
   double association_size_weight{0.5};     ///< cost = xy distance + weight * |extent difference|
   model::Aabb region{};  ///< site-frame region to search; empty (the default) = the whole map
@@ -69,24 +69,30 @@ struct DetectionParams {
 /// In-grapple reconstruction (Poisson) of a held stone.
 struct ReconstructionParams {
   model::Vector3 roi_center_grapple_m{model::Vector3::Zero()};  ///< where the stone is held
-  double roi_radius_m{1.2};              ///< points farther from the ROI centre are not the stone
-  double self_filter_margin_m{0.03};     ///< inflation of the grapple geometry
-  double voxel_size_m{0.008};            ///< accumulated cloud is downsampled to this
-  int outlier_neighbours{16};            ///< statistical outlier removal
+  double roi_radius_m{1.2};           ///< points farther from the ROI centre are not the stone
+  double self_filter_margin_m{0.03};  ///< inflation of the grapple geometry
+  double voxel_size_m{0.008};         ///< accumulated cloud is downsampled to this
+  int outlier_neighbours{16};         ///< statistical outlier removal
   double outlier_stddev{2.5};
   int normal_neighbours{24};
-  int poisson_depth{7};                  ///< octree depth (7: ~1 cm cells on a 1 m stone)
-  float poisson_point_weight{4.0f};      ///< screening weight (PCL setPointWeight)
+  int poisson_depth{7};              ///< octree depth (7: ~1 cm cells on a 1 m stone)
+  float poisson_point_weight{4.0f};  ///< screening weight (PCL setPointWeight)
   float poisson_samples_per_node{2.0f};
   double trim_distance_m{0.03};  ///< mesh vertices farther from every point are pulled back to it
+  /// Boundary loops of at most this many edges left in the cleaned/trimmed surface are filled
+  /// (fill_small_holes); larger holes are never filled and make the result kNotClosed. 0: off.
+  std::size_t max_hole_edges{16};
+  /// Octree depths tried, in order, when the surface at poisson_depth is still not closed after
+  /// hole filling (each in [4, 11]); empty: no retry.
+  std::vector<int> poisson_retry_depths{8};
   std::size_t min_points{400};   ///< fewer filtered points -> kTooFewPoints
   double density_kg_m3{2700.0};  ///< for the inventory stone's mass properties
 };
 
 /// ICP refinement of a known stone's pose in the scene map or in the grapple cloud.
 struct RefinementParams {
-  std::size_t model_samples{2500};   ///< points sampled on the stone mesh (area-uniform, seeded)
-  double prior_error_margin_m{0.35};  ///< scene crop = stone radius + this around the prior
+  std::size_t model_samples{2500};     ///< points sampled on the stone mesh (area-uniform, seeded)
+  double prior_error_margin_m{0.35};   ///< scene crop = stone radius + this around the prior
   double ground_search_margin_m{1.0};  ///< the local ground plane is fitted within radius + this
   double ground_distance_m{0.04};      ///< points below ground plane + this are removed
   double ground_max_tilt_rad{30.0 * kDegToRad};
@@ -94,16 +100,17 @@ struct RefinementParams {
   double refined_stone_margin_m{0.04};  ///< points this close to already refined stones are removed
   double cluster_tolerance_m{0.10};
   std::size_t min_cluster_points{10};
-  double max_cluster_distance_m{0.25};  ///< clusters with no point within radius + this of the prior go
+  double max_cluster_distance_m{
+      0.25};  ///< clusters with no point within radius + this of the prior go
   std::vector<double> correspondence_schedule_m{0.30, 0.12, 0.05};  ///< ICP stages, coarse to fine
   int max_iterations_per_stage{25};
-  double inlier_distance_m{0.025};  ///< fitness = fraction of scene points this close to the model
-  double min_fitness{0.55};         ///< best fitness below this -> kNotFound
+  double inlier_distance_m{0.025};   ///< fitness = fraction of scene points this close to the model
+  double min_fitness{0.55};          ///< best fitness below this -> kNotFound
   std::size_t min_scene_points{40};  ///< fewer scene points near the prior -> kNotFound
-  double ambiguity_margin{0.03};     ///< a distinct pose within this fitness of the best -> kAmbiguous
+  double ambiguity_margin{0.03};  ///< a distinct pose within this fitness of the best -> kAmbiguous
   double ambiguity_rotation_rad{10.0 * kDegToRad};  ///< poses closer than this are not distinct
   double ambiguity_translation_m{0.05};
-  int multistart_yaw_steps{1};  ///< multi-start: 24 cube rotations x this many yaws about site z
+  int multistart_yaw_steps{1};     ///< multi-start: 24 cube rotations x this many yaws about site z
   std::size_t multistart_keep{3};  ///< starts refined to the end after the coarse stage
   std::uint64_t seed{1};
 };
@@ -121,7 +128,8 @@ std::string validate(const PerceptionParams& params);
 /// Reads the optional top-level `perception:` section of a YAML document (other top-level keys are
 /// ignored; the site loader owns them). Missing keys keep their defaults. Throws InputError naming
 /// `name` and the dotted field for unknown keys, wrong types and invalid values.
-PerceptionParams parse_perception_params(const std::string& yaml_text, const std::filesystem::path& name);
+PerceptionParams parse_perception_params(const std::string& yaml_text,
+                                         const std::filesystem::path& name);
 /// Same, from a file; throws InputError naming the file when it cannot be read.
 PerceptionParams load_perception_params(const std::filesystem::path& path);
 

@@ -4,12 +4,15 @@
 /// in front of the LiDARs, each scan is moved into the grapple frame, the grapple's own points are
 /// removed using its known geometry, the accumulated cloud is downsampled and cleaned of outliers,
 /// normals are estimated and oriented outwards (away from the centroid), and PCL's Poisson surface
-/// reconstruction produces a watertight surface. The surface is then cleaned (model::clean_stone_mesh:
-/// weld, degenerate faces, disjoint remnants, orientation) and trimmed to the support of the points:
-/// vertices farther than trim_distance_m from every measured point (e.g. Poisson's extrapolation
-/// behind the jaws) are pulled back towards their nearest point, which keeps the surface closed.
-/// A result that is not a closed, consistently oriented single solid is reported as kNotClosed,
-/// never returned as a stone.
+/// reconstruction produces a watertight surface. The surface is then cleaned
+/// (model::clean_stone_mesh: weld, degenerate faces, disjoint remnants, orientation) and trimmed to
+/// the support of the points: vertices farther than trim_distance_m from every measured point (e.g.
+/// Poisson's extrapolation behind the jaws) are pulled back towards their nearest point, which
+/// keeps the surface closed. Boundary loops of at most max_hole_edges edges left by the cleaning or
+/// the trim (collapsed marching-cubes slivers) are filled (mesh_repair.hpp); if the surface is
+/// still open, Poisson is rerun at each of poisson_retry_depths in turn. Larger holes are never
+/// filled: a result that is not a closed, consistently oriented single solid is reported as
+/// kNotClosed (with the open mesh for inspection), never returned as a stone.
 ///
 /// Frames: scans in the site frame, site_T_grapple per scan; outputs in the grapple frame except
 /// the Stone, which is canonical (grapple_T_stone maps it back). Thread-safe (pure function).
@@ -52,6 +55,9 @@ struct ReconstructionResult {
   std::size_t dropped_outside_roi{0};
   std::size_t dropped_self{0};
   double trimmed_vertex_fraction{0.0};  ///< share of vertices pulled back to the support
+  int poisson_depth_used{0};            ///< octree depth of the returned surface (0: none)
+  std::size_t holes_filled{0};          ///< small boundary loops closed by fill_small_holes
+  std::size_t largest_hole_edges{0};    ///< the longest boundary loop seen (filled or not)
   std::string message;
 };
 
