@@ -11,3 +11,10 @@ drystone_add_library(sim
     src/vlp16.cpp
   PUBLIC_DEPS drystone::model drystone::physics drystone::hal drystone::raycast CLI11::CLI11
   PRIVATE_DEPS spdlog::spdlog nlohmann_json::nlohmann_json)
+
+# drystone_sim_recording: drives the simulated HEAP to record the in-grapple scan sequence of a
+# held stone for perception::reconstruct_held_stone (spin_recorder.hpp). A separate library so
+# that drystone_sim (and heap-sim) does not link PCL through perception.
+drystone_add_library(sim_recording
+  SOURCES src/spin_recorder.cpp
+  PUBLIC_DEPS drystone::sim drystone::perception)
