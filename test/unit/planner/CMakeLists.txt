@@ -11,3 +11,10 @@ drystone_add_test(test_unit_planner_geometric
   SOURCES test_vsa_and_attributes.cpp test_search_space.cpp test_placement_planner.cpp
   LIBS drystone::planner
   LABELS "unit;planner")
+
+# Grasp and motion planning (issue 6): IK, grasps, OMPL motions; the 100-scene and paper-wall
+# runs are in the long set.
+drystone_add_test(test_unit_planner_grasp_motion
+  SOURCES test_kinematics.cpp test_grasp_planner.cpp test_motion_planner.cpp
+  LIBS drystone::planner
+  LABELS "unit;planner")

@@ -1,0 +1,184 @@
+// Grasp planning: hypotheses, cloud collisions, force closure, reach, flip advice.
+#include "grasp_test_helpers.hpp"
+
+#include <gtest/gtest.h>
+
+namespace drystone::planner {
+namespace {
+
+using testing::machine;
+
+/// Box stones of a light material (400 kg/m^3) so that size, not weight, is what is tested.
+SceneStone box_stone(const std::string& id, double a, double b, double c) {
+  SceneStone s;
+  s.id = id;
+  s.density_kg_m3 = 400.0;
+  s.mesh = testing::subdivided_box(a, b, c, 4);
+  return s;
+}
+
+/// A box stone lying on the ground at (x, y), and its place pose in front of the machine.
+SiteState one_stone_state(SceneStone stone, const model::Matrix3& pick_rotation, double x,
+                          double y) {
+  SiteState state;
+  state.terrain = testing::flat_terrain();
+  stone.site_T_stone = testing::set_down(stone.mesh, pick_rotation, x, y, state.terrain, {});
+  state.stones.push_back(std::move(stone));
+  return state;
+}
+
+model::Transform place_on_ground(const SiteState& state, const model::Matrix3& rotation, double x,
+                                 double y) {
+  return testing::set_down(state.stones[0].mesh, rotation, x, y, state.terrain, {});
+}
+
+TEST(GraspPlanner, RanksGraspsThatWorkAtPickAndPlace) {
+  auto state =
+      one_stone_state(box_stone("s", 1.0, 0.7, 0.5), testing::yaw_rotation(0.3), -2.0, 5.0);
+  const auto place = place_on_ground(state, testing::yaw_rotation(M_PI / 2), 5.0, 0.0);
+  const PlanningScene scene(machine(), state);
+  const ArmKinematics kin(machine());
+  GraspRequest req{"s", place, default_start_configuration(machine()), true};
+  const auto result = plan_grasps(scene, kin, req);
+  ASSERT_EQ(result.status, GraspStatus::kOk) << result.message;
+  ASSERT_FALSE(result.grasps.empty());
+  for (std::size_t k = 1; k < result.grasps.size(); ++k)
+    EXPECT_GE(result.grasps[k - 1].score, result.grasps[k].score);
+  for (const auto& g : result.grasps) {
+    EXPECT_LE(g.open_width, machine().grapple().max_opening);
+    EXPECT_GT(g.contact_width, 0.45);  // the thinnest side is 0.5 m
+    EXPECT_LE(g.friction_angle_used_rad, std::atan(0.5) + 1e-9);
+    const auto pick_pose =
+        state.site_T_base.inverse() * state.stones[0].site_T_stone * g.stone_T_grapple;
+    const auto fk = machine().base_T_grapple(g.q_pick);
+    EXPECT_LT((fk.translation() - pick_pose.translation()).norm(), 1e-3);
+    EXPECT_LT(model::rotation_angle_between(fk, pick_pose), 1e-3);
+    const auto place_pose = state.site_T_base.inverse() * place * g.stone_T_grapple;
+    EXPECT_LT((machine().base_T_grapple(g.q_place).translation() - place_pose.translation()).norm(),
+              1e-3);
+  }
+  // The best grasp approaches from above and holds the stone across a short side.
+  const auto& best = result.grasps.front();
+  EXPECT_GT(best.align, 0.8);
+}
+
+TEST(GraspPlanner, AGraspIntersectingACloudPointIsRejected) {
+  auto state =
+      one_stone_state(box_stone("s", 1.0, 0.7, 0.5), testing::yaw_rotation(0.3), -2.0, 5.0);
+  const auto place = place_on_ground(state, testing::yaw_rotation(M_PI / 2), 5.0, 0.0);
+  const ArmKinematics kin(machine());
+  GraspRequest req{"s", place, default_start_configuration(machine()), true};
+  Grasp best;
+  {
+    const PlanningScene scene(machine(), state);
+    const auto result = plan_grasps(scene, kin, req);
+    ASSERT_EQ(result.status, GraspStatus::kOk);
+    best = result.grasps.front();
+  }
+  // A map point inside the left jaw of the best grasp at the pick pose.
+  const auto site_T_grapple = state.stones[0].site_T_stone * best.stone_T_grapple;
+  const model::Vector3 in_jaw =
+      site_T_grapple * model::Vector3(0.0, 0.5 * best.open_width + 0.06, -0.1);
+  state.map_cloud.push_back(in_jaw);
+  const PlanningScene scene(machine(), state);
+  const auto shapes = grapple_shapes(machine(), best.open_width);
+  std::vector<model::Transform> poses(shapes.size(), site_T_grapple);
+  EXPECT_TRUE(scene.cloud_hits(shapes, poses, 0.0, std::nullopt, std::nullopt));
+  const auto result = plan_grasps(scene, kin, req);
+  EXPECT_GT(result.rejections.at("collision_pick"), 0u);
+  for (const auto& g : result.grasps)
+    EXPECT_FALSE(g.stone_T_grapple.isApprox(best.stone_T_grapple, 1e-9))
+        << "the blocked grasp was kept";
+}
+
+TEST(GraspPlanner, AStoneTooWideForTheGrappleGivesNoGrasp) {
+  auto state =
+      one_stone_state(box_stone("big", 2.0, 1.9, 1.8), testing::yaw_rotation(0.0), -2.0, 5.0);
+  const auto place = place_on_ground(state, testing::yaw_rotation(0.0), 5.0, 0.0);
+  const PlanningScene scene(machine(), state);
+  const ArmKinematics kin(machine());
+  const auto result =
+      plan_grasps(scene, kin, {"big", place, default_start_configuration(machine()), true});
+  EXPECT_EQ(result.status, GraspStatus::kTooWide) << result.message;
+  EXPECT_TRUE(result.grasps.empty());
+  EXPECT_GT(result.rejections.at("too_wide"), 0u);
+}
+
+TEST(GraspPlanner, AStoneLyingOnItsOnlyGraspableFacesNeedsAFlipAndTheFlipResolvesIt) {
+  // A slab 1.9 x 1.7 x 0.5 m: only its 0.5 m thickness fits between the jaws. Lying flat, those
+  // faces are top and bottom (the jaws would have to close vertically); in the wall it stands on
+  // edge, where the grapple takes it from above.
+  auto state =
+      one_stone_state(box_stone("slab", 1.9, 1.7, 0.5), testing::yaw_rotation(0.4), -1.0, 5.5);
+  const model::Matrix3 on_edge =
+      testing::yaw_rotation(M_PI / 2) *
+      Eigen::AngleAxisd(M_PI / 2, model::Vector3::UnitX()).toRotationMatrix();
+  const auto place = place_on_ground(state, on_edge, 5.5, 0.0);
+  const ArmKinematics kin(machine());
+  const auto seed = default_start_configuration(machine());
+  FlipAdvice flip;
+  {
+    const PlanningScene scene(machine(), state);
+    const auto result = plan_grasps(scene, kin, {"slab", place, seed, true});
+    ASSERT_EQ(result.status, GraspStatus::kFlipRequired) << result.message;
+    ASSERT_TRUE(result.flip.has_value());
+    flip = *result.flip;
+    // The face to put down is a side face (+-x or +-y), never the big faces it lies on.
+    EXPECT_LT(std::abs(flip.face_down_stone.z()), 1e-9);
+    const auto without = plan_grasps(scene, kin, {"slab", place, seed, false});
+    EXPECT_EQ(without.status, GraspStatus::kUnreachable);
+  }
+  // Flip it on the ground as advised and plan again.
+  state.stones[0].site_T_stone = flip.site_T_resting;
+  const model::Vector3 down = flip.site_T_resting.linear() * flip.face_down_stone;
+  EXPECT_LT(down.z(), -0.999);
+  const PlanningScene scene(machine(), state);
+  const auto after = plan_grasps(scene, kin, {"slab", place, seed, true});
+  EXPECT_EQ(after.status, GraspStatus::kOk) << after.message;
+}
+
+TEST(GraspPlanner, BadRequestsGiveClearStatuses) {
+  auto state =
+      one_stone_state(box_stone("s", 1.0, 0.7, 0.5), testing::yaw_rotation(0.0), -2.0, 5.0);
+  const PlanningScene scene(machine(), state);
+  const ArmKinematics kin(machine());
+  const auto seed = default_start_configuration(machine());
+  EXPECT_EQ(plan_grasps(scene, kin, {"nope", model::Transform::Identity(), seed, true}).status,
+            GraspStatus::kInvalidInput);
+  model::Transform nan = model::Transform::Identity();
+  nan.translation().x() = std::nan("");
+  EXPECT_EQ(plan_grasps(scene, kin, {"s", nan, seed, true}).status, GraspStatus::kInvalidInput);
+  // Far outside the workspace: unreachable.
+  const auto far = place_on_ground(state, testing::yaw_rotation(0.0), 12.5, 0.0);
+  EXPECT_EQ(plan_grasps(scene, kin, {"s", far, seed, true}).status, GraspStatus::kUnreachable);
+}
+
+TEST(PlanningScene, RejectsBadStones) {
+  SiteState state;
+  state.terrain = testing::flat_terrain();
+  state.stones.push_back(box_stone("a", 1, 1, 1));
+  state.stones.push_back(box_stone("a", 1, 1, 1));
+  EXPECT_THROW(PlanningScene(machine(), state), InputError);
+  state.stones.pop_back();
+  state.stones.front().mesh.faces.clear();
+  EXPECT_THROW(PlanningScene(machine(), state), InputError);
+}
+
+TEST(PlanningScene, ConvexQueriesAgreeWithBoxes) {
+  const auto box =
+      ConvexShape::from_points(testing::subdivided_box(1.0, 1.0, 1.0, 0).vertices, true);
+  EXPECT_EQ(box.planes.size(), 6u);
+  model::Transform a = model::Transform::Identity(), b = model::Transform::Identity();
+  b.translation().x() = 1.05;
+  EXPECT_FALSE(convex_intersect(box, a, box, b));
+  EXPECT_TRUE(convex_intersect(box, a, box, b, 0.06));
+  b.translation().x() = 0.9;
+  EXPECT_TRUE(convex_intersect(box, a, box, b));
+  EXPECT_NEAR(convex_penetration(box, a, box, b), 0.1, 1e-3);
+  EXPECT_TRUE(convex_contains(box, a, model::Vector3(0.49, 0.0, 0.0)));
+  EXPECT_FALSE(convex_contains(box, a, model::Vector3(0.51, 0.0, 0.0)));
+  EXPECT_TRUE(convex_contains(box, a, model::Vector3(0.51, 0.0, 0.0), 0.02));
+}
+
+}  // namespace
+}  // namespace drystone::planner

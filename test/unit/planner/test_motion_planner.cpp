@@ -1,0 +1,192 @@
+// Motion planning: splines within limits, OMPL statuses, pick-and-place on seeded scenes.
+#include "grasp_test_helpers.hpp"
+
+#include <gtest/gtest.h>
+
+#include <iostream>
+
+namespace drystone::planner {
+namespace {
+
+using testing::machine;
+
+SiteState empty_state() {
+  SiteState state;
+  state.terrain = testing::flat_terrain();
+  return state;
+}
+
+TEST(JointSpline, TimeScalingStaysWithinEveryJointsVelocityAndAccelerationLimits) {
+  const auto& limits = machine().joint_limits();
+  std::mt19937_64 rng(9);
+  const PlanningScene scene(machine(), empty_state());
+  for (int trial = 0; trial < 20; ++trial) {
+    std::vector<model::JointVector> pts;
+    model::JointVector q = default_start_configuration(machine());
+    pts.push_back(q);
+    for (int k = 0; k < 6; ++k) {
+      for (std::size_t i = 0; i < model::kJointCount; ++i)
+        q[i] += std::uniform_real_distribution<double>(-0.2, 0.2)(rng) * limits[i].max_velocity;
+      pts.push_back(q);
+    }
+    TrajectorySegment seg;
+    seg.spline = JointSpline::fit(pts, limits);
+    ASSERT_EQ(seg.spline.points.size(), pts.size());
+    MotionSettings settings;
+    settings.velocity_scale = settings.acceleration_scale = 1.0;
+    Trajectory tr;
+    std::vector<TrajectorySegment> out;
+    std::string message;
+    // make_segments verifies collisions too: the empty scene has none above the terrain.
+    ArmQuery context;
+    context.margin = 0.0;
+    if (!make_segments(scene, pts, context, "test", settings, out, message))
+      continue;  // limits may fail
+    tr.segments = out;
+    double t = 0.0;
+    for (auto& s : tr.segments) {
+      s.t0 = t;
+      t += s.duration;
+    }
+    for (const auto& s : tr.samples(0.005)) {
+      for (std::size_t i = 0; i < model::kJointCount; ++i) {
+        EXPECT_LE(std::abs(s.qd[i]), limits[i].max_velocity * (1 + 1e-9));
+        EXPECT_LE(std::abs(s.qdd[i]), limits[i].max_acceleration * (1 + 1e-9));
+      }
+    }
+    // Passes through every waypoint (spline) and ends at rest on the last one.
+    const auto end = tr.sample(tr.duration());
+    for (std::size_t i = 0; i < model::kJointCount; ++i) {
+      EXPECT_NEAR(end.q[i], pts.back()[i], 1e-9);
+      EXPECT_NEAR(end.qd[i], 0.0, 1e-9);
+    }
+  }
+}
+
+TEST(MotionPlanner, StartOrGoalInCollisionGiveInvalidStatuses) {
+  auto state = empty_state();
+  const PlanningScene scene(machine(), state);
+  const ArmKinematics kin(machine());
+  const auto start = default_start_configuration(machine());
+  // A goal with the grapple 1 m under the ground.
+  model::Transform below = kin.forward(start);
+  below.translation().z() = -1.0;
+  const auto goal = kin.solve(below, start);
+  ASSERT_TRUE(goal.has_value());
+  MotionRequest req{start, *goal, {}, PlanningBudget::of_iterations(200), "test"};
+  EXPECT_EQ(plan_joint_motion(scene, req).status, MotionStatus::kInvalidGoal);
+  std::swap(req.start, req.goal);
+  EXPECT_EQ(plan_joint_motion(scene, req).status, MotionStatus::kInvalidStart);
+  model::JointVector outside = start;
+  outside[model::index(model::JointId::kBoom)] = 3.0;
+  req.start = outside;
+  EXPECT_EQ(plan_joint_motion(scene, req).status, MotionStatus::kInvalidStart);
+  req.start[0] = std::nan("");
+  EXPECT_EQ(plan_joint_motion(scene, req).status, MotionStatus::kInvalidInput);
+}
+
+/// The machine behind a tall block: the slew from one side to the other must go over it.
+SiteState blocked_state() {
+  auto state = empty_state();
+  SceneStone block;
+  block.id = "block";
+  block.mesh = testing::subdivided_box(1.0, 3.0, 4.5, 0);
+  block.site_T_stone = model::Transform::Identity();
+  block.site_T_stone.translation() = model::Vector3(0.0, 4.2, 2.25);
+  state.stones.push_back(block);
+  return state;
+}
+
+TEST(MotionPlanner, PlansAroundAnObstacleAndTheTrajectoryIsDenselyCollisionFree) {
+  const PlanningScene scene(machine(), blocked_state());
+  const ArmKinematics kin(machine());
+  const auto start = default_start_configuration(machine());
+  model::JointVector goal = start;
+  goal[model::index(model::JointId::kCabinSlew)] = M_PI;  // swing to the back, past the block
+  MotionRequest req{start, goal, {}, PlanningBudget::of_iterations(5000), "swing"};
+  req.context.margin = scene.settings().margin_m;
+  const auto result = plan_joint_motion(scene, req);
+  ASSERT_EQ(result.status, MotionStatus::kExact) << result.message;
+  Trajectory tr;
+  tr.segments = result.segments;
+  double t = 0.0;
+  for (auto& s : tr.segments) {
+    s.t0 = t;
+    t += s.duration;
+  }
+  EXPECT_GT(testing::expect_trajectory_valid(scene, tr), 100u);
+  // Deterministic for a seed and an iteration budget.
+  const auto again = plan_joint_motion(scene, req);
+  ASSERT_EQ(again.segments.size(), result.segments.size());
+  for (std::size_t k = 0; k < again.segments.size(); ++k)
+    EXPECT_EQ(again.segments[k].spline.points, result.segments[k].spline.points);
+}
+
+TEST(MotionPlanner, AnIterationBudgetTooSmallTimesOut) {
+  const PlanningScene scene(machine(), blocked_state());
+  const auto start = default_start_configuration(machine());
+  model::JointVector goal = start;
+  goal[model::index(model::JointId::kCabinSlew)] = M_PI;
+  MotionRequest req{start, goal, {}, PlanningBudget::of_iterations(1), "swing"};
+  req.context.margin = scene.settings().margin_m;
+  const auto status = plan_joint_motion(scene, req).status;
+  EXPECT_TRUE(status == MotionStatus::kTimeout || status == MotionStatus::kApproximate)
+      << to_string(status);
+}
+
+TEST(PickAndPlace, SeededScenesGiveDenselyCollisionFreeTrajectoriesWithinLimits) {
+  const ArmKinematics kin(machine());
+  int exact = 0;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    const auto rs = testing::random_scene(seed);
+    const PlanningScene scene(machine(), rs.state);
+    PickAndPlaceRequest req{rs.target, rs.site_T_place, default_start_configuration(machine()),
+                            PlanningBudget::of_iterations(5000)};
+    const auto result = plan_pick_and_place(scene, kin, req);
+    if (result.status != MotionStatus::kExact) {
+      std::cout << "seed " << seed << ": " << result.message << "\n";
+      EXPECT_EQ(result.grasps.status, GraspStatus::kFlipRequired)
+          << "seed " << seed << ": " << result.message;
+      continue;
+    }
+    ++exact;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    testing::expect_trajectory_valid(scene, result.trajectory);
+    // The sequence and its ends: starts at the start, stone at the place pose at set-down's end.
+    const auto first = result.trajectory.sample(0.0);
+    for (std::size_t i = 0; i < model::kJointCount; ++i)
+      EXPECT_NEAR(first.q[i], req.start[i], 1e-9);
+    for (const auto& s : result.trajectory.segments)
+      if (s.name == "set_down") {
+        const auto end = result.trajectory.sample(s.t0 + s.duration);
+        const auto& g = result.grasps.grasps[*result.grasp];
+        const auto site_T_stone =
+            rs.state.site_T_base * machine().base_T_grapple(end.q) * g.stone_T_grapple.inverse();
+        EXPECT_LT((site_T_stone.translation() - rs.site_T_place.translation()).norm(), 2e-3);
+      }
+  }
+  EXPECT_GE(exact, 5);
+}
+
+TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {
+  auto state = empty_state();
+  SceneStone big;
+  big.id = "big";
+  big.mesh = testing::subdivided_box(2.0, 1.9, 1.8, 3);
+  big.density_kg_m3 = 400.0;
+  big.site_T_stone =
+      testing::set_down(big.mesh, testing::yaw_rotation(0.0), -2.0, 5.0, state.terrain, {});
+  state.stones.push_back(big);
+  const PlanningScene scene(machine(), state);
+  const ArmKinematics kin(machine());
+  const auto place =
+      testing::set_down(big.mesh, testing::yaw_rotation(0.0), 5.0, 0.0, state.terrain, {});
+  const auto result = plan_pick_and_place(
+      scene, kin,
+      {"big", place, default_start_configuration(machine()), PlanningBudget::of_iterations(100)});
+  EXPECT_EQ(result.status, MotionStatus::kInfeasible);
+  EXPECT_EQ(result.grasps.status, GraspStatus::kTooWide);
+}
+
+}  // namespace
+}  // namespace drystone::planner
