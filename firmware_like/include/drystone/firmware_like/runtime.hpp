@@ -1,0 +1,209 @@
+#pragma once
+/// @file runtime.hpp
+/// The controller runtime: one fixed-rate control cycle (the DBC's command rate, 50 Hz) that
+///  1. services the machine link (CAN I/O, heartbeat, deadman) and reads the machine's state,
+///  2. detects faults and sets fsm::FaultFlags (communication loss, E-stop, tracking error,
+///     stone slipped, internal error, ...),
+///  3. takes operator commands (console lines, script, OPERATOR_ACK on CAN) and the completions
+///     of the task graphs, and feeds them to the state machine as events,
+///  4. carries out the machine's actions: starts/cancels work (task graphs on the Executor, never
+///     run on the cycle's thread), raises alerts (operator channel = CAN OPERATOR_ALERT, the
+///     event log, the console), and stops the arm,
+///  5. streams the active trajectory's position setpoints, or a stop-and-hold ramp (velocity to
+///     zero at the joints' deceleration limits; the grapple keeps its grip).
+/// The cycle never blocks on planning: completions are polled. Time is an input (cycle(now)).
+///
+/// Seams for the end-to-end run: the world (perception + placement planner) and grasp/motion
+/// planning are tasks::WorldService and tasks::GraspMotionService; the machine is a MachineLink
+/// (HeapCanDriver over any CAN transport, or the HAL mock).
+/// Thread-safety: cycle() and the getters from one thread; post_command() from any thread.
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "drystone/fsm/state_machine.hpp"
+#include "drystone/hal/arm.hpp"
+#include "drystone/hal/grapple.hpp"
+#include "drystone/hal/machine_pose.hpp"
+#include "drystone/hal/operator_channel.hpp"
+#include "drystone/hal/time.hpp"
+#include "drystone/tasks/services.hpp"
+#include "drystone/tasks/task_graph.hpp"
+
+namespace drystone::hal {
+class HeapCanDriver;
+class Dbc;
+namespace mock {
+class MockMachine;
+}
+}  // namespace drystone::hal
+
+namespace drystone::firmware_like {
+
+/// What the link itself reports each cycle; false == healthy.
+struct LinkStatus {
+  bool communication_lost{false};
+  bool estop_active{false};
+  bool integrity_fault{false};
+  bool machine_fault{false};
+  bool pose_valid{true};
+};
+
+/// The machine as the control cycle sees it. Not thread-safe.
+class MachineLink {
+ public:
+  virtual ~MachineLink() = default;
+  /// Brings the link to its active state (commands accepted). false: why() says why.
+  virtual bool start(hal::Time now) = 0;
+  /// Services I/O and the heartbeat; called first in every cycle.
+  virtual void update(hal::Time now) = 0;
+  virtual LinkStatus status(hal::Time now) const = 0;
+  virtual hal::Arm& arm() = 0;
+  virtual hal::Grapple& grapple() = 0;
+  virtual hal::OperatorChannel& operator_channel() = 0;
+  /// The operator's reset reaches the machine side too (clears a latched driver Fault and
+  /// re-activates when the cause is gone). false: still faulted.
+  virtual bool operator_reset(hal::Time now) = 0;
+  /// Leaves the active state (clean shutdown).
+  virtual void stop(hal::Time now) = 0;
+  virtual std::string why() const { return {}; }
+};
+
+/// Over the HEAP CAN driver (real machine via SocketCAN, or the simulator via cannelloni/inproc).
+std::unique_ptr<MachineLink> make_driver_link(hal::HeapCanDriver& driver);
+/// Over the HAL mock; the link steps the mock's dynamics in update().
+std::unique_ptr<MachineLink> make_mock_link(hal::mock::MockMachine& machine);
+
+/// Structured event log: one JSON object per line ({"t": s, "type": ..., ...}). Not thread-safe.
+class EventLog {
+ public:
+  explicit EventLog(std::ostream* out) : out_(out) {}
+  /// `fields` is the inside of a JSON object without braces, e.g. "\"state\":\"Lift\"".
+  void write(hal::Time now, std::string_view type, const std::string& fields);
+  std::size_t lines() const { return lines_; }
+  /// Every line written, kept in memory when keep_lines (tests).
+  bool keep_lines{false};
+  std::vector<std::string> kept;
+
+ private:
+  std::ostream* out_;
+  std::size_t lines_{0};
+};
+
+/// JSON string literal with escapes.
+std::string json_string(std::string_view s);
+
+struct RuntimeConfig {
+  hal::Duration cycle{std::chrono::milliseconds(20)};     ///< ARM_CMD_1 GenMsgCycleTime
+  hal::Duration deadman{std::chrono::milliseconds(100)};  ///< DrystoneDeadmanTimeMs
+  fsm::Mode mode{fsm::Mode::kAutonomous};
+  std::size_t top_k{5};             ///< solutions shown in supervised Select
+  double tracking_tolerance{0.25};  ///< rad|m, |setpoint - measured| per joint
+  int tracking_cycles{10};          ///< consecutive cycles over tolerance -> fault
+  double arrival_tolerance{0.03};   ///< rad|m, end of a trajectory reached
+  hal::Duration arrival_timeout{std::chrono::seconds(10)};  ///< after the trajectory's end
+  hal::Duration grapple_timeout{std::chrono::seconds(10)};  ///< open/close must finish by then
+  double release_opening_m{0.3};                        ///< Place: released when opened beyond this
+  hal::Duration plan_budget{std::chrono::seconds(60)};  ///< budget of planning tasks (reported)
+  /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
+  static RuntimeConfig from_dbc(const hal::Dbc& dbc);
+};
+
+/// Counters for status lines, reports and the benchmark.
+struct RuntimeStats {
+  std::uint64_t cycles{0};
+  std::uint64_t commands_sent{0};
+  std::uint64_t commands_refused{0};
+  std::uint64_t alerts{0};
+  std::optional<hal::Time> first_stop_command;  ///< first cycle a stop ramp was commanded
+  hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
+};
+
+class Runtime {
+ public:
+  /// All references must outlive the runtime.
+  Runtime(MachineLink& link, tasks::Executor& executor, tasks::WorldService& world,
+          tasks::GraspMotionService& grasp_motion, EventLog& log, RuntimeConfig config);
+  ~Runtime();
+
+  /// Activates the link; false (and logged) if it cannot. Call once before cycle().
+  bool start(hal::Time now);
+  /// One control cycle at `now` (monotonic, about config.cycle after the previous one).
+  void cycle(hal::Time now);
+  /// Operator line command (console, script); thread-safe, executed in the next cycle.
+  /// start step pause resume abort skip pick N reset flipped ack N status mode
+  /// autonomous|supervised
+  void post_command(std::string line);
+
+  /// Called with every readable status or operator-facing line (alerts, pending steps, replies).
+  std::function<void(const std::string&)> on_console;
+
+  const fsm::StateMachine& machine() const { return fsm_; }
+  bool finished() const { return fsm_.state() == fsm::State::kDone; }
+  std::string status_line() const;
+  const RuntimeStats& stats() const { return stats_; }
+  fsm::FaultFlags last_flags() const { return flags_; }
+  /// True while a trajectory is being streamed.
+  bool following() const { return follow_.has_value(); }
+
+ private:
+  struct Job;
+  struct Follow {
+    tasks::Trajectory trajectory;
+    hal::Time start{0};
+  };
+  void detect_faults(hal::Time now);
+  void take_operator_input(hal::Time now);
+  void execute_command(hal::Time now, const std::string& line);
+  void poll_work(hal::Time now);
+  void advance_job(hal::Time now);
+  void carry_out(hal::Time now, const fsm::Action& a);
+  void start_job(hal::Time now, const fsm::Action& a);
+  void cancel_job(std::uint64_t work_id, const std::string& why);
+  void complete_job(hal::Time now, fsm::Event e);
+  void command_arm(hal::Time now);
+  void command_grapple(hal::Time now);
+  void log_fsm(hal::Time now);
+  void console(const std::string& line);
+  std::uint64_t submit(tasks::TaskGraph graph);
+
+  MachineLink& link_;
+  tasks::Executor& executor_;
+  tasks::WorldService& world_;
+  tasks::GraspMotionService& grasp_motion_;
+  EventLog& log_;
+  RuntimeConfig config_;
+  fsm::StateMachine fsm_;
+
+  std::mutex input_mutex_;
+  std::deque<std::string> input_;
+
+  std::unique_ptr<Job> job_;
+  std::vector<tasks::CandidatePlacement> placement_;  ///< the last plan's ranked solutions
+  std::optional<Follow> follow_;
+  bool stopping_{true};  ///< stop-and-hold ramp (no trajectory)
+  std::optional<hal::JointCommand> last_command_;
+  hal::GrappleCommand grapple_command_{};
+  bool grapple_dirty_{false};
+  bool expect_holding_{false};
+  int tracking_over_{0};
+  fsm::FaultFlags flags_;
+  hal::JointState joints_;
+  hal::GrappleState grapple_;
+  bool over_budget_seen_{false};
+  RuntimeStats stats_;
+  std::string last_status_;
+  hal::Time now_{0};
+};
+
+/// Marks an internal error (assertion hook, missed cycle). Thread-safe; read by every Runtime.
+void report_internal_error(std::string_view what);
+
+}  // namespace drystone::firmware_like

@@ -1,0 +1,768 @@
+// The control cycle. Order inside one cycle matters: faults are evaluated before events so that a
+// completion arriving in the same cycle as a communication loss is already stale (its work was
+// cancelled by the SafeStop), and commands are computed last from the cycle's final state.
+#include "drystone/firmware_like/runtime.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+#include <utility>
+
+#include "drystone/hal/dbc.hpp"
+#include "drystone/hal/heap_protocol.hpp"
+
+namespace drystone::firmware_like {
+namespace {
+
+std::atomic<bool> g_internal_error{false};
+
+double secs(hal::Time t) {
+  return hal::to_seconds(t);
+}
+
+std::string num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+bool continuous_joint(std::size_t j) {
+  return j == model::index(model::JointId::kCabinSlew) ||
+         j == model::index(model::JointId::kGrappleYaw);
+}
+
+double joint_error(std::size_t j, double a, double b) {
+  return std::abs(continuous_joint(j) ? hal::wrap_angle(a - b) : a - b);
+}
+
+enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kReleasing };
+
+}  // namespace
+
+void report_internal_error(std::string_view) {
+  g_internal_error = true;
+}
+
+std::string json_string(std::string_view s) {
+  std::string out = "\"";
+  for (char c : s) {
+    switch (c) {
+      case '"':
+        out += "\\\"";
+        break;
+      case '\\':
+        out += "\\\\";
+        break;
+      case '\n':
+        out += "\\n";
+        break;
+      case '\t':
+        out += "\\t";
+        break;
+      default:
+        if (static_cast<unsigned char>(c) < 0x20) {
+          char buf[8];
+          std::snprintf(buf, sizeof buf, "\\u%04x", c);
+          out += buf;
+        } else {
+          out += c;
+        }
+    }
+  }
+  return out + "\"";
+}
+
+void EventLog::write(hal::Time now, std::string_view type, const std::string& fields) {
+  std::string line = "{\"t\":" + num(secs(now)) + ",\"type\":" + json_string(type);
+  if (!fields.empty()) line += "," + fields;
+  line += "}";
+  if (out_) *out_ << line << '\n' << std::flush;
+  if (keep_lines) kept.push_back(line);
+  ++lines_;
+}
+
+RuntimeConfig RuntimeConfig::from_dbc(const hal::Dbc& dbc) {
+  RuntimeConfig c;
+  c.deadman = std::chrono::milliseconds(dbc.integer_attribute("DrystoneDeadmanTimeMs"));
+  const hal::MessageDef& cmd = dbc.message(hal::heap_dbc::kArmCommand[0]);
+  if (cmd.cycle_time_ms <= 0)
+    throw hal::DbcError(dbc.source_name(), cmd.source_line, "ARM_CMD_1 has no GenMsgCycleTime");
+  c.cycle = std::chrono::milliseconds(cmd.cycle_time_ms);
+  return c;
+}
+
+// ---- jobs: the runtime side of one StartWork --------------------------------------------------
+
+struct Runtime::Job {
+  std::uint64_t work_id{0};
+  fsm::WorkKind kind{fsm::WorkKind::kSurvey};
+  std::string stone;
+  std::size_t index{0};
+  Phase phase{Phase::kPlanning};
+  std::uint64_t run{0};
+  hal::Time phase_start{0};
+  struct Results {
+    tasks::SurveyResult survey;
+    std::size_t remaining{0};
+    tasks::ServiceStatus status{tasks::ServiceStatus::kFailed};
+    tasks::PlacementResult placement;
+    tasks::GraspPlan grasp;
+    tasks::MotionPlan motion;
+  };
+  // Shared with the tasks: a cancelled run may still be writing after the job is gone.
+  std::shared_ptr<Results> r = std::make_shared<Results>();
+};
+
+Runtime::Runtime(MachineLink& link, tasks::Executor& executor, tasks::WorldService& world,
+                 tasks::GraspMotionService& grasp_motion, EventLog& log, RuntimeConfig config)
+    : link_(link),
+      executor_(executor),
+      world_(world),
+      grasp_motion_(grasp_motion),
+      log_(log),
+      config_(config),
+      fsm_(config.mode) {}
+
+Runtime::~Runtime() {
+  if (job_ && job_->run != 0) executor_.cancel(job_->run, "runtime destroyed");
+}
+
+bool Runtime::start(hal::Time now) {
+  now_ = now;
+  const bool ok = link_.start(now);
+  log_.write(now, "runtime",
+             "\"event\":\"start\",\"ok\":" + std::string(ok ? "true" : "false") + ",\"mode\":" +
+                 json_string(config_.mode == fsm::Mode::kSupervised ? "supervised" : "autonomous") +
+                 ",\"cycle_ms\":" + num(secs(config_.cycle) * 1e3) +
+                 ",\"deadman_ms\":" + num(secs(config_.deadman) * 1e3) +
+                 (ok ? "" : ",\"why\":" + json_string(link_.why())));
+  return ok;
+}
+
+void Runtime::post_command(std::string line) {
+  std::lock_guard lock(input_mutex_);
+  input_.push_back(std::move(line));
+}
+
+void Runtime::console(const std::string& line) {
+  if (on_console) on_console(line);
+}
+
+std::string Runtime::status_line() const {
+  std::string s = "[" + num(secs(now_)) + " s] state " + std::string(to_string(fsm_.state()));
+  if (fsm_.selected() && *fsm_.selected() < fsm_.solutions().size())
+    s += ", stone " + fsm_.solutions()[*fsm_.selected()].stone_id;
+  s += ", placed " + std::to_string(fsm_.stones_placed());
+  if (job_) {
+    static constexpr const char* kPhase[] = {"planning", "opening",    "moving",
+                                             "closing",  "localizing", "releasing"};
+    s += ", " + std::string(to_string(job_->kind)) + ": " + kPhase[static_cast<int>(job_->phase)];
+  }
+  if (fsm_.pending()) s += ", waiting for step";
+  if (!fsm_.open_alerts().empty())
+    s += ", " + std::to_string(fsm_.open_alerts().size()) + " alert(s)";
+  if (fsm_.state() == fsm::State::kDone) s += " (" + fsm_.done_reason() + ")";
+  if (fsm_.state() == fsm::State::kSafeStop || fsm_.state() == fsm::State::kEStop)
+    s += " (" + fsm_.stop_reason() + ")";
+  return s;
+}
+
+void Runtime::cycle(hal::Time now) {
+  now_ = now;
+  ++stats_.cycles;
+  link_.update(now);
+  joints_ = link_.arm().joint_state();
+  grapple_ = link_.grapple().grapple_state();
+  detect_faults(now);
+  fsm_.update(now, fsm::Inputs{flags_, grapple_.valid && grapple_.holding});
+  take_operator_input(now);
+  poll_work(now);
+  advance_job(now);
+  for (;;) {
+    const std::vector<fsm::Action> actions = fsm_.take_actions();
+    if (actions.empty()) break;
+    for (const fsm::Action& a : actions) carry_out(now, a);
+  }
+  log_fsm(now);
+  command_arm(now);
+  command_grapple(now);
+  const std::string status = status_line();
+  const std::string key = status.substr(status.find(']'));
+  if (key != last_status_) {
+    last_status_ = key;
+    console(status);
+  }
+}
+
+void Runtime::detect_faults(hal::Time now) {
+  const LinkStatus ls = link_.status(now);
+  flags_.communication_lost = ls.communication_lost;
+  flags_.estop_active = ls.estop_active;
+  flags_.integrity_fault = ls.integrity_fault;
+  flags_.machine_fault = ls.machine_fault;
+  flags_.localisation_invalid = !ls.pose_valid;
+  flags_.internal_error = g_internal_error.load();
+  flags_.task_over_budget = std::exchange(over_budget_seen_, false);
+
+  // Tracking: the measured joints must follow the streamed setpoint.
+  flags_.tracking_error = false;
+  if (follow_ && joints_.valid && !ls.communication_lost) {
+    const model::JointVector sp = follow_->trajectory.sample(secs(now - follow_->start));
+    double worst = 0.0;
+    for (std::size_t j = 0; j < model::kJointCount; ++j)
+      worst = std::max(worst, joint_error(j, sp[j], joints_.position[j]));
+    tracking_over_ = worst > config_.tracking_tolerance ? tracking_over_ + 1 : 0;
+    flags_.tracking_error = tracking_over_ >= config_.tracking_cycles;
+  } else {
+    tracking_over_ = 0;
+  }
+  // Slip: carrying a stone, the grapple reports it no longer holds (only on fresh data).
+  flags_.stone_slipped = false;
+  if (expect_holding_ && grapple_.valid && !ls.communication_lost && !grapple_.holding) {
+    flags_.stone_slipped = true;  // latched by the arbiter; the stone is gone
+    expect_holding_ = false;
+  }
+}
+
+void Runtime::take_operator_input(hal::Time now) {
+  std::deque<std::string> lines;
+  {
+    std::lock_guard lock(input_mutex_);
+    lines.swap(input_);
+  }
+  for (const std::string& line : lines) execute_command(now, line);
+  while (auto ack = link_.operator_channel().take_acknowledgement()) {
+    fsm::Event e;
+    e.alert_id = ack->alert_id;
+    std::string what;
+    switch (ack->kind) {
+      case hal::AckKind::kAcknowledge:
+        e.kind = fsm::EventKind::kAcknowledge;
+        what = "ack";
+        break;
+      case hal::AckKind::kOperatorReset:
+        e.kind = fsm::EventKind::kReset;
+        what = "reset";
+        break;
+      case hal::AckKind::kReject:
+        log_.write(
+            now, "operator",
+            "\"source\":\"can\",\"command\":\"reject\",\"alert\":" + std::to_string(ack->alert_id));
+        continue;
+    }
+    if (e.kind == fsm::EventKind::kReset) (void)link_.operator_reset(now);
+    const bool ok = fsm_.handle(now, e);
+    log_.write(now, "operator",
+               "\"source\":\"can\",\"command\":" + json_string(what) + ",\"alert\":" +
+                   std::to_string(ack->alert_id) + ",\"accepted\":" + (ok ? "true" : "false"));
+  }
+}
+
+void Runtime::execute_command(hal::Time now, const std::string& line) {
+  std::istringstream in(line);
+  std::string word;
+  in >> word;
+  if (word.empty()) return;
+  fsm::Event e;
+  bool is_event = true;
+  if (word == "start")
+    e.kind = fsm::EventKind::kStart;
+  else if (word == "step")
+    e.kind = fsm::EventKind::kStep;
+  else if (word == "pause")
+    e.kind = fsm::EventKind::kPause;
+  else if (word == "resume")
+    e.kind = fsm::EventKind::kResume;
+  else if (word == "abort")
+    e.kind = fsm::EventKind::kAbort;
+  else if (word == "skip")
+    e.kind = fsm::EventKind::kSkip;
+  else if (word == "reset")
+    e.kind = fsm::EventKind::kReset;
+  else if (word == "flipped")
+    e.kind = fsm::EventKind::kFlipped;
+  else if (word == "pick" || word == "ack") {
+    long long n = -1;
+    if (!(in >> n) || n < 0) {
+      console("usage: " + word + " N");
+      return;
+    }
+    e.kind = word == "pick" ? fsm::EventKind::kPick : fsm::EventKind::kAcknowledge;
+    e.index = static_cast<std::size_t>(n);
+    e.alert_id = static_cast<std::uint16_t>(n);
+  } else {
+    is_event = false;
+  }
+  if (!is_event) {
+    std::string arg;
+    in >> arg;
+    if (word == "status") {
+      console(status_line());
+    } else if (word == "mode" && (arg == "supervised" || arg == "autonomous")) {
+      fsm_.set_mode(arg == "supervised" ? fsm::Mode::kSupervised : fsm::Mode::kAutonomous);
+      console("mode " + arg);
+    } else if (word == "help") {
+      console(
+          "commands: start step pause resume abort skip pick N reset flipped ack N status "
+          "mode autonomous|supervised");
+    } else {
+      console("unknown command '" + line + "' (help lists them)");
+    }
+    log_.write(now, "operator", "\"source\":\"console\",\"command\":" + json_string(line));
+    return;
+  }
+  if (e.kind == fsm::EventKind::kReset) (void)link_.operator_reset(now);
+  const bool ok = fsm_.handle(now, e);
+  log_.write(now, "operator",
+             "\"source\":\"console\",\"command\":" + json_string(line) +
+                 ",\"accepted\":" + (ok ? "true" : "false"));
+  if (!ok) {
+    const auto records = fsm_.take_log();
+    for (const auto& r : records)
+      if (r.kind == fsm::RecordKind::kRefused) console("refused: " + r.reason);
+    // put them back in the event log
+    for (const auto& r : records)
+      log_.write(now, to_string(r.kind),
+                 "\"state\":" + json_string(to_string(r.from)) + ",\"event\":" +
+                     json_string(to_string(r.event)) + ",\"reason\":" + json_string(r.reason));
+  }
+}
+
+std::uint64_t Runtime::submit(tasks::TaskGraph graph) {
+  return executor_.submit(std::move(graph));
+}
+
+void Runtime::start_job(hal::Time now, const fsm::Action& a) {
+  if (job_) cancel_job(job_->work_id, "superseded");
+  job_ = std::make_unique<Job>();
+  Job& j = *job_;
+  j.work_id = a.work_id;
+  j.kind = a.work;
+  j.stone = a.stone_id;
+  j.index = a.index;
+  j.phase = Phase::kPlanning;
+  j.phase_start = now;
+  auto r = j.r;
+  tasks::WorldService& world = world_;
+  tasks::GraspMotionService& gm = grasp_motion_;
+  const std::string stone = a.stone_id;
+  const model::JointVector start = joints_.position;
+  const std::size_t top_k = config_.top_k;
+  tasks::TaskGraph g(std::string(to_string(a.work)));
+  switch (a.work) {
+    case fsm::WorkKind::kSurvey:
+      g.add("scan_and_detect", [r, &world](tasks::TaskContext& ctx) {
+        r->survey = world.survey(ctx.token());
+        return tasks::TaskResult::ok();
+      });
+      break;
+    case fsm::WorkKind::kDigitize:
+      g.add("digitize_next", [r, &world](tasks::TaskContext& ctx) {
+        r->status = world.digitize_next(r->remaining, ctx.token());
+        return tasks::TaskResult::ok();
+      });
+      break;
+    case fsm::WorkKind::kPlan:
+      g.add(
+          "plan_placement",
+          [r, &world, top_k](tasks::TaskContext& ctx) {
+            r->placement = world.plan_placement(top_k, ctx.token());
+            return tasks::TaskResult::ok();
+          },
+          {}, config_.plan_budget);
+      g.add("rank",
+            [r, top_k](tasks::TaskContext&) {
+              auto& ranked = r->placement.ranked;
+              std::stable_sort(ranked.begin(), ranked.end(),
+                               [](const auto& x, const auto& y) { return x.score < y.score; });
+              if (ranked.size() > top_k) ranked.resize(top_k);
+              return tasks::TaskResult::ok();
+            },
+            {"plan_placement"});
+      break;
+    case fsm::WorkKind::kGrasp: {
+      tasks::GraspRequest req;
+      req.stone_id = stone;
+      req.start = start;
+      if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
+      g.add(
+          "plan_grasp",
+          [r, &gm, req](tasks::TaskContext& ctx) {
+            r->grasp = gm.plan_grasp(req, ctx.token());
+            return tasks::TaskResult::ok();
+          },
+          {}, config_.plan_budget);
+      break;
+    }
+    case fsm::WorkKind::kLift:
+    case fsm::WorkKind::kPlace: {
+      tasks::MotionRequest req;
+      req.goal =
+          a.work == fsm::WorkKind::kLift ? tasks::MotionGoal::kLift : tasks::MotionGoal::kPlace;
+      req.stone_id = stone;
+      req.start = start;
+      if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
+      g.add(
+          "plan_motion",
+          [r, &gm, req](tasks::TaskContext& ctx) {
+            r->motion = gm.plan_motion(req, ctx.token());
+            return tasks::TaskResult::ok();
+          },
+          {}, config_.plan_budget);
+      break;
+    }
+    case fsm::WorkKind::kRelocalize:
+      g.add("rescan_and_refine", [r, &world, stone](tasks::TaskContext& ctx) {
+        r->status = world.relocalize(stone, ctx.token());
+        return tasks::TaskResult::ok();
+      });
+      break;
+    case fsm::WorkKind::kRelocalizeFlipped:
+      g.add("multi_start_icp", [r, &world, stone](tasks::TaskContext& ctx) {
+        r->status = world.relocalize_stone(stone, ctx.token());
+        return tasks::TaskResult::ok();
+      });
+      break;
+  }
+  j.run = submit(std::move(g));
+  log_.write(now, "work",
+             "\"event\":\"start\",\"work\":" + json_string(to_string(a.work)) +
+                 ",\"work_id\":" + std::to_string(a.work_id) + ",\"stone\":" + json_string(stone));
+}
+
+void Runtime::cancel_job(std::uint64_t work_id, const std::string& why) {
+  if (!job_ || job_->work_id != work_id) return;
+  if (job_->run != 0) executor_.cancel(job_->run, why);
+  log_.write(now_, "work",
+             "\"event\":\"cancel\",\"work\":" + json_string(to_string(job_->kind)) +
+                 ",\"work_id\":" + std::to_string(work_id) + ",\"why\":" + json_string(why));
+  job_.reset();
+  follow_.reset();
+  stopping_ = true;
+  grapple_command_ = hal::GrappleCommand{};  // hold: keep the grip
+}
+
+void Runtime::complete_job(hal::Time now, fsm::Event e) {
+  e.work_id = job_->work_id;
+  log_.write(now, "work",
+             "\"event\":\"done\",\"work\":" + json_string(to_string(job_->kind)) + ",\"work_id\":" +
+                 std::to_string(job_->work_id) + ",\"result\":" + json_string(to_string(e.kind)) +
+                 (e.detail.empty() ? "" : ",\"detail\":" + json_string(e.detail)));
+  if (e.kind == fsm::EventKind::kPlaceDone) {
+    log_.write(now, "placement",
+               "\"stone\":" + json_string(job_->stone) +
+                   ",\"rank\":" + std::to_string(job_->index) +
+                   ",\"placed\":" + std::to_string(fsm_.stones_placed() + 1));
+  }
+  job_.reset();
+  fsm_.handle(now, e);
+}
+
+void Runtime::poll_work(hal::Time now) {
+  while (auto rep = executor_.poll_completion()) {
+    if (!rep->over_budget.empty()) {
+      over_budget_seen_ = true;
+      std::string names;
+      for (const auto& n : rep->over_budget) names += (names.empty() ? "" : ",") + n;
+      log_.write(now, "work",
+                 "\"event\":\"over_budget\",\"graph\":" + json_string(rep->name) +
+                     ",\"tasks\":" + json_string(names));
+    }
+    if (!job_ || rep->id != job_->run) continue;  // a cancelled or superseded run
+    job_->run = 0;
+    fsm::Event e;
+    if (rep->status != tasks::GraphStatus::kSucceeded) {
+      e.kind = fsm::EventKind::kWorkFailed;
+      e.detail = rep->message;
+      complete_job(now, std::move(e));
+      continue;
+    }
+    const Job::Results& r = *job_->r;
+    const auto failed = [&](tasks::ServiceStatus s, const std::string& detail) {
+      fsm::Event f;
+      f.kind = fsm::EventKind::kWorkFailed;
+      f.detail = std::string(to_string(job_->kind)) + ": " + std::string(to_string(s)) +
+                 (detail.empty() ? "" : " (" + detail + ")");
+      complete_job(now, std::move(f));
+    };
+    const auto start_follow = [&](const tasks::Trajectory& t) {
+      follow_ = Follow{t, now};
+      if (!follow_->trajectory.points.empty() && joints_.valid)
+        follow_->trajectory.points.front().position = joints_.position;  // start where it is
+      stopping_ = false;
+      job_->phase = Phase::kFollowing;
+      job_->phase_start = now;
+    };
+    switch (job_->kind) {
+      case fsm::WorkKind::kSurvey:
+        if (r.survey.status != tasks::ServiceStatus::kOk) {
+          failed(r.survey.status, r.survey.detail);
+          break;
+        }
+        e.kind = fsm::EventKind::kSurveyDone;
+        e.index = r.survey.stones.size();
+        complete_job(now, std::move(e));
+        break;
+      case fsm::WorkKind::kDigitize:
+        if (r.status != tasks::ServiceStatus::kOk) {
+          failed(r.status, "");
+          break;
+        }
+        e.kind = fsm::EventKind::kDigitizeDone;
+        e.index = r.remaining;
+        complete_job(now, std::move(e));
+        break;
+      case fsm::WorkKind::kPlan:
+        if (r.placement.status == tasks::ServiceStatus::kNoSolution) {
+          e.kind = fsm::EventKind::kNoSolution;
+          e.detail = r.placement.detail;
+        } else if (r.placement.status == tasks::ServiceStatus::kEmpty) {
+          e.kind = fsm::EventKind::kInventoryEmpty;
+        } else if (r.placement.status == tasks::ServiceStatus::kOk && !r.placement.ranked.empty()) {
+          e.kind = fsm::EventKind::kPlanReady;
+          placement_ = r.placement.ranked;
+          for (const auto& c : placement_) e.solutions.push_back({c.stone_id, c.score, c.summary});
+        } else {
+          failed(r.placement.status, r.placement.detail);
+          break;
+        }
+        complete_job(now, std::move(e));
+        break;
+      case fsm::WorkKind::kGrasp:
+        if (r.grasp.status == tasks::ServiceStatus::kNeedsFlip) {
+          e.kind = fsm::EventKind::kFlipRequired;
+          e.detail = r.grasp.detail;
+          complete_job(now, std::move(e));
+        } else if (r.grasp.status != tasks::ServiceStatus::kOk || r.grasp.approach.points.empty()) {
+          failed(r.grasp.status, r.grasp.detail);
+        } else {
+          grapple_command_ = {hal::GrappleMode::kOpen, r.grasp.open_m, 0.0};
+          job_->phase = Phase::kOpening;
+          job_->phase_start = now;
+        }
+        break;
+      case fsm::WorkKind::kLift:
+      case fsm::WorkKind::kPlace:
+        if (job_->phase == Phase::kLocalizing) {
+          if (r.status != tasks::ServiceStatus::kOk) {
+            failed(r.status, "in-grapple localisation");
+            break;
+          }
+          e.kind = fsm::EventKind::kLiftDone;
+          complete_job(now, std::move(e));
+        } else if (r.motion.status != tasks::ServiceStatus::kOk ||
+                   r.motion.trajectory.points.empty()) {
+          failed(r.motion.status, r.motion.detail);
+        } else {
+          start_follow(r.motion.trajectory);
+        }
+        break;
+      case fsm::WorkKind::kRelocalize:
+        if (r.status != tasks::ServiceStatus::kOk) {
+          failed(r.status, "");
+          break;
+        }
+        e.kind = fsm::EventKind::kRelocalizeDone;
+        complete_job(now, std::move(e));
+        break;
+      case fsm::WorkKind::kRelocalizeFlipped:
+        if (r.status != tasks::ServiceStatus::kOk) {
+          failed(r.status, "turned stone not found");
+          break;
+        }
+        e.kind = fsm::EventKind::kStoneFound;
+        complete_job(now, std::move(e));
+        break;
+    }
+  }
+}
+
+void Runtime::advance_job(hal::Time now) {
+  if (!job_ || !fsm_.in(fsm::State::kOperational)) return;
+  Job& j = *job_;
+  const hal::Duration in_phase = now - j.phase_start;
+  const auto fail = [&](const std::string& why) {
+    fsm::Event e;
+    e.kind = fsm::EventKind::kWorkFailed;
+    e.detail = std::string(to_string(j.kind)) + ": " + why;
+    follow_.reset();
+    stopping_ = true;
+    complete_job(now, std::move(e));
+  };
+  switch (j.phase) {
+    case Phase::kPlanning:
+    case Phase::kLocalizing:
+      return;
+    case Phase::kOpening:
+      if (grapple_.valid && grapple_.opening >= j.r->grasp.open_m - 0.02) {
+        follow_ = Follow{j.r->grasp.approach, now};
+        if (joints_.valid) follow_->trajectory.points.front().position = joints_.position;
+        stopping_ = false;
+        j.phase = Phase::kFollowing;
+        j.phase_start = now;
+      } else if (in_phase > config_.grapple_timeout) {
+        fail("grapple did not open");
+      }
+      return;
+    case Phase::kFollowing: {
+      const tasks::Trajectory& t = follow_->trajectory;
+      const double ts = secs(now - follow_->start);
+      if (ts < t.duration_s()) return;
+      const model::JointVector& goal = t.points.back().position;
+      bool arrived = joints_.valid;
+      for (std::size_t k = 0; k < model::kJointCount && arrived; ++k)
+        arrived = joint_error(k, goal[k], joints_.position[k]) <= config_.arrival_tolerance;
+      if (!arrived) {
+        if (ts - t.duration_s() > secs(config_.arrival_timeout)) fail("did not arrive");
+        return;
+      }
+      // Arrived: hold the final setpoint (position mode) while the grapple works.
+      j.phase_start = now;
+      if (j.kind == fsm::WorkKind::kGrasp) {
+        j.phase = Phase::kClosing;
+        grapple_command_ = {hal::GrappleMode::kClose, 0.0, j.r->grasp.close_pressure_pa};
+      } else if (j.kind == fsm::WorkKind::kLift) {
+        j.phase = Phase::kLocalizing;
+        auto r = j.r;
+        tasks::WorldService& world = world_;
+        const std::string stone = j.stone;
+        tasks::TaskGraph g("localize_in_grapple");
+        g.add("in_grapple_icp", [r, &world, stone](tasks::TaskContext& ctx) {
+          r->status = world.localize_in_grapple(stone, ctx.token());
+          return tasks::TaskResult::ok();
+        });
+        j.run = submit(std::move(g));
+      } else {
+        j.phase = Phase::kReleasing;
+        expect_holding_ = false;  // letting go on purpose
+        grapple_command_ = {hal::GrappleMode::kOpen, config_.release_opening_m + 0.2, 0.0};
+      }
+      return;
+    }
+    case Phase::kClosing:
+      if (grapple_.valid && grapple_.holding) {
+        expect_holding_ = true;
+        grapple_command_ = hal::GrappleCommand{};  // hold the grip
+        fsm::Event e;
+        e.kind = fsm::EventKind::kGraspDone;
+        complete_job(now, std::move(e));
+      } else if (in_phase > config_.grapple_timeout) {
+        fail("grapple closed on nothing");
+      }
+      return;
+    case Phase::kReleasing:
+      if (grapple_.valid && !grapple_.holding && grapple_.opening >= config_.release_opening_m) {
+        grapple_command_ = hal::GrappleCommand{};
+        follow_.reset();
+        stopping_ = true;
+        fsm::Event e;
+        e.kind = fsm::EventKind::kPlaceDone;
+        complete_job(now, std::move(e));
+      } else if (in_phase > config_.grapple_timeout) {
+        fail("grapple did not release");
+      }
+      return;
+  }
+}
+
+void Runtime::carry_out(hal::Time now, const fsm::Action& a) {
+  switch (a.kind) {
+    case fsm::ActionKind::kStartWork:
+      start_job(now, a);
+      break;
+    case fsm::ActionKind::kCancelWork:
+      cancel_job(a.work_id, a.text);
+      break;
+    case fsm::ActionKind::kStopArm:
+      follow_.reset();
+      stopping_ = true;
+      grapple_command_ = hal::GrappleCommand{};  // hold: the grapple keeps its grip
+      break;
+    case fsm::ActionKind::kRaiseAlert: {
+      hal::Alert alert;
+      alert.id = a.alert_id;
+      alert.severity = static_cast<hal::AlertSeverity>(a.severity);
+      alert.code = static_cast<std::uint16_t>(a.code);
+      alert.text = a.text;
+      const hal::IoStatus io = link_.operator_channel().raise_alert(alert, now);
+      ++stats_.alerts;
+      log_.write(now, "alert",
+                 "\"id\":" + std::to_string(a.alert_id) +
+                     ",\"severity\":" + json_string(to_string(a.severity)) + ",\"code\":" +
+                     std::to_string(static_cast<int>(a.code)) + ",\"text\":" + json_string(a.text) +
+                     ",\"can\":" + json_string(hal::to_string(io)));
+      console("ALERT " + std::to_string(a.alert_id) + " [" + std::string(to_string(a.severity)) +
+              "] " + a.text + "  (acknowledge: ack " + std::to_string(a.alert_id) + ")");
+      break;
+    }
+    case fsm::ActionKind::kAwaitOperator:
+      log_.write(now, "pending", "\"text\":" + json_string(a.text));
+      console("NEXT " + a.text + "\n  -> step | pause | abort | skip" +
+              (fsm_.state() == fsm::State::kSelect ? " | pick N" : ""));
+      break;
+    case fsm::ActionKind::kExcludeStone:
+      world_.exclude_stone(a.stone_id);
+      log_.write(now, "exclude", "\"stone\":" + json_string(a.stone_id));
+      break;
+    case fsm::ActionKind::kFinish:
+      log_.write(now, "done",
+                 "\"reason\":" + json_string(a.text) +
+                     ",\"placed\":" + std::to_string(fsm_.stones_placed()));
+      console("DONE: " + a.text + " (" + std::to_string(fsm_.stones_placed()) + " stones placed)");
+      break;
+  }
+}
+
+void Runtime::log_fsm(hal::Time now) {
+  for (const fsm::LogRecord& r : fsm_.take_log()) {
+    log_.write(r.time, to_string(r.kind),
+               "\"from\":" + json_string(to_string(r.from)) + ",\"to\":" +
+                   json_string(to_string(r.to)) + ",\"event\":" + json_string(to_string(r.event)) +
+                   ",\"guard\":" + json_string(r.guard) + ",\"reason\":" + json_string(r.reason));
+  }
+  (void)now;
+}
+
+void Runtime::command_arm(hal::Time now) {
+  if (!joints_.valid) return;  // nothing to reference; the machine-side deadman holds the arm
+  hal::JointCommand cmd;
+  if (follow_ && !stopping_) {
+    cmd.mode = hal::JointCommandMode::kPosition;
+    cmd.setpoint = follow_->trajectory.sample(secs(now - follow_->start));
+  } else {
+    // Stop and hold: ramp every joint's velocity to zero at (just under) its deceleration limit.
+    cmd.mode = hal::JointCommandMode::kVelocity;
+    const bool ramping = last_command_ && last_command_->mode == hal::JointCommandMode::kVelocity;
+    const model::JointVector& base = ramping ? last_command_->setpoint : joints_.velocity;
+    const double dt = secs(config_.cycle);
+    const model::JointLimits& limits = link_.arm().joint_limits();
+    for (std::size_t j = 0; j < model::kJointCount; ++j) {
+      const double dv = 0.95 * limits[j].max_acceleration * dt;
+      const double v = base[j];
+      cmd.setpoint[j] = std::abs(v) <= dv ? 0.0 : v - std::copysign(dv, v);
+    }
+    if (!stats_.first_stop_command &&
+        (fsm_.state() == fsm::State::kSafeStop || fsm_.state() == fsm::State::kEStop))
+      stats_.first_stop_command = now;
+  }
+  const hal::CommandStatus st = link_.arm().command_joints(cmd, now);
+  if (st == hal::CommandStatus::kAccepted) {
+    ++stats_.commands_sent;
+    last_command_ = cmd;
+  } else {
+    ++stats_.commands_refused;
+    if (st != stats_.last_refusal)
+      log_.write(now, "command", "\"refused\":" + json_string(hal::to_string(st)));
+    stats_.last_refusal = st;
+    last_command_.reset();
+  }
+}
+
+void Runtime::command_grapple(hal::Time now) {
+  if (!grapple_.valid) return;
+  (void)link_.grapple().command_grapple(grapple_command_, now);
+}
+
+}  // namespace drystone::firmware_like
