@@ -11,6 +11,9 @@
 
 namespace drystone::firmware_like {
 
+/// `drystone grasp-plan` (grasp_command.cpp).
+void add_grasp_plan_command(CLI::App& app);
+
 int run_cli(int argc, char** argv) {
   // Logs go to stderr so that stdout carries only results (JSON, summaries) for other tools.
   auto logger = spdlog::stderr_color_mt("drystone");
@@ -26,6 +29,7 @@ int run_cli(int argc, char** argv) {
   add_site_commands(app);
   add_perceive_commands(app);
   add_plan_command(app);
+  add_grasp_plan_command(app);
   add_render_command(app);
   drystone::sim::add_heap_sim_command(app);
 
