@@ -489,8 +489,7 @@ void Runtime::poll_work(hal::Time now) {
     };
     const auto start_follow = [&](const tasks::Trajectory& t) {
       follow_ = Follow{t, now};
-      if (!follow_->trajectory.points.empty() && joints_.valid)
-        follow_->trajectory.points.front().position = joints_.position;  // start where it is
+      begin_at_current_setpoint();
       stopping_ = false;
       job_->phase = Phase::kFollowing;
       job_->phase_start = now;
@@ -598,7 +597,7 @@ void Runtime::advance_job(hal::Time now) {
     case Phase::kOpening:
       if (grapple_.valid && grapple_.opening >= j.r->grasp.open_m - 0.02) {
         follow_ = Follow{j.r->grasp.approach, now};
-        if (joints_.valid) follow_->trajectory.points.front().position = joints_.position;
+        begin_at_current_setpoint();
         stopping_ = false;
         j.phase = Phase::kFollowing;
         j.phase_start = now;
@@ -637,7 +636,7 @@ void Runtime::advance_job(hal::Time now) {
       } else {
         j.phase = Phase::kReleasing;
         expect_holding_ = false;  // letting go on purpose
-        grapple_command_ = {hal::GrappleMode::kOpen, config_.release_opening_m + 0.2, 0.0};
+        grapple_command_ = {hal::GrappleMode::kOpen, config_.release_target_m, 0.0};
       }
       return;
     }
@@ -665,6 +664,17 @@ void Runtime::advance_job(hal::Time now) {
       }
       return;
   }
+}
+
+void Runtime::begin_at_current_setpoint() {
+  // Setpoints stay continuous: a new trajectory starts at the position still being commanded
+  // (the last trajectory's end, held), or where the arm is when it was holding still.
+  if (!follow_ || follow_->trajectory.points.empty()) return;
+  auto& first = follow_->trajectory.points.front().position;
+  if (last_command_ && last_command_->mode == hal::JointCommandMode::kPosition)
+    first = last_command_->setpoint;
+  else if (joints_.valid)
+    first = joints_.position;
 }
 
 void Runtime::carry_out(hal::Time now, const fsm::Action& a) {
@@ -726,7 +736,12 @@ void Runtime::log_fsm(hal::Time now) {
 }
 
 void Runtime::command_arm(hal::Time now) {
-  if (!joints_.valid) return;  // nothing to reference; the machine-side deadman holds the arm
+  const bool stopped_state =
+      fsm_.state() == fsm::State::kSafeStop || fsm_.state() == fsm::State::kEStop;
+  if (stopped_state && !stats_.first_stop_command) stats_.first_stop_command = now;
+  // Without valid joint states there is nothing to reference: the stop is the machine-side
+  // deadman's (no command reaches the machine over a lost link anyway).
+  if (!joints_.valid) return;
   hal::JointCommand cmd;
   if (follow_ && !stopping_) {
     cmd.mode = hal::JointCommandMode::kPosition;
@@ -743,9 +758,6 @@ void Runtime::command_arm(hal::Time now) {
       const double v = base[j];
       cmd.setpoint[j] = std::abs(v) <= dv ? 0.0 : v - std::copysign(dv, v);
     }
-    if (!stats_.first_stop_command &&
-        (fsm_.state() == fsm::State::kSafeStop || fsm_.state() == fsm::State::kEStop))
-      stats_.first_stop_command = now;
   }
   const hal::CommandStatus st = link_.arm().command_joints(cmd, now);
   if (st == hal::CommandStatus::kAccepted) {
@@ -754,7 +766,10 @@ void Runtime::command_arm(hal::Time now) {
   } else {
     ++stats_.commands_refused;
     if (st != stats_.last_refusal)
-      log_.write(now, "command", "\"refused\":" + json_string(hal::to_string(st)));
+      log_.write(
+          now, "command",
+          "\"refused\":" + json_string(hal::to_string(st)) + ",\"mode\":" +
+              json_string(cmd.mode == hal::JointCommandMode::kPosition ? "position" : "velocity"));
     stats_.last_refusal = st;
     last_command_.reset();
   }

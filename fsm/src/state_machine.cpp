@@ -216,6 +216,8 @@ void StateMachine::absorb(const Transition& row, const Event& e) {
       break;
     case EventKind::kPlaceDone:
       ++placed_;
+      placed_stone_ =
+          selected_ && *selected_ < solutions_.size() ? solutions_[*selected_].stone_id : "";
       break;
     case EventKind::kReset:
       arbiter_.reset(inputs_.flags);
@@ -338,10 +340,13 @@ void StateMachine::enter(Time now, State s) {
     }
     work_id_ = next_work_id_++;
     work_running_ = true;
+    // Relocalize refines the stone just placed; after a SafeStop it only rescans.
+    const std::string work_stone =
+        s == State::kRelocalize ? std::exchange(placed_stone_, {}) : stone();
     emit(make_action(ActionKind::kStartWork, [&](Action& a) {
       a.work = *work;
       a.work_id = work_id_;
-      a.stone_id = stone();
+      a.stone_id = work_stone;
       a.index = selected_.value_or(0);
     }));
     return;

@@ -110,7 +110,8 @@ struct RuntimeConfig {
   double arrival_tolerance{0.03};   ///< rad|m, end of a trajectory reached
   hal::Duration arrival_timeout{std::chrono::seconds(10)};  ///< after the trajectory's end
   hal::Duration grapple_timeout{std::chrono::seconds(10)};  ///< open/close must finish by then
-  double release_opening_m{0.3};                        ///< Place: released when opened beyond this
+  double release_opening_m{0.3};  ///< Place: released when opened beyond this
+  double release_target_m{1.0};   ///< Place: jaw opening commanded to let go, m
   hal::Duration plan_budget{std::chrono::seconds(60)};  ///< budget of planning tasks (reported)
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
@@ -168,6 +169,7 @@ class Runtime {
   void start_job(hal::Time now, const fsm::Action& a);
   void cancel_job(std::uint64_t work_id, const std::string& why);
   void complete_job(hal::Time now, fsm::Event e);
+  void begin_at_current_setpoint();
   void command_arm(hal::Time now);
   void command_grapple(hal::Time now);
   void log_fsm(hal::Time now);

@@ -122,6 +122,7 @@ class StateMachine {
   std::vector<Solution> solutions_;
   std::optional<std::size_t> selected_;
   std::string flip_detail_;
+  std::string placed_stone_;  // set by PlaceDone, handed to the next Relocalize
   std::string done_reason_;
   std::string stop_reason_;
   bool build_started_{false};

@@ -1,0 +1,227 @@
+#pragma once
+// The runtime on the HAL mock with fake world and grasp/motion services, stepped on a fake clock.
+// After each cycle the harness waits until the executor has no run in flight, so a completion is
+// always picked up by the next cycle (deterministic; tasks here never block).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <atomic>
+#include <functional>
+#include <iostream>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "drystone/firmware_like/runtime.hpp"
+#include "drystone/hal/mock/mock_machine.hpp"
+
+namespace drystone::firmware_like::testing {
+
+using namespace std::chrono_literals;
+namespace dh = drystone::hal;
+namespace dt = drystone::tasks;
+
+/// A world with `stones` stones; plans the remaining ones by a fixed score (s1 best).
+class FakeWorld final : public dt::WorldService {
+ public:
+  explicit FakeWorld(int stones) {
+    for (int i = 1; i <= stones; ++i) inventory.push_back("s" + std::to_string(i));
+  }
+  std::vector<std::string> inventory;  // not yet placed
+  std::set<std::string> excluded;
+  std::string placed_last;
+  bool no_solution{false};
+  std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
+  std::atomic<int> granules_after_cancel{-1};
+  std::atomic<int> plans{0};
+  std::size_t to_digitize{0};
+  std::vector<std::string> calls;
+  std::mutex m;
+
+  dt::SurveyResult survey(const dt::CancellationToken&) override {
+    log("survey");
+    to_digitize = inventory.size();
+    return {dt::ServiceStatus::kOk, inventory, {}};
+  }
+  dt::ServiceStatus digitize_next(std::size_t& remaining, const dt::CancellationToken&) override {
+    log("digitize");
+    remaining = --to_digitize;
+    return dt::ServiceStatus::kOk;
+  }
+  dt::PlacementResult plan_placement(std::size_t top_k, const dt::CancellationToken& c) override {
+    log("plan");
+    ++plans;
+    if (block_planning) {
+      // A long planner stage: checks the token once per granule.
+      while (!c.cancelled()) std::this_thread::yield();
+      granules_after_cancel = 0;  // returned at the first check after the cancellation
+      return {dt::ServiceStatus::kCancelled, {}, {}};
+    }
+    if (no_solution)
+      return {dt::ServiceStatus::kNoSolution, {}, "all_unstable: 12 candidates slid"};
+    dt::PlacementResult r;
+    std::lock_guard l(m);
+    for (const std::string& s : inventory)
+      if (!excluded.count(s))
+        r.ranked.push_back(
+            {s, model::Transform::Identity(), 0.1 * static_cast<double>(s.back() - '0'), ""});
+    if (r.ranked.empty()) return {dt::ServiceStatus::kEmpty, {}, {}};
+    r.status = dt::ServiceStatus::kOk;
+    if (r.ranked.size() > top_k) r.ranked.resize(top_k);
+    return r;
+  }
+  void exclude_stone(const std::string& id) override {
+    std::lock_guard l(m);
+    excluded.insert(id);
+  }
+  dt::ServiceStatus relocalize(const std::string& placed, const dt::CancellationToken&) override {
+    log("relocalize " + placed);
+    std::lock_guard l(m);
+    if (!placed.empty() && placed == placed_last)
+      inventory.erase(std::remove(inventory.begin(), inventory.end(), placed), inventory.end());
+    return dt::ServiceStatus::kOk;
+  }
+  dt::ServiceStatus relocalize_stone(const std::string& id, const dt::CancellationToken&) override {
+    log("relocalize_stone " + id);
+    std::lock_guard l(m);
+    flip_needed.erase(id);
+    return dt::ServiceStatus::kOk;
+  }
+  dt::ServiceStatus localize_in_grapple(const std::string& id,
+                                        const dt::CancellationToken&) override {
+    log("localize_in_grapple " + id);
+    return dt::ServiceStatus::kOk;
+  }
+  std::set<std::string> flip_needed;
+
+ private:
+  void log(const std::string& s) {
+    std::lock_guard l(m);
+    calls.push_back(s);
+  }
+};
+
+/// Slow straight-line motions (well inside the mock's limits).
+class FakeGraspMotion final : public dt::GraspMotionService {
+ public:
+  explicit FakeGraspMotion(FakeWorld& w) : world_(w) {}
+  dt::GraspPlan plan_grasp(const dt::GraspRequest& req, const dt::CancellationToken&) override {
+    dt::GraspPlan p;
+    {
+      std::lock_guard l(world_.m);
+      if (world_.flip_needed.count(req.stone_id)) {
+        p.status = dt::ServiceStatus::kNeedsFlip;
+        p.detail = "face 2 down";
+        return p;
+      }
+    }
+    p.status = dt::ServiceStatus::kOk;
+    p.open_m = 1.0;
+    p.approach = line(req.start, 1, -0.05, 1.0);
+    return p;
+  }
+  dt::MotionPlan plan_motion(const dt::MotionRequest& req, const dt::CancellationToken&) override {
+    dt::MotionPlan p;
+    p.status = dt::ServiceStatus::kOk;
+    if (req.goal == dt::MotionGoal::kLift) {
+      p.trajectory = line(req.start, 1, 0.1, 2.0);
+    } else {
+      p.trajectory = line(req.start, 0, slew_step, 3.0);
+      std::lock_guard l(world_.m);
+      world_.placed_last = req.stone_id;
+    }
+    return p;
+  }
+  double slew_step{0.3};
+
+ private:
+  static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,
+                             double duration) {
+    dt::Trajectory t;
+    for (int i = 0; i <= 10; ++i) {
+      dt::TrajectoryPoint pt{duration * i / 10.0, start};
+      pt.position[joint] += delta * i / 10.0;
+      t.points.push_back(pt);
+    }
+    return t;
+  }
+  FakeWorld& world_;
+};
+
+inline dh::mock::MockConfig mock_config() {
+  dh::mock::MockConfig c;
+  for (auto& l : c.joint_limits) l = {-3.0, 3.0, 1.0, 2.0, false};
+  c.joint_limits[0].continuous = true;
+  c.joint_limits[6].continuous = true;
+  c.initial_position = {0.0, -0.5, 1.2, 0.5, 0.8, 0.0, 0.0};
+  c.initial_opening = 1.0;
+  return c;
+}
+
+struct Rig {
+  explicit Rig(int stones = 2, fsm::Mode mode = fsm::Mode::kAutonomous)
+      : machine(mock_config()),
+        link(make_mock_link(machine)),
+        world(stones),
+        gm(world),
+        executor(time, 2),
+        log(nullptr) {
+    log.keep_lines = true;
+    RuntimeConfig cfg;
+    cfg.mode = mode;
+    runtime = std::make_unique<Runtime>(*link, executor, world, gm, log, cfg);
+    runtime->on_console = [this](const std::string& s) { console.push_back(s); };
+    machine.set_object_between_jaws(0.6);  // a stone between the jaws whenever they close
+    EXPECT_TRUE(runtime->start(t));
+  }
+  ~Rig() {
+    if (::testing::Test::HasFailure()) {  // the narrative of a failed scenario
+      for (const std::string& l : log.kept) std::cerr << l << '\n';
+      for (const std::string& l : console) std::cerr << "console: " << l << '\n';
+    }
+  }
+  dh::mock::MockMachine machine;
+  std::unique_ptr<MachineLink> link;
+  FakeWorld world;
+  FakeGraspMotion gm;
+  dt::ManualTime time;
+  dt::Executor executor;
+  EventLog log;
+  std::unique_ptr<Runtime> runtime;
+  std::vector<std::string> console;
+  dh::Time t{0};
+
+  fsm::State state() const { return runtime->machine().state(); }
+  /// One 20 ms control cycle; then the planning threads catch up.
+  void cycle() {
+    t += 20ms;
+    time.set(t);
+    runtime->cycle(t);
+    while (executor.active_runs() > 0 && !world.block_planning) std::this_thread::yield();
+  }
+  void command(const std::string& line) { runtime->post_command(line); }
+  /// Cycles until pred() holds, at most `limit` of simulated time. false if it never did.
+  bool run_until(const std::function<bool()>& pred, dh::Duration limit = 120s) {
+    const dh::Time end = t + limit;
+    while (t < end) {
+      cycle();
+      if (pred()) return true;
+    }
+    return false;
+  }
+  bool run_until_state(fsm::State s, dh::Duration limit = 120s) {
+    return run_until([&] { return state() == s; }, limit);
+  }
+  std::size_t count_log(const std::string& needle) const {
+    return static_cast<std::size_t>(
+        std::count_if(log.kept.begin(), log.kept.end(),
+                      [&](const std::string& l) { return l.find(needle) != std::string::npos; }));
+  }
+  void ack_all() {
+    for (std::uint16_t id : runtime->machine().open_alerts()) command("ack " + std::to_string(id));
+    cycle();
+  }
+};
+
+}  // namespace drystone::firmware_like::testing

@@ -1,0 +1,239 @@
+// Narrated scenarios: the runtime's control cycle on the HAL mock, a fake clock stepped 20 ms at a
+// time, fake world and grasp/motion services.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "runtime_harness.hpp"
+
+using namespace drystone::firmware_like;
+using namespace drystone::firmware_like::testing;
+using drystone::fsm::State;
+namespace dh = drystone::hal;
+
+TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
+  Rig rig(2);
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().done_reason(), "inventory used");
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
+  EXPECT_EQ(rig.count_log("\"type\":\"placement\""), 2U);
+  EXPECT_EQ(rig.count_log("\"type\":\"done\""), 1U);
+  // The arm really moved: two place motions slewed the cabin by 0.3 rad each.
+  EXPECT_NEAR(rig.machine.true_position()[0], 0.6, 0.05);
+  EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);
+  // Every state of the build cycle appears in the event log as a transition target.
+  for (const char* s :
+       {"Survey", "Digitize", "Select", "Grasp", "Lift", "Place", "Relocalize", "Done"})
+    EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
+}
+
+TEST(RuntimeMock, HeartbeatLostDuringLiftSafeStopsWithinTheDeadmanGrappleKeepsGripResetByOperator) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kLift && rig.runtime->following(); }));
+  rig.cycle();
+  const dh::Time t0 = rig.t;
+  rig.machine.faults().silent_from = t0;  // the machine falls silent mid-lift
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 1s));
+  const dh::Duration latency = rig.t - t0;
+  EXPECT_LE(latency, 100ms + 2 * 20ms) << "deadman 100 ms + sample period + one cycle";
+  ASSERT_TRUE(rig.runtime->stats().first_stop_command.has_value());
+  EXPECT_LE(*rig.runtime->stats().first_stop_command - t0, 100ms + 2 * 20ms);
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("communication_lost"), std::string::npos);
+  // Alert on the operator channel (OPERATOR_ALERT on CAN) and in the event log.
+  ASSERT_FALSE(rig.machine.operator_channel().raised().empty());
+  EXPECT_EQ(rig.machine.operator_channel().raised().back().severity, dh::AlertSeverity::kSafeStop);
+  EXPECT_EQ(rig.count_log("\"type\":\"alert\""), 1U);
+
+  for (int i = 0; i < 50; ++i) rig.cycle();  // 1 s silent
+  rig.machine.faults().silent_from.reset();  // link back
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  EXPECT_EQ(rig.state(), State::kSafeStop);  // latched
+  const dh::GrappleState g = rig.machine.grapple().grapple_state();
+  EXPECT_TRUE(g.valid);
+  EXPECT_TRUE(g.holding) << "the grapple kept its grip";
+  EXPECT_NE(g.active_mode, dh::GrappleMode::kOpen);
+
+  rig.command("reset");  // not acknowledged yet: refused
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kSafeStop);
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kLift);  // still holding the selected stone: lift again
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 120s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, EStopIsLatchedUntilReleasedAndResetTwice) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kPlace));
+  rig.machine.faults().estop = true;  // someone hits the E-stop
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kEStop);
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kEStop);  // still pressed
+  rig.machine.faults().estop = false;
+  for (int i = 0; i < 25; ++i) rig.cycle();
+  EXPECT_EQ(rig.state(), State::kEStop);  // released, still latched
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kSafeStop);
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kLift);  // holding the stone: re-localise it, then place
+  ASSERT_TRUE(rig.run_until_state(State::kDone));
+}
+
+TEST(RuntimeMock, FlipRequiredRaisesAlertWaitsForFlippedThenRelocalizesAndContinues) {
+  Rig rig(1);
+  rig.world.flip_needed.insert("s1");
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kAwaitFlip));
+  const auto& raised = rig.machine.operator_channel().raised();
+  ASSERT_FALSE(raised.empty());
+  EXPECT_EQ(raised.back().code, 1U);  // AlertCode::kFlipRequired on OPERATOR_ALERT
+  EXPECT_NE(raised.back().text.find("face 2 down"), std::string::npos);
+  for (int i = 0; i < 100; ++i) rig.cycle();  // it waits
+  EXPECT_EQ(rig.state(), State::kAwaitFlip);
+  // The operator acknowledges on the CAN operator channel, then answers "flipped" on the console.
+  rig.machine.operator_channel().acknowledge(raised.back().id, dh::AckKind::kAcknowledge, rig.t);
+  rig.cycle();
+  EXPECT_TRUE(rig.runtime->machine().open_alerts().empty());
+  rig.command("flipped");
+  ASSERT_TRUE(rig.run_until_state(State::kRelocalizeFlipped, 1s));
+  ASSERT_TRUE(rig.run_until_state(State::kGrasp, 1s));
+  ASSERT_TRUE(rig.run_until_state(State::kDone));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_NE(std::find(rig.world.calls.begin(), rig.world.calls.end(), "relocalize_stone s1"),
+            rig.world.calls.end());  // multi-start ICP ran on that stone
+}
+
+TEST(RuntimeMock, StoneSlipsDuringTransportSafeStopThenRescanAndReplan) {
+  Rig rig(2);
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  for (int i = 0; i < 20; ++i) rig.cycle();
+  rig.machine.faults().slip_stone_at = rig.t;  // the stone slides out of the jaws
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("stone_slipped"), std::string::npos);
+  rig.machine.faults().slip_stone_at.reset();
+  rig.machine.set_object_between_jaws(0.6);  // the stone lies where it fell; it can be gripped
+  const int plans_before = rig.world.plans;
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kRelocalize);  // rescan first
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 1s));
+  ASSERT_TRUE(rig.run_until_state(State::kGrasp, 1s));
+  EXPECT_EQ(rig.world.plans, plans_before + 1);  // re-planned
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
+}
+
+TEST(RuntimeMock, NoSolutionEndsTheRunWithThePlannersReason) {
+  Rig rig(3);
+  rig.world.no_solution = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDone));
+  EXPECT_EQ(rig.runtime->machine().done_reason(), "nothing fits: all_unstable: 12 candidates slid");
+  EXPECT_EQ(rig.count_log("\"reason\":\"nothing fits: all_unstable: 12 candidates slid\""), 2U);
+}
+
+TEST(RuntimeMock, SupervisedRunWhereTheOperatorPicksTheSecondBestSolution) {
+  Rig rig(2, drystone::fsm::Mode::kSupervised);
+  rig.command("start");
+  bool picked = false;
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        const auto& m = rig.runtime->machine();
+        if (m.pending()) {
+          if (m.state() == State::kSelect && !picked) {
+            rig.command("pick 1");  // the operator prefers the second-best placement
+            picked = true;
+          }
+          rig.command("step");
+        }
+        return m.state() == State::kGrasp;
+      },
+      60s));
+  EXPECT_EQ(rig.runtime->machine().solutions()[*rig.runtime->machine().selected()].stone_id, "s2");
+  EXPECT_GE(rig.count_log("\"type\":\"pending\""), 4U);
+  const auto shown = std::find_if(rig.console.begin(), rig.console.end(), [](const std::string& l) {
+    return l.find("NEXT Select -> Grasp") != std::string::npos;
+  });
+  ASSERT_NE(shown, rig.console.end());
+  EXPECT_NE(shown->find("[1] s2 score 0.2"), std::string::npos) << *shown;
+  // Step the rest of the run.
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        if (rig.runtime->machine().pending()) rig.command("step");
+        return rig.state() == State::kDone;
+      },
+      300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
+}
+
+TEST(RuntimeMock, TrackingErrorFromAStuckEncoderSafeStops) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  rig.machine.faults().stuck_encoder = 0;  // the slew encoder freezes while the cabin turns
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 5s));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("tracking_error"), std::string::npos);
+}
+
+TEST(RuntimeMock, SafeStopCancelsInFlightPlanningAtOnce) {
+  Rig rig(2);
+  rig.world.block_planning = true;  // the planner is deep in a long stage
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kSelect));
+  for (int i = 0; i < 10; ++i) rig.cycle();  // the control cycle keeps running meanwhile
+  EXPECT_EQ(rig.state(), State::kSelect);
+  rig.machine.faults().silent_from = rig.t;
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 1s));
+  // The planning task returns at its next check of the token (a deadlock would time the test out).
+  while (rig.executor.active_runs() > 0) std::this_thread::yield();
+  EXPECT_EQ(rig.world.granules_after_cancel, 0);
+  EXPECT_EQ(rig.count_log("\"event\":\"cancel\",\"work\":\"plan\""), 1U);
+  rig.world.block_planning = false;
+  rig.cycle();  // the cancelled run's report is dropped; still latched
+  EXPECT_EQ(rig.state(), State::kSafeStop);
+}
+
+TEST(RuntimeMock, PauseStopsTheArmAndResumeRestartsTheMotion) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  for (int i = 0; i < 30; ++i) rig.cycle();
+  rig.command("pause");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kPaused);
+  for (int i = 0; i < 50; ++i) rig.cycle();
+  for (double v : rig.machine.true_velocity()) EXPECT_NEAR(v, 0.0, 1e-3);  // stopped and holding
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  rig.command("resume");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kPlace);
+  ASSERT_TRUE(rig.run_until_state(State::kDone));
+}
+
+TEST(RuntimeMock, UnknownConsoleCommandIsAnsweredAndLogged) {
+  Rig rig(1);
+  rig.command("fly");
+  rig.command("status");
+  rig.cycle();
+  EXPECT_NE(
+      std::find(rig.console.begin(), rig.console.end(), "unknown command 'fly' (help lists them)"),
+      rig.console.end());
+  EXPECT_EQ(rig.count_log("\"type\":\"operator\""), 2U);
+}
