@@ -8,7 +8,8 @@
 file(GLOB runtime_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/runtime*.cpp)
 drystone_add_library(firmware_like_runtime
   SOURCES ${runtime_sources}
-  PUBLIC_DEPS drystone::fsm drystone::tasks drystone::hal drystone::hal_mock)
+  PUBLIC_DEPS drystone::fsm drystone::tasks drystone::hal drystone::hal_mock
+  PRIVATE_DEPS yaml-cpp)
 
 file(GLOB firmware_like_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 list(FILTER firmware_like_sources EXCLUDE REGEX "/runtime[^/]*\\.cpp$")

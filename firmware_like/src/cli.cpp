@@ -1,5 +1,6 @@
 #include "drystone/firmware_like/cli.hpp"
 #include "drystone/firmware_like/perceive_commands.hpp"
+#include "drystone/firmware_like/run_command.hpp"
 
 #include "drystone/model/errors.hpp"
 #include "drystone/sim/heap_sim_command.hpp"
@@ -32,6 +33,8 @@ int run_cli(int argc, char** argv) {
   add_grasp_plan_command(app);
   add_render_command(app);
   drystone::sim::add_heap_sim_command(app);
+  add_run_command(app);
+  add_fsm_diagram_command(app);
 
   try {
     app.parse(argc, argv);

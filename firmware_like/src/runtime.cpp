@@ -666,6 +666,22 @@ void Runtime::advance_job(hal::Time now) {
   }
 }
 
+void Runtime::begin_shutdown(hal::Time now) {
+  if (job_) cancel_job(job_->work_id, "shutdown");
+  follow_.reset();
+  stopping_ = true;
+  grapple_command_ = hal::GrappleCommand{};
+  log_.write(now, "runtime",
+             "\"event\":\"shutdown\",\"state\":" + json_string(to_string(fsm_.state())));
+}
+
+bool Runtime::arm_at_rest() const {
+  if (!joints_.valid) return true;
+  for (double v : joints_.velocity)
+    if (std::abs(v) > 0.01) return false;
+  return true;
+}
+
 void Runtime::begin_at_current_setpoint() {
   // Setpoints stay continuous: a new trajectory starts at the position still being commanded
   // (the last trajectory's end, held), or where the arm is when it was holding still.

@@ -150,6 +150,12 @@ class Runtime {
   bool finished() const { return fsm_.state() == fsm::State::kDone; }
   std::string status_line() const;
   const RuntimeStats& stats() const { return stats_; }
+  const RuntimeConfig& config() const { return config_; }
+  /// Clean shutdown: cancels the work in flight, ramps the arm to a stop (grapple keeps its
+  /// grip); keep cycling until arm_at_rest().
+  void begin_shutdown(hal::Time now);
+  /// Every joint slower than 0.01 rad/s (m/s), or no valid state to tell.
+  bool arm_at_rest() const;
   fsm::FaultFlags last_flags() const { return flags_; }
   /// True while a trajectory is being streamed.
   bool following() const { return follow_.has_value(); }
