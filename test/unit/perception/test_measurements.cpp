@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 
@@ -104,11 +106,20 @@ TEST(Measurements, ReconstructionOfTwentyGeneratedStones) {
   EXPECT_EQ(ok, 20);
 }
 
+// Quantile of a sample (nearest rank), for the fitness distributions.
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, std::size_t(q * double(v.size() - 1) + 0.5))];
+}
+
 struct Tally {
   int trials{0}, ok{0}, ambiguous{0}, not_found{0};
   double worst_t{0}, worst_r{0};
+  std::vector<double> fitness_right, fitness_wrong;  ///< by whether ICP ended at the true pose
   void add(const RefinementResult& r, const model::Transform& truth) {
     ++trials;
+    (pose_ok(r.pose, truth) ? fitness_right : fitness_wrong).push_back(r.fitness);
     ok += r.ok() && pose_ok(r.pose, truth);
     ambiguous += r.status == RefinementStatus::kAmbiguous;
     not_found += r.status == RefinementStatus::kNotFound;
@@ -120,10 +131,18 @@ struct Tally {
         "MEASURE refinement %s: %d/%d within 2 cm / 2 deg (%.1f%%), %d ambiguous, %d not found, "
         "worst %.3f m / %.1f deg\n",
         what, ok, trials, 100.0 * ok / std::max(1, trials), ambiguous, not_found, worst_t, worst_r);
+    std::printf(
+        "MEASURE fitness %s: at the true pose n=%zu min %.3f p05 %.3f median %.3f; elsewhere n=%zu "
+        "max %.3f "
+        "median %.3f\n",
+        what, fitness_right.size(), quantile(fitness_right, 0.0), quantile(fitness_right, 0.05),
+        quantile(fitness_right, 0.5), fitness_wrong.size(), quantile(fitness_wrong, 1.0),
+        quantile(fitness_wrong, 0.5));
   }
 };
 
 TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
+  std::vector<double> wrong_fitness;  // the wrong stone at a stone's place (see below)
   std::mt19937_64 rng(99);
   Tally terrain, wall, flipped;
   const double max_t = 0.2, max_r = 20.0 * M_PI / 180.0;
@@ -147,6 +166,26 @@ TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
       flipped.add(refine_in_map(scene.stones[i], prior, map, {}, OrientationPrior::kUnknown),
                   scene.poses[i]);
     }
+    // The wrong stone at a stone's place (what min_fitness must reject): stone i's mesh refined
+    // from a perturbed prior at stone j's pose, known and unknown orientation. Own RNG, so the
+    // trials above keep their sequence.
+    std::mt19937_64 rng_wrong(7);
+    int wrong_accepted = 0;
+    for (int t = 0; t < 40; ++t) {
+      const std::size_t j = t % scene.stones.size(), i = (j + 1 + t / 2) % scene.stones.size();
+      const auto prior = perturb(scene.poses[j], max_t, max_r, rng_wrong);
+      const auto r = refine_in_map(scene.stones[i], prior, map, {},
+                                   t % 2 ? OrientationPrior::kUnknown : OrientationPrior::kKnown);
+      wrong_fitness.push_back(r.fitness);
+      wrong_accepted += r.ok();
+    }
+    std::printf(
+        "MEASURE fitness wrong stone: n=%zu min %.3f median %.3f p95 %.3f max %.3f; accepted (not "
+        "not_found) "
+        "%d at min_fitness %.2f\n",
+        wrong_fitness.size(), quantile(wrong_fitness, 0.0), quantile(wrong_fitness, 0.5),
+        quantile(wrong_fitness, 0.95), quantile(wrong_fitness, 1.0), wrong_accepted,
+        RefinementParams{}.min_fitness);
   }
   {
     // The wall seen from the machine while the cabin sweeps across it; every other stone of the
@@ -183,6 +222,20 @@ TEST(Measurements, RefinementOnTerrainAndInsideAPartlyBuiltWall) {
   const int ok = terrain.ok + wall.ok, trials = terrain.trials + wall.trials;
   std::printf("MEASURE refinement total: %d/%d (%.1f%%)\n", ok, trials, 100.0 * ok / trials);
   flipped.print("multi-start, overturned");
+  // How a min_fitness threshold splits them: true poses it would reject vs wrong stones it accepts.
+  std::vector<double> right;
+  for (const Tally* t : {&terrain, &wall, &flipped})
+    right.insert(right.end(), t->fitness_right.begin(), t->fitness_right.end());
+  for (const double threshold : {0.55, 0.65, 0.7, 0.75, 0.8, 0.85}) {
+    const auto below =
+        std::count_if(right.begin(), right.end(), [&](double f) { return f < threshold; });
+    const auto above = std::count_if(wrong_fitness.begin(), wrong_fitness.end(),
+                                     [&](double f) { return f >= threshold; });
+    std::printf(
+        "MEASURE min_fitness %.2f: rejects %ld of %zu true poses, accepts %ld of %zu wrong "
+        "stones\n",
+        threshold, long(below), right.size(), long(above), wrong_fitness.size());
+  }
   EXPECT_GE(ok, int(0.95 * trials));
   EXPECT_GE(flipped.ok, int(std::ceil(0.9 * flipped.trials)));
 }
