@@ -104,8 +104,8 @@ struct RefinementParams {
       0.25};  ///< clusters with no point within radius + this of the prior go
   std::vector<double> correspondence_schedule_m{0.30, 0.12, 0.05};  ///< ICP stages, coarse to fine
   int max_iterations_per_stage{25};
-  double inlier_distance_m{0.025};   ///< fitness = fraction of scene points this close to the model
-  double min_fitness{0.80};          ///< best fitness below this -> kNotFound (measured: docs/status.md)
+  double inlier_distance_m{0.025};  ///< fitness = fraction of scene points this close to the model
+  double min_fitness{0.80};  ///< best fitness below this -> kNotFound (measured: docs/status.md)
   std::size_t min_scene_points{40};  ///< fewer scene points near the prior -> kNotFound
   double ambiguity_margin{0.03};  ///< a distinct pose within this fitness of the best -> kAmbiguous
   double ambiguity_rotation_rad{10.0 * kDegToRad};  ///< poses closer than this are not distinct
