@@ -153,7 +153,9 @@ SelfTestReport run_self_test(const RunConfig& config) {
       const hal::Time end = clock.now() + hal::from_seconds(config.machine_timeout_s);
       while (clock.now() < end) {
         driver.update(clock.now());
-        if (!driver.fault_flags().communication_lost)
+        // Received, not merely "not yet timed out": every state message and the status.
+        if (driver.joint_state().valid && driver.machine_status().valid &&
+            !driver.fault_flags().communication_lost)
           return "machine heartbeat and states fresh on " + bus->name();
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
       }
