@@ -106,6 +106,14 @@ TEST(SpinRecorder, HeldStoneIsReconstructedFromTheSimulatorsOwnScans) {
       truth.id.c_str(), truth.mass(), r.message.c_str(), distance, 100.0 * volume_error);
   EXPECT_LE(distance, 0.02);
   EXPECT_LE(volume_error, 0.05);
+
+  // A station out of reach is a clear status, and the stone stays in the grapple.
+  ds::SpinRecordingPlan far;
+  far.reach_m = 30.0;
+  const auto bad = ds::record_spin_scan(*rig.sim, *rig.controller_bus, dbc(), far);
+  EXPECT_EQ(bad.status, ds::SpinRecordingStatus::kUnreachable) << bad.message;
+  EXPECT_TRUE(bad.scans.empty());
+  EXPECT_TRUE(rig.sim->grapple_holding());
 }
 
 }  // namespace
