@@ -58,6 +58,8 @@ LoopStats run_realtime(Runtime& runtime, MachineLink& link, std::istream* consol
     const hal::Time now = clock.now();
     const double err_us = std::abs(hal::to_seconds(now - next)) * 1e6;
     stats.max_period_error_us = std::max(stats.max_period_error_us, err_us);
+    if (stats.start_error_us.size() < 100000)
+      stats.start_error_us.push_back(hal::to_seconds(now - next) * 1e6);
     if (now - next > 2 * period) {
       ++stats.overruns;
       report_internal_error("control cycle overrun");

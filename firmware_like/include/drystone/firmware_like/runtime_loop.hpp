@@ -63,6 +63,7 @@ struct LoopStats {
   std::uint64_t cycles{0};
   std::uint64_t overruns{0};        ///< cycles started more than two periods late
   double max_period_error_us{0.0};  ///< |actual start - scheduled start|
+  std::vector<double> start_error_us;  ///< per cycle: actual - scheduled start, us (first 100k)
 };
 
 /// Runs the cycle at its period until the run is Done, `max_duration` passed, or a shutdown was
