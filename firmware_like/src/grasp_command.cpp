@@ -60,15 +60,29 @@ std::vector<Placement> read_placements(const std::string& file) {
   std::vector<std::pair<std::size_t, Placement>> rows;
   for (const auto& [id, entry] : j["placements"].items()) {
     const std::string where = file + ": placements." + id;
-    if (!entry.contains("matrix") || !entry["matrix"].is_array() || entry["matrix"].size() != 16)
-      throw BadInput(where + ".matrix: must be 16 numbers (row-major 4x4)");
+    // `matrix`: 4 rows of 4 numbers (as build_outputs writes it) or 16 numbers, row-major.
+    if (!entry.contains("matrix") || !entry["matrix"].is_array())
+      throw BadInput(where + ".matrix: missing (a row-major 4x4 matrix)");
+    std::vector<double> values;
+    for (const auto& row : entry["matrix"]) {
+      if (row.is_array()) {
+        for (const auto& v : row) {
+          if (!v.is_number()) throw BadInput(where + ".matrix: not a number");
+          values.push_back(v.get<double>());
+        }
+      } else if (row.is_number()) {
+        values.push_back(row.get<double>());
+      } else {
+        throw BadInput(where + ".matrix: not a number");
+      }
+    }
+    if (values.size() != 16)
+      throw BadInput(where + ".matrix: must hold 16 numbers (got " + std::to_string(values.size()) +
+                     ")");
     Placement p;
     p.id = id;
     Eigen::Matrix4d m;
-    for (int k = 0; k < 16; ++k) {
-      if (!entry["matrix"][k].is_number()) throw BadInput(where + ".matrix: not a number");
-      m(k / 4, k % 4) = entry["matrix"][k].get<double>();
-    }
+    for (int k = 0; k < 16; ++k) m(k / 4, k % 4) = values[std::size_t(k)];
     if (!m.allFinite()) throw BadInput(where + ".matrix: not finite");
     p.site_T_stone.matrix() = m;
     const std::size_t index = entry.value("index", rows.size());

@@ -623,8 +623,14 @@ Line straight_line(const PlanningScene& scene, const ArmKinematics& kin, const A
     pose.translation() =
         site_T_from.translation() + f * (site_T_to.translation() - site_T_from.translation());
     const Transform base_T_grapple = base_T_site * pose;
-    auto sols = kin.solve_with_telescope(base_T_grapple,
-                                         prev[model::index(model::JointId::kTelescope)], prev);
+    // Keep the telescope where it is, or move it a little when another joint runs into a limit.
+    const double t_prev = prev[model::index(model::JointId::kTelescope)];
+    std::vector<IkSolution> sols;
+    for (double dt : {0.0, 0.01, -0.01, 0.02, -0.02, 0.05, -0.05}) {
+      auto part = kin.solve_with_telescope(base_T_grapple, t_prev + dt, prev);
+      sols.insert(sols.end(), part.begin(), part.end());
+      if (dt == 0.0 && !part.empty()) break;
+    }
     if (sols.empty()) sols = kin.solve_all(base_T_grapple, prev);
     std::sort(sols.begin(), sols.end(),
               [](const IkSolution& a, const IkSolution& b) { return a.cost < b.cost; });
@@ -732,24 +738,50 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     const Vector3 pick_approach = pick_grapple.linear().col(2);
     const Vector3 place_approach = place_grapple.linear().col(2);
 
-    // Descent onto the grasp, computed backwards from the grasp and reversed.
+    // IK candidates for the grasp at the pick and at the place pose: the grasp planner's first,
+    // then other valid solutions with clearly different telescope extensions (a straight line
+    // that runs into a joint limit from one may be followed from another).
+    const Transform base_T_site = scene.state().site_T_base.inverse(Eigen::Isometry);
+    const auto ik_candidates = [&](const Transform& site_T_grapple, const JointVector& primary,
+                                   const ArmQuery& context) {
+      std::vector<JointVector> out{primary};
+      for (const auto& s : kinematics.solve_all(base_T_site * site_T_grapple, primary)) {
+        if (out.size() >= 5) break;
+        bool distinct = true;
+        for (const auto& o : out)
+          if (std::abs(o[model::index(model::JointId::kTelescope)] -
+                       s.q[model::index(model::JointId::kTelescope)]) < 0.15)
+            distinct = false;
+        if (distinct && scene.valid(at(context, s.q))) out.push_back(s.q);
+      }
+      return out;
+    };
+
+    // Pick: descent onto the grasp (computed backwards from it, then reversed) and the lift.
     Transform pregrasp = pick_grapple;
     pregrasp.translation() -= settings.pregrasp_distance_m * pick_approach;
-    Line descent = straight_line(scene, kinematics, open_pick, g.q_pick, pick_grapple, pregrasp,
-                                 settings, "descend");
+    Transform lifted = pick_grapple;
+    lifted.translation().z() += settings.lift_height_m;
+    Line descent, lift;
+    descent.error = "descend: no IK";
+    for (const auto& q_pick : ik_candidates(pick_grapple, g.q_pick, open_pick)) {
+      descent = straight_line(scene, kinematics, open_pick, q_pick, pick_grapple, pregrasp,
+                              settings, "descend");
+      if (!descent.error.empty()) continue;
+      lift =
+          straight_line(scene, kinematics, carry, q_pick, pick_grapple, lifted, settings, "lift");
+      if (!lift.error.empty()) {
+        descent.error = lift.error;
+        continue;
+      }
+      break;
+    }
     if (!descent.error.empty()) {
       last_error = descent.error;
       continue;
     }
     std::reverse(descent.q.begin(), descent.q.end());
-    Transform lifted = pick_grapple;
-    lifted.translation().z() += settings.lift_height_m;
-    Line lift =
-        straight_line(scene, kinematics, carry, g.q_pick, pick_grapple, lifted, settings, "lift");
-    if (!lift.error.empty()) {
-      last_error = lift.error;
-      continue;
-    }
+    const JointVector q_pick = lift.q.front();
 
     // Largest-clearance approach direction at the place pose (ray casting).
     std::vector<Vector3> origins;
@@ -757,8 +789,11 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     for (const auto& shape : grapple_shapes(machine, g.contact_width))
       for (const auto& v : shape.vertices) origins.push_back(place_grapple * v);
     const double probe = settings.approach_distance_m + 0.5;
-    Vector3 best_dir = Vector3::UnitZ();
-    double best_clear = -1.0;
+    struct Candidate {
+      Vector3 dir;
+      double clearance;
+    };
+    std::vector<Candidate> candidates;
     for (std::size_t ring = 0; ring <= settings.approach_rings; ++ring) {
       const double tilt = settings.approach_cone_rad * double(ring) /
                           double(std::max<std::size_t>(1, settings.approach_rings));
@@ -766,46 +801,61 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
       for (std::size_t az = 0; az < az_count; ++az) {
         const Vector3 dir = unit_from(tilt, 2.0 * M_PI * double(az) / double(az_count));
         double clear = probe;
-        for (const auto& o : origins) {
+        for (const auto& o : origins)
           clear = std::min(clear, scene.free_distance(o + 1e-3 * dir, dir, probe, *target));
-          if (clear <= best_clear) break;
-        }
-        if (clear > best_clear + 0.01) {
-          best_clear = clear;
-          best_dir = dir;
-        }
+        candidates.push_back({dir, clear});
       }
     }
-    result.approach_direction = best_dir;
-    result.approach_clearance_m = best_clear;
-    const double approach_length = std::clamp(best_clear - 0.05, 0.0, settings.approach_distance_m);
+    // Largest clearance first; within 1 cm the less tilted (earlier) direction wins.
+    std::stable_sort(
+        candidates.begin(), candidates.end(),
+        [](const Candidate& a, const Candidate& b) { return a.clearance > b.clearance + 0.01; });
 
+    // Place: set-down (backwards from the place pose to the hover pose), the final approach along
+    // the best direction the arm can follow, and the retreat after release.
     Transform hover = place_grapple;
     hover.translation().z() += settings.hover_m;
-    Transform preplace = hover;
-    preplace.translation() += approach_length * best_dir;
-    Line set_down = straight_line(scene, kinematics, carry, g.q_place, place_grapple, hover,
-                                  settings, "set_down");
+    Transform retreat_pose = place_grapple;
+    retreat_pose.translation() -= settings.retreat_m * place_approach;
+    Line set_down, approach, retreat;
+    set_down.error = "set_down: no IK";
+    for (const auto& q_place : ik_candidates(place_grapple, g.q_place, carry)) {
+      set_down = straight_line(scene, kinematics, carry, q_place, place_grapple, hover, settings,
+                               "set_down");
+      if (!set_down.error.empty()) continue;
+      approach.error = "approach: no direction";
+      for (std::size_t c = 0; c < std::min<std::size_t>(candidates.size(), 6); ++c) {
+        const double length =
+            std::clamp(candidates[c].clearance - 0.05, 0.0, settings.approach_distance_m);
+        Transform preplace = hover;
+        preplace.translation() += length * candidates[c].dir;
+        approach = straight_line(scene, kinematics, carry, set_down.q.back(), hover, preplace,
+                                 settings, "approach");
+        if (approach.error.empty()) {
+          result.approach_direction = candidates[c].dir;
+          result.approach_clearance_m = candidates[c].clearance;
+          break;
+        }
+      }
+      if (!approach.error.empty()) {
+        set_down.error = approach.error;
+        continue;
+      }
+      retreat = straight_line(scene, kinematics, released, q_place, place_grapple, retreat_pose,
+                              settings, "retreat");
+      if (!retreat.error.empty()) {
+        set_down.error = retreat.error;
+        continue;
+      }
+      break;
+    }
     if (!set_down.error.empty()) {
       last_error = set_down.error;
       continue;
     }
-    Line approach = straight_line(scene, kinematics, carry, set_down.q.back(), hover, preplace,
-                                  settings, "approach");
-    if (!approach.error.empty()) {
-      last_error = approach.error;
-      continue;
-    }
+    const JointVector q_place = set_down.q.front();
     std::reverse(set_down.q.begin(), set_down.q.end());
     std::reverse(approach.q.begin(), approach.q.end());
-    Transform retreat_pose = place_grapple;
-    retreat_pose.translation() -= settings.retreat_m * place_approach;
-    Line retreat = straight_line(scene, kinematics, released, g.q_place, place_grapple,
-                                 retreat_pose, settings, "retreat");
-    if (!retreat.error.empty()) {
-      last_error = retreat.error;
-      continue;
-    }
 
     // The two free-space motions.
     MotionRequest transit{request.start, descent.q.front(), open_pick, request.budget, "transit"};
@@ -830,7 +880,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     TrajectorySegment close;
     close.name = "close_jaws";
     close.context = open_pick;
-    close.spline = JointSpline::fit({g.q_pick}, machine.joint_limits());
+    close.spline = JointSpline::fit({q_pick}, machine.joint_limits());
     close.opening0 = g.open_width;
     close.opening1 = g.contact_width;
     close.duration = (g.open_width - g.contact_width) / (2.0 * jaw_speed);
@@ -842,7 +892,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     TrajectorySegment open = close;
     open.name = "open_jaws";
     open.context = released;
-    open.spline = JointSpline::fit({g.q_place}, machine.joint_limits());
+    open.spline = JointSpline::fit({q_place}, machine.joint_limits());
     open.opening0 = g.contact_width;
     open.opening1 = g.open_width;
     segs.push_back(open);

@@ -18,3 +18,8 @@ drystone_add_test(test_unit_planner_grasp_motion
   SOURCES test_kinematics.cpp test_grasp_planner.cpp test_motion_planner.cpp
   LIBS drystone::planner
   LABELS "unit;planner")
+
+drystone_add_test(test_unit_planner_grasp_motion_long
+  SOURCES test_grasp_motion_long.cpp
+  LIBS drystone::planner
+  LABELS "unit;planner;long")

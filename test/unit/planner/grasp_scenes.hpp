@@ -1,0 +1,221 @@
+#pragma once
+// Scenes for the grasp and motion planner tests and benchmarks (no gtest here): terrain, stones on
+// the ground, stones in a wall, seeded random pick-and-place scenes and the paper-wall job.
+#include "drystone/model/machine_model.hpp"
+#include "drystone/model/raycast.hpp"
+#include "drystone/model/site.hpp"
+#include "drystone/model/stone_generator.hpp"
+#include "drystone/planner/arm_kinematics.hpp"
+#include "drystone/planner/grasp_planner.hpp"
+#include "drystone/planner/motion_planner.hpp"
+#include "drystone/planner/planning_scene.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <numeric>
+#include <random>
+#include <string>
+
+namespace drystone::planner::testing {
+
+inline const model::MachineModel& machine() {
+  static const model::MachineModel m =
+      model::MachineModel::load(model::default_machine_urdf_path());
+  return m;
+}
+
+/// Splits every triangle into 4, `levels` times (grasp slabs need vertices inside the faces).
+inline model::TriangleMesh subdivided_box(double a, double b, double c, int levels = 4) {
+  model::TriangleMesh mesh = model::box_mesh(model::Vector3(a, b, c) / 2);
+  for (int l = 0; l < levels; ++l) {
+    model::TriangleMesh out;
+    out.vertices = mesh.vertices;
+    std::map<std::pair<int, int>, int> mid;
+    auto midpoint = [&](int p, int q) {
+      auto key = std::minmax(p, q);
+      auto it = mid.find(key);
+      if (it != mid.end()) return it->second;
+      out.vertices.push_back(0.5 * (mesh.vertices[p] + mesh.vertices[q]));
+      return mid[key] = int(out.vertices.size()) - 1;
+    };
+    for (const auto& f : mesh.faces) {
+      const int ab = midpoint(f[0], f[1]), bc = midpoint(f[1], f[2]), ca = midpoint(f[2], f[0]);
+      out.faces.push_back({f[0], ab, ca});
+      out.faces.push_back({f[1], bc, ab});
+      out.faces.push_back({f[2], ca, bc});
+      out.faces.push_back({ab, bc, ca});
+    }
+    mesh = std::move(out);
+  }
+  return mesh;
+}
+
+inline model::Heightfield flat_terrain(double roughness = 0.0, std::uint64_t seed = 7) {
+  return model::Heightfield::rough_plane({0.0, 0.0}, {26.0, 26.0}, 0.1, roughness, 2.0, seed);
+}
+
+/// The pose that sets `mesh` (rotation `rotation`, footprint centre at xy) down on the terrain
+/// and the given posed obstacle meshes, `gap` above the highest support under any vertex.
+inline model::Transform set_down(const model::TriangleMesh& mesh, const model::Matrix3& rotation,
+                                 double x, double y, const model::Heightfield& terrain,
+                                 const std::vector<SceneStone>& supports, double gap = 0.01) {
+  model::RayCaster caster;
+  for (const auto& s : supports) caster.add_mesh(s.mesh, s.site_T_stone);
+  caster.commit();
+  model::Transform pose = model::Transform::Identity();
+  pose.linear() = rotation;
+  pose.translation() = model::Vector3(x, y, 0.0);
+  double lift = -1e9;
+  for (const auto& v : mesh.vertices) {
+    const model::Vector3 p = pose * v;
+    double support = terrain.height_at(p.x(), p.y());
+    model::Ray ray;
+    ray.origin = model::Vector3(p.x(), p.y(), 50.0);
+    ray.direction = -model::Vector3::UnitZ();
+    if (caster.size() > 0) {
+      const auto hit = caster.cast(ray);
+      if (hit.hit()) support = std::max(support, hit.point.z());
+    }
+    lift = std::max(lift, support - p.z());
+  }
+  pose.translation().z() = lift + gap;
+  return pose;
+}
+
+inline model::Matrix3 yaw_rotation(double yaw) {
+  return Eigen::AngleAxisd(yaw, model::Vector3::UnitZ()).toRotationMatrix();
+}
+
+/// A random pick-and-place scene: a target stone on the ground within reach, a few other ground
+/// stones, a short wall course in front of the machine and a place pose on it or beside it.
+struct RandomScene {
+  SiteState state;
+  std::string target;
+  model::Transform site_T_place{model::Transform::Identity()};
+};
+
+inline RandomScene random_scene(std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  RandomScene scene;
+  scene.state.terrain = flat_terrain(0.01, seed);
+  std::uint64_t index = 0;
+  const auto stone = [&](const std::string& id, double mass) {
+    auto s = model::generate_stone(id, mass, seed * 131 + (index++), 2700.0, 3);
+    SceneStone out;
+    out.id = id;
+    out.mesh = s.mesh;
+    return out;
+  };
+  // Wall course: 2-3 stones along x = 5 m.
+  const int wall_count = 2 + int(unit(rng) * 2.0);
+  for (int i = 0; i < wall_count; ++i) {
+    auto s = stone("wall" + std::to_string(i), 300.0 + 700.0 * unit(rng));
+    s.site_T_stone = set_down(s.mesh, yaw_rotation(M_PI / 2 + 0.2 * (unit(rng) - 0.5)), 5.0,
+                              -1.6 + 1.3 * double(i), scene.state.terrain, scene.state.stones);
+    s.in_wall = true;
+    scene.state.stones.push_back(s);
+  }
+  // Ground stones: the target and 3 others on an arc behind/beside the machine.
+  const double base_angle = M_PI * (0.45 + 1.1 * unit(rng));
+  const double radius = 4.5 + 3.0 * unit(rng);
+  for (int i = 0; i < 4; ++i) {
+    auto s = stone(i == 0 ? "target" : "ground" + std::to_string(i), 250.0 + 1000.0 * unit(rng));
+    const double angle = base_angle + 0.35 * double(i);
+    const double r = radius + (i == 0 ? 0.0 : 1.2 * (unit(rng) - 0.5));
+    s.site_T_stone = set_down(s.mesh, yaw_rotation(2.0 * M_PI * unit(rng)), r * std::cos(angle),
+                              r * std::sin(angle), scene.state.terrain, {});
+    scene.state.stones.push_back(s);
+  }
+  scene.target = "target";
+  // Place: on top of a wall stone or between two, long axis along the wall.
+  const auto& target_mesh = scene.state.stones[std::size_t(wall_count)].mesh;
+  std::vector<SceneStone> walls(scene.state.stones.begin(),
+                                scene.state.stones.begin() + wall_count);
+  const double y = -1.6 + 1.3 * (wall_count - 1) * unit(rng);
+  scene.site_T_place = set_down(target_mesh, yaw_rotation(M_PI / 2 + 0.3 * (unit(rng) - 0.5)), 5.0,
+                                y, scene.state.terrain, walls);
+  return scene;
+}
+
+/// The paper-wall site with hand-made placements (the geometric planner places only a first
+/// course today): the 40 generated stones, each laid as it lies in the staging area (same face
+/// down, a mason's bed face) with its long axis across the wall (through-stones), largest first,
+/// course by course along the wall's centreline (running bond), set down 1 cm above what is below.
+struct PaperWallJob {
+  model::SiteSpec site;
+  model::Heightfield terrain;
+  std::vector<model::Stone> stones;
+  std::vector<model::Transform> staging;
+  std::vector<std::size_t> order;       // placement order (stone indices)
+  std::vector<model::Transform> place;  // per stone index
+  double wall_top_m{0.0};
+
+  /// The site state before placement k: stones order[0..k) in the wall, the rest where they lie.
+  SiteState state_before(std::size_t k) const {
+    SiteState state;
+    state.site_T_base = site.machine.site_T_base();
+    state.terrain = terrain;
+    std::vector<bool> placed(stones.size(), false);
+    for (std::size_t j = 0; j < k; ++j) placed[order[j]] = true;
+    for (std::size_t i = 0; i < stones.size(); ++i)
+      state.stones.push_back({stones[i].id, stones[i].mesh, placed[i] ? place[i] : staging[i],
+                              stones[i].density_kg_m3, placed[i]});
+    return state;
+  }
+};
+
+inline PaperWallJob paper_wall_job(const std::filesystem::path& site_file) {
+  PaperWallJob job;
+  job.site = model::load_site(site_file);
+  job.terrain = model::build_terrain(job.site.terrain);
+  job.stones = model::build_inventory(job.site.inventory);
+  job.staging = model::staging_poses(job.site, job.stones, job.terrain);
+  job.place.assign(job.stones.size(), model::Transform::Identity());
+  job.order.resize(job.stones.size());
+  std::iota(job.order.begin(), job.order.end(), std::size_t{0});
+  std::stable_sort(job.order.begin(), job.order.end(), [&](std::size_t a, std::size_t b) {
+    return job.stones[a].mass() > job.stones[b].mass();
+  });
+  const auto& line = job.site.wall.centreline_m;
+  const Eigen::Vector2d p0 = line.front(), p1 = line.back();
+  const Eigen::Vector2d along = (p1 - p0).normalized();
+  const double length = (p1 - p0).norm();
+  const double wall_yaw = std::atan2(along.y(), along.x());
+  std::vector<SceneStone> placed;
+  double cursor = 0.0;
+  int course = 0;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> jitter(-0.04, 0.04);
+  for (std::size_t k = 0; k < job.order.size(); ++k) {
+    const std::size_t i = job.order[k];
+    const auto& stone = job.stones[i];
+    // Keep the face it lies on down (staging lies it on +z or -z): remove the staging yaw only.
+    const model::Matrix3 lying = job.staging[i].linear();
+    const double staging_yaw = std::atan2(lying(1, 0), lying(0, 0));
+    const model::Matrix3 bed = yaw_rotation(-staging_yaw) * lying;
+    // Long axis (canonical x) across the wall: yaw = wall direction + 90 deg.
+    const model::Matrix3 rotation = yaw_rotation(wall_yaw + M_PI / 2 + jitter(rng)) * bed;
+    model::Aabb box;
+    for (const auto& v : stone.mesh.vertices) box.extend(rotation * v);
+    const double extent = (box.max - box.min).head<2>().dot(along.cwiseAbs());
+    if (cursor + extent > length + 0.05) {
+      ++course;
+      cursor = (course % 2 == 1) ? 0.3 : 0.0;
+    }
+    const Eigen::Vector2d centre = p0 + (cursor + 0.5 * extent) * along;
+    // centre the rotated box on the footprint point
+    const model::Vector3 offset = rotation * model::Vector3::Zero() - 0.5 * (box.min + box.max);
+    auto pose = set_down(stone.mesh, rotation, centre.x() + offset.x(), centre.y() + offset.y(),
+                         job.terrain, placed, 0.01);
+    job.place[i] = pose;
+    placed.push_back({stone.id, stone.mesh, pose, stone.density_kg_m3, true});
+    for (const auto& v : stone.mesh.vertices)
+      job.wall_top_m = std::max(job.wall_top_m, (pose * v).z());
+    cursor += extent + 0.05;
+  }
+  return job;
+}
+
+}  // namespace drystone::planner::testing
