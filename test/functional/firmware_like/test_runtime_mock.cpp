@@ -196,6 +196,7 @@ TEST(RuntimeMock, SafeStopCancelsInFlightPlanningAtOnce) {
   rig.world.block_planning = true;  // the planner is deep in a long stage
   rig.command("start");
   ASSERT_TRUE(rig.run_until_state(State::kSelect));
+  while (rig.world.plans == 0) std::this_thread::yield();  // the planner is inside its stage
   for (int i = 0; i < 10; ++i) rig.cycle();  // the control cycle keeps running meanwhile
   EXPECT_EQ(rig.state(), State::kSelect);
   rig.machine.faults().silent_from = rig.t;
