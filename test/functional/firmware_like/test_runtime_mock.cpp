@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "drystone/model/errors.hpp"
 #include "runtime_harness.hpp"
 
 using namespace drystone::firmware_like;
@@ -237,4 +238,45 @@ TEST(RuntimeMock, UnknownConsoleCommandIsAnsweredAndLogged) {
       std::find(rig.console.begin(), rig.console.end(), "unknown command 'fly' (help lists them)"),
       rig.console.end());
   EXPECT_EQ(rig.count_log("\"type\":\"operator\""), 2U);
+}
+
+TEST(RuntimeMock, ScriptedOperatorAnswersTheFlipAlertAndStepsASupervisedRun) {
+  Rig rig(1, drystone::fsm::Mode::kSupervised);
+  rig.world.flip_needed.insert("s1");
+  OperatorScript script = OperatorScript::parse(
+      "start\n"
+      "when pending step   # survey -> digitize\n"
+      "when pending step   # digitize -> build\n"
+      "when pending pick 0\n"
+      "when pending step   # select -> grasp\n"
+      "when AwaitFlip ack 1\n"
+      "when AwaitFlip flipped\n"
+      "mode autonomous     # the rest without a person\n",
+      "flip.script");
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        if (auto c = script.next(rig.runtime->machine())) rig.command(*c);
+        return rig.state() == State::kDone;
+      },
+      300s));
+  EXPECT_TRUE(script.finished());
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_THROW(OperatorScript::parse("when Flying step\n", "bad.script"), drystone::InputError);
+}
+
+TEST(RuntimeMock, CleanShutdownCancelsWorkRampsTheArmToRestAndKeepsTheGrip) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  for (int i = 0; i < 25; ++i) rig.cycle();  // slewing with the stone
+  EXPECT_GT(std::abs(rig.machine.true_velocity()[0]), 0.05);
+  rig.runtime->begin_shutdown(rig.t);  // SIGINT
+  EXPECT_FALSE(rig.runtime->following());
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->arm_at_rest(); }, 3s));
+  for (int i = 0; i < 25; ++i) rig.cycle();
+  for (double v : rig.machine.true_velocity()) EXPECT_NEAR(v, 0.0, 0.01);
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);  // the ramp respects the rate limits
+  EXPECT_EQ(rig.count_log("\"event\":\"shutdown\""), 1U);
 }

@@ -211,6 +211,29 @@ class Runtime {
   hal::Time now_{0};
 };
 
+/// Operator commands from a script file (tests, rehearsals), one per line:
+///   COMMAND                 issued as soon as the previous line was
+///   when STATE COMMAND      issued once the machine is in STATE (e.g. `when AwaitFlip flipped`)
+///   when pending COMMAND    issued once a supervised transition waits (e.g. `when pending step`)
+/// `#` starts a comment. Lines are issued in order, at most one per cycle.
+class OperatorScript {
+ public:
+  /// Throws InputError naming the source and line for an unknown state name.
+  static OperatorScript parse(const std::string& text, const std::string& source = "<script>");
+  /// The next command if its condition holds now (then it is consumed), else nullopt.
+  std::optional<std::string> next(const fsm::StateMachine& machine);
+  bool finished() const { return index_ >= lines_.size(); }
+
+ private:
+  struct Line {
+    enum class When { kNow, kState, kPending } when{When::kNow};
+    fsm::State state{fsm::State::kIdle};
+    std::string command;
+  };
+  std::vector<Line> lines_;
+  std::size_t index_{0};
+};
+
 /// Marks an internal error (assertion hook, missed cycle). Thread-safe; read by every Runtime.
 void report_internal_error(std::string_view what);
 
