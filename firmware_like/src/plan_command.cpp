@@ -35,9 +35,11 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 
 std::string stage_summary(const planner::PlanResult& result) {
   std::string text;
-  for (const auto& [name, count] : result.stage_counts) text += fmt::format("{}{}={}", text.empty() ? "" : " ", name, count);
+  for (const auto& [name, count] : result.stage_counts)
+    text += fmt::format("{}{}={}", text.empty() ? "" : " ", name, count);
   std::string rejected;
-  for (const auto& [name, count] : result.rejections) rejected += fmt::format("{}{}={}", rejected.empty() ? "" : " ", name, count);
+  for (const auto& [name, count] : result.rejections)
+    rejected += fmt::format("{}{}={}", rejected.empty() ? "" : " ", name, count);
   return rejected.empty() ? text : text + "; rejected: " + rejected;
 }
 
@@ -45,7 +47,8 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   auto site = model::load_site(o.site);
   if (command.count("--seed")) {
     if (site.inventory.kind != model::InventorySpec::Kind::kGenerated)
-      throw BadInput("--seed applies to generated inventories; site '" + site.name + "' loads meshes from a directory");
+      throw BadInput("--seed applies to generated inventories; site '" + site.name +
+                     "' loads meshes from a directory");
     site.inventory.seed = o.seed;
   }
   if (command.count("--stones")) {
@@ -56,11 +59,12 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   const auto target = model::build_target_wall(site.wall, terrain);
   const planner::WallGeometry wall(site.wall, terrain);
   const auto stones = model::build_inventory(site.inventory);
-  spdlog::info("site '{}': {} stones, wall {:.1f} m long x {:.1f} m high", site.name, stones.size(), wall.length(),
-               wall.height());
+  spdlog::info("site '{}': {} stones, wall {:.1f} m long x {:.1f} m high", site.name, stones.size(),
+               wall.length(), wall.height());
 
   planner::PlannerSettings settings;
-  settings.threads = o.threads > 0 ? o.threads : std::max(1, int(std::thread::hardware_concurrency()));
+  settings.threads =
+      o.threads > 0 ? o.threads : std::max(1, int(std::thread::hardware_concurrency()));
   planner::AttributeSettings attribute_settings;
   attribute_settings.fpfh_radius_m = settings.fpfh_radius_m;
   const auto start_attributes = std::chrono::steady_clock::now();
@@ -68,7 +72,8 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   for (std::size_t i = 0; i < stones.size(); ++i) {
     attributes[i] = planner::compute_stone_attributes(stones[i], attribute_settings);
     if ((i + 1) % 10 == 0 || i + 1 == stones.size())
-      spdlog::info("stone attributes: {} of {} ({:.1f} s)", i + 1, stones.size(), seconds_since(start_attributes));
+      spdlog::info("stone attributes: {} of {} ({:.1f} s)", i + 1, stones.size(),
+                   seconds_since(start_attributes));
   }
   const planner::PlacementPlanner placement_planner(wall, terrain, settings);
 
@@ -93,7 +98,8 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     if (result.status != planner::PlanStatus::kPlaced) {
       report.stop_reason = planner::to_string(result.status);
       spdlog::info("stone {} of {}: {} ({}) after {:.1f} s [{}]", placed.size() + 1, stones.size(),
-                   planner::to_string(result.status), result.reason, planning_s, stage_summary(result));
+                   planner::to_string(result.status), result.reason, planning_s,
+                   stage_summary(result));
       break;
     }
     const auto& best = result.ranked.front();
@@ -112,41 +118,53 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     record.score = best.metrics.score;
     record.score_terms = {{"under_gap_m", best.metrics.under_gap_m},
                           {"face_gap_m", best.metrics.face_gap_m},
+                          {"height_m", best.metrics.height_m},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
-    for (const auto& [name, count] : result.stage_counts) record.candidates.push_back({name, count});
+    for (const auto& [name, count] : result.stage_counts)
+      record.candidates.push_back({name, count});
     record.planning_s = planning_s;
     report.placements.push_back(record);
     const auto& p = placed.back().site_T_stone.translation();
-    spdlog::info("stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} s [{}]",
-                 placed.size(), stones.size(), stone.id, stone.mass(), p.x(), p.y(), p.z(), best.metrics.score,
-                 planning_s, stage_summary(result));
+    spdlog::info(
+        "stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} s [{}]",
+        placed.size(), stones.size(), stone.id, stone.mass(), p.x(), p.y(), p.z(),
+        best.metrics.score, planning_s, stage_summary(result));
   }
 
   spdlog::info("measuring the wall and simulating it for 5 s");
-  report.stability = planner::check_stability(terrain, placed, report.stability_seconds, report.stability_threshold_m);
-  report.metrics = planner::measure_wall(site.wall, target, terrain, placed, report.metrics_settings);
+  report.stability = planner::check_stability(terrain, placed, report.stability_seconds,
+                                              report.stability_threshold_m);
+  report.metrics =
+      planner::measure_wall(site.wall, target, terrain, placed, report.metrics_settings);
   std::vector<model::Stone> unplaced;
   for (auto i : available) unplaced.push_back(stones[i]);
   planner::write_build_outputs(o.out, target, placed, report, unplaced);
   const auto& m = report.metrics;
   std::cout << fmt::format(
-                   "placed {} of {} stones; wall height {:.2f} m; face deviation p50 {:.3f} p95 {:.3f} max {:.3f} m; "
-                   "coverage {:.2f}; void fraction {:.2f}; stable {} (max settle {:.3f} m); outputs in {}\n",
-                   placed.size(), stones.size(), m.wall_height_m, m.face_deviation_m.p50, m.face_deviation_m.p95,
-                   m.face_deviation_m.max, m.face_coverage, m.void_fraction, report.stability.stable ? "yes" : "no",
-                   report.stability.max_settle_displacement_m, o.out);
+      "placed {} of {} stones; wall height {:.2f} m; face deviation p50 {:.3f} p95 {:.3f} max "
+      "{:.3f} m; "
+      "coverage {:.2f}; void fraction {:.2f}; stable {} (max settle {:.3f} m); outputs in {}\n",
+      placed.size(), stones.size(), m.wall_height_m, m.face_deviation_m.p50, m.face_deviation_m.p95,
+      m.face_deviation_m.max, m.face_coverage, m.void_fraction,
+      report.stability.stable ? "yes" : "no", report.stability.max_settle_displacement_m, o.out);
 }
 
 }  // namespace
 
 void add_plan_command(CLI::App& app) {
   auto options = std::make_shared<PlanOptions>();
-  auto* plan = app.add_subcommand("plan", "Plan and virtually build a whole wall on a site (ODE-settled), write report and meshes");
-  plan->add_option("--site", options->site, "Site file (YAML)")->required()->check(CLI::ExistingFile);
+  auto* plan = app.add_subcommand(
+      "plan",
+      "Plan and virtually build a whole wall on a site (ODE-settled), write report and meshes");
+  plan->add_option("--site", options->site, "Site file (YAML)")
+      ->required()
+      ->check(CLI::ExistingFile);
   plan->add_option("--out", options->out, "Output directory")->required();
-  plan->add_option("--stones", options->stones, "Use this many stones (generated inventory: count; directory: first N)");
+  plan->add_option("--stones", options->stones,
+                   "Use this many stones (generated inventory: count; directory: first N)");
   plan->add_option("--seed", options->seed, "Inventory seed (generated inventories)");
-  plan->add_option("--threads", options->threads, "Worker threads for candidate evaluation (default: all cores)");
+  plan->add_option("--threads", options->threads,
+                   "Worker threads for candidate evaluation (default: all cores)");
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }
 

@@ -3,6 +3,8 @@
 #include "parallel.hpp"
 #include "pcl_tools.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -15,16 +17,22 @@ using model::Vector3;
 
 const char* to_string(PlanStatus status) {
   switch (status) {
-    case PlanStatus::kPlaced: return "placed";
-    case PlanStatus::kInventoryEmpty: return "inventory_empty";
-    case PlanStatus::kNoCandidate: return "no_candidate";
-    case PlanStatus::kAllRejected: return "all_rejected";
-    case PlanStatus::kAllUnstable: return "all_unstable";
+    case PlanStatus::kPlaced:
+      return "placed";
+    case PlanStatus::kInventoryEmpty:
+      return "inventory_empty";
+    case PlanStatus::kNoCandidate:
+      return "no_candidate";
+    case PlanStatus::kAllRejected:
+      return "all_rejected";
+    case PlanStatus::kAllUnstable:
+      return "all_unstable";
   }
   return "unknown";
 }
 
-PlacementPlanner::PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain, PlannerSettings settings)
+PlacementPlanner::PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain,
+                                   PlannerSettings settings)
     : wall_(wall), terrain_(terrain), settings_(std::move(settings)) {}
 
 namespace {
@@ -40,8 +48,11 @@ struct PoseCandidate {
 
 // Edge frame -> rim frame: the edge runs along the rim tangent (sign picks the orientation), the
 // chosen face's normal goes onto the target face's outward normal.
-std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a, double sign, const RimPoint& rim,
-                                         double inset) {
+// With `level_bed`, the pose is then turned so that the other face of the edge (the bed that sits
+// on the rim) is horizontal and the face is yawed back onto the target face: a mason levels the
+// bed and accepts a face a little off the batter rather than a stone that slides off its bed.
+std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a, double sign,
+                                          const RimPoint& rim, double inset, bool level_bed) {
   const Vector3 e = sign * edge.direction;
   const Vector3 n_face = use_face_a ? edge.normal_a : edge.normal_b;
   const Vector3 n_stone_raw = n_face - n_face.dot(e) * e;
@@ -56,6 +67,19 @@ std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a
   target << t, n_target, t.cross(n_target);
   Transform pose = Transform::Identity();
   pose.linear() = target * source.transpose();
+  if (level_bed) {
+    const Vector3 bed = pose.linear() * (use_face_a ? edge.normal_b : edge.normal_a);
+    if (bed.z() > -0.3) return std::nullopt;  // the bed would have to turn over: not this edge
+    const model::Matrix3 level =
+        Eigen::Quaterniond::FromTwoVectors(bed, -Vector3::UnitZ()).toRotationMatrix();
+    const Vector3 face = level * pose.linear() * n_face;
+    const Eigen::Vector2d face_h = face.head<2>(), target_h = rim.face_normal.head<2>();
+    if (face_h.norm() < 0.5 || target_h.norm() < 0.5)
+      return std::nullopt;  // the face would look up or down
+    const double yaw = std::atan2(target_h.y(), target_h.x()) - std::atan2(face_h.y(), face_h.x());
+    pose.linear() =
+        Eigen::AngleAxisd(yaw, Vector3::UnitZ()).toRotationMatrix() * level * pose.linear();
+  }
   pose.translation() = rim.position - pose.linear() * edge.midpoint - inset * rim.face_normal;
   return pose;
 }
@@ -77,7 +101,9 @@ double inside_margin(const std::vector<Eigen::Vector2d>& polygon, const Eigen::V
 
 // Andrew's monotone chain: convex hull, counter-clockwise.
 std::vector<Eigen::Vector2d> convex_hull_2d(std::vector<Eigen::Vector2d> points) {
-  std::sort(points.begin(), points.end(), [](const auto& a, const auto& b) { return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y()); });
+  std::sort(points.begin(), points.end(), [](const auto& a, const auto& b) {
+    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
+  });
   if (points.size() < 3) return points;
   auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
     return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
@@ -111,7 +137,8 @@ bool is_zero(const Fpfh& f) {
 
 }  // namespace
 
-PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes,
+                                  std::span<const std::size_t> available,
                                   std::span<const physics::PlacedStone> placed) const {
   const auto& s = settings_;
   PlanResult result;
@@ -125,12 +152,18 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   const SurfaceMap surface(wall_, terrain_, placed, s.search.surface_cell_m, 0.6);
   // Candidates are the low rim points; when nothing fits there (a course is full), the band is
   // widened step by step so the next course can start on top of the stones.
+  // The rim and its candidates come from the closed surface (joints too narrow for a stone are
+  // bridged); the poses are seated on the real one.
+  const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
   PlanResult last;
   for (double band_scale : {1.0, 2.0, 4.0, 1000.0}) {
     SearchSpaceSettings search = s.search;
     search.low_band_m *= band_scale;
-    PlanResult attempt = plan_in_band(build_search_space(wall_, surface, search, s.fpfh_radius_m), surface, attributes, available, placed);
-    attempt.stage_counts.insert(attempt.stage_counts.begin(), {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
+    PlanResult attempt =
+        plan_in_band(build_search_space(wall_, rim_surface, search, s.fpfh_radius_m), surface,
+                     attributes, available, placed);
+    attempt.stage_counts.insert(attempt.stage_counts.begin(),
+                                {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
     if (attempt.status == PlanStatus::kPlaced) return attempt;
     last = std::move(attempt);
   }
@@ -143,9 +176,16 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                                           std::span<const physics::PlacedStone> placed) const {
   const auto& s = settings_;
   PlanResult result;
-  auto stage = [&](const char* name, std::size_t count) { result.stage_counts.emplace_back(name, count); };
+  auto stage = [&](const char* name, std::size_t count) {
+    result.stage_counts.emplace_back(name, count);
+  };
   stage("rim_points", space.rim.size());
   stage("candidates", space.candidates.size());
+  if (spdlog::should_log(spdlog::level::debug)) {
+    for (auto i : space.candidates)
+      spdlog::debug("candidate rim side {} u {:.2f} z {:.2f} support {}", space.rim[i].side,
+                    space.rim[i].u, space.rim[i].position.z(), space.rim[i].support);
+  }
   if (space.candidates.empty()) {
     result.status = PlanStatus::kNoCandidate;
     result.reason = "the rim path has no low point near a keypoint";
@@ -167,9 +207,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     if (is_zero(query) || edges.empty()) continue;
     std::vector<std::pair<double, std::size_t>> distances(edges.size());
     for (std::size_t k = 0; k < edges.size(); ++k)
-      distances[k] = {squared_distance(query, attributes[edges[k].stone].edge_descriptors[edges[k].edge]), k};
+      distances[k] = {
+          squared_distance(query, attributes[edges[k].stone].edge_descriptors[edges[k].edge]), k};
     const auto k = std::min<std::size_t>(static_cast<std::size_t>(s.knn), distances.size());
-    std::partial_sort(distances.begin(), distances.begin() + static_cast<std::ptrdiff_t>(k), distances.end());
+    std::partial_sort(distances.begin(), distances.begin() + static_cast<std::ptrdiff_t>(k),
+                      distances.end());
     const RimPoint& rim = space.rim[space.candidates[c]];
     for (std::size_t m = 0; m < k; ++m) {
       ++matches;
@@ -178,12 +220,16 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       // Both orientations of the edge along the rim, and either of its faces on the target face.
       for (double sign : {1.0, -1.0}) {
         for (bool face_a : {true, false}) {
-          const auto maybe_pose = edge_to_rim_pose(edge, face_a, sign, rim, s.face_inset_m);
-          if (!maybe_pose) continue;
-          const Transform& pose = *maybe_pose;
-          const Vector3 other = pose.linear() * (face_a ? edge.normal_b : edge.normal_a);
-          if (-other.z() < s.min_other_face_down) continue;  // the other face must sit on the rim
-          poses.push_back({ref.stone, ref.edge, space.candidates[c], pose});
+          for (bool level : {false, true}) {
+            if (level && !s.level_beds) continue;
+            const auto maybe_pose =
+                edge_to_rim_pose(edge, face_a, sign, rim, s.face_inset_m, level);
+            if (!maybe_pose) continue;
+            const Transform& pose = *maybe_pose;
+            const Vector3 other = pose.linear() * (face_a ? edge.normal_b : edge.normal_a);
+            if (-other.z() < s.min_other_face_down) continue;  // the other face must sit on the rim
+            poses.push_back({ref.stone, ref.edge, space.candidates[c], pose});
+          }
         }
       }
     }
@@ -197,6 +243,17 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
 
   // --- stability and fit heuristics (paper eq. 1 and 2) -----------------------------------------
+  enum Verdict : char {
+    kPass = 0,
+    kRatio,
+    kProtrusion,
+    kPenetration,
+    kTopNormal,
+    kSupport,
+    kTooFarOut,
+    kNoSeat,
+    kEndProtrusion
+  };
   auto penetration_of = [&](const StoneAttributes& a, const Transform& pose) {
     double worst = -1e300;
     for (std::size_t i = 0; i < a.samples.size(); i += 3) {
@@ -210,21 +267,23 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     for (const auto& v : a.hull.vertices) {
       const Vector3 p = pose * v;
       const WallCoordinates w = wall_.to_wall(p);
-      if (std::abs(w.s) - wall_.half_width(w.z) > s.max_protrusion_m) return false;
-      if (std::max(-w.u, w.u - wall_.length()) > s.max_end_protrusion_m) return false;
+      if (std::abs(w.s) - wall_.half_width(w.z) > s.max_protrusion_m) return kProtrusion;
+      if (std::max(-w.u, w.u - wall_.length()) > s.max_end_protrusion_m) return kEndProtrusion;
     }
-    return true;
+    return kPass;
   };
-  enum Verdict : char { kPass = 0, kRatio, kProtrusion, kPenetration, kTopNormal, kSupport };
+
   // Whether the centre of mass projects inside the contact polygon (static stability).
   auto supported = [&](const StoneAttributes& a, const Transform& pose) {
     std::vector<Eigen::Vector2d> contacts;
     for (std::size_t i = 0; i < a.samples.size(); i += 2) {
       const Vector3 p = pose * a.samples[i];
       if (!surface.contains(p.x(), p.y())) continue;
-      if (p.z() - surface.height_at(p.x(), p.y()) <= s.contact_band_m) contacts.push_back(p.head<2>());
+      if (p.z() - surface.height_at(p.x(), p.y()) <= s.contact_band_m)
+        contacts.push_back(p.head<2>());
     }
-    return inside_margin(convex_hull_2d(std::move(contacts)), pose.translation().head<2>()) >= s.support_margin_m;
+    return inside_margin(convex_hull_2d(std::move(contacts)), pose.translation().head<2>()) >=
+           s.support_margin_m;
   };
   // Largest lateral protrusion of the hull beyond the target faces, m.
   auto protrusion_of = [&](const StoneAttributes& a, const Transform& pose) {
@@ -236,8 +295,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return worst;
   };
   // Smallest clearance between the stone's samples and the upper surface (< 0: penetration).
-  auto clearance_of = [&](const StoneAttributes& a, const Transform& pose) { return -penetration_of(a, pose); };
-  auto adjust = [&](PoseCandidate& candidate) -> bool {
+  auto clearance_of = [&](const StoneAttributes& a, const Transform& pose) {
+    return -penetration_of(a, pose);
+  };
+  enum class Adjust { kDone, kTooFarOut, kNoSeat };
+  auto adjust = [&](PoseCandidate& candidate) -> Adjust {
     const StoneAttributes& a = attributes[candidate.stone];
     const RimPoint& rim = space.rim[candidate.rim];
     Transform& pose = candidate.pose;
@@ -246,7 +308,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     inward.z() = 0.0;
     inward.normalize();
     const double protrusion = protrusion_of(a, pose) + s.face_inset_m;
-    if (protrusion > s.max_inward_shift_m) return false;
+    if (protrusion > s.max_inward_shift_m) return Adjust::kTooFarOut;
     if (protrusion > 0.0) shift(protrusion * inward);
     // Slide along the rim (horizontal tangent) to the nearest position where the stone, lowered
     // or lifted onto what lies below it, rises at most max_rise_m: it sits in the gap rather than
@@ -258,28 +320,61 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     // slides breaks ties), so a stone drops into a gap where one fits and bridges a joint of the
     // course below where none does.
     const Transform start = pose;
+    // The slide also keeps the stone within the wall's end planes: a candidate at a wall end
+    // starts half outside and is slid in (further than max_slide_m if it must).
+    double u_min = 1e300, u_max = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const double u = wall_.to_wall(pose * v).u;
+      u_min = std::min(u_min, u), u_max = std::max(u_max, u);
+    }
+    const double end = s.max_end_protrusion_m;
+    double low = std::max(-s.max_slide_m, -end - u_min),
+           high = std::min(s.max_slide_m, wall_.length() + end - u_max);
+    if (low > high) low = -end - u_min, high = wall_.length() + end - u_max;
+    if (low > high + 1e-9) return Adjust::kNoSeat;  // longer than the wall
     double best_cost = 1e300, best_d = 0.0, best_clearance = 0.0;
-    for (double d = -s.max_slide_m; d <= s.max_slide_m + 1e-9; d += s.slide_step_m) {
+    for (double d = low; d <= high + 1e-9; d += s.slide_step_m) {
       pose = start;
       shift(d * along);
       const double clearance = clearance_of(a, pose);
       const double cost = std::max(0.0, -clearance) + 0.05 * std::abs(d);
-      if (-clearance <= s.max_rise_m && cost < best_cost) best_cost = cost, best_d = d, best_clearance = clearance;
+      if (-clearance <= s.max_rise_m && cost < best_cost)
+        best_cost = cost, best_d = d, best_clearance = clearance;
     }
     pose = start;
-    if (best_cost >= 1e299) return false;
+    if (best_cost >= 1e299) {
+      double least_rise = 1e300;
+      for (double d = low; d <= high + 1e-9; d += s.slide_step_m) {
+        pose = start;
+        shift(d * along);
+        least_rise = std::min(least_rise, -clearance_of(a, pose));
+      }
+      pose = start;
+      spdlog::debug(
+          "no seat: {} at rim side {} u {:.2f} z {:.2f}: slide [{:.2f}, {:.2f}], least rise {:.2f} "
+          "m",
+          a.stone->id, rim.side, rim.u, rim.position.z(), low, high, least_rise);
+      return Adjust::kNoSeat;
+    }
     shift(best_d * along + Vector3(0, 0, -best_clearance));
-    return true;
+    return Adjust::kDone;
   };
   auto heuristics_verdict = [&](PoseCandidate& candidate) -> Verdict {
     const StoneAttributes& a = attributes[candidate.stone];
     const RimPoint& rim = space.rim[candidate.rim];
-    if (!adjust(candidate)) return kPenetration;
+    switch (adjust(candidate)) {
+      case Adjust::kTooFarOut:
+        return kTooFarOut;
+      case Adjust::kNoSeat:
+        return kNoSeat;
+      case Adjust::kDone:
+        break;
+    }
     const Vector3 centroid = candidate.pose.translation();
     const double d = (centroid - rim.position).head<2>().norm();
     const double h = std::abs(centroid.z() - rim.position.z());
     if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
-    if (!protrusion_ok(a, candidate.pose)) return kProtrusion;
+    if (const Verdict v = protrusion_ok(a, candidate.pose); v != kPass) return v;
     if (penetration_of(a, candidate.pose) > s.max_penetration_before_icp_m) return kPenetration;
     if (!supported(a, candidate.pose)) return kSupport;
     // Mean exposed top normal by rays from above over the stone's footprint (eq. 2).
@@ -291,7 +386,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     const double cell = 0.06;
     for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
       for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
-        model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5), stone_T_site.linear() * Vector3(0, 0, -1)};
+        model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5),
+                       stone_T_site.linear() * Vector3(0, 0, -1)};
         const auto hit = a.caster->cast(ray);
         if (!hit.hit()) continue;
         sum += candidate.pose.linear() * hit.normal;
@@ -303,15 +399,22 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     Vector3 inward = -rim.face_normal;
     inward.z() = 0.0;
     inward.normalize();
-    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up ? kPass : kTopNormal;  // eq. 2
+    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up
+               ? kPass
+               : kTopNormal;  // eq. 2
   };
   std::vector<char> verdicts(poses.size(), kPass);
-  detail::parallel_for(poses.size(), s.threads, [&](std::size_t i) { verdicts[i] = heuristics_verdict(poses[i]); });
+  detail::parallel_for(poses.size(), s.threads,
+                       [&](std::size_t i) { verdicts[i] = heuristics_verdict(poses[i]); });
   std::vector<PoseCandidate> survivors;
-  static constexpr const char* kVerdictNames[] = {"pass", "ratio", "protrusion", "penetration", "top_normal", "support"};
+  static constexpr const char* kVerdictNames[] = {"pass",        "ratio",      "protrusion",
+                                                  "penetration", "top_normal", "support",
+                                                  "too_far_out", "no_seat",    "end_protrusion"};
   for (std::size_t i = 0; i < poses.size(); ++i) {
-    if (verdicts[i] == kPass) survivors.push_back(poses[i]);
-    else ++result.rejections[kVerdictNames[int(verdicts[i])]];
+    if (verdicts[i] == kPass)
+      survivors.push_back(poses[i]);
+    else
+      ++result.rejections[kVerdictNames[int(verdicts[i])]];
   }
   stage("heuristics", survivors.size());
   if (survivors.empty()) {
@@ -336,8 +439,9 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       source_points.push_back(candidate.pose * a.samples[k]);
       source_normals.push_back(candidate.pose.linear() * a.sample_normals[k]);
     }
-    const auto icp = detail::point_to_plane_icp(source_points, source_normals, target_points, target_normals,
-                                                s.icp_max_correspondence_m, s.icp_iterations);
+    const auto icp =
+        detail::point_to_plane_icp(source_points, source_normals, target_points, target_normals,
+                                   s.icp_max_correspondence_m, s.icp_iterations);
     if (!icp.converged || icp.inlier_fraction < s.min_icp_inlier_fraction) {
       candidate.alive = false;
       candidate.icp_fitness = -1.0;  // marks "ICP failed" for the rejection count
@@ -348,9 +452,10 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     PoseCandidate refined = candidate;
     refined.pose = icp.target_T_source * candidate.pose;
     auto acceptable = [&](const Transform& pose) {
-      return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) && supported(a, pose);
+      return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) == kPass &&
+             supported(a, pose);
     };
-    if (adjust(refined) && acceptable(refined.pose)) {
+    if (adjust(refined) == Adjust::kDone && acceptable(refined.pose)) {
       candidate.pose = refined.pose;
     } else if (!acceptable(candidate.pose)) {
       candidate.alive = false;
@@ -360,29 +465,36 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   });
   std::vector<PoseCandidate> refined;
   for (auto& c : survivors) {
-    if (c.alive) refined.push_back(c);
-    else ++result.rejections[c.icp_fitness < 0.0 ? "icp_failed" : "icp_fit"];
+    if (c.alive)
+      refined.push_back(c);
+    else
+      ++result.rejections[c.icp_fitness < 0.0 ? "icp_failed" : "icp_fit"];
   }
   stage("icp", refined.size());
   if (refined.empty()) {
     result.status = PlanStatus::kAllRejected;
-    result.reason = "no pose survived ICP refinement within the penetration and protrusion tolerances";
+    result.reason =
+        "no pose survived ICP refinement within the penetration and protrusion tolerances";
     return result;
   }
   // Sort by ICP score; drop near-duplicates (same stone, nearly the same pose) to keep variety.
-  std::stable_sort(refined.begin(), refined.end(), [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
+  std::stable_sort(refined.begin(), refined.end(),
+                   [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
   std::vector<PoseCandidate> shortlist;
   for (const auto& c : refined) {
-    const bool duplicate = std::any_of(shortlist.begin(), shortlist.end(), [&](const PoseCandidate& o) {
-      return o.stone == c.stone && (o.pose.translation() - c.pose.translation()).norm() < 0.05 &&
-             model::rotation_angle_between(o.pose, c.pose) < 5.0 * M_PI / 180.0;
-    });
+    const bool duplicate =
+        std::any_of(shortlist.begin(), shortlist.end(), [&](const PoseCandidate& o) {
+          return o.stone == c.stone &&
+                 (o.pose.translation() - c.pose.translation()).norm() < 0.05 &&
+                 model::rotation_angle_between(o.pose, c.pose) < 5.0 * M_PI / 180.0;
+        });
     if (!duplicate) shortlist.push_back(c);
     if (static_cast<int>(shortlist.size()) >= s.max_physics_candidates) break;
   }
   stage("physics_input", shortlist.size());
 
-  // --- physics validation with ODE, in parallel ---------------------------------------------------
+  // --- physics validation with ODE, in parallel
+  // ---------------------------------------------------
   const physics::SettleScene scene(terrain_, placed, 3);
   std::vector<physics::SettleResult> settled(shortlist.size());
   detail::parallel_for(shortlist.size(), s.threads, [&](std::size_t i) {
@@ -402,7 +514,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     int gap_count = 0;
     for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
       for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
-        model::Ray ray{stone_T_site * Vector3(x, y, box.min.z() - 0.5), stone_T_site.linear() * Vector3::UnitZ()};
+        model::Ray ray{stone_T_site * Vector3(x, y, box.min.z() - 0.5),
+                       stone_T_site.linear() * Vector3::UnitZ()};
         const auto hit = a.caster->cast(ray);
         if (!hit.hit()) continue;
         const double bottom = box.min.z() - 0.5 + hit.distance;
@@ -434,7 +547,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       }
     }
     metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
-    metrics.score = s.weight_under_gap * metrics.under_gap_m + s.weight_face_gap * metrics.face_gap_m;
+    // The wall rises course by course: a stone placed high while low places are still open
+    // pays for the height of its underside above the lowest rim point.
+    metrics.height_m = std::max(0.0, box.min.z() - space.lowest_rim_z);
+    metrics.score = s.weight_under_gap * metrics.under_gap_m +
+                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m;
   };
   for (std::size_t i = 0; i < shortlist.size(); ++i) {
     if (settled[i].status != physics::SettleStatus::kStable) {
@@ -459,8 +576,9 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     result.reason = "every candidate failed the physics validation";
     return result;
   }
-  std::stable_sort(result.ranked.begin(), result.ranked.end(),
-                   [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
+  std::stable_sort(
+      result.ranked.begin(), result.ranked.end(),
+      [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
   result.status = PlanStatus::kPlaced;
   return result;
 }

@@ -16,9 +16,11 @@ SurfaceMap::SurfaceMap(const WallGeometry& wall, const model::Heightfield& terra
   // Footprint of the wall (its faces at the base) plus the margin, as an axis-aligned box.
   model::Aabb box;
   for (int side = 0; side < 2; ++side)
-    for (double u = 0.0; u <= wall.length() + 1e-9; u += 0.25) box.extend(wall.face_point(side, std::min(u, wall.length()), wall.base_z()));
+    for (double u = 0.0; u <= wall.length() + 1e-9; u += 0.25)
+      box.extend(wall.face_point(side, std::min(u, wall.length()), wall.base_z()));
   origin_ = box.min.head<2>() - Eigen::Vector2d::Constant(margin_m);
-  const Eigen::Vector2d size = box.max.head<2>() - box.min.head<2>() + Eigen::Vector2d::Constant(2 * margin_m);
+  const Eigen::Vector2d size =
+      box.max.head<2>() - box.min.head<2>() + Eigen::Vector2d::Constant(2 * margin_m);
   columns_ = static_cast<int>(std::ceil(size.x() / cell_m)) + 1;
   rows_ = static_cast<int>(std::ceil(size.y() / cell_m)) + 1;
   heights_.assign(std::size_t(columns_) * rows_, 0.0);
@@ -45,6 +47,36 @@ SurfaceMap::SurfaceMap(const WallGeometry& wall, const model::Heightfield& terra
   }
 }
 
+SurfaceMap SurfaceMap::closed(double radius_m) const {
+  SurfaceMap result = *this;
+  const int k = static_cast<int>(std::floor(radius_m / cell_ + 1e-9));
+  if (k <= 0) return result;
+  // Separable square filters: a running max (or min) along rows, then along columns.
+  auto filter = [&](std::vector<double>& field, bool take_max) {
+    std::vector<double> tmp(field.size());
+    auto pick = [take_max](double a, double b) {
+      return take_max ? std::max(a, b) : std::min(a, b);
+    };
+    for (int j = 0; j < rows_; ++j)
+      for (int i = 0; i < columns_; ++i) {
+        double v = field[std::size_t(j) * columns_ + i];
+        for (int d = std::max(0, i - k); d <= std::min(columns_ - 1, i + k); ++d)
+          v = pick(v, field[std::size_t(j) * columns_ + d]);
+        tmp[std::size_t(j) * columns_ + i] = v;
+      }
+    for (int j = 0; j < rows_; ++j)
+      for (int i = 0; i < columns_; ++i) {
+        double v = tmp[std::size_t(j) * columns_ + i];
+        for (int d = std::max(0, j - k); d <= std::min(rows_ - 1, j + k); ++d)
+          v = pick(v, tmp[std::size_t(d) * columns_ + i]);
+        field[std::size_t(j) * columns_ + i] = v;
+      }
+  };
+  filter(result.heights_, true);
+  filter(result.heights_, false);
+  return result;
+}
+
 bool SurfaceMap::contains(double x, double y) const {
   const double u = (x - origin_.x()) / cell_, v = (y - origin_.y()) / cell_;
   return u >= 0 && v >= 0 && u <= columns_ - 1 && v <= rows_ - 1;
@@ -55,8 +87,8 @@ double SurfaceMap::height_at(double x, double y) const {
   const double v = std::clamp((y - origin_.y()) / cell_, 0.0, double(rows_ - 1));
   const int i = std::min(int(u), columns_ - 2), j = std::min(int(v), rows_ - 2);
   const double fu = u - i, fv = v - j;
-  return (1 - fu) * (1 - fv) * height(i, j) + fu * (1 - fv) * height(i + 1, j) + (1 - fu) * fv * height(i, j + 1) +
-         fu * fv * height(i + 1, j + 1);
+  return (1 - fu) * (1 - fv) * height(i, j) + fu * (1 - fv) * height(i + 1, j) +
+         (1 - fu) * fv * height(i, j + 1) + fu * fv * height(i + 1, j + 1);
 }
 
 int SurfaceMap::support_at(double x, double y) const {
@@ -72,19 +104,32 @@ Vector3 SurfaceMap::normal_at(double x, double y) const {
   return Vector3(-dx, -dy, 1.0).normalized();
 }
 
-SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surface, const SearchSpaceSettings& settings,
-                               double fpfh_radius_m) {
+SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surface,
+                               const SearchSpaceSettings& settings, double fpfh_radius_m) {
   SearchSpace space;
   const int steps = std::max(1, int(std::round(wall.length() / settings.rim_step_m)));
   for (int side = 0; side < 2; ++side) {
     const std::size_t first = space.rim.size();
     for (int k = 0; k <= steps; ++k) {
       const double u = wall.length() * k / steps;
-      // The face point moves with z (batter): iterate z = surface(face_point(z)) to its fixed point.
+      // The face point moves with z (batter): iterate z = surface(face_point(z)) to its fixed
+      // point.
       double z = wall.base_z();
       Vector3 p = wall.face_point(side, u, z);
+      // The rim rides on what stands within rim_depth_m behind the face: a stone whose rounded
+      // face stays a few centimetres inside the target leaves the ground exactly at the face
+      // line, but the next course sits on the stone.
+      auto height_behind = [&](const Vector3& q) {
+        const Vector3 inward = -wall.face_normal(side, u, q.z());
+        double top = surface.height_at(q.x(), q.y());
+        for (double d = 0.025; d <= settings.rim_depth_m + 1e-9; d += 0.025) {
+          const Vector3 r = q + d * inward;
+          top = std::max(top, surface.height_at(r.x(), r.y()));
+        }
+        return top;
+      };
       for (int it = 0; it < 6; ++it) {
-        z = surface.height_at(p.x(), p.y());
+        z = height_behind(p);
         p = wall.face_point(side, u, z);
       }
       RimPoint rim;
@@ -98,18 +143,22 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
       space.rim.push_back(rim);
     }
     // Tangents: the horizontal face direction tilted by the least-squares slope of the rim
-    // heights in a window (clamped: at a step between a stone and the ground it is not a slope).
+    // heights in a window, over the rim points on the same supporting body (a step between a
+    // stone and the ground is not a slope), clamped.
     for (std::size_t i = first; i < space.rim.size(); ++i) {
       double su = 0, sz = 0, suu = 0, suz = 0, n = 0;
       for (std::size_t j = first; j < space.rim.size(); ++j) {
         const double du = space.rim[j].u - space.rim[i].u;
         if (std::abs(du) > settings.tangent_window_m) continue;
+        if (space.rim[j].support != space.rim[i].support)
+          continue;  // a step to another body is no slope
         const double dz = space.rim[j].position.z() - space.rim[i].position.z();
         su += du, sz += dz, suu += du * du, suz += du * dz, n += 1;
       }
       const double denominator = n * suu - su * su;
       double slope = denominator > 1e-12 ? (n * suz - su * sz) / denominator : 0.0;
-      slope = std::clamp(slope, -std::tan(settings.max_tangent_slope_rad), std::tan(settings.max_tangent_slope_rad));
+      slope = std::clamp(slope, -std::tan(settings.max_tangent_slope_rad),
+                         std::tan(settings.max_tangent_slope_rad));
       Vector3 t = wall.tangent(space.rim[i].u);
       t.z() = slope;
       space.rim[i].tangent = t.normalized();
@@ -134,7 +183,8 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
     if (r.position.z() > space.lowest_rim_z + settings.low_band_m) continue;
     bool near_keypoint = false;
     for (std::size_t j = 0; j < space.rim.size() && !near_keypoint; ++j)
-      near_keypoint = space.rim[j].keypoint && space.rim[j].side == r.side && std::abs(space.rim[j].u - r.u) <= settings.keypoint_window_m;
+      near_keypoint = space.rim[j].keypoint && space.rim[j].side == r.side &&
+                      std::abs(space.rim[j].u - r.u) <= settings.keypoint_window_m;
     if (!near_keypoint) continue;
     if (r.u - last_u[r.side] < settings.candidate_spacing_m - 1e-9) continue;
     last_u[r.side] = r.u;
@@ -144,8 +194,10 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
   // Boundary samples: the upper surface inside the wall (normal down, out of the search space)
   // and each face above its rim (outward normal).
   const double step = settings.descriptor_sample_m;
-  for (double y = surface.origin().y(); y <= surface.origin().y() + surface.cell() * (surface.rows() - 1); y += step) {
-    for (double x = surface.origin().x(); x <= surface.origin().x() + surface.cell() * (surface.columns() - 1); x += step) {
+  for (double y = surface.origin().y();
+       y <= surface.origin().y() + surface.cell() * (surface.rows() - 1); y += step) {
+    for (double x = surface.origin().x();
+         x <= surface.origin().x() + surface.cell() * (surface.columns() - 1); x += step) {
       const Vector3 p(x, y, surface.height_at(x, y));
       if (wall.outside_distance(p) > 0.0) continue;
       space.boundary_points.push_back(p);
@@ -156,7 +208,8 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
   for (int side = 0; side < 2; ++side) {
     for (int k = 0; k <= face_steps; ++k) {
       const double u = wall.length() * k / face_steps;
-      const auto& rim = space.rim[std::size_t(side) * (steps + 1) + std::size_t(std::lround(u / wall.length() * steps))];
+      const auto& rim = space.rim[std::size_t(side) * (steps + 1) +
+                                  std::size_t(std::lround(u / wall.length() * steps))];
       for (double z = rim.position.z() + 0.5 * step; z <= wall.top_z(); z += step) {
         space.boundary_points.push_back(wall.face_point(side, u, z));
         space.boundary_normals.push_back(wall.face_normal(side, u, z));
@@ -165,7 +218,8 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
   }
   std::vector<Vector3> queries;
   for (auto i : space.candidates) queries.push_back(space.rim[i].position);
-  space.candidate_descriptors = detail::compute_fpfh(space.boundary_points, space.boundary_normals, queries, fpfh_radius_m);
+  space.candidate_descriptors =
+      detail::compute_fpfh(space.boundary_points, space.boundary_normals, queries, fpfh_radius_m);
   return space;
 }
 

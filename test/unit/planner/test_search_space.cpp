@@ -25,7 +25,8 @@ TEST(SearchSpace, RimOfFlatTerrainUnderAStraightWallIsTheTwoFaceLines) {
   std::size_t keypoints = 0;
   for (const auto& r : space.rim) keypoints += r.keypoint ? 1 : 0;
   EXPECT_EQ(keypoints, 4u);
-  for (auto i : space.candidates) EXPECT_TRUE(space.rim[i].u <= 0.46 || space.rim[i].u >= 4.0 - 0.46);
+  for (auto i : space.candidates)
+    EXPECT_TRUE(space.rim[i].u <= 0.46 || space.rim[i].u >= 4.0 - 0.46);
   EXPECT_EQ(space.candidate_descriptors.size(), space.candidates.size());
 }
 
@@ -46,7 +47,8 @@ TEST(SearchSpace, KeypointsAppearAtAPlacedStonesEnds) {
   // Ends of the wall plus the two stone ends (each marked on both sides of the change).
   ASSERT_GE(left_keys.size(), 4u);
   auto near = [&](double u) {
-    return std::any_of(left_keys.begin(), left_keys.end(), [&](double k) { return std::abs(k - u) <= 0.06; });
+    return std::any_of(left_keys.begin(), left_keys.end(),
+                       [&](double k) { return std::abs(k - u) <= 0.06; });
   };
   EXPECT_TRUE(near(1.6));
   EXPECT_TRUE(near(2.4));
@@ -54,6 +56,42 @@ TEST(SearchSpace, KeypointsAppearAtAPlacedStonesEnds) {
   for (const auto& r : space.rim) {
     if (r.side == 0 && r.u > 1.7 && r.u < 2.3) {
       EXPECT_NEAR(r.position.z(), 0.3, 0.02);
+    }
+  }
+}
+
+TEST(SearchSpace, ClosingBridgesANarrowJointAndKeepsAWideGap) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  // Three 0.6 m boxes against the left face: a 0.2 m joint between the first two (no stone goes
+  // down into it) and a 0.8 m gap before the third (a stone fits).
+  const auto stone = model::make_stone("box", testing::centred_box(0.6, 0.4, 0.3));
+  std::vector<physics::PlacedStone> placed;
+  for (double x : {0.5, 1.3, 2.7}) {
+    model::Transform pose = model::Transform::Identity();
+    pose.linear() = stone.canonical_T_source.linear().transpose();
+    pose.translation() = Vector3(x, 0.3, 0.15);
+    placed.push_back({&stone, pose});
+  }
+  const SurfaceMap surface(wall, terrain, placed, 0.05, 0.5);
+  const SurfaceMap closed = surface.closed(0.15);
+  EXPECT_NEAR(surface.height_at(0.9, 0.3), 0.0, 1e-6);  // the joint, before closing
+  EXPECT_NEAR(closed.height_at(0.9, 0.3), 0.3, 0.01);   // bridged
+  EXPECT_NEAR(closed.height_at(2.0, 0.3), 0.0, 1e-6);   // the wide gap stays open
+  EXPECT_NEAR(closed.height_at(0.5, 0.3), 0.3, 0.01);   // stone tops unchanged
+  EXPECT_NEAR(closed.height_at(0.5, -0.3), 0.0, 1e-6);  // open ground unchanged
+  // Closing never lowers the surface.
+  for (int j = 0; j < surface.rows(); ++j)
+    for (int i = 0; i < surface.columns(); ++i)
+      EXPECT_GE(closed.height(i, j), surface.height(i, j) - 1e-12);
+  // Candidates on the closed surface: the lowest rim points of the left face are in the wide gap
+  // and at the wall end, none in the bridged joint.
+  SearchSpaceSettings settings;
+  const auto space = build_search_space(wall, closed, settings, 0.18);
+  for (auto i : space.candidates) {
+    const auto& r = space.rim[i];
+    if (r.side == 0) {
+      EXPECT_FALSE(r.u > 0.85 && r.u < 0.95) << "candidate in the bridged joint at u=" << r.u;
     }
   }
 }

@@ -31,21 +31,24 @@ struct PlannerSettings {
   double fpfh_radius_m{0.18};
   /// Heuristics (paper eq. 1 and 2) and fit tolerances.
   double min_horizontal_vertical_ratio{0.5};
-  double min_top_normal_up{0.7};           ///< n_g . n > this
-  double min_top_normal_inward{0.0};       ///< n_w . n >= this
+  double min_top_normal_up{0.7};      ///< n_g . n > this
+  double min_top_normal_inward{0.0};  ///< n_w . n >= this
   double max_penetration_before_icp_m{0.06};
   double max_penetration_m{0.03};
-  double max_protrusion_m{0.04};           ///< beyond a target face
-  double max_end_protrusion_m{0.15};       ///< beyond the wall's end planes
-  double face_inset_m{0.01};               ///< stones are posed this far inside the face
-  double min_other_face_down{0.5};         ///< the non-face side of the edge must point down
+  double max_protrusion_m{0.04};      ///< beyond a target face
+  double max_end_protrusion_m{0.15};  ///< beyond the wall's end planes
+  double face_inset_m{0.01};          ///< stones are posed this far inside the face
+  double min_other_face_down{0.5};    ///< the non-face side of the edge must point down
+  /// Besides the paper's pose (edge on the rim, face on the target face), also try the pose with
+  /// the edge's other face (the bed) turned level and the face yawed onto the target face.
+  bool level_beds{true};
   /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
   /// outward point is on the target face, then slide it along the rim (at most max_slide_m) to
   /// the nearest place where, set down onto what lies below, it rises at most max_rise_m.
   double max_slide_m{0.7};
   double slide_step_m{0.025};
-  double max_inward_shift_m{0.15};
-  double max_rise_m{0.20};  ///< lift needed to clear what lies below, at the chosen slide
+  double max_inward_shift_m{0.30};
+  double max_rise_m{1.0};  ///< lift needed to clear what lies below, at the chosen slide
   /// Static support check before physics (not in the paper): the stone's centre of mass must
   /// project inside the convex hull of its contact points (samples within contact_band_m of
   /// the upper surface) by at least support_margin_m; a stone resting on one point would roll.
@@ -63,16 +66,18 @@ struct PlannerSettings {
   /// stone and the target face over the stone's extent on that face.
   double weight_under_gap{1.0};
   double weight_face_gap{1.0};
+  /// Per metre of the stone's underside above the lowest rim point: keeps the courses level.
+  double weight_height{0.3};
   double scoring_cell_m{0.04};
   int threads{2};
 };
 
 enum class PlanStatus {
-  kPlaced,              ///< a best placement was found
-  kInventoryEmpty,      ///< no stone left to place
-  kNoCandidate,         ///< no rim candidate or no descriptor match
-  kAllRejected,         ///< every pose failed the geometric heuristics or ICP
-  kAllUnstable,         ///< every remaining candidate failed the physics validation
+  kPlaced,          ///< a best placement was found
+  kInventoryEmpty,  ///< no stone left to place
+  kNoCandidate,     ///< no rim candidate or no descriptor match
+  kAllRejected,     ///< every pose failed the geometric heuristics or ICP
+  kAllUnstable,     ///< every remaining candidate failed the physics validation
 };
 const char* to_string(PlanStatus status);
 
@@ -80,6 +85,7 @@ struct CandidateMetrics {
   double icp_fitness_m2{0.0};
   double under_gap_m{0.0};
   double face_gap_m{0.0};
+  double height_m{0.0};  ///< underside above the lowest rim point (the height term of the score)
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
@@ -87,7 +93,7 @@ struct CandidateMetrics {
 struct Placement {
   std::size_t stone_index{0};  ///< into the attributes list given to plan()
   std::string stone_id;
-  model::Transform site_T_stone{model::Transform::Identity()};    ///< planned (after ICP)
+  model::Transform site_T_stone{model::Transform::Identity()};          ///< planned (after ICP)
   model::Transform settled_site_T_stone{model::Transform::Identity()};  ///< after ODE settling
   std::size_t rim_index{0};
   CandidateMetrics metrics;
@@ -99,7 +105,9 @@ struct PlanResult {
   /// Candidates left after each stage, in order (rim_points, candidates, matches, poses,
   /// heuristics, icp, physics_input, stable).
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
-  /// Why poses were rejected in the heuristics stage (ratio, protrusion, penetration, top_normal)
+  /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
+  /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
+  /// penetration, support, top_normal)
   /// and after ICP (icp_failed, icp_penetration), and in physics (the settle status names).
   std::map<std::string, std::size_t> rejections;
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
@@ -107,17 +115,20 @@ struct PlanResult {
 
 class PlacementPlanner {
  public:
-  PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain, PlannerSettings settings = {});
+  PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain,
+                   PlannerSettings settings = {});
 
   /// Plans the next stone among `available` (indices into `attributes`) given the as-built wall.
-  PlanResult plan(const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+  PlanResult plan(const std::vector<StoneAttributes>& attributes,
+                  std::span<const std::size_t> available,
                   std::span<const physics::PlacedStone> placed) const;
 
   const PlannerSettings& settings() const { return settings_; }
 
  private:
   PlanResult plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
-                          const std::vector<StoneAttributes>& attributes, std::span<const std::size_t> available,
+                          const std::vector<StoneAttributes>& attributes,
+                          std::span<const std::size_t> available,
                           std::span<const physics::PlacedStone> placed) const;
 
   const WallGeometry& wall_;

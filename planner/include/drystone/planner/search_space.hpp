@@ -29,8 +29,8 @@ class SurfaceMap {
   SurfaceMap(const WallGeometry& wall, const model::Heightfield& terrain,
              std::span<const physics::PlacedStone> placed, double cell_m, double margin_m);
 
-  double height_at(double x, double y) const;          ///< bilinear
-  int support_at(double x, double y) const;            ///< nearest cell: kTerrainSupport or placed index
+  double height_at(double x, double y) const;  ///< bilinear
+  int support_at(double x, double y) const;    ///< nearest cell: kTerrainSupport or placed index
   model::Vector3 normal_at(double x, double y) const;  ///< upward unit normal
   bool contains(double x, double y) const;
   double cell() const { return cell_; }
@@ -38,6 +38,12 @@ class SurfaceMap {
   int columns() const { return columns_; }
   int rows() const { return rows_; }
   double height(int i, int j) const { return heights_[std::size_t(j) * columns_ + i]; }
+
+  /// Grey-scale morphological closing (dilation then erosion with a square of half-width
+  /// `radius_m`): fills valleys narrower than about 2 x radius_m (a joint between two stones that
+  /// no stone can go down into) and leaves wider ones and straight steps as they are. Support ids
+  /// are kept, so the keypoints of a filled joint stay where the joint is.
+  SurfaceMap closed(double radius_m) const;
 
  private:
   Eigen::Vector2d origin_{0, 0};
@@ -51,25 +57,31 @@ struct RimPoint {
   int side{0};
   double u{0.0};
   model::Vector3 position{model::Vector3::Zero()};
-  model::Vector3 tangent{model::Vector3::UnitX()};       ///< unit, along +u, with the local slope
-  model::Vector3 face_normal{model::Vector3::Zero()};    ///< outward target face normal here
+  model::Vector3 tangent{model::Vector3::UnitX()};     ///< unit, along +u, with the local slope
+  model::Vector3 face_normal{model::Vector3::Zero()};  ///< outward target face normal here
   int support{kTerrainSupport};
   bool keypoint{false};
 };
 
 struct SearchSpaceSettings {
   double surface_cell_m{0.05};
-  double rim_step_m{0.05};          ///< even sampling of the rim path
-  double keypoint_window_m{0.45};   ///< candidates lie within this arc distance of a keypoint
-  double low_band_m{0.25};          ///< and no higher than the lowest rim point plus this
-  double candidate_spacing_m{0.15}; ///< thinning of the candidates along each face
-  double tangent_window_m{0.2};     ///< half window for the rim tangent's slope fit
+  double rim_step_m{0.05};           ///< even sampling of the rim path
+  double keypoint_window_m{0.45};    ///< candidates lie within this arc distance of a keypoint
+  double low_band_m{0.25};           ///< and no higher than the lowest rim point plus this
+  double candidate_spacing_m{0.15};  ///< thinning of the candidates along each face
+  double tangent_window_m{0.2};      ///< half window for the rim tangent's slope fit
   double max_tangent_slope_rad{30.0 * M_PI / 180.0};
-  double descriptor_sample_m{0.04}; ///< spacing of the boundary samples FPFH is computed on
+  double descriptor_sample_m{0.04};  ///< spacing of the boundary samples FPFH is computed on
+  /// The rim path and candidates are taken on the upper surface closed with this radius
+  /// (SurfaceMap::closed): a course whose joints are too narrow for any stone counts as full, and
+  /// the next course starts on top of it, over its joints. 0 disables.
+  double gap_closing_radius_m{0.15};
+  /// The rim height at a face point is the highest surface within this distance behind the face.
+  double rim_depth_m{0.15};
 };
 
 struct SearchSpace {
-  std::vector<RimPoint> rim;          ///< both faces, ordered by side then u
+  std::vector<RimPoint> rim;            ///< both faces, ordered by side then u
   std::vector<std::size_t> candidates;  ///< indices into rim
   std::vector<Fpfh> candidate_descriptors;
   /// Boundary samples of the search space (upper surface inside the wall with normals pointing
