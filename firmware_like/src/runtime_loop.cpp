@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <csignal>
+#include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <thread>
 
@@ -15,7 +17,34 @@ std::atomic<bool> g_shutdown{false};
 extern "C" void on_signal(int) {
   g_shutdown.store(true);
 }
+std::atomic<MachineLink*> g_assert_link{nullptr};
+std::atomic<const hal::Clock*> g_assert_clock{nullptr};
+
+[[noreturn]] void safe_stop_on_assertion(std::string_view file, int line,
+                                         std::string_view condition, std::string_view message) {
+  MachineLink* link = g_assert_link.load();
+  const hal::Clock* clock = g_assert_clock.load();
+  std::string_view arm = "no link";
+  if (link && clock) {
+    const hal::Time now = clock->now();
+    hal::JointCommand stop;  // velocity mode, all zero: stop and hold
+    arm = hal::to_string(link->arm().command_joints(stop, now));
+    (void)link->grapple().command_grapple(hal::GrappleCommand{}, now);  // keep the grip
+  }
+  std::fprintf(
+      stderr, "drystone: internal error at %.*s:%d: %.*s (%.*s); safe stop commanded (arm: %.*s)\n",
+      static_cast<int>(file.size()), file.data(), line, static_cast<int>(condition.size()),
+      condition.data(), static_cast<int>(message.size()), message.data(),
+      static_cast<int>(arm.size()), arm.data());
+  std::abort();
+}
 }  // namespace
+
+AssertionHandler install_safe_stop_assertion_handler(MachineLink& link, const hal::Clock& clock) {
+  g_assert_link = &link;
+  g_assert_clock = &clock;
+  return set_assertion_handler(&safe_stop_on_assertion);
+}
 
 std::atomic<bool>& shutdown_requested() {
   return g_shutdown;
@@ -32,6 +61,7 @@ void install_shutdown_signals() {
 LoopStats run_realtime(Runtime& runtime, MachineLink& link, std::istream* console,
                        std::optional<hal::Duration> max_duration) {
   hal::SteadyClock clock;
+  const AssertionHandler previous = install_safe_stop_assertion_handler(link, clock);
   LoopStats stats;
   std::atomic<bool> reader_stop{false};
   std::thread reader;
@@ -81,6 +111,7 @@ LoopStats run_realtime(Runtime& runtime, MachineLink& link, std::istream* consol
   link.stop(clock.now());
   reader_stop = true;
   if (reader.joinable()) reader.join();
+  set_assertion_handler(previous);
   return stats;
 }
 

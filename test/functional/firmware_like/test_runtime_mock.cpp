@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "drystone/firmware_like/runtime_loop.hpp"
 #include "drystone/model/errors.hpp"
 #include "runtime_harness.hpp"
 
@@ -279,4 +280,17 @@ TEST(RuntimeMock, CleanShutdownCancelsWorkRampsTheArmToRestAndKeepsTheGrip) {
   EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
   EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);  // the ramp respects the rate limits
   EXPECT_EQ(rig.count_log("\"event\":\"shutdown\""), 1U);
+}
+
+TEST(RuntimeMockDeathTest, ProgrammerBugCommandsTheSafeStopThenAborts) {
+  Rig rig(1);
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.state() == State::kGrasp; }));
+  dh::ManualClock clock(rig.t);
+  EXPECT_DEATH(
+      {
+        install_safe_stop_assertion_handler(*rig.link, clock);
+        DRYSTONE_DEMAND(1 + 1 == 3, "arithmetic broke");
+      },
+      "1 \\+ 1 == 3 \\(arithmetic broke\\); safe stop commanded \\(arm: accepted\\)");
 }

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "drystone/firmware_like/runtime.hpp"
+#include "drystone/model/assert.hpp"
 
 namespace drystone::firmware_like {
 
@@ -55,14 +56,21 @@ struct SelfTestReport {
 /// Runs the start-up self-test; never throws (each failure is a check with its reason).
 SelfTestReport run_self_test(const RunConfig& config);
 
+/// Installs the DRYSTONE_DEMAND handler of a running controller (tier 1 of the error policy):
+/// on a programmer bug it commands the arm to stop (zero velocity) and the grapple to hold
+/// through `link`, logs "safe stop commanded" with the failed condition, then aborts. The link
+/// and clock must outlive the installation; run_realtime() installs it for its duration.
+/// Returns the previous handler.
+AssertionHandler install_safe_stop_assertion_handler(MachineLink& link, const hal::Clock& clock);
+
 /// SIGINT/SIGTERM set this flag (installed by install_shutdown_signals()).
 std::atomic<bool>& shutdown_requested();
 void install_shutdown_signals();
 
 struct LoopStats {
   std::uint64_t cycles{0};
-  std::uint64_t overruns{0};        ///< cycles started more than two periods late
-  double max_period_error_us{0.0};  ///< |actual start - scheduled start|
+  std::uint64_t overruns{0};           ///< cycles started more than two periods late
+  double max_period_error_us{0.0};     ///< |actual start - scheduled start|
   std::vector<double> start_error_us;  ///< per cycle: actual - scheduled start, us (first 100k)
 };
 
