@@ -96,7 +96,18 @@ struct Evaluator {
       }
       if (pick && !site_T_stone.isApprox(scene.state().stones[target].site_T_stone, 1e-9))
         q.site_T_as_points = site_T_stone;  // laid on another face (flip)
-      if (scene.valid(q)) return s.q;
+      if (!scene.valid(q)) continue;
+      if (!pick) {
+        // After release the jaws open around the stone where it now lies.
+        ArmQuery released;
+        released.q = s.q;
+        released.margin = q.margin;
+        released.opening = g.open_width;
+        released.as_points = target;
+        released.site_T_as_points = site_T_stone;
+        if (!scene.valid(released)) continue;
+      }
+      return s.q;
     }
     return std::nullopt;
   }

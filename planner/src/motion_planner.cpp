@@ -603,10 +603,12 @@ struct Line {
 };
 
 /// IK along a straight grapple line from `from` (configuration q0 at pose p0) to pose p1; every
-/// waypoint valid and each step a valid straight joint motion.
+/// waypoint valid and each step a valid straight joint motion. When the line is cut short (a
+/// joint limit, a collision) after at least `min_fraction` of it, the valid prefix is the line.
 Line straight_line(const PlanningScene& scene, const ArmKinematics& kin, const ArmQuery& context,
                    const JointVector& q0, const Transform& site_T_from, const Transform& site_T_to,
-                   const MotionSettings& settings, const std::string& name) {
+                   const MotionSettings& settings, const std::string& name,
+                   double min_fraction = 1.0) {
   Line line;
   line.q.push_back(q0);
   const double dist = (site_T_to.translation() - site_T_from.translation()).norm();
@@ -634,17 +636,21 @@ Line straight_line(const PlanningScene& scene, const ArmKinematics& kin, const A
     if (sols.empty()) sols = kin.solve_all(base_T_grapple, prev);
     std::sort(sols.begin(), sols.end(),
               [](const IkSolution& a, const IkSolution& b) { return a.cost < b.cost; });
+    const bool prefix_ok = double(k - 1) / double(steps) >= min_fraction;
     if (sols.empty() || sols.front().cost > settings.max_step_cost_s) {
+      if (prefix_ok) return line;
       line.error =
           name + ": no continuous IK at step " + std::to_string(k) + " of " + std::to_string(steps);
       return line;
     }
     const JointVector q = sols.front().q;
     if (auto r = scene.check(at(context, q)); r.collision) {
+      if (prefix_ok) return line;
       line.error = name + ": blocked at step " + std::to_string(k) + " (" + r.what + ")";
       return line;
     }
     if (!motion_valid(scene, context, prev, q, settings.check_step_m)) {
+      if (prefix_ok) return line;
       line.error = name + ": blocked between steps at " + std::to_string(k);
       return line;
     }
@@ -758,18 +764,20 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     };
 
     // Pick: descent onto the grasp (computed backwards from it, then reversed) and the lift.
-    Transform pregrasp = pick_grapple;
-    pregrasp.translation() -= settings.pregrasp_distance_m * pick_approach;
     Transform lifted = pick_grapple;
     lifted.translation().z() += settings.lift_height_m;
     Line descent, lift;
     descent.error = "descend: no IK";
+    // Near the edge of the workspace the full pre-grasp distance may be out of reach: then the
+    // descent starts where the line from the grasp leaves the reachable set (at least 1/6 of it).
+    Transform pregrasp = pick_grapple;
+    pregrasp.translation() -= settings.pregrasp_distance_m * pick_approach;
     for (const auto& q_pick : ik_candidates(pick_grapple, g.q_pick, open_pick)) {
       descent = straight_line(scene, kinematics, open_pick, q_pick, pick_grapple, pregrasp,
-                              settings, "descend");
+                              settings, "descend", 1.0 / 6.0);
       if (!descent.error.empty()) continue;
-      lift =
-          straight_line(scene, kinematics, carry, q_pick, pick_grapple, lifted, settings, "lift");
+      lift = straight_line(scene, kinematics, carry, q_pick, pick_grapple, lifted, settings, "lift",
+                           0.4);
       if (!lift.error.empty()) {
         descent.error = lift.error;
         continue;
@@ -830,7 +838,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
         Transform preplace = hover;
         preplace.translation() += length * candidates[c].dir;
         approach = straight_line(scene, kinematics, carry, set_down.q.back(), hover, preplace,
-                                 settings, "approach");
+                                 settings, "approach", 0.0);
         if (approach.error.empty()) {
           result.approach_direction = candidates[c].dir;
           result.approach_clearance_m = candidates[c].clearance;
@@ -842,7 +850,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
         continue;
       }
       retreat = straight_line(scene, kinematics, released, q_place, place_grapple, retreat_pose,
-                              settings, "retreat");
+                              settings, "retreat", 0.4);
       if (!retreat.error.empty()) {
         set_down.error = retreat.error;
         continue;
