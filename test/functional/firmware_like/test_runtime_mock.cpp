@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
+#include <set>
 
 #include "drystone/firmware_like/runtime_loop.hpp"
 #include "drystone/model/errors.hpp"
@@ -293,4 +295,27 @@ TEST(RuntimeMockDeathTest, ProgrammerBugCommandsTheSafeStopThenAborts) {
         DRYSTONE_DEMAND(1 + 1 == 3, "arithmetic broke");
       },
       "1 \\+ 1 == 3 \\(arithmetic broke\\); safe stop commanded \\(arm: accepted\\)");
+}
+
+TEST(RuntimeMock, EventLogIsOneValidJsonObjectPerLine) {
+  Rig rig(2);
+  rig.world.flip_needed.insert("s2");
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kAwaitFlip, 300s));
+  rig.command("skip");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  ASSERT_GT(rig.log.kept.size(), 20U);
+  std::set<std::string> types;
+  double last_t = 0.0;
+  for (const std::string& line : rig.log.kept) {
+    const nlohmann::json j = nlohmann::json::parse(line);  // throws on a malformed line
+    ASSERT_TRUE(j.is_object());
+    ASSERT_TRUE(j.contains("t") && j.contains("type")) << line;
+    EXPECT_GE(j["t"].get<double>(), last_t) << "time never goes back: " << line;
+    last_t = j["t"].get<double>();
+    types.insert(j["type"].get<std::string>());
+  }
+  for (const char* t :
+       {"runtime", "transition", "work", "alert", "operator", "placement", "exclude", "done"})
+    EXPECT_TRUE(types.count(t)) << t;
 }
