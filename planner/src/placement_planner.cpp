@@ -1,5 +1,6 @@
 #include "drystone/planner/placement_planner.hpp"
 
+#include "drystone/model/assert.hpp"
 #include "parallel.hpp"
 #include "pcl_tools.hpp"
 
@@ -135,6 +136,155 @@ bool is_zero(const Fpfh& f) {
   return std::all_of(f.begin(), f.end(), [](float v) { return v == 0.f; });
 }
 
+enum Verdict : char {
+  kPass = 0,
+  kRatio,
+  kProtrusion,
+  kPenetration,
+  kTopNormal,
+  kSupport,
+  kTooFarOut,
+  kNoSeat,
+  kEndProtrusion
+};
+constexpr const char* kVerdictNames[] = {"pass",        "ratio",      "protrusion",
+                                         "penetration", "top_normal", "support",
+                                         "too_far_out", "no_seat",    "end_protrusion"};
+
+// The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
+// PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
+struct PoseChecks {
+  const WallGeometry& wall;
+  const SurfaceMap& surface;
+  const PlannerSettings& s;
+
+  // Deepest point of the stone's samples below the upper surface (> 0: penetration), m.
+  double penetration_of(const StoneAttributes& a, const Transform& pose) const {
+    double worst = -1e300;
+    for (std::size_t i = 0; i < a.samples.size(); i += 3) {
+      const Vector3 p = pose * a.samples[i];
+      if (!surface.contains(p.x(), p.y())) continue;
+      worst = std::max(worst, surface.height_at(p.x(), p.y()) - p.z());
+    }
+    return worst;
+  }
+  Verdict protrusion_verdict(const StoneAttributes& a, const Transform& pose) const {
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall.to_wall(pose * v);
+      if (std::abs(w.s) - wall.half_width(w.z) > s.max_protrusion_m) return kProtrusion;
+      if (std::max(-w.u, w.u - wall.length()) > s.max_end_protrusion_m) return kEndProtrusion;
+    }
+    return kPass;
+  }
+  // Whether the centre of mass projects inside the contact polygon (static stability).
+  bool supported(const StoneAttributes& a, const Transform& pose) const {
+    std::vector<Eigen::Vector2d> contacts;
+    for (std::size_t i = 0; i < a.samples.size(); i += 2) {
+      const Vector3 p = pose * a.samples[i];
+      if (!surface.contains(p.x(), p.y())) continue;
+      if (p.z() - surface.height_at(p.x(), p.y()) <= s.contact_band_m)
+        contacts.push_back(p.head<2>());
+    }
+    return inside_margin(convex_hull_2d(std::move(contacts)), pose.translation().head<2>()) >=
+           s.support_margin_m;
+  }
+  // Largest lateral protrusion of the hull beyond the target faces, m.
+  double protrusion_of(const StoneAttributes& a, const Transform& pose) const {
+    double worst = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall.to_wall(pose * v);
+      worst = std::max(worst, std::abs(w.s) - wall.half_width(w.z));
+    }
+    return worst;
+  }
+  // The heuristics in order (eq. 1, protrusion, penetration, support, eq. 2) on a pose as given.
+  Verdict verdict(const StoneAttributes& a, const Transform& pose, const RimPoint& rim) const {
+    const Vector3 centroid = pose.translation();
+    const double d = (centroid - rim.position).head<2>().norm();
+    const double h = std::abs(centroid.z() - rim.position.z());
+    if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
+    if (const Verdict v = protrusion_verdict(a, pose); v != kPass) return v;
+    if (penetration_of(a, pose) > s.max_penetration_before_icp_m) return kPenetration;
+    if (!supported(a, pose)) return kSupport;
+    // Mean exposed top normal by rays from above over the stone's footprint (eq. 2); a level top
+    // (n_w . n = 0 up to rounding) passes n_w . n >= 0.
+    const Transform stone_T_site = pose.inverse();
+    model::Aabb box;
+    for (const auto& v : a.hull.vertices) box.extend(pose * v);
+    Vector3 sum = Vector3::Zero();
+    int hits = 0;
+    const double cell = 0.06;
+    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
+      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
+        model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5),
+                       stone_T_site.linear() * Vector3(0, 0, -1)};
+        const auto hit = a.caster->cast(ray);
+        if (!hit.hit()) continue;
+        sum += pose.linear() * hit.normal;
+        ++hits;
+      }
+    }
+    if (hits == 0) return kTopNormal;
+    const Vector3 n = sum.normalized();
+    Vector3 inward = -rim.face_normal;
+    inward.z() = 0.0;
+    inward.normalize();
+    return inward.dot(n) >= s.min_top_normal_inward - 1e-9 && n.z() > s.min_top_normal_up
+               ? kPass
+               : kTopNormal;  // eq. 2
+  }
+  // Score terms by ray casting (paper 3.3 "Scoring"): mean gap under the stone to the surface
+  // that supports it, mean gap between its exposed face and the target face `side`, and the
+  // height of its underside above the lowest rim point.
+  void score(const StoneAttributes& a, const Transform& pose, int side, double lowest_rim_z,
+             CandidateMetrics& metrics) const {
+    const Transform stone_T_site = pose.inverse();
+    model::Aabb box;
+    for (const auto& v : a.hull.vertices) box.extend(pose * v);
+    const double cell = s.scoring_cell_m;
+    double gap_sum = 0.0;
+    int gap_count = 0;
+    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
+      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
+        model::Ray ray{stone_T_site * Vector3(x, y, box.min.z() - 0.5),
+                       stone_T_site.linear() * Vector3::UnitZ()};
+        const auto hit = a.caster->cast(ray);
+        if (!hit.hit()) continue;
+        const double bottom = box.min.z() - 0.5 + hit.distance;
+        gap_sum += std::max(0.0, bottom - surface.height_at(x, y));
+        ++gap_count;
+      }
+    }
+    metrics.under_gap_m = gap_count > 0 ? gap_sum / gap_count : 1.0;
+    double u_min = 1e300, u_max = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const auto w = wall.to_wall(pose * v);
+      u_min = std::min(u_min, w.u), u_max = std::max(u_max, w.u);
+    }
+    u_min = std::max(u_min, 0.0), u_max = std::min(u_max, wall.length());
+    double face_sum = 0.0;
+    int face_count = 0;
+    for (double u = u_min + cell / 2; u < u_max; u += cell) {
+      const Vector3 foot = wall.face_point(side, u, wall.base_z());
+      const double rim_z = surface.height_at(foot.x(), foot.y());
+      for (double z = std::max(rim_z, box.min.z()) + cell / 2; z < box.max.z(); z += cell) {
+        const Vector3 n = wall.face_normal(side, u, z);
+        const Vector3 origin = wall.face_point(side, u, z) + 0.3 * n;
+        model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
+        const auto hit = a.caster->cast(ray);
+        face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
+        ++face_count;
+      }
+    }
+    metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
+    // The wall rises course by course: a stone placed high while low places are still open
+    // pays for the height of its underside above the lowest rim point.
+    metrics.height_m = std::max(0.0, box.min.z() - lowest_rim_z);
+    metrics.score = s.weight_under_gap * metrics.under_gap_m +
+                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m;
+  }
+};
+
 }  // namespace
 
 PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes,
@@ -243,60 +393,21 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
 
   // --- stability and fit heuristics (paper eq. 1 and 2) -----------------------------------------
-  enum Verdict : char {
-    kPass = 0,
-    kRatio,
-    kProtrusion,
-    kPenetration,
-    kTopNormal,
-    kSupport,
-    kTooFarOut,
-    kNoSeat,
-    kEndProtrusion
-  };
+  const PoseChecks checks{wall_, surface, s};
   auto penetration_of = [&](const StoneAttributes& a, const Transform& pose) {
-    double worst = -1e300;
-    for (std::size_t i = 0; i < a.samples.size(); i += 3) {
-      const Vector3 p = pose * a.samples[i];
-      if (!surface.contains(p.x(), p.y())) continue;
-      worst = std::max(worst, surface.height_at(p.x(), p.y()) - p.z());
-    }
-    return worst;
+    return checks.penetration_of(a, pose);
   };
   auto protrusion_ok = [&](const StoneAttributes& a, const Transform& pose) {
-    for (const auto& v : a.hull.vertices) {
-      const Vector3 p = pose * v;
-      const WallCoordinates w = wall_.to_wall(p);
-      if (std::abs(w.s) - wall_.half_width(w.z) > s.max_protrusion_m) return kProtrusion;
-      if (std::max(-w.u, w.u - wall_.length()) > s.max_end_protrusion_m) return kEndProtrusion;
-    }
-    return kPass;
+    return checks.protrusion_verdict(a, pose);
   };
-
-  // Whether the centre of mass projects inside the contact polygon (static stability).
   auto supported = [&](const StoneAttributes& a, const Transform& pose) {
-    std::vector<Eigen::Vector2d> contacts;
-    for (std::size_t i = 0; i < a.samples.size(); i += 2) {
-      const Vector3 p = pose * a.samples[i];
-      if (!surface.contains(p.x(), p.y())) continue;
-      if (p.z() - surface.height_at(p.x(), p.y()) <= s.contact_band_m)
-        contacts.push_back(p.head<2>());
-    }
-    return inside_margin(convex_hull_2d(std::move(contacts)), pose.translation().head<2>()) >=
-           s.support_margin_m;
+    return checks.supported(a, pose);
   };
-  // Largest lateral protrusion of the hull beyond the target faces, m.
   auto protrusion_of = [&](const StoneAttributes& a, const Transform& pose) {
-    double worst = -1e300;
-    for (const auto& v : a.hull.vertices) {
-      const WallCoordinates w = wall_.to_wall(pose * v);
-      worst = std::max(worst, std::abs(w.s) - wall_.half_width(w.z));
-    }
-    return worst;
+    return checks.protrusion_of(a, pose);
   };
-  // Smallest clearance between the stone's samples and the upper surface (< 0: penetration).
   auto clearance_of = [&](const StoneAttributes& a, const Transform& pose) {
-    return -penetration_of(a, pose);
+    return -checks.penetration_of(a, pose);
   };
   enum class Adjust { kDone, kTooFarOut, kNoSeat };
   auto adjust = [&](PoseCandidate& candidate) -> Adjust {
@@ -370,46 +481,12 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       case Adjust::kDone:
         break;
     }
-    const Vector3 centroid = candidate.pose.translation();
-    const double d = (centroid - rim.position).head<2>().norm();
-    const double h = std::abs(centroid.z() - rim.position.z());
-    if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
-    if (const Verdict v = protrusion_ok(a, candidate.pose); v != kPass) return v;
-    if (penetration_of(a, candidate.pose) > s.max_penetration_before_icp_m) return kPenetration;
-    if (!supported(a, candidate.pose)) return kSupport;
-    // Mean exposed top normal by rays from above over the stone's footprint (eq. 2).
-    const Transform stone_T_site = candidate.pose.inverse();
-    model::Aabb box;
-    for (const auto& v : a.hull.vertices) box.extend(candidate.pose * v);
-    Vector3 sum = Vector3::Zero();
-    int hits = 0;
-    const double cell = 0.06;
-    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
-      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
-        model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5),
-                       stone_T_site.linear() * Vector3(0, 0, -1)};
-        const auto hit = a.caster->cast(ray);
-        if (!hit.hit()) continue;
-        sum += candidate.pose.linear() * hit.normal;
-        ++hits;
-      }
-    }
-    if (hits == 0) return kTopNormal;
-    const Vector3 n = sum.normalized();
-    Vector3 inward = -rim.face_normal;
-    inward.z() = 0.0;
-    inward.normalize();
-    return inward.dot(n) >= s.min_top_normal_inward && n.z() > s.min_top_normal_up
-               ? kPass
-               : kTopNormal;  // eq. 2
+    return checks.verdict(a, candidate.pose, rim);
   };
   std::vector<char> verdicts(poses.size(), kPass);
   detail::parallel_for(poses.size(), s.threads,
                        [&](std::size_t i) { verdicts[i] = heuristics_verdict(poses[i]); });
   std::vector<PoseCandidate> survivors;
-  static constexpr const char* kVerdictNames[] = {"pass",        "ratio",      "protrusion",
-                                                  "penetration", "top_normal", "support",
-                                                  "too_far_out", "no_seat",    "end_protrusion"};
   for (std::size_t i = 0; i < poses.size(); ++i) {
     if (verdicts[i] == kPass)
       survivors.push_back(poses[i]);
@@ -504,54 +581,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
 
   // --- scoring ---------------------------------------------------------------------------------
   auto score = [&](const PoseCandidate& c, const Transform& pose, CandidateMetrics& metrics) {
-    const StoneAttributes& a = attributes[c.stone];
-    const Transform stone_T_site = pose.inverse();
-    model::Aabb box;
-    for (const auto& v : a.hull.vertices) box.extend(pose * v);
-    const double cell = s.scoring_cell_m;
-    // Gap between the stone's underside and what supports it (the pre-placement surface).
-    double gap_sum = 0.0;
-    int gap_count = 0;
-    for (double x = box.min.x() + cell / 2; x < box.max.x(); x += cell) {
-      for (double y = box.min.y() + cell / 2; y < box.max.y(); y += cell) {
-        model::Ray ray{stone_T_site * Vector3(x, y, box.min.z() - 0.5),
-                       stone_T_site.linear() * Vector3::UnitZ()};
-        const auto hit = a.caster->cast(ray);
-        if (!hit.hit()) continue;
-        const double bottom = box.min.z() - 0.5 + hit.distance;
-        gap_sum += std::max(0.0, bottom - surface.height_at(x, y));
-        ++gap_count;
-      }
-    }
-    metrics.under_gap_m = gap_count > 0 ? gap_sum / gap_count : 1.0;
-    // Gap between the target face and the stone over the stone's extent on that face.
-    const int side = space.rim[c.rim].side;
-    double u_min = 1e300, u_max = -1e300;
-    for (const auto& v : a.hull.vertices) {
-      const auto w = wall_.to_wall(pose * v);
-      u_min = std::min(u_min, w.u), u_max = std::max(u_max, w.u);
-    }
-    u_min = std::max(u_min, 0.0), u_max = std::min(u_max, wall_.length());
-    double face_sum = 0.0;
-    int face_count = 0;
-    for (double u = u_min + cell / 2; u < u_max; u += cell) {
-      const Vector3 foot = wall_.face_point(side, u, wall_.base_z());
-      const double rim_z = surface.height_at(foot.x(), foot.y());
-      for (double z = std::max(rim_z, box.min.z()) + cell / 2; z < box.max.z(); z += cell) {
-        const Vector3 n = wall_.face_normal(side, u, z);
-        const Vector3 origin = wall_.face_point(side, u, z) + 0.3 * n;
-        model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
-        const auto hit = a.caster->cast(ray);
-        face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
-        ++face_count;
-      }
-    }
-    metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
-    // The wall rises course by course: a stone placed high while low places are still open
-    // pays for the height of its underside above the lowest rim point.
-    metrics.height_m = std::max(0.0, box.min.z() - space.lowest_rim_z);
-    metrics.score = s.weight_under_gap * metrics.under_gap_m +
-                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m;
+    checks.score(attributes[c.stone], pose, space.rim[c.rim].side, space.lowest_rim_z, metrics);
   };
   for (std::size_t i = 0; i < shortlist.size(); ++i) {
     if (settled[i].status != physics::SettleStatus::kStable) {
@@ -581,6 +611,34 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
   result.status = PlanStatus::kPlaced;
   return result;
+}
+
+PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attributes,
+                                       std::size_t stone, const Transform& site_T_stone,
+                                       std::span<const physics::PlacedStone> placed) const {
+  DRYSTONE_DEMAND(stone < attributes.size(), "check_pose: stone index out of range");
+  const auto& s = settings_;
+  const SurfaceMap surface(wall_, terrain_, placed, s.search.surface_cell_m, 0.6);
+  const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
+  const SearchSpace space = build_search_space(wall_, rim_surface, s.search, s.fpfh_radius_m);
+  // The rim point the pose belongs to: on the face nearer to the stone's centre, at its u.
+  const WallCoordinates w = wall_.to_wall(site_T_stone.translation());
+  const int side = w.s >= 0.0 ? 0 : 1;
+  std::size_t nearest = 0;
+  double best = 1e300;
+  for (std::size_t i = 0; i < space.rim.size(); ++i) {
+    if (space.rim[i].side != side) continue;
+    if (const double du = std::abs(space.rim[i].u - w.u); du < best) best = du, nearest = i;
+  }
+  const PoseChecks checks{wall_, surface, s};
+  PoseCheck check;
+  check.verdict =
+      kVerdictNames[int(checks.verdict(attributes[stone], site_T_stone, space.rim[nearest]))];
+  check.rim = space.rim[nearest];
+  check.penetration_m = checks.penetration_of(attributes[stone], site_T_stone);
+  check.protrusion_m = checks.protrusion_of(attributes[stone], site_T_stone);
+  checks.score(attributes[stone], site_T_stone, side, space.lowest_rim_z, check.metrics);
+  return check;
 }
 
 }  // namespace drystone::planner

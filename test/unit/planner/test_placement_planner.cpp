@@ -63,5 +63,106 @@ TEST(PlacementPlanner, FirstStoneGoesToAWallEndInsideTheFacesAndIsStable) {
   EXPECT_TRUE(again.ranked.front().settled_site_T_stone.isApprox(best.settled_site_T_stone, 1e-9));
 }
 
+// --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
+// A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
+class PoseChecks : public ::testing::Test {
+ protected:
+  model::Heightfield terrain = testing::flat_terrain();
+  WallGeometry wall{testing::straight_wall(), terrain};
+  PlacementPlanner planner{wall, terrain};
+
+  // Attributes of a stone made from `mesh` (source frame), kept alive for the placed-stone list.
+  std::size_t add(const std::string& id, const model::TriangleMesh& mesh) {
+    stones_.push_back(
+        std::make_unique<model::Stone>(model::make_stone(id, testing::subdivide(mesh, 3))));
+    attributes_.push_back(compute_stone_attributes(*stones_.back()));
+    return attributes_.size() - 1;
+  }
+  // site_T_canonical for a stone whose source frame is put at `site_T_source`.
+  model::Transform pose(std::size_t stone, const model::Transform& site_T_source) const {
+    return site_T_source * stones_[stone]->canonical_T_source.inverse();
+  }
+  static model::Transform at(double x, double y, double z) {
+    model::Transform t = model::Transform::Identity();
+    t.translation() = Vector3(x, y, z);
+    return t;
+  }
+  physics::PlacedStone placed(std::size_t stone, const model::Transform& site_T_source) const {
+    return {stones_[stone].get(), pose(stone, site_T_source)};
+  }
+  PoseCheck check(std::size_t stone, const model::Transform& site_T_source,
+                  std::vector<physics::PlacedStone> placed_stones = {}) const {
+    return planner.check_pose(attributes_, stone, pose(stone, site_T_source), placed_stones);
+  }
+
+  std::vector<std::unique_ptr<model::Stone>> stones_;
+  std::vector<StoneAttributes> attributes_;
+};
+
+TEST_F(PoseChecks, ABlockOnTheGroundAgainstTheFacePasses) {
+  // 0.6 long, 0.8 deep, 0.3 high, its outer face 1 cm inside the left face.
+  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
+  const auto result = check(block, at(1.0, 0.09, 0.15));
+  EXPECT_EQ(result.verdict, "pass");
+  EXPECT_EQ(result.rim.side, 0);
+  EXPECT_LE(result.protrusion_m, 0.0);
+  EXPECT_NEAR(result.metrics.under_gap_m, 0.0, 0.01);
+}
+
+TEST_F(PoseChecks, ASlabStandingOnEdgeFailsTheRatio) {
+  // 0.2 deep and 0.8 high: the centroid is 0.1 m from the rim point and 0.4 m above it.
+  const auto slab = add("slab", testing::centred_box(0.6, 0.2, 0.8));
+  EXPECT_EQ(check(slab, at(1.0, 0.39, 0.4)).verdict, "ratio");
+}
+
+TEST_F(PoseChecks, ABlockOutsideTheFaceFailsTheProtrusion) {
+  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
+  const auto result = check(block, at(1.0, 0.20, 0.15));  // 10 cm out of the left face
+  EXPECT_EQ(result.verdict, "protrusion");
+  EXPECT_NEAR(result.protrusion_m, 0.10, 0.01);
+}
+
+TEST_F(PoseChecks, ABlockSunkIntoTheGroundFailsThePenetration) {
+  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
+  const auto result = check(block, at(1.0, 0.09, 0.05));  // 10 cm into the ground
+  EXPECT_EQ(result.verdict, "penetration");
+  EXPECT_NEAR(result.penetration_m, 0.10, 0.02);
+}
+
+TEST_F(PoseChecks, ABlockOverhangingTheStoneBelowFailsTheSupport) {
+  const auto lower = add("lower", testing::centred_box(0.6, 0.8, 0.3));
+  const auto upper = add("upper", testing::centred_box(0.6, 0.8, 0.3));
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(lower, at(1.3, 0.09, 0.15))};
+  // On the lower block (x 1.0-1.6) but centred at x = 1.75: only 0.15 m of it rests on the block.
+  EXPECT_EQ(check(upper, at(1.75, 0.09, 0.45), wall_so_far).verdict, "support");
+  // Centred on it, it passes.
+  EXPECT_EQ(check(upper, at(1.3, 0.09, 0.45), wall_so_far).verdict, "pass");
+}
+
+TEST_F(PoseChecks, ATopSlopingAt50DegreesFailsTheTopNormal) {
+  // A flat-bottomed block whose top rises into the wall (towards -y) at 50 degrees: its top
+  // faces out of the wall and n_g . n = cos 50 < 0.7.
+  auto mesh = testing::centred_box(0.6, 0.8, 0.2);
+  for (auto& v : mesh.vertices)
+    if (v.z() > 0.0) v.z() += std::tan(50.0 * M_PI / 180.0) * (0.4 - v.y());
+  const auto wedge = add("wedge", mesh);
+  const auto result = check(wedge, at(1.0, 0.09, 0.1));
+  EXPECT_EQ(result.verdict, "top_normal");
+}
+
+TEST_F(PoseChecks, ScoringRanksASnugPlacementAboveABridgingOne) {
+  const auto left = add("left", testing::centred_box(0.6, 0.8, 0.3));
+  const auto right = add("right", testing::centred_box(0.6, 0.8, 0.3));
+  const auto candidate = add("candidate", testing::centred_box(0.6, 0.8, 0.3));
+  // Two blocks on the ground with a 0.4 m joint between them (x 0.4-1.0 and 1.4-2.0).
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(left, at(0.7, 0.09, 0.15)),
+                                                         placed(right, at(1.7, 0.09, 0.15))};
+  // Snug: on the ground right next to the right block. Bridging: across the joint, on top.
+  const auto snug = check(candidate, at(2.31, 0.09, 0.15), wall_so_far);
+  const auto bridging = check(candidate, at(1.2, 0.09, 0.45), wall_so_far);
+  EXPECT_LT(snug.metrics.under_gap_m, bridging.metrics.under_gap_m);
+  EXPECT_LT(snug.metrics.score, bridging.metrics.score);
+}
+
 }  // namespace
 }  // namespace drystone::planner

@@ -113,6 +113,17 @@ struct PlanResult {
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
 };
 
+/// The heuristics and score of one given pose (PlacementPlanner::check_pose).
+struct PoseCheck {
+  /// "pass" or the first failed heuristic: ratio (eq. 1), protrusion, end_protrusion,
+  /// penetration, support, top_normal (eq. 2).
+  std::string verdict;
+  RimPoint rim;               ///< the rim point the checks referred to
+  double penetration_m{0.0};  ///< deepest sample below the upper surface (> 0: into it)
+  double protrusion_m{0.0};   ///< largest hull protrusion beyond a target face (> 0: outside)
+  CandidateMetrics metrics;   ///< under_gap_m, face_gap_m, height_m and score (no ICP, no physics)
+};
+
 class PlacementPlanner {
  public:
   PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain,
@@ -122,6 +133,14 @@ class PlacementPlanner {
   PlanResult plan(const std::vector<StoneAttributes>& attributes,
                   std::span<const std::size_t> available,
                   std::span<const physics::PlacedStone> placed) const;
+
+  /// Runs the stability and fit heuristics and the scoring on a pose exactly as given (no
+  /// adjustment, ICP or physics), against the rim point on the nearer face at the stone's
+  /// position along the wall: for tests, and for an operator asking "why not here?".
+  /// DEMAND: stone < attributes.size().
+  PoseCheck check_pose(const std::vector<StoneAttributes>& attributes, std::size_t stone,
+                       const model::Transform& site_T_stone,
+                       std::span<const physics::PlacedStone> placed) const;
 
   const PlannerSettings& settings() const { return settings_; }
 
