@@ -16,7 +16,7 @@ drystone_add_test(test_unit_planner_geometric
 # runs are in the long set.
 drystone_add_test(test_unit_planner_grasp_motion
   SOURCES test_kinematics.cpp test_grasp_planner.cpp test_motion_planner.cpp
-  LIBS drystone::planner
+  LIBS drystone::planner Threads::Threads
   LABELS "unit;planner")
 
 drystone_add_test(test_unit_planner_grasp_motion_long

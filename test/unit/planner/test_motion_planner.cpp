@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <iostream>
+#include <thread>
 
 namespace drystone::planner {
 namespace {
@@ -186,6 +187,35 @@ TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {
       {"big", place, default_start_configuration(machine()), PlanningBudget::of_iterations(100)});
   EXPECT_EQ(result.status, MotionStatus::kInfeasible);
   EXPECT_EQ(result.grasps.status, GraspStatus::kTooWide);
+}
+
+}  // namespace
+}  // namespace drystone::planner
+
+namespace drystone::planner {
+namespace {
+
+TEST(PickAndPlace, ConcurrentCallsOnOneSceneGiveTheSerialResults) {
+  const auto rs = testing::random_scene(3);
+  const PlanningScene scene(testing::machine(), rs.state);
+  const ArmKinematics kin(testing::machine());
+  const PickAndPlaceRequest req{rs.target, rs.site_T_place,
+                                default_start_configuration(testing::machine()),
+                                PlanningBudget::of_iterations(5000)};
+  const auto serial = plan_pick_and_place(scene, kin, req);
+  ASSERT_EQ(serial.status, MotionStatus::kExact) << serial.message;
+  std::vector<PickAndPlaceResult> results(2);
+  std::vector<std::thread> threads;
+  for (auto& r : results)
+    threads.emplace_back([&scene, &kin, &req, &r] { r = plan_pick_and_place(scene, kin, req); });
+  for (auto& t : threads) t.join();
+  for (const auto& r : results) {
+    ASSERT_EQ(r.status, MotionStatus::kExact);
+    ASSERT_EQ(r.trajectory.segments.size(), serial.trajectory.segments.size());
+    for (std::size_t k = 0; k < r.trajectory.segments.size(); ++k)
+      EXPECT_EQ(r.trajectory.segments[k].spline.points,
+                serial.trajectory.segments[k].spline.points);
+  }
 }
 
 }  // namespace
