@@ -1,6 +1,6 @@
 # The paper-wall site built from the real irregular stones of the stonepacking3d data set
 # (132 scanned stones, MIT; see ../shared/data/stones/stonepacking3d/README.md), scaled from
-# their scan units to boulder size (about 1.0 x 0.8 x 0.3 m for stone_000). The data set is not in
+# their scan units to boulder size (about 1.4 x 1.1 x 0.45 m for stone_000). The data set is not in
 # this repository: the site file refers to the shared data directory next to it.
 # Site frame: ENU, metres; angles in degrees where the key ends in _deg.
 name: stonepacking3d-wall
@@ -28,7 +28,7 @@ machine:
 inventory:
   kind: directory             # every .ply/.obj in the directory, sorted by name; the first count
   directory: ../../../shared/data/stones/stonepacking3d
-  scale: 0.035                # scan units to metres
+  scale: 0.05                 # scan units to metres: 60-700 kg stones
   count: 40
   density_kg_m3: 2700
 
