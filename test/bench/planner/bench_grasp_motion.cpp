@@ -34,7 +34,7 @@ const planner::testing::PaperWallJob& job() {
 void BM_PaperWallPickAndPlace(benchmark::State& state) {
   const auto& machine = planner::testing::machine();
   const planner::ArmKinematics kin(machine);
-  const auto start = planner::default_start_configuration(machine);
+  const auto start = planner::testing::PaperWallJob::start();
   std::vector<double> grasp_s, motion_s, scene_s;
   std::size_t exact = 0, total = 0;
   for (auto _ : state) {

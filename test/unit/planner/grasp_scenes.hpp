@@ -12,6 +12,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <numeric>
 #include <random>
@@ -140,9 +141,10 @@ inline RandomScene random_scene(std::uint64_t seed) {
 }
 
 /// The paper-wall site with hand-made placements (the geometric planner places only a first
-/// course today): the 40 generated stones, each laid as it lies in the staging area (same face
-/// down, a mason's bed face) with its long axis across the wall (through-stones), largest first,
-/// course by course along the wall's centreline (running bond), set down 1 cm above what is below.
+/// course today): the 40 generated stones, largest first, each laid as it lies in the staging
+/// area (same face down, a mason's bed face), with its long axis across or along the wall, at the
+/// spot on or beside (0.25 m) the centreline where its top ends lowest (it fills the lowest gap), 1
+/// cm above what is below any of its vertices.
 struct PaperWallJob {
   model::SiteSpec site;
   model::Heightfield terrain;
@@ -151,6 +153,14 @@ struct PaperWallJob {
   std::vector<std::size_t> order;       // placement order (stone indices)
   std::vector<model::Transform> place;  // per stone index
   double wall_top_m{0.0};
+
+  /// Where the arm waits between placements: raised, slewed to the left of the wall (the default
+  /// start hangs the grapple over the front, where this wall grows).
+  static model::JointVector start() {
+    auto q = default_start_configuration(machine());
+    q[model::index(model::JointId::kCabinSlew)] += M_PI / 2;
+    return q;
+  }
 
   /// The site state before placement k: stones order[0..k) in the wall, the rest where they lie.
   SiteState state_before(std::size_t k) const {
@@ -183,11 +193,8 @@ inline PaperWallJob paper_wall_job(const std::filesystem::path& site_file) {
   const Eigen::Vector2d along = (p1 - p0).normalized();
   const double length = (p1 - p0).norm();
   const double wall_yaw = std::atan2(along.y(), along.x());
-  std::vector<SceneStone> placed;
-  double cursor = 0.0;
-  int course = 0;
-  std::mt19937_64 rng(17);
-  std::uniform_real_distribution<double> jitter(-0.04, 0.04);
+  model::RayCaster caster;
+  caster.commit();
   for (std::size_t k = 0; k < job.order.size(); ++k) {
     const std::size_t i = job.order[k];
     const auto& stone = job.stones[i];
@@ -195,25 +202,47 @@ inline PaperWallJob paper_wall_job(const std::filesystem::path& site_file) {
     const model::Matrix3 lying = job.staging[i].linear();
     const double staging_yaw = std::atan2(lying(1, 0), lying(0, 0));
     const model::Matrix3 bed = yaw_rotation(-staging_yaw) * lying;
-    // Long axis (canonical x) across the wall: yaw = wall direction + 90 deg.
-    const model::Matrix3 rotation = yaw_rotation(wall_yaw + M_PI / 2 + jitter(rng)) * bed;
-    model::Aabb box;
-    for (const auto& v : stone.mesh.vertices) box.extend(rotation * v);
-    const double extent = (box.max - box.min).head<2>().dot(along.cwiseAbs());
-    if (cursor + extent > length + 0.05) {
-      ++course;
-      cursor = (course % 2 == 1) ? 0.3 : 0.0;
+    double best_top = std::numeric_limits<double>::infinity();
+    model::Transform best = model::Transform::Identity();
+    for (double turn : {M_PI / 2, 0.0}) {
+      const model::Matrix3 rotation = yaw_rotation(wall_yaw + turn) * bed;
+      model::Aabb box;
+      for (const auto& v : stone.mesh.vertices) box.extend(rotation * v);
+      const double extent = (box.max - box.min).head<2>().dot(along.cwiseAbs());
+      const model::Vector3 offset = -0.5 * (box.min + box.max);
+      for (double c = 0.5 * extent; c <= length - 0.5 * extent + 1e-9; c += 0.2)
+        for (double side : {0.0, -0.25, 0.25}) {
+          const Eigen::Vector2d centre =
+              p0 + c * along + side * Eigen::Vector2d(-along.y(), along.x());
+          model::Transform pose = model::Transform::Identity();
+          pose.linear() = rotation;
+          pose.translation() =
+              model::Vector3(centre.x() + offset.x(), centre.y() + offset.y(), 0.0);
+          double lift = -1e9, top = -1e9;
+          for (const auto& v : stone.mesh.vertices) {
+            const model::Vector3 p = pose * v;
+            double support = job.terrain.height_at(p.x(), p.y());
+            if (caster.size() > 0) {
+              model::Ray ray;
+              ray.origin = model::Vector3(p.x(), p.y(), 50.0);
+              ray.direction = -model::Vector3::UnitZ();
+              const auto hit = caster.cast(ray);
+              if (hit.hit()) support = std::max(support, hit.point.z());
+            }
+            lift = std::max(lift, support - p.z());
+            top = std::max(top, p.z());
+          }
+          if (top + lift < best_top - 1e-6) {
+            best_top = top + lift;
+            best = pose;
+            best.translation().z() = lift + 0.01;
+          }
+        }
     }
-    const Eigen::Vector2d centre = p0 + (cursor + 0.5 * extent) * along;
-    // centre the rotated box on the footprint point
-    const model::Vector3 offset = rotation * model::Vector3::Zero() - 0.5 * (box.min + box.max);
-    auto pose = set_down(stone.mesh, rotation, centre.x() + offset.x(), centre.y() + offset.y(),
-                         job.terrain, placed, 0.01);
-    job.place[i] = pose;
-    placed.push_back({stone.id, stone.mesh, pose, stone.density_kg_m3, true});
-    for (const auto& v : stone.mesh.vertices)
-      job.wall_top_m = std::max(job.wall_top_m, (pose * v).z());
-    cursor += extent + 0.05;
+    job.place[i] = best;
+    caster.add_mesh(stone.mesh, best);
+    caster.commit();
+    job.wall_top_m = std::max(job.wall_top_m, best_top + 0.01);
   }
   return job;
 }

@@ -56,7 +56,7 @@ TEST(PickAndPlaceLong, PaperWallFortyPlacementsSucceedOrNeedAFlipThatResolvesThe
     const auto& id = job.stones[i].id;
     auto state = job.state_before(k);
     const PlanningScene scene(machine(), state);
-    const PickAndPlaceRequest request{id, job.place[i], default_start_configuration(machine()),
+    const PickAndPlaceRequest request{id, job.place[i], testing::PaperWallJob::start(),
                                       PlanningBudget::of_iterations(20000)};
     const auto result = plan_pick_and_place(scene, kin, request);
     if (result.status == MotionStatus::kExact) {
