@@ -14,6 +14,8 @@ namespace drystone::firmware_like {
 
 /// `drystone grasp-plan` (grasp_command.cpp).
 void add_grasp_plan_command(CLI::App& app);
+/// `drystone simulate` (simulate_command.cpp).
+void add_simulate_command(CLI::App& app);
 
 int run_cli(int argc, char** argv) {
   // Logs go to stderr so that stdout carries only results (JSON, summaries) for other tools.
@@ -34,6 +36,7 @@ int run_cli(int argc, char** argv) {
   add_render_command(app);
   drystone::sim::add_heap_sim_command(app);
   add_run_command(app);
+  add_simulate_command(app);
   add_fsm_diagram_command(app);
 
   try {
