@@ -1,0 +1,56 @@
+// `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
+// simulated HEAP in lockstep over an in-process CAN bus, the real placement, grasp and motion
+// planners (perception steps on the simulator's ground truth). Checks that stones get placed,
+// that no motion disturbed a stone nobody handled, and that every output exists.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "drystone/firmware_like/cli.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+int run(std::vector<std::string> args) {
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  return drystone::firmware_like::run_cli(static_cast<int>(argv.size()), argv.data());
+}
+
+}  // namespace
+
+TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
+  const fs::path out = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "simulate-small";
+  fs::remove_all(out);
+  const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
+  ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones",
+                 DRYSTONE_SIMULATE_STONES}),
+            0);
+  for (const char* f :
+       {"report.json", "asbuilt.ply", "target.ply", "placements.json", "events.jsonl"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  EXPECT_TRUE(fs::is_directory(out / "stones"));
+
+  std::ifstream in(out / "report.json");
+  const auto report = nlohmann::json::parse(in);
+  EXPECT_GE(report.at("stones_placed").get<int>(), 1);
+  EXPECT_EQ(report.at("simulation").at("disturbed_stones").get<int>(), 0);
+  for (const auto& p : report.at("placements")) {
+    EXPECT_TRUE(p.contains("execution_s"));
+    EXPECT_GT(p.at("execution_s").get<double>(), 0.0);
+    EXPECT_TRUE(p.contains("alert_count"));
+  }
+  // Every placement reached the event log.
+  std::ifstream events(out / "events.jsonl");
+  std::string line;
+  int placements = 0;
+  while (std::getline(events, line))
+    if (line.find("\"type\":\"placement\"") != std::string::npos) ++placements;
+  EXPECT_GE(placements, report.at("stones_placed").get<int>());
+}
