@@ -124,11 +124,11 @@ struct GraspMotionSettings {
   planner::MotionSettings motion{};
   planner::GraspSettings grasp{};
   double sample_dt_s{0.05};      ///< setpoint spacing of the streamed trajectories
-  double start_tolerance{0.05};  ///< rad|m: a cached segment must start this near the arm
+  double start_tolerance{0.15};  ///< rad|m: a cached segment must start this near the arm
   /// Streamed trajectories run this many times slower than planned: the planner's timing uses
   /// the joints' nominal limits, the hydraulic arm lags under a heavy stone (tracking error
   /// 0.25 rad for 10 cycles stops the machine).
-  double time_scale{2.0};
+  double time_scale{3.0};
 };
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
