@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -26,7 +27,8 @@ int run(std::vector<std::string> args) {
 }  // namespace
 
 TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
-  const fs::path out = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "simulate-small";
+  const fs::path out =
+      fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "simulate-" DRYSTONE_SIMULATE_STONES;
   fs::remove_all(out);
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
   ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones",
@@ -40,7 +42,14 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   std::ifstream in(out / "report.json");
   const auto report = nlohmann::json::parse(in);
   EXPECT_GE(report.at("stones_placed").get<int>(), 1);
-  EXPECT_EQ(report.at("simulation").at("disturbed_stones").get<int>(), 0);
+  const auto& sim = report.at("simulation");
+  std::cout << "simulate: " << DRYSTONE_SIMULATE_STONES << " stones: " << sim.dump() << '\n';
+  EXPECT_GE(report.at("stones_placed").get<int>(), DRYSTONE_SIMULATE_MIN_PLACED);
+  // No motion moved a stone nobody handled.
+  EXPECT_EQ(sim.at("disturbed_stones").get<int>(), 0);
+  if (DRYSTONE_SIMULATE_CHECK_WALL_SHIFT) {  // nor a stone already in the wall
+    EXPECT_LT(sim.at("wall_max_shift_after_placement_m").get<double>(), 0.05);
+  }
   for (const auto& p : report.at("placements")) {
     EXPECT_TRUE(p.contains("execution_s"));
     EXPECT_GT(p.at("execution_s").get<double>(), 0.0);
