@@ -43,18 +43,28 @@ std::string stage_summary(const planner::PlanResult& result) {
   return rejected.empty() ? text : text + "; rejected: " + rejected;
 }
 
-void run_plan(CLI::App& command, const PlanOptions& o) {
-  auto site = model::load_site(o.site);
+}  // namespace
+
+model::SiteSpec load_site_with_overrides(const CLI::App& command, const std::string& site_file,
+                                         std::size_t stones, std::uint64_t seed) {
+  auto site = model::load_site(site_file);
   if (command.count("--seed")) {
     if (site.inventory.kind != model::InventorySpec::Kind::kGenerated)
       throw BadInput("--seed applies to generated inventories; site '" + site.name +
                      "' loads meshes from a directory");
-    site.inventory.seed = o.seed;
+    site.inventory.seed = seed;
   }
   if (command.count("--stones")) {
-    if (o.stones == 0) throw BadInput("--stones must be at least 1");
-    site.inventory.count = o.stones;
+    if (stones == 0) throw BadInput("--stones must be at least 1");
+    site.inventory.count = stones;
   }
+  return site;
+}
+
+namespace {
+
+void run_plan(CLI::App& command, const PlanOptions& o) {
+  auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
   const auto terrain = model::build_terrain(site.terrain);
   const auto target = model::build_target_wall(site.wall, terrain);
   const planner::WallGeometry wall(site.wall, terrain);

@@ -62,17 +62,7 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 }
 
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
-  auto site = model::load_site(o.site);
-  if (command.count("--seed")) {
-    if (site.inventory.kind != model::InventorySpec::Kind::kGenerated)
-      throw BadInput("--seed applies to generated inventories; site '" + site.name +
-                     "' loads meshes from a directory");
-    site.inventory.seed = o.seed;
-  }
-  if (command.count("--stones")) {
-    if (o.stones == 0) throw BadInput("--stones must be at least 1");
-    site.inventory.count = o.stones;
-  }
+  auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
   if (o.supervised && o.script.empty())
     throw BadInput("--supervised needs --script FILE (the interactive console is not wired yet)");
   std::optional<OperatorScript> script;

@@ -9,6 +9,7 @@
 #include "drystone/planner/grasp_planner.hpp"
 #include "drystone/planner/motion_planner.hpp"
 #include "drystone/planner/planning_scene.hpp"
+#include "mesh_test_helpers.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -26,30 +27,9 @@ inline const model::MachineModel& machine() {
   return m;
 }
 
-/// Splits every triangle into 4, `levels` times (grasp slabs need vertices inside the faces).
+/// A closed a x b x c box centred at the origin, subdivided `levels` times.
 inline model::TriangleMesh subdivided_box(double a, double b, double c, int levels = 4) {
-  model::TriangleMesh mesh = model::box_mesh(model::Vector3(a, b, c) / 2);
-  for (int l = 0; l < levels; ++l) {
-    model::TriangleMesh out;
-    out.vertices = mesh.vertices;
-    std::map<std::pair<int, int>, int> mid;
-    auto midpoint = [&](int p, int q) {
-      auto key = std::minmax(p, q);
-      auto it = mid.find(key);
-      if (it != mid.end()) return it->second;
-      out.vertices.push_back(0.5 * (mesh.vertices[p] + mesh.vertices[q]));
-      return mid[key] = int(out.vertices.size()) - 1;
-    };
-    for (const auto& f : mesh.faces) {
-      const int ab = midpoint(f[0], f[1]), bc = midpoint(f[1], f[2]), ca = midpoint(f[2], f[0]);
-      out.faces.push_back({f[0], ab, ca});
-      out.faces.push_back({f[1], bc, ab});
-      out.faces.push_back({f[2], ca, bc});
-      out.faces.push_back({ab, bc, ca});
-    }
-    mesh = std::move(out);
-  }
-  return mesh;
+  return subdivide(model::box_mesh(model::Vector3(a, b, c) / 2), levels);
 }
 
 inline model::Heightfield flat_terrain(double roughness = 0.0, std::uint64_t seed = 7) {

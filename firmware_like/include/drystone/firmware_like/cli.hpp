@@ -5,6 +5,8 @@
 /// Exit status: 0 on success, 2 on bad usage or bad input (the message names the problem: file,
 /// field, value), 1 on an internal failure.
 
+#include "drystone/model/site.hpp"
+
 #include <CLI/CLI.hpp>
 
 #include <string>
@@ -21,6 +23,12 @@ class BadInput : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// Loads a site file and applies a command's `--stones N` and `--seed S` overrides (only the
+/// options given on `command`'s line count). Throws BadInput for --seed on a directory inventory
+/// or --stones 0; model::SiteError (file, field, value) for a bad site file.
+model::SiteSpec load_site_with_overrides(const CLI::App& command, const std::string& site_file,
+                                         std::size_t stones, std::uint64_t seed);
 
 /// Adds `drystone stones ...` (generate, info).
 void add_stones_commands(CLI::App& app);
