@@ -29,6 +29,9 @@ struct PlanOptions {
   int threads{0};
 };
 
+// A stone that moves more than this when settled in the whole wall has left its place.
+constexpr double kMaxSettleInWall_m = 0.15;
+
 double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
@@ -114,13 +117,31 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     }
     const auto& best = result.ranked.front();
     const auto& stone = stones[best.stone_index];
-    bodies.push_back(world.add_stone(stone, best.settled_site_T_stone, physics::Motion::kDynamic));
+    const physics::BodyId body =
+        world.add_stone(stone, best.settled_site_T_stone, physics::Motion::kDynamic);
     physics::RestCriteria rest;
     rest.max_time_s = 3.0;
     world.run_until_rest(rest);
+    available.erase(std::find(available.begin(), available.end(), best.stone_index));
+    // The planner validates a candidate among its neighbours only; in the whole wall it can
+    // still roll off. Such a stone is taken out (of the wall and of the inventory) and reported.
+    const model::Transform rest_pose = world.pose(body);
+    const double moved = (rest_pose.translation() - best.settled_site_T_stone.translation()).norm();
+    if (moved > kMaxSettleInWall_m || wall.outside_distance(rest_pose.translation()) > 0.0) {
+      spdlog::warn(
+          "stone {} of {}: {} left its place when settled in the wall (moved {:.2f} m); "
+          "taken out",
+          placed.size() + 1, stones.size(), stone.id, moved);
+      world.remove_body(body);
+      world.run_until_rest(rest);
+      for (std::size_t k = 0; k < placed.size(); ++k)
+        placed[k].site_T_stone = world.pose(bodies[k]);
+      report.fell_after_placement.push_back(stone.id);
+      continue;
+    }
+    bodies.push_back(body);
     placed.push_back({&stone, {}});
     for (std::size_t k = 0; k < placed.size(); ++k) placed[k].site_T_stone = world.pose(bodies[k]);
-    available.erase(std::find(available.begin(), available.end(), best.stone_index));
 
     planner::BuildRecord record;
     record.stone_id = stone.id;
@@ -129,6 +150,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     record.score_terms = {{"under_gap_m", best.metrics.under_gap_m},
                           {"face_gap_m", best.metrics.face_gap_m},
                           {"height_m", best.metrics.height_m},
+                          {"course_step_m", best.metrics.course_step_m},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
     for (const auto& [name, count] : result.stage_counts)
       record.candidates.push_back({name, count});

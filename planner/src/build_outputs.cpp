@@ -96,6 +96,7 @@ std::string report_json(const BuildReport& report) {
   j["stones_available"] = report.stones_available;
   j["stones_placed"] = report.placements.size();
   j["stop_reason"] = report.stop_reason;
+  j["fell_after_placement"] = report.fell_after_placement;
   j["wall_height_m"] = finite(m.wall_height_m, "wall_height_m");
   j["face_deviation_m"] = stats_json(m.face_deviation_m, "face_deviation_m");
   Json signed_stats = stats_json(m.signed_deviation_m, "face_deviation_signed_m");

@@ -38,6 +38,8 @@ PlacementPlanner::PlacementPlanner(const WallGeometry& wall, const model::Height
 
 namespace {
 
+constexpr std::size_t kCourseEdge = static_cast<std::size_t>(-1);  // a course pose, no edge
+
 struct PoseCandidate {
   std::size_t stone{0};  // index into attributes
   std::size_t edge{0};
@@ -83,6 +85,88 @@ std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a
   }
   pose.translation() = rim.position - pose.linear() * edge.midpoint - inset * rim.face_normal;
   return pose;
+}
+
+// Course poses (not in the paper, which derives every orientation from an edge match): a mason
+// lays a stone with one principal axis along the wall and a flat bed down, as a stretcher
+// (length along the face) or a header (length into the wall), so that courses come out level
+// and the face is a flat side of the stone. For each of four principal-axis assignments and
+// the four proper rotations that keep it, the pose is levelled on the stone's most downward VSA
+// face and yawed so that its most outward VSA face lies on the target face; the seat search in
+// adjust() then slides and sets it down exactly like an edge pose.
+std::vector<Transform> course_poses(const StoneAttributes& a, const RimPoint& rim,
+                                    const WallGeometry& wall, double inset) {
+  Vector3 along = rim.tangent;
+  along.z() = 0.0;
+  Vector3 inward = -rim.face_normal;
+  inward.z() = 0.0;
+  if (along.norm() < 1e-9 || inward.norm() < 1e-9) return {};
+  along.normalize();
+  inward = (inward - inward.dot(along) * along).normalized();
+  const Vector3 up = Vector3::UnitZ();
+  model::Matrix3 target;
+  target << along, up, inward;
+  double total_area = 0.0;
+  for (const auto& r : a.faces.regions) total_area += r.area;
+  // (axis along the wall, axis up): stretcher on edge, stretcher flat, header flat, header on
+  // edge. Canonical x is the longest principal axis, z the shortest.
+  constexpr int kAssignments[4][2] = {{0, 1}, {0, 2}, {1, 2}, {2, 1}};
+  std::vector<Transform> poses;
+  for (const auto& [along_axis, up_axis] : kAssignments) {
+    const int across_axis = 3 - along_axis - up_axis;
+    for (double sign_along : {1.0, -1.0}) {
+      for (double sign_up : {1.0, -1.0}) {
+        model::Matrix3 source;
+        source.col(0) = sign_along * Vector3::Unit(along_axis);
+        source.col(1) = sign_up * Vector3::Unit(up_axis);
+        source.col(2) = Vector3::Unit(across_axis);
+        // Same handedness as the target frame, so the product is a rotation.
+        if (source.determinant() * target.determinant() < 0.0) source.col(2) *= -1.0;
+        model::Matrix3 rotation = target * source.transpose();
+        // Level the bed: the sizeable VSA face that points most downward goes exactly down.
+        const VsaRegion* bed = nullptr;
+        for (const auto& r : a.faces.regions)
+          if (r.area >= 0.04 * total_area &&
+              (!bed || (rotation * r.normal).z() < (rotation * bed->normal).z()))
+            bed = &r;
+        if (bed && (rotation * bed->normal).z() < -std::cos(35.0 * M_PI / 180.0))
+          rotation =
+              Eigen::Quaterniond::FromTwoVectors(rotation * bed->normal, -up).toRotationMatrix() *
+              rotation;
+        // Yaw the most outward near-vertical VSA face onto the target face.
+        const VsaRegion* face = nullptr;
+        double best = std::cos(40.0 * M_PI / 180.0);
+        for (const auto& r : a.faces.regions) {
+          const Vector3 n = rotation * r.normal;
+          if (r.area < 0.04 * total_area || std::abs(n.z()) > 0.5) continue;
+          const double outward = -n.head<2>().normalized().dot(inward.head<2>());
+          if (outward > best) best = outward, face = &r;
+        }
+        if (face) {
+          const Vector3 n = rotation * face->normal;
+          const double yaw = std::atan2(-inward.y(), -inward.x()) - std::atan2(n.y(), n.x());
+          rotation = Eigen::AngleAxisd(yaw, up).toRotationMatrix() * rotation;
+        }
+        // Centred on the rim point along the wall, its most outward point on the face, its
+        // lowest point at the rim height; adjust() seats it from there.
+        double lo_along = 1e300, hi_along = -1e300, lo_in = 1e300, lo_z = 1e300, hi_in = -1e300;
+        for (const auto& v : a.hull.vertices) {
+          const Vector3 q = rotation * v;
+          lo_along = std::min(lo_along, q.dot(along)), hi_along = std::max(hi_along, q.dot(along));
+          lo_in = std::min(lo_in, q.dot(inward)), hi_in = std::max(hi_in, q.dot(inward));
+          lo_z = std::min(lo_z, q.z());
+        }
+        // A stone thicker than the wall at this height cannot be a course stone here.
+        if (hi_in - lo_in > 2.0 * wall.half_width(rim.position.z()) + 0.05) continue;
+        Transform pose = Transform::Identity();
+        pose.linear() = rotation;
+        pose.translation() = rim.position - 0.5 * (lo_along + hi_along) * along +
+                             (inset - lo_in) * inward + (-lo_z) * up;
+        poses.push_back(pose);
+      }
+    }
+  }
+  return poses;
 }
 
 // Signed distance of point q inside the convex polygon (counter-clockwise), negative outside.
@@ -145,11 +229,12 @@ enum Verdict : char {
   kSupport,
   kTooFarOut,
   kNoSeat,
-  kEndProtrusion
+  kEndProtrusion,
+  kBlocksOppositeFace
 };
-constexpr const char* kVerdictNames[] = {"pass",        "ratio",      "protrusion",
-                                         "penetration", "top_normal", "support",
-                                         "too_far_out", "no_seat",    "end_protrusion"};
+constexpr const char* kVerdictNames[] = {
+    "pass",    "ratio",       "protrusion", "penetration",    "top_normal",
+    "support", "too_far_out", "no_seat",    "end_protrusion", "blocks_opposite_face"};
 
 // The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
 // PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
@@ -175,6 +260,20 @@ struct PoseChecks {
       if (std::max(-w.u, w.u - wall.length()) > s.max_end_protrusion_m) return kEndProtrusion;
     }
     return kPass;
+  }
+  // A double-faced wall (not in the paper): a face stone may reach across to the other face (a
+  // through stone) or leave room there for another face stone, but not leave a slot narrower
+  // than min_opposite_slot_m that no stone can fill.
+  bool blocks_opposite_face(const StoneAttributes& a, const Transform& pose) const {
+    double gap[2] = {1e300, 1e300};  // to side 0 (s > 0) and side 1 faces
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall.to_wall(pose * v);
+      const double half = wall.half_width(w.z);
+      gap[0] = std::min(gap[0], half - w.s);
+      gap[1] = std::min(gap[1], half + w.s);
+    }
+    const double other = std::max(gap[0], gap[1]);
+    return other > s.through_stone_tolerance_m && other < s.min_opposite_slot_m;
   }
   // Whether the centre of mass projects inside the contact polygon (static stability).
   bool supported(const StoneAttributes& a, const Transform& pose) const {
@@ -204,6 +303,7 @@ struct PoseChecks {
     const double h = std::abs(centroid.z() - rim.position.z());
     if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
     if (const Verdict v = protrusion_verdict(a, pose); v != kPass) return v;
+    if (blocks_opposite_face(a, pose)) return kBlocksOppositeFace;
     if (penetration_of(a, pose) > s.max_penetration_before_icp_m) return kPenetration;
     if (!supported(a, pose)) return kSupport;
     // Mean exposed top normal by rays from above over the stone's footprint (eq. 2); a level top
@@ -280,8 +380,28 @@ struct PoseChecks {
     // The wall rises course by course: a stone placed high while low places are still open
     // pays for the height of its underside above the lowest rim point.
     metrics.height_m = std::max(0.0, box.min.z() - lowest_rim_z);
+    // Coursing: where a neighbour stands beside the stone on this face (its rim rises at least
+    // 10 cm above the stone's underside just past the stone's ends), the stone's top should come
+    // level with the neighbour's, so the next course finds a level bed.
+    double step_sum = 0.0;
+    int steps = 0;
+    for (double u : {u_min - 0.05, u_max + 0.05}) {
+      if (u < 0.0 || u > wall.length()) continue;
+      const Vector3 foot = wall.face_point(side, u, box.min.z());
+      const Vector3 inward = -wall.face_normal(side, u, box.min.z());
+      double neighbour_top = -1e300;
+      for (double d = 0.0; d <= s.search.rim_depth_m + 1e-9; d += 0.025) {
+        const Vector3 q = foot + d * inward;
+        neighbour_top = std::max(neighbour_top, surface.height_at(q.x(), q.y()));
+      }
+      if (neighbour_top < box.min.z() + 0.1) continue;
+      step_sum += std::abs(box.max.z() - neighbour_top);
+      ++steps;
+    }
+    metrics.course_step_m = steps > 0 ? step_sum / steps : 0.0;
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
-                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m;
+                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
+                    s.weight_course_step * metrics.course_step_m;
   }
 };
 
@@ -385,6 +505,23 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     }
   }
   stage("matches", matches);
+  // Course poses at candidates thinned to course_candidate_spacing_m per face (the seat search
+  // slides each one further along the rim), for every available stone.
+  std::size_t course = 0;
+  if (s.course_poses) {
+    double last_u[2] = {-1e300, -1e300};
+    for (auto c : space.candidates) {
+      const RimPoint& rim = space.rim[c];
+      if (rim.u - last_u[rim.side] < s.course_candidate_spacing_m - 1e-9) continue;
+      last_u[rim.side] = rim.u;
+      for (auto stone : available)
+        for (const auto& pose : course_poses(attributes[stone], rim, wall_, s.face_inset_m)) {
+          poses.push_back({stone, kCourseEdge, c, pose});
+          ++course;
+        }
+    }
+  }
+  stage("course_poses", course);
   stage("poses", poses.size());
   if (poses.empty()) {
     result.status = PlanStatus::kNoCandidate;
@@ -499,6 +636,32 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     result.reason = "every pose failed the stability or fit heuristics";
     return result;
   }
+  // Cheap before expensive (not in the paper, which refines every survivor): rank the survivors
+  // by the score of their seated pose and refine only the best max_icp_candidates, at most
+  // max_icp_per_stone of each stone so that the physics stage still sees several stones.
+  if (static_cast<int>(survivors.size()) > s.max_icp_candidates) {
+    std::vector<double> prescore(survivors.size());
+    detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
+      CandidateMetrics m;
+      checks.score(attributes[survivors[i].stone], survivors[i].pose,
+                   space.rim[survivors[i].rim].side, space.lowest_rim_z, m);
+      prescore[i] = m.score;
+    });
+    std::vector<std::size_t> order(survivors.size());
+    std::iota(order.begin(), order.end(), std::size_t{0});
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
+    std::map<std::size_t, int> per_stone;
+    std::vector<PoseCandidate> kept;
+    for (auto i : order) {
+      if (per_stone[survivors[i].stone] >= s.max_icp_per_stone) continue;
+      ++per_stone[survivors[i].stone];
+      kept.push_back(survivors[i]);
+      if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
+    }
+    survivors = std::move(kept);
+  }
+  stage("preranked", survivors.size());
 
   // --- ICP refinement against the surroundings and the goal surface ------------------------------
   detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
@@ -530,7 +693,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     refined.pose = icp.target_T_source * candidate.pose;
     auto acceptable = [&](const Transform& pose) {
       return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) == kPass &&
-             supported(a, pose);
+             !checks.blocks_opposite_face(a, pose) && supported(a, pose);
     };
     if (adjust(refined) == Adjust::kDone && acceptable(refined.pose)) {
       candidate.pose = refined.pose;
@@ -574,10 +737,34 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // ---------------------------------------------------
   const physics::SettleScene scene(terrain_, placed, 3);
   std::vector<physics::SettleResult> settled(shortlist.size());
+  std::vector<char> reseated(shortlist.size(), 0);
   detail::parallel_for(shortlist.size(), s.threads, [&](std::size_t i) {
-    const auto& a = attributes[shortlist[i].stone];
-    settled[i] = scene.validate(*a.stone, a.hull, shortlist[i].pose, s.settle);
+    auto& candidate = shortlist[i];
+    const auto& a = attributes[candidate.stone];
+    settled[i] = scene.validate(*a.stone, a.hull, candidate.pose, s.settle);
+    // Seating by physics (not in the paper): a stone that came to rest beyond the movement
+    // limits without disturbing the wall found a seat of its own, a little away from the planned
+    // one. That rest pose is a new candidate: if it passes the fit checks (protrusion,
+    // penetration) it is validated again from scratch, with the same limits; the machine then
+    // places it at that pose.
+    const auto& first = settled[i];
+    if (!s.reseat_in_physics || first.status != physics::SettleStatus::kMovedTooFar ||
+        !first.came_to_rest || first.candidate_translation_m > s.max_reseat_translation_m ||
+        first.candidate_rotation_rad > s.max_reseat_rotation_rad ||
+        first.max_placed_translation_m > s.settle.max_placed_translation_m)
+      return;
+    const Transform seat = first.settled_site_T_candidate;
+    if (checks.protrusion_verdict(a, seat) != kPass || checks.blocks_opposite_face(a, seat) ||
+        penetration_of(a, seat) > s.max_penetration_m)
+      return;
+    auto second = scene.validate(*a.stone, a.hull, seat, s.settle);
+    if (second.status != physics::SettleStatus::kStable) return;
+    candidate.pose = seat;
+    settled[i] = std::move(second);
+    reseated[i] = 1;
   });
+  std::size_t reseated_count = 0;
+  for (char r : reseated) reseated_count += r;
 
   // --- scoring ---------------------------------------------------------------------------------
   auto score = [&](const PoseCandidate& c, const Transform& pose, CandidateMetrics& metrics) {
@@ -600,6 +787,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     score(c, placement.settled_site_T_stone, placement.metrics);
     result.ranked.push_back(placement);
   }
+  stage("reseated", reseated_count);
   stage("stable", result.ranked.size());
   if (result.ranked.empty()) {
     result.status = PlanStatus::kAllUnstable;

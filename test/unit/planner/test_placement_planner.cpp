@@ -100,13 +100,23 @@ class PoseChecks : public ::testing::Test {
 };
 
 TEST_F(PoseChecks, ABlockOnTheGroundAgainstTheFacePasses) {
-  // 0.6 long, 0.8 deep, 0.3 high, its outer face 1 cm inside the left face.
-  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
-  const auto result = check(block, at(1.0, 0.09, 0.15));
+  // 0.6 long, 0.45 deep, 0.3 high, its outer face 1 cm inside the left face.
+  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
+  const auto result = check(block, at(1.0, 0.265, 0.15));
   EXPECT_EQ(result.verdict, "pass");
   EXPECT_EQ(result.rim.side, 0);
   EXPECT_LE(result.protrusion_m, 0.0);
   EXPECT_NEAR(result.metrics.under_gap_m, 0.0, 0.01);
+}
+
+TEST_F(PoseChecks, AFaceStoneLeavingAnUnfillableSlotFailsAndAThroughStonePasses) {
+  // 0.8 deep against the left face of the 1 m wall: 0.2 m is left before the right face, too
+  // narrow for another face stone.
+  const auto deep = add("deep", testing::centred_box(0.6, 0.8, 0.3));
+  EXPECT_EQ(check(deep, at(1.0, 0.09, 0.15)).verdict, "blocks_opposite_face");
+  // 0.95 deep: it reaches to within 4 cm of the right face, a through stone.
+  const auto through = add("through", testing::centred_box(0.6, 0.95, 0.3));
+  EXPECT_EQ(check(through, at(1.0, 0.015, 0.15)).verdict, "pass");
 }
 
 TEST_F(PoseChecks, ASlabStandingOnEdgeFailsTheRatio) {
@@ -116,50 +126,50 @@ TEST_F(PoseChecks, ASlabStandingOnEdgeFailsTheRatio) {
 }
 
 TEST_F(PoseChecks, ABlockOutsideTheFaceFailsTheProtrusion) {
-  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
-  const auto result = check(block, at(1.0, 0.20, 0.15));  // 10 cm out of the left face
+  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
+  const auto result = check(block, at(1.0, 0.375, 0.15));  // 10 cm out of the left face
   EXPECT_EQ(result.verdict, "protrusion");
   EXPECT_NEAR(result.protrusion_m, 0.10, 0.01);
 }
 
 TEST_F(PoseChecks, ABlockSunkIntoTheGroundFailsThePenetration) {
-  const auto block = add("block", testing::centred_box(0.6, 0.8, 0.3));
-  const auto result = check(block, at(1.0, 0.09, 0.05));  // 10 cm into the ground
+  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
+  const auto result = check(block, at(1.0, 0.265, 0.05));  // 10 cm into the ground
   EXPECT_EQ(result.verdict, "penetration");
   EXPECT_NEAR(result.penetration_m, 0.10, 0.02);
 }
 
 TEST_F(PoseChecks, ABlockOverhangingTheStoneBelowFailsTheSupport) {
-  const auto lower = add("lower", testing::centred_box(0.6, 0.8, 0.3));
-  const auto upper = add("upper", testing::centred_box(0.6, 0.8, 0.3));
-  const std::vector<physics::PlacedStone> wall_so_far = {placed(lower, at(1.3, 0.09, 0.15))};
+  const auto lower = add("lower", testing::centred_box(0.6, 0.45, 0.3));
+  const auto upper = add("upper", testing::centred_box(0.6, 0.45, 0.3));
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(lower, at(1.3, 0.265, 0.15))};
   // On the lower block (x 1.0-1.6) but centred at x = 1.75: only 0.15 m of it rests on the block.
-  EXPECT_EQ(check(upper, at(1.75, 0.09, 0.45), wall_so_far).verdict, "support");
+  EXPECT_EQ(check(upper, at(1.75, 0.265, 0.45), wall_so_far).verdict, "support");
   // Centred on it, it passes.
-  EXPECT_EQ(check(upper, at(1.3, 0.09, 0.45), wall_so_far).verdict, "pass");
+  EXPECT_EQ(check(upper, at(1.3, 0.265, 0.45), wall_so_far).verdict, "pass");
 }
 
 TEST_F(PoseChecks, ATopSlopingAt50DegreesFailsTheTopNormal) {
   // A flat-bottomed block whose top rises into the wall (towards -y) at 50 degrees: its top
   // faces out of the wall and n_g . n = cos 50 < 0.7.
-  auto mesh = testing::centred_box(0.6, 0.8, 0.2);
+  auto mesh = testing::centred_box(0.6, 0.45, 0.2);
   for (auto& v : mesh.vertices)
-    if (v.z() > 0.0) v.z() += std::tan(50.0 * M_PI / 180.0) * (0.4 - v.y());
+    if (v.z() > 0.0) v.z() += std::tan(50.0 * M_PI / 180.0) * (0.225 - v.y());
   const auto wedge = add("wedge", mesh);
-  const auto result = check(wedge, at(1.0, 0.09, 0.1));
+  const auto result = check(wedge, at(1.0, 0.265, 0.1));
   EXPECT_EQ(result.verdict, "top_normal");
 }
 
 TEST_F(PoseChecks, ScoringRanksASnugPlacementAboveABridgingOne) {
-  const auto left = add("left", testing::centred_box(0.6, 0.8, 0.3));
-  const auto right = add("right", testing::centred_box(0.6, 0.8, 0.3));
-  const auto candidate = add("candidate", testing::centred_box(0.6, 0.8, 0.3));
+  const auto left = add("left", testing::centred_box(0.6, 0.45, 0.3));
+  const auto right = add("right", testing::centred_box(0.6, 0.45, 0.3));
+  const auto candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
   // Two blocks on the ground with a 0.4 m joint between them (x 0.4-1.0 and 1.4-2.0).
-  const std::vector<physics::PlacedStone> wall_so_far = {placed(left, at(0.7, 0.09, 0.15)),
-                                                         placed(right, at(1.7, 0.09, 0.15))};
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(left, at(0.7, 0.265, 0.15)),
+                                                         placed(right, at(1.7, 0.265, 0.15))};
   // Snug: on the ground right next to the right block. Bridging: across the joint, on top.
-  const auto snug = check(candidate, at(2.31, 0.09, 0.15), wall_so_far);
-  const auto bridging = check(candidate, at(1.2, 0.09, 0.45), wall_so_far);
+  const auto snug = check(candidate, at(2.31, 0.265, 0.15), wall_so_far);
+  const auto bridging = check(candidate, at(1.2, 0.265, 0.45), wall_so_far);
   EXPECT_LT(snug.metrics.under_gap_m, bridging.metrics.under_gap_m);
   EXPECT_LT(snug.metrics.score, bridging.metrics.score);
 }

@@ -70,6 +70,10 @@ struct BuildReport {
   std::size_t stones_available{0};
   std::string stop_reason;  ///< e.g. "inventory_used", "no_candidate" (the planner's status text)
   std::vector<BuildRecord> placements;
+  /// Stones that the planner's validation accepted but that left their place when settled in
+  /// the whole wall (moved more than the limit or out of the target volume): taken out of the
+  /// wall and the inventory, listed here, never counted as placed.
+  std::vector<std::string> fell_after_placement;
   WallMetrics metrics;               ///< measure_wall on the final as-built wall
   MetricsSettings metrics_settings;  ///< the settings `metrics` was measured with
   StabilityResult stability;         ///< check_stability on the final wall
@@ -87,14 +91,14 @@ struct TimingSummary {
 TimingSummary summarize_times(std::span<const double> seconds);
 
 /// report.json's text. Top-level fields: format ("drystone.build_report"), version (1), site,
-/// seed, stones_available, stones_placed, stop_reason, wall_height_m, face_deviation_m {p50, p95,
-/// max}, face_deviation_signed_m {p50, p95, max, min}, face_coverage, void_fraction, stable,
-/// max_settle_displacement_m, planning_s {median, p95, total}, execution_s {median, p95, total}
-/// (only when every placement has one), alerts_total (only when any placement has a count),
-/// samples {counts of WallMetrics}, bands [{bottom_m, samples [2], covered [2]}], definitions
-/// {the MetricsSettings, stability_seconds, stability_threshold_m}, stability {most_moved_id,
-/// simulated_s, stones [{id, translation_m, rotation_rad}]}, placements [{index, stone_id,
-/// pose {position_m, quaternion_xyzw, matrix}, score, score_terms {name: value},
+/// seed, stones_available, stones_placed, stop_reason, fell_after_placement [ids], wall_height_m,
+/// face_deviation_m {p50, p95, max}, face_deviation_signed_m {p50, p95, max, min}, face_coverage,
+/// void_fraction, stable, max_settle_displacement_m, planning_s {median, p95, total}, execution_s
+/// {median, p95, total} (only when every placement has one), alerts_total (only when any placement
+/// has a count), samples {counts of WallMetrics}, bands [{bottom_m, samples [2], covered [2]}],
+/// definitions {the MetricsSettings, stability_seconds, stability_threshold_m}, stability
+/// {most_moved_id, simulated_s, stones [{id, translation_m, rotation_rad}]}, placements [{index,
+/// stone_id, pose {position_m, quaternion_xyzw, matrix}, score, score_terms {name: value},
 /// candidates {stage: count} (in stage order), planning_s, execution_s?, alert_count?}].
 std::string report_json(const BuildReport& report);
 

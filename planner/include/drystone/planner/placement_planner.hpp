@@ -37,11 +37,27 @@ struct PlannerSettings {
   double max_penetration_m{0.03};
   double max_protrusion_m{0.04};      ///< beyond a target face
   double max_end_protrusion_m{0.15};  ///< beyond the wall's end planes
-  double face_inset_m{0.01};          ///< stones are posed this far inside the face
-  double min_other_face_down{0.5};    ///< the non-face side of the edge must point down
+  /// Double-faced wall: the room a face stone leaves before the other face must be at most
+  /// through_stone_tolerance_m (it is a through stone) or at least min_opposite_slot_m (another
+  /// face stone fits there); anything between is a slot no stone fills.
+  double through_stone_tolerance_m{0.08};
+  double min_opposite_slot_m{0.35};
+  double face_inset_m{0.01};        ///< stones are posed this far inside the face
+  double min_other_face_down{0.5};  ///< the non-face side of the edge must point down
   /// Besides the paper's pose (edge on the rim, face on the target face), also try the pose with
   /// the edge's other face (the bed) turned level and the face yawed onto the target face.
   bool level_beds{true};
+  /// Course poses (not in the paper): every available stone is also tried at the candidates
+  /// (thinned to course_candidate_spacing_m per face) with a principal axis along the wall, its
+  /// flattest downward face levelled and its most outward face on the target face, as a mason
+  /// lays stretchers and headers; they go through the same seat search, heuristics, ICP and
+  /// physics as the edge poses.
+  bool course_poses{true};
+  double course_candidate_spacing_m{0.45};
+  /// Cheap before expensive: heuristic survivors are ranked by their score before ICP and only
+  /// the best max_icp_candidates (at most max_icp_per_stone per stone) are refined.
+  int max_icp_candidates{48};
+  int max_icp_per_stone{4};
   /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
   /// outward point is on the target face, then slide it along the rim (at most max_slide_m) to
   /// the nearest place where, set down onto what lies below, it rises at most max_rise_m.
@@ -62,12 +78,21 @@ struct PlannerSettings {
   int max_physics_candidates{12};
   /// Physics validation; a placed stone may shift up to 3 cm when a heavy stone lands on it.
   physics::SettleParameters settle{.max_placed_translation_m = 0.03};
+  /// Seating by physics: a candidate that came to rest beyond the settle limits, but within
+  /// these, without disturbing a placed stone, is re-validated from its rest pose (which must
+  /// pass the protrusion and penetration checks) and, if stable there, kept at that pose.
+  bool reseat_in_physics{true};
+  double max_reseat_translation_m{0.25};
+  double max_reseat_rotation_rad{0.45};
   /// Scoring weights (lower score is better): mean gap under the stone and mean gap between the
   /// stone and the target face over the stone's extent on that face.
   double weight_under_gap{1.0};
   double weight_face_gap{1.0};
   /// Per metre of the stone's underside above the lowest rim point: keeps the courses level.
   double weight_height{0.3};
+  /// Per metre between the stone's top and the top of a neighbour standing beside it on the
+  /// same face: courses come out level, so the next course finds a level bed.
+  double weight_course_step{0.3};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -86,6 +111,7 @@ struct CandidateMetrics {
   double under_gap_m{0.0};
   double face_gap_m{0.0};
   double height_m{0.0};  ///< underside above the lowest rim point (the height term of the score)
+  double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
@@ -102,12 +128,12 @@ struct Placement {
 struct PlanResult {
   PlanStatus status{PlanStatus::kNoCandidate};
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
-  /// Candidates left after each stage, in order (rim_points, candidates, matches, poses,
-  /// heuristics, icp, physics_input, stable).
+  /// Candidates left after each stage, in order (rim_points, candidates, matches,
+  /// course_poses, poses, heuristics, preranked, icp, physics_input, reseated, stable).
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
-  /// penetration, support, top_normal)
+  /// end_protrusion, blocks_opposite_face, penetration, support, top_normal)
   /// and after ICP (icp_failed, icp_penetration), and in physics (the settle status names).
   std::map<std::string, std::size_t> rejections;
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
@@ -116,7 +142,7 @@ struct PlanResult {
 /// The heuristics and score of one given pose (PlacementPlanner::check_pose).
 struct PoseCheck {
   /// "pass" or the first failed heuristic: ratio (eq. 1), protrusion, end_protrusion,
-  /// penetration, support, top_normal (eq. 2).
+  /// blocks_opposite_face, penetration, support, top_normal (eq. 2).
   std::string verdict;
   RimPoint rim;               ///< the rim point the checks referred to
   double penetration_m{0.0};  ///< deepest sample below the upper surface (> 0: into it)
