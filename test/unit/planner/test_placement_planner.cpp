@@ -63,6 +63,43 @@ TEST(PlacementPlanner, FirstStoneGoesToAWallEndInsideTheFacesAndIsStable) {
   EXPECT_TRUE(again.ranked.front().settled_site_T_stone.isApprox(best.settled_site_T_stone, 1e-9));
 }
 
+TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
+  // Course poses only (no descriptor matches): a 0.8 x 0.45 x 0.3 block on empty ground.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("block", testing::subdivide(testing::centred_box(0.8, 0.45, 0.3), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;
+  const auto result = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(result.status, PlanStatus::kPlaced) << result.reason;
+  std::size_t course = 0, matches = 1;
+  for (const auto& [name, count] : result.stage_counts) {
+    if (name == "course_poses") course = count;
+    if (name == "matches") matches = count;
+  }
+  EXPECT_EQ(matches, 0u);
+  EXPECT_GT(course, 0u);
+  const auto& pose = result.ranked.front().settled_site_T_stone;
+  // Square to the wall: each box axis along a site axis (within 5 degrees).
+  for (int k = 0; k < 3; ++k)
+    EXPECT_GT(pose.linear().col(k).cwiseAbs().maxCoeff(), std::cos(5.0 * M_PI / 180.0)) << k;
+  // On the ground, and flush with one face: its outermost point within 4 cm of it.
+  double lowest = 1e300, outermost = -1e300;
+  for (const auto& v : attributes[0].hull.vertices) {
+    const Vector3 p = pose * v;
+    lowest = std::min(lowest, p.z());
+    outermost = std::max(outermost, std::abs(p.y()));
+  }
+  EXPECT_NEAR(lowest, 0.0, 0.03);
+  EXPECT_NEAR(outermost, 0.5, 0.04);
+  // Its length lies along the wall or into it, never up: the bed is a large face.
+  EXPECT_LT(std::abs(pose.linear().col(0).z()), 0.1);
+}
+
 // --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
 // A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
 class PoseChecks : public ::testing::Test {
