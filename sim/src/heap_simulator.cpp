@@ -353,6 +353,11 @@ void HeapSimulator::fire_lidars(hal::Time from, hal::Time to) {
   for (std::size_t s = 0; s < lidars_.size(); ++s) {
     const Transform end = site_T_sensor(s);
     packet_buffer_.clear();
+    if (!lidars_active_) {
+      lidars_[s].skip(to);
+      last_sensor_pose_[s] = end;
+      continue;
+    }
     lidars_[s].advance(to, last_sensor_pose_[s], end, scene_, packet_buffer_);
     last_sensor_pose_[s] = end;
     counters_.lidar_packets += packet_buffer_.size();

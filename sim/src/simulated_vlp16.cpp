@@ -78,4 +78,13 @@ void SimulatedVlp16::advance(hal::Time until, const model::Transform& site_T_sta
   }
 }
 
+void SimulatedVlp16::skip(hal::Time until) {
+  if (until <= time_) return;
+  const double dazimuth = 2.0 * M_PI * config_.rotation_hz * kVlp16FiringPeriod_s;
+  const auto firings = (until - time_) / period_;
+  time_ += firings * period_;
+  azimuth_ = std::fmod(azimuth_ + static_cast<double>(firings) * dazimuth, 2.0 * M_PI);
+  firing_in_packet_ = 0;
+}
+
 }  // namespace drystone::sim

@@ -102,6 +102,10 @@ class HeapSimulator {
   hal::Duration control_period() const { return config_.control_period; }
 
   void set_lidar_sink(LidarPacketSink sink) { lidar_sink_ = std::move(sink); }
+  /// While inactive the LiDARs spin on without casting rays or emitting packets (a listener that
+  /// only needs scans now and then saves the ray casting); active by default.
+  void set_lidars_active(bool active) { lidars_active_ = active; }
+  bool lidars_active() const { return lidars_active_; }
 
   // ---- state (for tests, the debug channel and the benchmark) ----
   model::JointVector joint_positions() const { return arm_.positions(); }
@@ -177,6 +181,7 @@ class HeapSimulator {
   std::vector<SimulatedVlp16> lidars_;
   std::vector<model::Transform> last_sensor_pose_;
   LidarPacketSink lidar_sink_;
+  bool lidars_active_{true};
   std::vector<Vlp16Bytes> packet_buffer_;
   std::vector<hal::CanFrame> tx_buffer_;
 

@@ -49,6 +49,10 @@ class SimulatedVlp16 {
                const model::Transform& site_T_sensor_end, const model::RayCaster& scene,
                std::vector<Vlp16Bytes>& packets);
 
+  /// Spins on to `until` without casting or emitting anything (nobody listens): the firing clock
+  /// and azimuth advance as in advance(), a partly filled packet is dropped. Cheap.
+  void skip(hal::Time until);
+
   hal::Time time() const { return time_; }
   std::uint64_t packets_sent() const { return packets_sent_; }
 
