@@ -37,6 +37,8 @@ double joint_error(std::size_t j, double a, double b) {
   return std::abs(continuous_joint(j) ? hal::wrap_angle(a - b) : a - b);
 }
 
+/// Place runs kPlanning -> kFollowing -> kReleasing -> kPlanning (the retreat) -> kFollowing:
+/// the jaws leave the released stone before the next work is planned or the wall rescanned.
 enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kReleasing };
 
 }  // namespace
@@ -101,6 +103,7 @@ struct Runtime::Job {
   std::string stone;
   std::size_t index{0};
   Phase phase{Phase::kPlanning};
+  bool retreating{false};  ///< Place: released, now moving the jaws off the stone
   std::uint64_t run{0};
   hal::Time phase_start{0};
   struct Results {
@@ -383,6 +386,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
             {"plan_placement"});
       break;
     case fsm::WorkKind::kGrasp: {
+      grasp_open_m_.reset();
       tasks::GraspRequest req;
       req.stone_id = stone;
       req.start = start;
@@ -538,6 +542,7 @@ void Runtime::poll_work(hal::Time now) {
           failed(r.grasp.status, r.grasp.detail);
         } else {
           grapple_command_ = {hal::GrappleMode::kOpen, r.grasp.open_m, 0.0};
+          grasp_open_m_ = r.grasp.open_m;
           job_->phase = Phase::kOpening;
           job_->phase_start = now;
         }
@@ -622,6 +627,12 @@ void Runtime::advance_job(hal::Time now) {
       if (j.kind == fsm::WorkKind::kGrasp) {
         j.phase = Phase::kClosing;
         grapple_command_ = {hal::GrappleMode::kClose, 0.0, j.r->grasp.close_pressure_pa};
+      } else if (j.kind == fsm::WorkKind::kPlace && j.retreating) {
+        follow_.reset();
+        stopping_ = true;
+        fsm::Event e;
+        e.kind = fsm::EventKind::kPlaceDone;
+        complete_job(now, std::move(e));
       } else if (j.kind == fsm::WorkKind::kLift) {
         j.phase = Phase::kLocalizing;
         auto r = j.r;
@@ -636,7 +647,7 @@ void Runtime::advance_job(hal::Time now) {
       } else {
         j.phase = Phase::kReleasing;
         expect_holding_ = false;  // letting go on purpose
-        grapple_command_ = {hal::GrappleMode::kOpen, config_.release_target_m, 0.0};
+        grapple_command_ = {hal::GrappleMode::kOpen, release_target(), 0.0};
       }
       return;
     }
@@ -652,18 +663,48 @@ void Runtime::advance_job(hal::Time now) {
       }
       return;
     case Phase::kReleasing:
-      if (grapple_.valid && !grapple_.holding && grapple_.opening >= config_.release_opening_m) {
+      if (grapple_.valid && !grapple_.holding &&
+          grapple_.opening >= std::min(config_.release_opening_m, release_target() - 0.02)) {
+        // Released: hold the jaws open and the arm at the release pose (the last setpoint) while
+        // the retreat is planned from here; PlaceDone once the jaws are off the stone.
         grapple_command_ = hal::GrappleCommand{};
-        follow_.reset();
-        stopping_ = true;
-        fsm::Event e;
-        e.kind = fsm::EventKind::kPlaceDone;
-        complete_job(now, std::move(e));
+        j.retreating = true;
+        j.phase = Phase::kPlanning;
+        j.phase_start = now;
+        tasks::MotionRequest req;
+        req.goal = tasks::MotionGoal::kRetreat;
+        req.stone_id = j.stone;
+        req.start = last_command_ && last_command_->mode == hal::JointCommandMode::kPosition
+                        ? last_command_->setpoint
+                        : joints_.position;
+        if (j.index < placement_.size()) req.site_T_stone_goal = placement_[j.index].site_T_stone;
+        auto r = j.r;
+        tasks::GraspMotionService& gm = grasp_motion_;
+        tasks::TaskGraph g("retreat");
+        g.add(
+            "plan_retreat",
+            [r, &gm, req](tasks::TaskContext& ctx) {
+              r->motion = gm.plan_motion(req, ctx.token());
+              return tasks::TaskResult::ok();
+            },
+            {}, config_.plan_budget);
+        j.run = submit(std::move(g));
       } else if (in_phase > config_.grapple_timeout) {
         fail("grapple did not release");
       }
       return;
   }
+}
+
+bool Runtime::retreating() const {
+  return job_ && job_->kind == fsm::WorkKind::kPlace && job_->retreating &&
+         job_->phase == Phase::kFollowing && follow_.has_value();
+}
+
+double Runtime::release_target() const {
+  // The jaws open as far as the grasp planner opened them around this stone (checked against
+  // its neighbours at the place pose), not wider.
+  return grasp_open_m_ ? *grasp_open_m_ : config_.release_target_m;
 }
 
 void Runtime::begin_shutdown(hal::Time now) {

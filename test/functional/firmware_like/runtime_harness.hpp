@@ -31,6 +31,7 @@ class FakeWorld final : public dt::WorldService {
   std::vector<std::string> inventory;  // not yet placed
   std::set<std::string> excluded;
   std::string placed_last;
+  int retreats{0};  // retreat motions planned (one after each release)
   bool no_solution{false};
   std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
   std::atomic<int> granules_after_cancel{-1};
@@ -126,6 +127,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     p.status = dt::ServiceStatus::kOk;
     if (req.goal == dt::MotionGoal::kLift) {
       p.trajectory = line(req.start, 1, 0.1, 2.0);
+    } else if (req.goal == dt::MotionGoal::kRetreat) {
+      p.trajectory = line(req.start, 1, 0.05, 1.0);  // boom up, off the released stone
+      std::lock_guard l(world_.m);
+      ++world_.retreats;
     } else {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
       std::lock_guard l(world_.m);

@@ -26,6 +26,8 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
   // The arm really moved: two place motions slewed the cabin by 0.3 rad each.
   EXPECT_NEAR(rig.machine.true_position()[0], 0.6, 0.05);
   EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);
+  // Each release was followed by a retreat (planned and run inside Place).
+  EXPECT_EQ(rig.world.retreats, 2);
   // Every state of the build cycle appears in the event log as a transition target.
   for (const char* s :
        {"Survey", "Digitize", "Select", "Grasp", "Lift", "Place", "Relocalize", "Done"})
@@ -265,6 +267,31 @@ TEST(RuntimeMock, ScriptedOperatorAnswersTheFlipAlertAndStepsASupervisedRun) {
   EXPECT_TRUE(script.finished());
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
   EXPECT_THROW(OperatorScript::parse("when Flying step\n", "bad.script"), drystone::InputError);
+}
+
+TEST(RuntimeMock, ScriptWithStandingRulesStepsEveryTransitionAndPicksInSelectOnly) {
+  Rig rig(2, drystone::fsm::Mode::kSupervised);
+  rig.world.flip_needed.insert("s2");
+  OperatorScript script = OperatorScript::parse(
+      "start\n"
+      "on pending step            # every transition\n"
+      "on AwaitFlip flipped       # whenever a stone must be turned over\n"
+      "when pending Select pick 1 # only in Select, not at the first pending (Survey)\n",
+      "rules.script");
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        if (auto c = script.next(rig.runtime->machine())) rig.command(*c);
+        return rig.state() == State::kDone;
+      },
+      300s));
+  EXPECT_TRUE(script.finished());
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
+  EXPECT_EQ(rig.count_log("\"command\":\"pick 1\",\"accepted\":true"), 1U);
+  EXPECT_EQ(rig.count_log("\"command\":\"flipped\",\"accepted\":true"), 1U);
+  // Each gated transition got exactly one step: no step was refused or lost.
+  EXPECT_EQ(rig.count_log("\"command\":\"step\",\"accepted\":false"), 0U);
+  EXPECT_GE(script.rules_fired(), 3U + 5U * 2U + 1U);
+  EXPECT_THROW(OperatorScript::parse("on Flying step\n", "bad.script"), drystone::InputError);
 }
 
 TEST(RuntimeMock, CleanShutdownCancelsWorkRampsTheArmToRestAndKeepsTheGrip) {

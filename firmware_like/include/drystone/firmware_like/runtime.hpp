@@ -110,8 +110,11 @@ struct RuntimeConfig {
   double arrival_tolerance{0.03};   ///< rad|m, end of a trajectory reached
   hal::Duration arrival_timeout{std::chrono::seconds(10)};  ///< after the trajectory's end
   hal::Duration grapple_timeout{std::chrono::seconds(10)};  ///< open/close must finish by then
-  double release_opening_m{0.3};  ///< Place: released when opened beyond this
-  double release_target_m{1.0};   ///< Place: jaw opening commanded to let go, m
+  double release_opening_m{0.3};  ///< Place: released when opened beyond this (or the target)
+  /// Place: jaw opening commanded to let go, m, when the grasp did not say (else the grasp's
+  /// approach opening). After the release the Place work retreats (MotionGoal::kRetreat) before
+  /// it reports PlaceDone.
+  double release_target_m{1.0};
   hal::Duration plan_budget{std::chrono::seconds(60)};  ///< budget of planning tasks (reported)
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
@@ -159,6 +162,9 @@ class Runtime {
   fsm::FaultFlags last_flags() const { return flags_; }
   /// True while a trajectory is being streamed.
   bool following() const { return follow_.has_value(); }
+  /// True while Place streams the motion after the release (the retreat, and whatever the
+  /// motion service appended to it, e.g. a rescan sweep).
+  bool retreating() const;
 
  private:
   struct Job;
@@ -176,6 +182,7 @@ class Runtime {
   void cancel_job(std::uint64_t work_id, const std::string& why);
   void complete_job(hal::Time now, fsm::Event e);
   void begin_at_current_setpoint();
+  double release_target() const;
   void command_arm(hal::Time now);
   void command_grapple(hal::Time now);
   void log_fsm(hal::Time now);
@@ -201,6 +208,7 @@ class Runtime {
   hal::GrappleCommand grapple_command_{};
   bool grapple_dirty_{false};
   bool expect_holding_{false};
+  std::optional<double> grasp_open_m_;  ///< the approach opening of the current stone's grasp
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;
@@ -212,26 +220,38 @@ class Runtime {
 };
 
 /// Operator commands from a script file (tests, rehearsals), one per line:
-///   COMMAND                 issued as soon as the previous line was
-///   when STATE COMMAND      issued once the machine is in STATE (e.g. `when AwaitFlip flipped`)
-///   when pending COMMAND    issued once a supervised transition waits (e.g. `when pending step`)
-/// `#` starts a comment. Lines are issued in order, at most one per cycle.
+///  - `COMMAND`: issued as soon as the previous line was;
+///  - `when STATE COMMAND`: issued once the machine is in STATE (`when AwaitFlip flipped`);
+///  - `when pending COMMAND`: issued once a supervised transition waits (`when pending step`);
+///  - `when pending STATE COMMAND`: the same, in STATE only (`when pending Select pick 1`);
+///  - `on CONDITION COMMAND`: a standing rule, CONDITION as after `when` (`on pending step`,
+///    `on AwaitFlip flipped`), issued each time its condition becomes true, wherever it stands.
+/// `#` starts a comment. Sequential (`when` and plain) lines are issued in order; at most one
+/// command per cycle, a ready sequential line before a standing rule.
 class OperatorScript {
  public:
   /// Throws InputError naming the source and line for an unknown state name.
   static OperatorScript parse(const std::string& text, const std::string& source = "<script>");
   /// The next command if its condition holds now (then it is consumed), else nullopt.
   std::optional<std::string> next(const fsm::StateMachine& machine);
+  /// Every sequential line issued (standing rules do not count).
   bool finished() const { return index_ >= lines_.size(); }
+  std::size_t issued() const { return index_; }  ///< sequential lines issued so far
+  std::size_t size() const { return lines_.size(); }
+  std::size_t rules_fired() const { return rules_fired_; }  ///< commands of standing rules
 
  private:
   struct Line {
     enum class When { kNow, kState, kPending } when{When::kNow};
-    fsm::State state{fsm::State::kIdle};
+    std::optional<fsm::State> state;  ///< kState: the state; kPending: an optional filter
     std::string command;
+    bool armed{true};  ///< standing rules: the condition was false since the last firing
   };
+  static bool ready(const Line& l, const fsm::StateMachine& machine);
   std::vector<Line> lines_;
+  std::vector<Line> rules_;
   std::size_t index_{0};
+  std::size_t rules_fired_{0};
 };
 
 /// Marks an internal error (assertion hook, missed cycle). Thread-safe; read by every Runtime.
