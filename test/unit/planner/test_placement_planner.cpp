@@ -100,6 +100,24 @@ TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
   EXPECT_LT(std::abs(pose.linear().col(0).z()), 0.1);
 }
 
+TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
+  // 1.6 x 1.4 x 1.2 m on the 1 m wall: no orientation fits between the faces.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("boulder", testing::subdivide(testing::centred_box(1.6, 1.4, 1.2), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  const auto result = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_TRUE(result.status == PlanStatus::kAllRejected ||
+              result.status == PlanStatus::kNoCandidate)
+      << to_string(result.status);
+  EXPECT_TRUE(result.ranked.empty());
+  EXPECT_FALSE(result.reason.empty());
+}
+
 // --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
 // A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
 class PoseChecks : public ::testing::Test {
