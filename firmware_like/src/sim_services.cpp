@@ -3,6 +3,7 @@
 // here, in the runtime layer; the planners read no clock.
 #include "drystone/firmware_like/sim_services.hpp"
 
+#include "drystone/perception/refinement.hpp"
 #include "drystone/planner/grasp_planner.hpp"
 #include "drystone/planner/planning_scene.hpp"
 
@@ -18,6 +19,32 @@ namespace {
 
 double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+double rotation_deg(const model::Transform& a, const model::Transform& b) {
+  return Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180.0 / M_PI;
+}
+
+// One point per occupied cell of `voxel_m`: the mean of its points (the scan's noise averages).
+model::PointCloud voxel_means(const model::PointCloud& cloud, double voxel_m) {
+  struct Cell {
+    model::Vector3 sum{model::Vector3::Zero()};
+    int n{0};
+  };
+  std::map<std::array<std::int64_t, 3>, Cell> cells;
+  for (const auto& p : cloud) {
+    const model::Vector3 v = p.as_vector();
+    const std::array<std::int64_t, 3> key{static_cast<std::int64_t>(std::floor(v.x() / voxel_m)),
+                                          static_cast<std::int64_t>(std::floor(v.y() / voxel_m)),
+                                          static_cast<std::int64_t>(std::floor(v.z() / voxel_m))};
+    Cell& c = cells[key];
+    c.sum += v;
+    ++c.n;
+  }
+  model::PointCloud out;
+  out.reserve(cells.size());
+  for (const auto& [key, c] : cells) out.push_back(model::Vector3(c.sum / c.n));
+  return out;
 }
 
 double max_joint_difference(const model::JointVector& a, const model::JointVector& b) {
@@ -78,6 +105,58 @@ bool SimGroundTruth::is_placed(std::size_t index) const {
 bool SimGroundTruth::is_excluded(std::size_t index) const {
   std::lock_guard lock(mutex_);
   return excluded_.count(index) > 0;
+}
+
+void SimGroundTruth::set_plan(const std::string& id, const model::Transform& grapple_T_stone,
+                              const model::Transform& site_T_target) {
+  std::lock_guard lock(mutex_);
+  planned_grasp_[id] = grapple_T_stone;
+  target_[id] = site_T_target;
+  measured_grasp_.erase(id);
+}
+
+std::optional<model::Transform> SimGroundTruth::planned_grasp(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = planned_grasp_.find(id);
+  if (it == planned_grasp_.end()) return std::nullopt;
+  return it->second;
+}
+
+void SimGroundTruth::set_measured_grasp(const std::string& id,
+                                        const model::Transform& grapple_T_stone) {
+  std::lock_guard lock(mutex_);
+  measured_grasp_[id] = grapple_T_stone;
+}
+
+std::optional<model::Transform> SimGroundTruth::measured_grasp(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = measured_grasp_.find(id);
+  if (it == measured_grasp_.end()) return std::nullopt;
+  return it->second;
+}
+
+std::optional<model::Transform> SimGroundTruth::target(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = target_.find(id);
+  if (it == target_.end()) return std::nullopt;
+  return it->second;
+}
+
+void SimGroundTruth::set_estimate(std::size_t index, const model::Transform& site_T_stone) {
+  std::lock_guard lock(mutex_);
+  estimate_[index] = site_T_stone;
+}
+
+std::optional<model::Transform> SimGroundTruth::estimate(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  const auto it = estimate_.find(index);
+  if (it == estimate_.end()) return std::nullopt;
+  return it->second;
+}
+
+model::Transform SimGroundTruth::believed_pose(std::size_t index, const Snapshot& snapshot) const {
+  if (auto e = estimate(index)) return *e;
+  return snapshot.site_T_stone.at(index);
 }
 
 // ---------------------------------------------------------------- SimWorldService
@@ -147,7 +226,8 @@ tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
   // The as-built wall: the placed stones where the simulator has them now (GROUND TRUTH poses).
   const auto snap = truth_.snapshot();
   std::vector<physics::PlacedStone> placed;
-  for (std::size_t i : truth_.placed()) placed.push_back({&stones[i], snap.site_T_stone[i]});
+  for (std::size_t i : truth_.placed())
+    placed.push_back({&stones[i], truth_.believed_pose(i, snap)});
 
   const auto started = std::chrono::steady_clock::now();
   const planner::PlanResult result = planner_.plan(attributes, available, placed);
@@ -197,14 +277,68 @@ void SimWorldService::exclude_stone(const std::string& stone_id) {
 
 tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone,
                                                  const tasks::CancellationToken& cancel) {
-  // GROUND TRUTH: the as-built model is the simulator's stone poses (no rescan + refine_in_map).
   if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
-  if (placed_stone.empty()) return tasks::ServiceStatus::kOk;
-  const auto i = truth_.index_of(placed_stone);
-  if (!i) return tasks::ServiceStatus::kNotFound;
+  if (!placed_stone.empty()) {
+    const auto i = truth_.index_of(placed_stone);
+    if (!i) return tasks::ServiceStatus::kNotFound;
+    if (!lidar_ && truth_.snapshot().held == *i)
+      return tasks::ServiceStatus::kFailed;  // still in the grapple
+    truth_.mark_placed(*i);
+  }
+  // Without LiDARs (GROUND TRUTH): the as-built model is the simulator's stone poses.
+  if (!lidar_) return tasks::ServiceStatus::kOk;
+
+  // Rescan from where the retreat left the arm and refine every placed stone in it (ICP,
+  // orientation known), the newest first. Prior: the last estimate, else the placement the plan
+  // aimed at. Points on the other placed stones (at their believed poses) are left out of each
+  // fit. A stone the scan does not show keeps its estimate; one never refined stays at the
+  // simulator's pose (GROUND TRUTH, counted as placed_not_seen).
+  // The returns recorded while the arm retreated and the cabin swept the wall (the runtime's
+  // retreat; PlannerGraspMotionService appends the sweep), else a scan from where the arm is.
+  std::optional<LidarScan> scan = lidar_->last_sweep();
+  if (scan->site_points.empty()) scan = lidar_->request_scan(scan_s_, cancel);
+  if (!scan) return tasks::ServiceStatus::kCancelled;
+  scan->site_points = voxel_means(scan->site_points, 0.02);
+  const auto& stones = truth_.stones();
   const auto snap = truth_.snapshot();
-  if (snap.held == *i) return tasks::ServiceStatus::kFailed;  // still in the grapple
-  truth_.mark_placed(*i);
+  std::vector<std::size_t> order = truth_.placed();
+  std::reverse(order.begin(), order.end());
+  std::size_t refined = 0, not_seen = 0;
+  double error_m = 0.0, error_deg = 0.0;
+  for (std::size_t i : order) {
+    if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
+    std::optional<model::Transform> prior = truth_.estimate(i);
+    if (!prior) prior = truth_.target(stones[i].id);
+    if (!prior) prior = snap.site_T_stone[i];  // placed before any plan was recorded: no prior
+    std::vector<perception::KnownStonePose> others;
+    for (std::size_t k : order)
+      if (k != i) others.push_back({&stones[k], truth_.believed_pose(k, snap)});
+    const auto r = perception::refine_in_map(stones[i], *prior, scan->site_points, others,
+                                             perception::OrientationPrior::kKnown, wall_params_);
+    if (r.ok()) {
+      ++refined;
+      truth_.set_estimate(i, r.pose);
+      error_m =
+          std::max(error_m, (r.pose.translation() - snap.site_T_stone[i].translation()).norm());
+      error_deg = std::max(error_deg, rotation_deg(r.pose, snap.site_T_stone[i]));
+      spdlog::debug("rescan: {} refined: {} (error {:.3f} m)", stones[i].id, r.message,
+                    (r.pose.translation() - snap.site_T_stone[i].translation()).norm());
+    } else {
+      ++not_seen;
+      spdlog::debug("rescan: {} not refined: {}", stones[i].id, r.message);
+    }
+  }
+  spdlog::info(
+      "wall rescan ({:.1f} s of returns): {} points (2 cm voxels) of {} returns; {} of {} "
+      "placed stones refined (largest error {:.3f} m, {:.1f} deg), {} not in view",
+      scan->duration_s, scan->site_points.size(), scan->returns, refined, order.size(), error_m,
+      error_deg, not_seen);
+  std::lock_guard lock(mutex_);
+  ++figures_.wall_rescans;
+  figures_.wall_refined += refined;
+  figures_.wall_not_seen += not_seen;
+  figures_.wall_error_max_m = std::max(figures_.wall_error_max_m, error_m);
+  figures_.wall_error_max_deg = std::max(figures_.wall_error_max_deg, error_deg);
   return tasks::ServiceStatus::kOk;
 }
 
@@ -215,13 +349,106 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
   return truth_.index_of(stone_id) ? tasks::ServiceStatus::kOk : tasks::ServiceStatus::kNotFound;
 }
 
+void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,
+                                model::Transform site_T_base, double scan_s) {
+  std::lock_guard lock(mutex_);
+  lidar_ = &feed;
+  machine_ = &machine;
+  site_T_base_ = std::move(site_T_base);
+  scan_s_ = scan_s;
+  // The prior is the planned grasp; the stone moves in the jaws by centimetres while they close.
+  in_grapple_params_.prior_error_margin_m = 0.15;
+  in_grapple_params_.max_cluster_distance_m = 0.10;
+}
+
+std::vector<std::string> SimWorldService::ground_truth_steps() const {
+  std::lock_guard lock(mutex_);
+  std::vector<std::string> steps{"survey", "digitize", "relocalize_stone"};
+  if (!lidar_) {
+    steps.push_back("relocalize");
+    steps.push_back("localize_in_grapple");
+  }
+  std::size_t never = 0;
+  for (std::size_t i : truth_.placed())
+    if (!truth_.estimate(i)) ++never;
+  if (lidar_ && never > 0)
+    steps.push_back("relocalize: " + std::to_string(never) +
+                    " placed stone(s) the rescans never showed");
+  return steps;
+}
+
+PerceptionFigures SimWorldService::figures() const {
+  std::size_t never = 0;
+  for (std::size_t i : truth_.placed())
+    if (!truth_.estimate(i)) ++never;
+  std::lock_guard lock(mutex_);
+  PerceptionFigures f = figures_;
+  f.placed_not_seen = never;
+  return f;
+}
+
 tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& stone_id,
                                                           const tasks::CancellationToken& cancel) {
-  // GROUND TRUTH: the simulator says which stone the grapple holds (no in-grapple ICP yet).
   if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
   const auto i = truth_.index_of(stone_id);
+  if (!i) return tasks::ServiceStatus::kNotFound;
+  if (!lidar_) {
+    // GROUND TRUTH: the simulator says which stone the grapple holds.
+    const auto snap = truth_.snapshot();
+    return snap.held == *i ? tasks::ServiceStatus::kOk : tasks::ServiceStatus::kNotFound;
+  }
+  // The LiDARs: scan the held stone where the lift left it, bring the returns into the grapple
+  // frame (forward kinematics of the reported joints), drop the ground (the site's terrain
+  // model), and register them to the stone's mesh starting from the planned grasp.
+  const auto prior = truth_.planned_grasp(stone_id);
+  if (!prior) return tasks::ServiceStatus::kFailed;
+  const auto scan = lidar_->request_scan(scan_s_, cancel);
+  if (!scan) return tasks::ServiceStatus::kCancelled;
+  const model::Transform site_T_grapple = site_T_base_ * machine_->base_T_grapple(scan->q);
+  const model::Transform grapple_T_site = site_T_grapple.inverse(Eigen::Isometry);
+  model::PointCloud cloud;
+  for (const auto& q : scan->site_points) {
+    const model::Vector3 p = q.as_vector();
+    if (p.z() < terrain_.height_at(p.x(), p.y()) + 0.05) continue;
+    cloud.push_back(grapple_T_site * p);
+  }
+  const model::Stone& stone = truth_.stones()[*i];
+  const auto r = perception::refine_in_cloud(
+      stone, *prior, cloud, perception::OrientationPrior::kKnown, in_grapple_params_);
+  // Error figures against the simulator's truth (read for the report only).
   const auto snap = truth_.snapshot();
-  return i && snap.held == *i ? tasks::ServiceStatus::kOk : tasks::ServiceStatus::kNotFound;
+  const model::Transform true_grasp =
+      snap.site_T_grapple.inverse(Eigen::Isometry) * snap.site_T_stone[*i];
+  std::lock_guard lock(mutex_);
+  ++figures_.in_grapple_attempts;
+  figures_.grasp_offset_max_m = std::max(figures_.grasp_offset_max_m,
+                                         (prior->translation() - true_grasp.translation()).norm());
+  figures_.grasp_offset_max_deg =
+      std::max(figures_.grasp_offset_max_deg, rotation_deg(*prior, true_grasp));
+  if (r.ok()) {
+    ++figures_.in_grapple_found;
+    figures_.in_grapple_points_min = figures_.in_grapple_found == 1
+                                         ? r.scene_points
+                                         : std::min(figures_.in_grapple_points_min, r.scene_points);
+    const double e = (r.pose.translation() - true_grasp.translation()).norm();
+    figures_.in_grapple_error_max_m = std::max(figures_.in_grapple_error_max_m, e);
+    figures_.in_grapple_error_max_deg =
+        std::max(figures_.in_grapple_error_max_deg, rotation_deg(r.pose, true_grasp));
+    truth_.set_measured_grasp(stone_id, r.pose);
+    spdlog::info(
+        "in-grapple ICP {}: {} ({} of {} returns kept); moved {:.3f} m / {:.1f} deg from the "
+        "planned grasp; error {:.3f} m / {:.1f} deg (planned grasp was off by {:.3f} m / {:.1f} "
+        "deg)",
+        stone_id, r.message, cloud.size(), scan->returns,
+        (r.pose.translation() - prior->translation()).norm(), rotation_deg(r.pose, *prior), e,
+        rotation_deg(r.pose, true_grasp), (prior->translation() - true_grasp.translation()).norm(),
+        rotation_deg(*prior, true_grasp));
+  } else {
+    ++figures_.in_grapple_not_seen;
+    spdlog::warn("in-grapple ICP {}: {} ({} of {} returns kept); keeping the planned grasp",
+                 stone_id, r.message, cloud.size(), scan->returns);
+  }
+  return tasks::ServiceStatus::kOk;
 }
 
 std::optional<PlanRecord> SimWorldService::last_plan(const std::string& stone_id) const {
@@ -273,7 +500,7 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene() 
   state.site_T_base = site_T_base_;
   state.terrain = terrain_;
   for (std::size_t i = 0; i < stones.size(); ++i)
-    state.stones.push_back({stones[i].id, stones[i].mesh, snap.site_T_stone[i],
+    state.stones.push_back({stones[i].id, stones[i].mesh, truth_.believed_pose(i, snap),
                             stones[i].density_kg_m3, truth_.is_placed(i)});
   return std::make_unique<planner::PlanningScene>(machine_, std::move(state));
 }
@@ -291,15 +518,8 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     out.status = tasks::ServiceStatus::kCancelled;
     return out;
   }
-  // Leave the last release by its retreat first when the arm is still there.
-  std::optional<tasks::Trajectory> retreat;
-  {
-    std::lock_guard lock(mutex_);
-    if (retreat_ && max_joint_difference(retreat_->points.front().position, request.start) <=
-                        settings_.start_tolerance)
-      retreat = retreat_;
-  }
-  const model::JointVector start = retreat ? retreat->points.back().position : request.start;
+  // The runtime has retreated from the last release already (Place ends with the retreat).
+  const model::JointVector start = request.start;
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
@@ -329,18 +549,15 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     return out;
   }
   tasks::Trajectory approach = extract(result.trajectory, {"transit", "descend"});
-  if (retreat) {
-    tasks::Trajectory joined = *retreat;
-    const double t0 = joined.duration_s();
-    for (std::size_t k = 1; k < approach.points.size(); ++k)
-      joined.points.push_back({t0 + approach.points[k].t_s, approach.points[k].position});
-    approach = std::move(joined);
-  }
   if (approach.points.size() < 2) {
     out.status = tasks::ServiceStatus::kFailed;
     out.detail = "pick-and-place plan without an approach";
     return out;
   }
+  if (result.grasp && *result.grasp < result.grasps.grasps.size())
+    truth_.set_plan(request.stone_id,
+                    result.grasps.grasps[*result.grasp].stone_T_grapple.inverse(Eigen::Isometry),
+                    request.site_T_stone_goal);
   // The jaw opening of the approach: the gap at the start of the close_jaws segment.
   out.open_m = 1.0;
   for (const auto& seg : result.trajectory.segments)
@@ -350,9 +567,129 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   out.detail = fmt::format("grasp planned in {:.2f} s, motion {:.1f} s", seconds,
                            result.trajectory.duration());
   std::lock_guard lock(mutex_);
-  plans_[request.stone_id] = {result.trajectory};
-  retreat_.reset();
+  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt};
   return out;
+}
+
+namespace {
+
+const planner::TrajectorySegment* find_segment(const planner::Trajectory& t,
+                                               const std::string& name) {
+  for (const auto& seg : t.segments)
+    if (seg.name == name) return &seg;
+  return nullptr;
+}
+
+model::JointVector segment_end(const planner::Trajectory& t, const planner::TrajectorySegment& s) {
+  return t.sample(s.t0 + s.duration).q;
+}
+
+model::JointVector segment_start(const planner::Trajectory& t,
+                                 const planner::TrajectorySegment& s) {
+  return t.sample(s.t0).q;
+}
+
+// Re-times segments (copied from possibly different plans) to run one after the other.
+planner::Trajectory chain(std::vector<planner::TrajectorySegment> segments) {
+  planner::Trajectory out;
+  double t = 0.0;
+  for (auto& s : segments) {
+    s.t0 = t;
+    t += s.duration;
+  }
+  out.segments = std::move(segments);
+  return out;
+}
+
+// A straight grapple line from `from` to `to` (site frame): IK every 1 cm seeded by the previous
+// point, continuous (ArmKinematics::cost <= 0.5 s per step) and valid in `context` at every point.
+// When it stops early, the valid prefix is kept if it is at least `min_fraction` of the line.
+std::vector<model::JointVector> ik_line(const planner::PlanningScene& scene,
+                                        const planner::ArmKinematics& kin,
+                                        const model::Transform& base_T_site,
+                                        planner::ArmQuery context, model::JointVector seed,
+                                        const model::Transform& from, const model::Transform& to,
+                                        double min_fraction, std::string& why) {
+  const double length = (to.translation() - from.translation()).norm();
+  const int steps = std::max(1, static_cast<int>(std::ceil(length / 0.01)));
+  const Eigen::Quaterniond r0(from.linear()), r1(to.linear());
+  std::vector<model::JointVector> q;
+  int k = 0;
+  for (; k <= steps; ++k) {
+    const double s = double(k) / steps;
+    model::Transform pose = model::Transform::Identity();
+    pose.linear() = r0.slerp(s, r1).toRotationMatrix();
+    pose.translation() = (1.0 - s) * from.translation() + s * to.translation();
+    const auto sol = kin.solve(base_T_site * pose, seed);
+    if (!sol || (!q.empty() && kin.cost(seed, *sol) > 0.5)) {
+      why = "no continuous IK at step " + std::to_string(k) + " of " + std::to_string(steps);
+      break;
+    }
+    context.q = *sol;
+    if (const auto r = scene.check(context); r.collision) {
+      why = "blocked at step " + std::to_string(k) + " of " + std::to_string(steps) + " (" +
+            r.what + ")";
+      break;
+    }
+    q.push_back(*sol);
+    seed = *sol;
+  }
+  if (k > steps) return q;
+  if (q.size() >= 2 && double(q.size() - 1) >= min_fraction * steps) return q;
+  return {};
+}
+
+// make_segments over a straight line's waypoints: every 10th of them first (a spline through
+// 1 cm steps tends to fail its dense check and fall back to a polyline that stops at each one),
+// all of them if that fails.
+bool line_segments(const planner::PlanningScene& scene, const std::vector<model::JointVector>& line,
+                   const planner::ArmQuery& context, const std::string& name,
+                   const planner::MotionSettings& settings,
+                   std::vector<planner::TrajectorySegment>& out, std::string& message) {
+  std::vector<model::JointVector> sparse;
+  for (std::size_t k = 0; k < line.size(); k += 10) sparse.push_back(line[k]);
+  if (sparse.back() != line.back()) sparse.push_back(line.back());
+  std::vector<planner::TrajectorySegment> segs;
+  if (planner::make_segments(scene, sparse, context, name, settings, segs, message)) {
+    for (auto& s : segs) out.push_back(std::move(s));
+    return true;
+  }
+  return planner::make_segments(scene, line, context, name, settings, out, message);
+}
+
+}  // namespace
+
+std::optional<std::vector<planner::TrajectorySegment>> PlannerGraspMotionService::to_scan_station(
+    const planner::PlanningScene& scene, const model::JointVector& from,
+    const planner::ArmQuery& carry, std::string& why) const {
+  // The grapple reach_m ahead of the slew axis at height_m, rotator vertical, its yaw kept: the
+  // held stone hangs in the horizontal lidar_left's fan, about 3.5 m in front of it.
+  const double slew = from[model::index(model::JointId::kCabinSlew)];
+  const model::Vector3 ahead(std::cos(slew), std::sin(slew), 0.0);
+  const model::Transform now = kinematics_.forward(from);
+  model::Vector3 x = now.linear().col(0);
+  x.z() = 0.0;
+  x = x.norm() > 1e-6 ? x.normalized() : ahead;
+  const model::Vector3 z(0.0, 0.0, -1.0);
+  const model::Vector3 y = z.cross(x);
+  model::Transform goal = model::Transform::Identity();
+  goal.linear().col(0) = y.cross(z);
+  goal.linear().col(1) = y;
+  goal.linear().col(2) = z;
+  goal.translation() =
+      settings_.scan_reach_m * ahead + model::Vector3(0, 0, settings_.scan_height_m);
+  const auto q = kinematics_.solve(goal, from);
+  if (!q) {
+    why = "scan station out of reach";
+    return std::nullopt;
+  }
+  const auto r = planner::plan_joint_motion(
+      scene, {from, *q, carry, settings_.budget, "to_scan_station"}, settings_.motion);
+  if (r.status != planner::MotionStatus::kExact) {
+    why = std::string("to the scan station: ") + planner::to_string(r.status) + ": " + r.message;
+    return std::nullopt;
+  }
+  return r.segments;
 }
 
 tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& request,
@@ -369,60 +706,187 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     out.detail = "no pick-and-place plan for " + request.stone_id;
     return out;
   }
-  const auto& t = it->second.trajectory;
-  if (request.goal == tasks::MotionGoal::kLift) {
-    out.trajectory = extract(t, {"lift"});
-  } else if (request.goal == tasks::MotionGoal::kPlace) {
-    out.trajectory = extract(t, {"carry", "approach", "set_down"});
-    retreat_ = extract(t, {"retreat"});
-    if (retreat_->points.size() < 2) retreat_.reset();
-  } else {
-    out.trajectory = extract(t, {"retreat"});
-  }
-  if (out.trajectory.points.size() < 2) {
-    out.status = tasks::ServiceStatus::kFailed;
-    out.detail = "the plan has no segment for this motion";
+  Cached& cached = it->second;
+  const planner::Trajectory& t = cached.trajectory;
+  const auto fail = [&](tasks::ServiceStatus status, std::string why) {
+    out = {};
+    out.status = status;
+    out.detail = std::move(why);
     return out;
-  }
-  // The runtime starts a trajectory at the setpoint it is holding; when the cached plan starts
-  // elsewhere (a safe stop halted the arm part-way), a joint motion in the same collision
-  // context (the carried stone) leads back to the cached plan's start first.
-  if (max_joint_difference(out.trajectory.points.front().position, request.start) >
-      settings_.start_tolerance) {
-    const planner::TrajectorySegment* first = nullptr;
-    const std::string first_name = request.goal == tasks::MotionGoal::kLift    ? "lift"
-                                   : request.goal == tasks::MotionGoal::kPlace ? "carry"
-                                                                               : "retreat";
-    for (const auto& seg : t.segments)
-      if (seg.name == first_name && !first) first = &seg;
-    if (!first) {
-      out.status = tasks::ServiceStatus::kUnreachable;
-      out.detail = "the cached plan starts away from the arm and has no " + first_name;
-      out.trajectory = {};
-      return out;
+  };
+  const auto scene = make_scene();
+  const model::Transform base_T_site = site_T_base_.inverse(Eigen::Isometry);
+  std::vector<planner::TrajectorySegment> segs;
+  const auto take = [&](const char* name) {
+    if (const auto* s = find_segment(t, name)) segs.push_back(*s);
+  };
+
+  if (request.goal == tasks::MotionGoal::kLift) {
+    take("lift");
+    if (settings_.scan_station && !segs.empty()) {
+      std::string why;
+      if (auto to_scan =
+              to_scan_station(*scene, segment_end(t, segs.front()), segs.front().context, why)) {
+        for (auto& s : *to_scan) segs.push_back(std::move(s));
+      } else {
+        spdlog::warn("{}: {}; the in-grapple scan is taken where the lift ends", request.stone_id,
+                     why);
+      }
     }
-    const auto scene = make_scene();
-    const auto rejoin =
-        planner::plan_joint_motion(*scene,
-                                   {request.start, out.trajectory.points.front().position,
-                                    first->context, settings_.budget, "rejoin"},
-                                   settings_.motion);
-    if (rejoin.status != planner::MotionStatus::kExact) {
-      out.status = tasks::ServiceStatus::kUnreachable;
-      out.detail = std::string("rejoining the cached plan: ") + planner::to_string(rejoin.status) +
-                   ": " + rejoin.message;
-      out.trajectory = {};
-      return out;
+  } else if (request.goal == tasks::MotionGoal::kPlace) {
+    const auto* set_down = find_segment(t, "set_down");
+    const auto* approach = find_segment(t, "approach");
+    const auto* retreat = find_segment(t, "retreat");
+    if (!set_down || !approach || !retreat)
+      return fail(tasks::ServiceStatus::kFailed, "the plan has no set-down");
+    cached.retreat.reset();
+    // The stone sits in the jaws where in-grapple ICP found it, not where the grasp planner put
+    // it: the set-down is corrected so that the stone (not the grapple) reaches the placement.
+    const auto measured = truth_.measured_grasp(request.stone_id);
+    const auto planned = truth_.planned_grasp(request.stone_id);
+    const auto target = truth_.target(request.stone_id);
+    bool corrected = false;
+    if (measured && planned && target &&
+        ((measured->translation() - planned->translation()).norm() >= settings_.regrasp_m ||
+         rotation_deg(*measured, *planned) >= settings_.regrasp_deg)) {
+      planner::ArmQuery carry = set_down->context;
+      carry.grapple_T_carried = *measured;
+      // Let go release_height_m above the placement (a stone forced kinematically into the
+      // planner's settled pose shoves what the planner let it settle against).
+      model::Transform place = *target * measured->inverse(Eigen::Isometry);
+      place.translation().z() += settings_.release_height_m;
+      model::Transform hover = place;
+      hover.translation().z() += settings_.motion.hover_m;
+      std::string why;
+      auto down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
+                          hover, 1.0, why);
+      std::vector<planner::TrajectorySegment> place_segs;
+      std::string message;
+      if (!down.empty()) {
+        std::reverse(down.begin(), down.end());
+        const auto to_hover = planner::plan_joint_motion(
+            *scene, {request.start, down.front(), carry, settings_.budget, "carry"},
+            settings_.motion);
+        if (to_hover.status == planner::MotionStatus::kExact) {
+          place_segs = to_hover.segments;
+          if (!line_segments(*scene, down, carry, "set_down", settings_.motion, place_segs,
+                             message))
+            place_segs.clear();
+        } else {
+          message = std::string("carry: ") + planner::to_string(to_hover.status) + ": " +
+                    to_hover.message;
+        }
+      } else {
+        message = "set_down: " + why;
+      }
+      std::vector<planner::TrajectorySegment> retreat_segs;
+      if (!place_segs.empty()) {
+        planner::ArmQuery released = retreat->context;
+        model::Transform away = place;
+        away.translation() -= settings_.motion.retreat_m * place.linear().col(2);
+        auto back =
+            ik_line(*scene, kinematics_, base_T_site, released, down.back(), place, away, 0.4, why);
+        if (back.empty() || !line_segments(*scene, back, released, "retreat", settings_.motion,
+                                           retreat_segs, message))
+          message = "retreat: " + (back.empty() ? why : message);
+      }
+      if (!place_segs.empty() && !retreat_segs.empty()) {
+        segs = std::move(place_segs);
+        cached.retreat = chain(std::move(retreat_segs));
+        corrected = true;
+        ++corrected_places_;
+        spdlog::info(
+            "{}: set-down corrected for the measured grasp ({:.3f} m, {:.1f} deg from "
+            "the planned one)",
+            request.stone_id, (measured->translation() - planned->translation()).norm(),
+            rotation_deg(*measured, *planned));
+      } else {
+        spdlog::warn("{}: no set-down for the measured grasp ({}); the planned one is used",
+                     request.stone_id, message);
+      }
     }
-    planner::Trajectory back;
-    back.segments = rejoin.segments;
-    tasks::Trajectory joined = extract(back, {"rejoin"});
-    const double t0 = joined.duration_s();
-    for (std::size_t k = 1; k < out.trajectory.points.size(); ++k)
-      joined.points.push_back(
-          {t0 + out.trajectory.points[k].t_s, out.trajectory.points[k].position});
-    out.trajectory = std::move(joined);
+    if (!corrected) {
+      const auto* carry = find_segment(t, "carry");
+      if (carry && max_joint_difference(segment_start(t, *carry), request.start) <=
+                       settings_.start_tolerance) {
+        take("carry");
+      } else {
+        // Not where the lift left the arm (the scan station, a safe stop): straight to the
+        // approach's start in the carry context.
+        const auto r = planner::plan_joint_motion(*scene,
+                                                  {request.start, segment_start(t, *approach),
+                                                   approach->context, settings_.budget, "carry"},
+                                                  settings_.motion);
+        if (r.status != planner::MotionStatus::kExact)
+          return fail(
+              tasks::ServiceStatus::kUnreachable,
+              std::string("to the approach: ") + planner::to_string(r.status) + ": " + r.message);
+        for (const auto& s : r.segments) segs.push_back(s);
+      }
+      take("approach");
+      take("set_down");
+    }
+  } else {
+    if (cached.retreat)
+      segs = cached.retreat->segments;
+    else
+      take("retreat");
+    if (settings_.rescan_sweep_rad > 0.0 && !segs.empty()) {
+      // Then the cabin alone turns out to +-rescan_sweep_rad (the side it is on): the vertical
+      // fan of lidar_right sweeps the wall in front of the machine for the rescan.
+      const planner::Trajectory back = chain(segs);
+      const model::JointVector from = back.sample(back.duration()).q;
+      model::JointVector to = from;
+      const std::size_t slew = model::index(model::JointId::kCabinSlew);
+      const double wrapped = std::remainder(from[slew], 2.0 * M_PI);
+      to[slew] =
+          from[slew] + ((wrapped >= 0.0 ? 1.0 : -1.0) * settings_.rescan_sweep_rad - wrapped);
+      // The cabin alone, checked densely; OMPL only when that straight turn is blocked.
+      std::string message;
+      std::vector<planner::TrajectorySegment> turn;
+      if (!planner::make_segments(*scene, {from, to}, segs.back().context, "rescan_sweep",
+                                  settings_.motion, turn, message)) {
+        turn.clear();
+        const auto sweep = planner::plan_joint_motion(
+            *scene, {from, to, segs.back().context, settings_.budget, "rescan_sweep"},
+            settings_.motion);
+        if (sweep.status == planner::MotionStatus::kExact)
+          turn = sweep.segments;
+        else
+          spdlog::warn("{}: no rescan sweep after the retreat ({}; {}: {})", request.stone_id,
+                       message, planner::to_string(sweep.status), sweep.message);
+      }
+      for (auto& s : turn) segs.push_back(std::move(s));
+    }
   }
+  if (segs.empty())
+    return fail(tasks::ServiceStatus::kFailed, "the plan has no segment for this motion");
+
+  // The runtime starts a trajectory at the setpoint it is holding; when the plan starts elsewhere
+  // (a safe stop halted the arm part-way), a joint motion in the same collision context leads to
+  // the plan's start first.
+  planner::Trajectory plan = chain(segs);
+  if (max_joint_difference(plan.sample(0.0).q, request.start) > settings_.start_tolerance) {
+    const auto rejoin = planner::plan_joint_motion(
+        *scene,
+        {request.start, plan.sample(0.0).q, segs.front().context, settings_.budget, "rejoin"},
+        settings_.motion);
+    if (rejoin.status != planner::MotionStatus::kExact)
+      return fail(tasks::ServiceStatus::kUnreachable, std::string("rejoining the cached plan: ") +
+                                                          planner::to_string(rejoin.status) + ": " +
+                                                          rejoin.message);
+    std::vector<planner::TrajectorySegment> joined = rejoin.segments;
+    for (auto& s : segs) joined.push_back(std::move(s));
+    plan = chain(std::move(joined));
+  }
+  std::set<std::string> names;
+  for (const auto& s : plan.segments) {
+    names.insert(s.name);
+    spdlog::debug("{}: segment {} {:.1f} s planned", request.stone_id, s.name, s.duration);
+  }
+  out.trajectory = extract(plan, names);
+  if (out.trajectory.points.size() < 2)
+    return fail(tasks::ServiceStatus::kFailed, "the plan has no segment for this motion");
   const auto& e = out.trajectory.points.back().position;
   spdlog::debug("motion for {} ends at {:.3f} {:.3f} {:.3f} {:.3f} {:.3f} {:.3f} {:.3f}",
                 request.stone_id, e[0], e[1], e[2], e[3], e[4], e[5], e[6]);
@@ -439,6 +903,11 @@ double PlannerGraspMotionService::planning_s(const std::string& stone_id) const 
 std::optional<std::string> PlannerGraspMotionService::last_flip_stone() const {
   std::lock_guard lock(mutex_);
   return last_flip_;
+}
+
+std::size_t PlannerGraspMotionService::corrected_places() const {
+  std::lock_guard lock(mutex_);
+  return corrected_places_;
 }
 
 }  // namespace drystone::firmware_like

@@ -3,12 +3,15 @@
 // bus and one simulated clock: each 20 ms control cycle the simulator steps twice (its 10 ms
 // period), publishes its ground truth for the services, and the runtime cycles; then the loop
 // waits until no planning task is in flight, so planning takes no simulated time and the run is
-// deterministic (no wall-clock sleeps). The world and grasp/motion services are
-// sim_services.hpp's (placement planner, grasp planner, OMPL pick-and-place; perception steps
-// stand in by the simulator's ground truth, see there). Without --script the simulated operator
-// answers by itself: it turns a stone over when the flip alert comes (the sim-side flip, as a
-// person with another machine would), acknowledges alerts, says "flipped", and after a safe
-// stop caused by planning leaves the stone out and resets.
+// deterministic (no wall-clock sleeps); a LiDAR scan does take simulated time (the loop cycles
+// on while a perception step waits for it, sim_lidar.hpp). The world and grasp/motion services
+// are sim_services.hpp's (placement planner, grasp planner, OMPL pick-and-place, in-grapple ICP
+// and the wall rescan on the simulated VLP-16s; the steps still on ground truth are listed
+// there and in report.json). --mode supervised gates every transition on `step`. Without
+// --script, in autonomous mode the simulated operator answers by itself: it acknowledges
+// alerts, says "flipped" after the sim-side flip (done on every flip alert, as a person with
+// another machine would), and after a safe stop caused by planning leaves the stone out and
+// resets; in supervised mode the operator types on stdin (the simulated clock waits).
 //
 // Outputs as `drystone plan` (report.json, asbuilt.ply, target.ply, stones/, placements.json),
 // from the simulator's ground truth after the run, plus events.jsonl; report.json also holds
@@ -16,6 +19,7 @@
 // disturbed by a motion, the wall's largest shift after placement).
 #include "drystone/firmware_like/cli.hpp"
 #include "drystone/firmware_like/runtime.hpp"
+#include "drystone/firmware_like/sim_lidar.hpp"
 #include "drystone/firmware_like/sim_services.hpp"
 
 #include "drystone/hal/dbc.hpp"
@@ -50,7 +54,7 @@ struct SimulateOptions {
   std::string out;
   std::size_t stones{0};
   std::uint64_t seed{0};
-  bool supervised{false};
+  std::string mode{"autonomous"};  ///< autonomous | supervised
   std::string script;
   double max_sim_s{0.0};
   unsigned iterations{20000};
@@ -61,10 +65,39 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
+                     std::size_t corrected_set_downs) {
+  return Json{{"lidar_scans", lidar.scans_taken()},
+              {"lidar_scan_simulated_s", lidar.simulated_scan_s()},
+              {"in_grapple_attempts", f.in_grapple_attempts},
+              {"in_grapple_found", f.in_grapple_found},
+              {"in_grapple_not_seen", f.in_grapple_not_seen},
+              {"in_grapple_points_min", f.in_grapple_points_min},
+              {"in_grapple_error_max_m", f.in_grapple_error_max_m},
+              {"in_grapple_error_max_deg", f.in_grapple_error_max_deg},
+              {"planned_grasp_offset_max_m", f.grasp_offset_max_m},
+              {"planned_grasp_offset_max_deg", f.grasp_offset_max_deg},
+              {"set_downs_corrected_for_measured_grasp", corrected_set_downs},
+              {"wall_rescans", f.wall_rescans},
+              {"wall_stones_refined", f.wall_refined},
+              {"wall_stones_not_seen", f.wall_not_seen},
+              {"placed_stones_never_seen", f.placed_not_seen},
+              {"wall_error_max_m", f.wall_error_max_m},
+              {"wall_error_max_deg", f.wall_error_max_deg}};
+}
+
+/// The machine waits for the operator: a supervised step, an alert to answer, a latched stop.
+bool waits_for_operator(const fsm::StateMachine& m) {
+  return m.pending().has_value() || m.in(fsm::State::kAwaitFlip) || m.in(fsm::State::kSafeStop) ||
+         m.in(fsm::State::kEStop) || m.in(fsm::State::kPaused);
+}
+
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
-  if (o.supervised && o.script.empty())
-    throw BadInput("--supervised needs --script FILE (the interactive console is not wired yet)");
+  const bool supervised = o.mode == "supervised";
+  // Who answers the operator's part: the script, else in supervised mode a person on stdin, else
+  // (autonomous) the simulated operator of this loop.
+  const bool console_operator = supervised && o.script.empty();
   std::optional<OperatorScript> script;
   if (!o.script.empty()) {
     std::ifstream in(o.script);
@@ -87,8 +120,13 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto controller_bus = net.open("can");
   sim::HeapSimConfig sim_config;
   sim_config.seed = site.inventory.seed;
-  sim_config.lidars_enabled = false;  // no perception step consumes the LiDARs yet
   sim::HeapSimulator heap(site, machine, dbc, *machine_bus, sim_config);
+  // The LiDARs cast rays only while a perception step scans (sim_lidar.hpp).
+  SimLidarFeed lidar(machine, site.machine.site_T_base());
+  heap.set_lidars_active(false);
+  heap.set_lidar_sink([&lidar](std::size_t sensor, const sim::Vlp16Bytes& packet) {
+    lidar.add_packet(sensor, packet);
+  });
   const std::size_t n = heap.stone_count();
   std::vector<model::Stone> stones;
   for (std::size_t i = 0; i < n; ++i) stones.push_back(heap.stone(i));
@@ -99,12 +137,14 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     SimGroundTruth::Snapshot s;
     for (std::size_t i = 0; i < n; ++i) s.site_T_stone.push_back(heap.stone_pose(i));
     s.held = heap.held_stone();
+    s.site_T_grapple = heap.site_T_grapple();
     truth.publish(std::move(s));
   };
   publish();
   planner::PlannerSettings planner_settings;
   planner_settings.threads = std::max(1, o.threads);
   SimWorldService world(truth, site, terrain, planner_settings);
+  world.use_lidar(lidar, machine, site.machine.site_T_base());
   GraspMotionSettings gm_settings;
   gm_settings.budget = planner::PlanningBudget::of_iterations(o.iterations);
   PlannerGraspMotionService grasp_motion(truth, machine, site, terrain, gm_settings);
@@ -116,19 +156,30 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto link = make_driver_link(driver);
   tasks::ManualTime time;
   tasks::Executor executor(time, 2);
+  // Before the executor joins its workers, a perception step waiting for a scan is let go.
+  struct ReleaseScans {
+    SimLidarFeed& feed;
+    ~ReleaseScans() { feed.shutdown(); }
+  } release_scans{lidar};
   std::filesystem::create_directories(o.out);
   std::ofstream events(std::filesystem::path(o.out) / "events.jsonl");
   if (!events) throw BadInput(o.out + ": cannot write events.jsonl");
   EventLog log(&events);
   RuntimeConfig config = RuntimeConfig::from_dbc(dbc);
-  config.mode = o.supervised ? fsm::Mode::kSupervised : fsm::Mode::kAutonomous;
+  config.mode = supervised ? fsm::Mode::kSupervised : fsm::Mode::kAutonomous;
   Runtime runtime(*link, executor, world, grasp_motion, log, config);
   runtime.on_console = [](const std::string& line) { spdlog::info("console: {}", line); };
 
   const auto period = heap.control_period();
   const int steps_per_cycle = std::max<int>(1, static_cast<int>(config.cycle / period));
   const auto step = [&] {
-    for (int k = 0; k < steps_per_cycle; ++k) heap.step();
+    // The retreat after a release (and the rescan sweep after it) is recorded for Relocalize.
+    lidar.set_recording(runtime.retreating());
+    for (int k = 0; k < steps_per_cycle; ++k) {
+      heap.set_lidars_active(lidar.scan_wanted() || lidar.recording());
+      heap.step();
+      lidar.end_step(heap.now(), heap.joint_positions(), heap.grapple_opening());
+    }
     publish();
     time.set(heap.now());
   };
@@ -149,7 +200,16 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   for (std::size_t i = 0; i < n; ++i) initial.push_back(heap.stone_pose(i));
   std::vector<bool> touched(n, false);  // grasped (or flipped) at some time
   std::vector<bool> disturbed(n, false);
-  std::map<std::size_t, model::Transform> at_placement;
+  // Stones in the wall: the pose when the world counted them placed, their largest shift since,
+  // and what the machine was doing when it grew (the cause of a disturbed wall).
+  struct WallWatch {
+    model::Transform at_placement;
+    double max_shift_m{0.0};
+    double logged_m{0.0};
+    double t_s{0.0};
+    std::string during;
+  };
+  std::map<std::size_t, WallWatch> wall_watch;
   fsm::State last_state = runtime.machine().state();
   std::size_t placed_count = 0;
   std::optional<hal::Time> execution_start;
@@ -158,6 +218,12 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   std::map<std::string, int> flips;
   int resets = 0;
   std::vector<planner::BuildRecord> records;
+  // The stone just released, from the release to the end of the retreat (and sweep): how far
+  // the set-down put it from its target, and whether the jaws moved it on their way out.
+  bool was_retreating = false;
+  std::size_t released_stone = n;  // n: none
+  model::Transform at_release = model::Transform::Identity();
+  double release_error_max = 0.0, retreat_shift_max = 0.0, retreat_logged = 0.0;
   std::string stop_reason;
   const auto selected_stone = [&]() -> std::string {
     const auto& m = runtime.machine();
@@ -176,9 +242,45 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     }
     step();
     runtime.cycle(heap.now());
-    // Planning takes no simulated time: the machine holds still until the workers are done.
-    while (executor.active_runs() > 0) std::this_thread::yield();
+    // Planning takes no simulated time: the machine holds still until the workers are done; a
+    // scan does (the loop cycles on while a perception step waits for its scan).
+    while (executor.active_runs() > 0 && !lidar.scan_wanted()) std::this_thread::yield();
     if (auto h = heap.held_stone()) touched[*h] = true;
+    if (runtime.retreating() != was_retreating) {
+      was_retreating = runtime.retreating();
+      if (was_retreating) {
+        released_stone = truth.index_of(current_stone).value_or(n);
+        if (released_stone < n) {
+          at_release = heap.stone_pose(released_stone);
+          if (const auto target = truth.target(current_stone)) {
+            const double e = (at_release.translation() - target->translation()).norm();
+            release_error_max = std::max(release_error_max, e);
+            spdlog::info("{} released {:.3f} m from its target", current_stone, e);
+          }
+        }
+      } else if (released_stone < n) {
+        const double d =
+            (heap.stone_pose(released_stone).translation() - at_release.translation()).norm();
+        retreat_shift_max = std::max(retreat_shift_max, d);
+        spdlog::info("{} moved {:.3f} m during the retreat and rescan sweep",
+                     stones[released_stone].id, d);
+        released_stone = n;
+      }
+    }
+    if (was_retreating && released_stone < n) {
+      const double d =
+          (heap.stone_pose(released_stone).translation() - at_release.translation()).norm();
+      if (d > retreat_logged + 0.01) {
+        retreat_logged = d;
+        const auto g = heap.site_T_grapple().translation();
+        spdlog::debug(
+            "{} moved {:.3f} m since its release; grapple at ({:.2f}, {:.2f}, {:.2f}) "
+            "opening {:.2f}",
+            stones[released_stone].id, d, g.x(), g.y(), g.z(), heap.grapple_opening());
+      }
+    } else {
+      retreat_logged = 0.0;
+    }
     const auto& m = runtime.machine();
     const fsm::State state = m.state();
     const double now_s = hal::to_seconds(heap.now());
@@ -214,12 +316,12 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           ++flips[*id];
           spdlog::info("simulated operator: stone {} turned over (flip {})", *id, flips[*id]);
         }
-        if (!script) {
+        if (!script && !console_operator) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
           runtime.post_command(i && flips[*id] <= 2 ? "flipped" : "skip");
         }
       }
-      if (state == fsm::State::kSafeStop && !script) {
+      if (state == fsm::State::kSafeStop && !script && !console_operator) {
         ++resets;
         const std::string stone = selected_stone();
         spdlog::warn("safe stop ({}); simulated operator: leave out {} and reset", m.stop_reason(),
@@ -243,7 +345,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       planner::BuildRecord rec;
       rec.stone_id = id;
       if (const auto plan = world.last_plan(id)) {
-        rec.site_T_stone = plan->placement.site_T_stone;
+        // The solution carried out (the operator may have picked another rank than the best).
+        rec.site_T_stone = truth.target(id).value_or(plan->placement.site_T_stone);
         rec.score = plan->placement.metrics.score;
         rec.score_terms = {{"under_gap_m", plan->placement.metrics.under_gap_m},
                            {"face_gap_m", plan->placement.metrics.face_gap_m},
@@ -263,19 +366,57 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       records.push_back(std::move(rec));
       execution_start.reset();
     }
-    if (script)
+    if (script) {
       if (auto c = script->next(m)) runtime.post_command(*c);
+    } else if (console_operator && waits_for_operator(m)) {
+      // Lockstep: the simulated clock stands still while the person thinks.
+      std::string line;
+      if (!std::getline(std::cin, line)) {
+        spdlog::warn("console: end of input while waiting for the operator; aborting");
+        line = "abort";
+      }
+      runtime.post_command(line);
+    }
     // Collision check on the ground truth: a stone that no one handled must not move.
     for (std::size_t i = 0; i < n; ++i) {
       if (touched[i] || truth.is_placed(i)) continue;
-      if ((heap.stone_pose(i).translation() - initial[i].translation()).norm() > 0.03)
+      if (!disturbed[i] &&
+          (heap.stone_pose(i).translation() - initial[i].translation()).norm() > 0.03) {
         disturbed[i] = true;
+        const auto g = heap.site_T_grapple().translation();
+        spdlog::warn(
+            "stone {} disturbed (moved {:.3f} m) during {}; grapple at ({:.2f}, {:.2f}, "
+            "{:.2f}), holding {}",
+            stones[i].id, (heap.stone_pose(i).translation() - initial[i].translation()).norm(),
+            runtime.status_line(), g.x(), g.y(), g.z(),
+            heap.held_stone() ? stones[*heap.held_stone()].id : "nothing");
+      }
     }
-    for (std::size_t i : truth.placed())
-      if (!at_placement.count(i)) at_placement[i] = heap.stone_pose(i);
+    for (std::size_t i : truth.placed()) {
+      const auto [it, fresh] = wall_watch.try_emplace(i);
+      if (fresh) {
+        it->second.at_placement = heap.stone_pose(i);
+        continue;
+      }
+      WallWatch& w = it->second;
+      const double d = (heap.stone_pose(i).translation() - w.at_placement.translation()).norm();
+      if (d <= w.max_shift_m) continue;
+      w.max_shift_m = d;
+      if (d < w.logged_m + 0.01) continue;
+      w.logged_m = d;
+      w.t_s = now_s;
+      w.during = runtime.status_line();
+      const auto g = heap.site_T_grapple().translation();
+      spdlog::debug(
+          "wall stone {} shifted {:.3f} m; {}; grapple at ({:.2f}, {:.2f}, {:.2f}) "
+          "opening {:.2f}, holding {}",
+          stones[i].id, d, w.during, g.x(), g.y(), g.z(), heap.grapple_opening(),
+          heap.held_stone() ? stones[*heap.held_stone()].id : "nothing");
+    }
   }
   // Let the arm come to rest and the last stone settle.
   runtime.begin_shutdown(heap.now());
+  lidar.shutdown();
   for (int i = 0; i < 500 && !runtime.arm_at_rest(); ++i) {
     step();
     runtime.cycle(heap.now());
@@ -303,9 +444,18 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           std::max(placement_error,
                    (heap.stone_pose(*i).translation() - rec.site_T_stone.translation()).norm());
   double wall_shift = 0.0;
-  for (const auto& [i, pose] : at_placement)
-    wall_shift =
-        std::max(wall_shift, (heap.stone_pose(i).translation() - pose.translation()).norm());
+  Json wall_shifts = Json::array();  // stones that moved 2 cm or more after their placement
+  for (const auto& [i, w] : wall_watch) {
+    wall_shift = std::max(wall_shift, w.max_shift_m);
+    if (w.max_shift_m >= 0.02)
+      wall_shifts.push_back(
+          {{"stone", stones[i].id},
+           {"max_shift_m", w.max_shift_m},
+           {"final_shift_m",
+            (heap.stone_pose(i).translation() - w.at_placement.translation()).norm()},
+           {"grew_last_at_s", w.t_s},
+           {"during", w.during}});
+  }
   spdlog::info("measuring the wall and simulating it for 5 s");
   report.stability = planner::check_stability(terrain, placed, report.stability_seconds,
                                               report.stability_threshold_m);
@@ -329,20 +479,31 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     std::ifstream in(report_path);
     doc = Json::parse(in);
   }
-  doc["simulation"] =
-      Json{{"simulated_s", hal::to_seconds(heap.now())},
-           {"wall_clock_s", seconds_since(wall_start)},
-           {"cycles", runtime.stats().cycles},
-           {"alerts_total", runtime.stats().alerts},
-           {"final_state", std::string(to_string(runtime.machine().state()))},
-           {"flips", flips.size()},
-           {"safe_stop_resets", resets},
-           {"disturbed_stones", disturbed_count},
-           {"disturbed_ids", disturbed_ids},
-           {"wall_max_shift_after_placement_m", wall_shift},
-           {"max_placement_error_m", placement_error},
-           {"ground_truth_steps",
-            {"survey", "digitize", "relocalize", "relocalize_stone", "localize_in_grapple"}}};
+  doc["simulation"] = Json{
+      {"simulated_s", hal::to_seconds(heap.now())},
+      {"wall_clock_s", seconds_since(wall_start)},
+      {"cycles", runtime.stats().cycles},
+      {"alerts_total", runtime.stats().alerts},
+      {"mode", o.mode},
+      {"operator", script             ? "script"
+                   : console_operator ? "console"
+                                      : "simulated"},
+      {"script_lines", script ? Json{{"issued", script->issued()},
+                                     {"total", script->size()},
+                                     {"rules_fired", script->rules_fired()}}
+                              : Json()},
+      {"final_state", std::string(to_string(runtime.machine().state()))},
+      {"flips", flips.size()},
+      {"safe_stop_resets", resets},
+      {"disturbed_stones", disturbed_count},
+      {"disturbed_ids", disturbed_ids},
+      {"wall_max_shift_after_placement_m", wall_shift},
+      {"wall_shifts", wall_shifts},
+      {"max_placement_error_m", placement_error},
+      {"max_release_error_m", release_error_max},
+      {"max_shift_during_retreat_m", retreat_shift_max},
+      {"ground_truth_steps", world.ground_truth_steps()},
+      {"perception", perception_json(world.figures(), lidar, grasp_motion.corrected_places())}};
   model::write_file_atomically(report_path, doc.dump(2) + "\n");
 
   const auto& mt = report.metrics;
@@ -368,8 +529,15 @@ void add_simulate_command(CLI::App& app) {
   cmd->add_option("--out", o->out, "Output directory")->required();
   cmd->add_option("--stones", o->stones, "Use this many stones (generated inventory: count)");
   cmd->add_option("--seed", o->seed, "Inventory seed (generated inventories)");
-  cmd->add_flag("--supervised", o->supervised, "Step-through supervised mode (needs --script)");
-  cmd->add_option("--script", o->script, "Operator script (see OperatorScript)")
+  cmd->add_option("--mode", o->mode,
+                  "autonomous: the whole build without a person (a simulated operator answers "
+                  "alerts unless --script is given); supervised: every step waits for the "
+                  "operator's `step` (from --script, else from stdin)")
+      ->check(CLI::IsMember({"autonomous", "supervised"}))
+      ->capture_default_str();
+  cmd->add_option("--script", o->script,
+                  "Operator script: one command per line, `when STATE CMD`, `when pending CMD` "
+                  "(see OperatorScript)")
       ->check(CLI::ExistingFile);
   cmd->add_option("--max-sim-time", o->max_sim_s,
                   "Stop after this much simulated time, s (default 600 s per stone)");

@@ -1,6 +1,6 @@
-# `drystone simulate` end to end. The 2-stone run takes about 30 s on 2 cores (fast set); the
-# 6-stone run (about 90 s alone, 3 flips) is labelled long. On 6 stones a later motion still
-# shifts stones already in the wall (up to 0.34 m), so only the 2-stone run checks that.
+# `drystone simulate` end to end (in-grapple ICP and the wall rescan on the simulated VLP-16s).
+# The 2-stone run takes about 20-30 s on 2 cores (fast set); the 6-stone run (about 2 min alone,
+# flips) is labelled long. Both check that no stone in the wall shifts by 5 cm or more.
 drystone_add_test(test_scenario_simulate
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
@@ -13,4 +13,11 @@ drystone_add_test(test_scenario_simulate_long
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like;long")
 target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE_STONES="6"
-  DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=0)
+  DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
+
+# Supervised: a scripted operator steps through every transition of a 2-stone build and picks
+# the second-best solution once.
+drystone_add_test(test_scenario_simulate_supervised
+  SOURCES test_simulate_supervised.cpp
+  LIBS drystone::firmware_like nlohmann_json::nlohmann_json
+  LABELS "scenario;firmware_like")

@@ -1,7 +1,8 @@
 // `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
 // simulated HEAP in lockstep over an in-process CAN bus, the real placement, grasp and motion
-// planners (perception steps on the simulator's ground truth). Checks that stones get placed,
-// that no motion disturbed a stone nobody handled, and that every output exists.
+// planners, in-grapple ICP and the wall rescan on the simulated LiDARs (the other perception
+// steps on the simulator's ground truth). Checks that stones get placed, that no motion disturbed
+// a stone nobody handled nor shifted one in the wall, and that every output exists.
 #include <gtest/gtest.h>
 
 #include <filesystem>

@@ -4,18 +4,30 @@
 /// (`drystone simulate`): the placement planner, the grasp planner and the OMPL pick-and-place
 /// planner, fed with the state of the simulated site.
 ///
-/// What stands in for perception (ground truth, for now): the services read the stones' meshes
-/// and poses from the simulator (SimGroundTruth, published by the simulation loop after every
-/// step), not from the LiDAR data:
-///  - survey: the stone list is the simulator's inventory (no scene map / detect_stones yet);
-///  - digitize_next: the stone's mesh is the simulator's mesh (no spin scan / reconstruction);
-///    its planner attributes (VSA, FPFH, ...) are computed from it here;
-///  - relocalize, relocalize_stone, localize_in_grapple: the poses (and the held stone) are the
-///    simulator's (no refine_in_map / multi-start ICP yet); localize_in_grapple checks that the
-///    simulator's grapple really holds the stone.
-/// Planning is real: plan_placement runs planner::PlacementPlanner::plan on the as-built wall
-/// (the placed stones at their current poses); plan_grasp / plan_motion run
-/// planner::plan_pick_and_place on a PlanningScene of every stone at its current pose.
+/// Perception on the simulated VLP-16 packets (with use_lidar(); sim_lidar.hpp):
+///  - localize_in_grapple: Lift ends at a scan station in front of the horizontal lidar_left;
+///    a 0.3 s scan, returns in the grapple frame (forward kinematics of the reported joints),
+///    ground removed, is registered to the stone's mesh by perception::refine_in_cloud from the
+///    planned grasp; the set-down is re-planned for the measured in-grapple pose when they
+///    differ by 1 cm / 1 deg or more (the stone turns in the jaws by up to ~10 deg while they
+///    close). Not in view: the planned grasp is kept (counted).
+///  - relocalize: the returns recorded while the arm retreated from the release and the cabin
+///    swept lidar_right's vertical fan across the wall (2 cm voxel means) refine every placed
+///    stone by perception::refine_in_map (orientation known; prior: the last estimate, else the
+///    placement aimed at; the other placed stones' points left out); the estimates are the
+///    as-built model the planners see. A placed stone no rescan showed stays at the simulator's
+///    pose (GROUND TRUTH, counted and listed in report.json).
+/// What still stands in for perception (GROUND TRUTH, read from SimGroundTruth, which the
+/// simulation loop publishes after every step):
+///  - survey: the stone list and the loose stones' poses are the simulator's (no scene map /
+///    detect_stones);
+///  - digitize_next: the stone's mesh is the simulator's (no spin scan / reconstruction); its
+///    planner attributes (VSA, FPFH, ...) are computed from it here;
+///  - relocalize_stone: the turned stone's pose is the simulator's (no multi-start ICP).
+/// Without use_lidar() relocalize and localize_in_grapple are ground truth too.
+/// Planning is real: plan_placement runs planner::PlacementPlanner::plan on the as-built wall;
+/// plan_grasp / plan_motion run planner::plan_pick_and_place on a PlanningScene of every stone
+/// where the services believe it is.
 ///
 /// Thread-safety: every member may be called from any worker thread; SimGroundTruth::publish
 /// from the simulation loop's thread while no planning task runs (the loop waits for the
@@ -30,12 +42,15 @@
 #include <string>
 #include <vector>
 
+#include "drystone/firmware_like/sim_lidar.hpp"
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/site.hpp"
 #include "drystone/model/stone.hpp"
+#include "drystone/perception/params.hpp"
 #include "drystone/planner/arm_kinematics.hpp"
 #include "drystone/planner/motion_planner.hpp"
 #include "drystone/planner/placement_planner.hpp"
+#include "drystone/planner/planning_scene.hpp"
 #include "drystone/planner/stone_attributes.hpp"
 #include "drystone/planner/wall_geometry.hpp"
 #include "drystone/tasks/services.hpp"
@@ -52,6 +67,7 @@ class SimGroundTruth {
   struct Snapshot {
     std::vector<model::Transform> site_T_stone;  ///< simulator index order
     std::optional<std::size_t> held;
+    model::Transform site_T_grapple{model::Transform::Identity()};  ///< for error figures only
   };
   /// Called by the simulation loop after each step.
   void publish(Snapshot snapshot);
@@ -66,6 +82,22 @@ class SimGroundTruth {
   bool is_placed(std::size_t index) const;
   bool is_excluded(std::size_t index) const;
 
+  // ---- what the controller knows (plans and perception), apart from the truth ----
+  /// The grasp the pick-and-place plan uses (grapple_T_stone) and the placement it aims at.
+  void set_plan(const std::string& id, const model::Transform& grapple_T_stone,
+                const model::Transform& site_T_target);
+  std::optional<model::Transform> planned_grasp(const std::string& id) const;
+  /// The held stone's pose in the grapple as in-grapple ICP measured it.
+  void set_measured_grasp(const std::string& id, const model::Transform& grapple_T_stone);
+  std::optional<model::Transform> measured_grasp(const std::string& id) const;
+  std::optional<model::Transform> target(const std::string& id) const;
+  /// A placed stone's pose as the last wall rescan refined it (ICP).
+  void set_estimate(std::size_t index, const model::Transform& site_T_stone);
+  std::optional<model::Transform> estimate(std::size_t index) const;
+  /// Where the services take a stone to be: the refined estimate of a placed stone if there is
+  /// one, else the snapshot's (truth) pose.
+  model::Transform believed_pose(std::size_t index, const Snapshot& snapshot) const;
+
  private:
   std::vector<model::Stone> stones_;
   std::map<std::string, std::size_t> index_;
@@ -73,6 +105,27 @@ class SimGroundTruth {
   Snapshot snapshot_;
   std::vector<std::size_t> placed_;
   std::set<std::size_t> excluded_;
+  std::map<std::string, model::Transform> planned_grasp_, target_, measured_grasp_;
+  std::map<std::size_t, model::Transform> estimate_;
+};
+
+/// Figures of the perception steps that run on the LiDAR data (report.json); errors are against
+/// the simulator's truth, which only these figures read.
+struct PerceptionFigures {
+  std::size_t in_grapple_attempts{0};
+  std::size_t in_grapple_found{0};       ///< ICP converged (or ambiguous) in the grapple cloud
+  std::size_t in_grapple_not_seen{0};    ///< too few points or no fit: the planned grasp is kept
+  std::size_t in_grapple_points_min{0};  ///< scene points of the smallest successful fit
+  double in_grapple_error_max_m{0.0};    ///< |measured - true| centroid offset, largest
+  double in_grapple_error_max_deg{0.0};
+  double grasp_offset_max_m{0.0};  ///< |planned - true| in-grapple offset (what ICP corrects)
+  double grasp_offset_max_deg{0.0};
+  std::size_t wall_rescans{0};
+  std::size_t wall_refined{0};     ///< placed-stone poses ICP refined in a rescan
+  std::size_t wall_not_seen{0};    ///< placed stones a rescan could not refine (kept as they were)
+  std::size_t placed_not_seen{0};  ///< placed stones never refined: their pose is the truth's
+  double wall_error_max_m{0.0};    ///< |refined - true| of a placed stone, largest
+  double wall_error_max_deg{0.0};
 };
 
 /// What the last placement plan of a stone looked like (for report.json).
@@ -103,6 +156,16 @@ class SimWorldService final : public tasks::WorldService {
   tasks::ServiceStatus localize_in_grapple(const std::string& stone_id,
                                            const tasks::CancellationToken& cancel) override;
 
+  /// Perception on the simulated LiDARs from now on: localize_in_grapple scans (scan_s of
+  /// simulated time) and refines the held stone's pose in the grapple by ICP
+  /// (perception::refine_in_cloud, orientation known: the planned grasp is the prior).
+  /// `feed` and `machine` must outlive the service.
+  void use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,
+                 model::Transform site_T_base, double scan_s = 0.3);
+  /// The steps that still read the simulator's ground truth instead of the LiDAR data.
+  std::vector<std::string> ground_truth_steps() const;
+  PerceptionFigures figures() const;
+
   /// The last plan that ranked `stone_id` first, if any.
   std::optional<PlanRecord> last_plan(const std::string& stone_id) const;
   const planner::WallGeometry& wall() const { return wall_; }
@@ -117,11 +180,27 @@ class SimWorldService final : public tasks::WorldService {
   std::vector<std::optional<planner::StoneAttributes>> attributes_;  ///< set by digitize_next
   std::size_t digitized_{0};
   std::map<std::string, PlanRecord> plans_;
+  SimLidarFeed* lidar_{nullptr};
+  const model::MachineModel* machine_{nullptr};
+  model::Transform site_T_base_{model::Transform::Identity()};
+  double scan_s_{0.3};
+  perception::RefinementParams in_grapple_params_;
+  perception::RefinementParams wall_params_;
+  PerceptionFigures figures_;
 };
+
+/// The motion settings of the end-to-end run: the planner's, with a retreat after the release of
+/// 1.0 m along the grapple axis (the planner's 0.5 m leaves the 0.9 m deep jaws beside the stone's
+/// top, where the next plan's start check, made with the jaws closed, fails).
+inline planner::MotionSettings simulate_motion_settings() {
+  planner::MotionSettings m;
+  m.retreat_m = 1.0;
+  return m;
+}
 
 struct GraspMotionSettings {
   planner::PlanningBudget budget{planner::PlanningBudget::of_iterations(20000)};
-  planner::MotionSettings motion{};
+  planner::MotionSettings motion{simulate_motion_settings()};
   planner::GraspSettings grasp{};
   double sample_dt_s{0.05};      ///< setpoint spacing of the streamed trajectories
   double start_tolerance{0.15};  ///< rad|m: a cached segment must start this near the arm
@@ -129,14 +208,31 @@ struct GraspMotionSettings {
   /// the joints' nominal limits, the hydraulic arm lags under a heavy stone (tracking error
   /// 0.25 rad for 10 cycles stops the machine).
   double time_scale{3.0};
+  /// Lift ends at a scan station: the grapple scan_reach_m ahead of the slew axis, scan_height_m
+  /// above the base, rotator vertical, where the held stone is in the horizontal VLP-16's view
+  /// for the in-grapple ICP (the stone is out of both LiDARs' fans where the lift ends).
+  bool scan_station{true};
+  double scan_reach_m{4.0};
+  double scan_height_m{3.05};
+  /// The set-down is re-planned for the measured in-grapple pose when it differs from the
+  /// planned grasp by at least this, ending release_height_m above the placement (the stone then
+  /// drops that far and settles by itself; 0: forced into the planner's settled pose, which may
+  /// shove a stone the planner let shift; not measured with > 0 yet).
+  double regrasp_m{0.01};
+  double regrasp_deg{1.0};
+  double release_height_m{0.0};
+  /// After the retreat the cabin turns to +-rescan_sweep_rad (rad, the side it is on; 0: no
+  /// sweep) so that lidar_right's vertical fan sweeps the wall in front of the machine; the
+  /// returns recorded meanwhile are the rescan of Relocalize.
+  double rescan_sweep_rad{2.1};
 };
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
 /// pick-and-place motion once (from the arm's current configuration to the chosen placement)
 /// and returns its transit + descend segments; plan_motion(kLift) returns the lift segment and
-/// plan_motion(kPlace) the carry, approach and set-down segments of that same plan. The
-/// previous placement's retreat (away from the released stone) is prepended to the next
-/// approach when the arm is still where the release left it.
+/// plan_motion(kPlace) the carry, approach and set-down segments of that same plan and
+/// plan_motion(kRetreat) its retreat (the jaws backed off the released stone along the grapple's
+/// axis, 0.5 m), which the runtime runs right after the release.
 class PlannerGraspMotionService final : public tasks::GraspMotionService {
  public:
   PlannerGraspMotionService(SimGroundTruth& truth, const model::MachineModel& machine,
@@ -152,11 +248,17 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   double planning_s(const std::string& stone_id) const;
   /// The stone of the last kNeedsFlip answer (the simulated operator turns it over).
   std::optional<std::string> last_flip_stone() const;
+  /// Set-downs re-planned for a measured in-grapple pose.
+  std::size_t corrected_places() const;
 
  private:
   struct Cached {
     planner::Trajectory trajectory;
+    std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
   };
+  std::optional<std::vector<planner::TrajectorySegment>> to_scan_station(
+      const planner::PlanningScene& scene, const model::JointVector& from,
+      const planner::ArmQuery& carry, std::string& why) const;
   std::unique_ptr<planner::PlanningScene> make_scene() const;
   tasks::Trajectory extract(const planner::Trajectory& t, const std::set<std::string>& names) const;
 
@@ -168,9 +270,9 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   GraspMotionSettings settings_;
   mutable std::mutex mutex_;
   std::map<std::string, Cached> plans_;
-  std::optional<tasks::Trajectory> retreat_;  ///< of the last placement
   std::map<std::string, double> planning_s_;
   std::optional<std::string> last_flip_;
+  std::size_t corrected_places_{0};
 };
 
 }  // namespace drystone::firmware_like

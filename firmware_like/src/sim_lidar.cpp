@@ -1,0 +1,159 @@
+// Scans on demand from the simulated VLP-16s (sim_lidar.hpp says how the loop and the workers
+// meet). The simulated clock is the only clock: a request waits for the loop's steps, never for
+// wall-clock time (the wait below only bounds how long a cancelled request takes to notice).
+#include "drystone/firmware_like/sim_lidar.hpp"
+
+#include "drystone/perception/self_filter.hpp"
+
+#include <chrono>
+
+namespace drystone::firmware_like {
+
+SimLidarFeed::SimLidarFeed(const model::MachineModel& machine, model::Transform site_T_base)
+    : machine_(machine), site_T_base_(std::move(site_T_base)) {}
+
+std::optional<LidarScan> SimLidarFeed::request_scan(double duration_s,
+                                                    const tasks::CancellationToken& cancel) {
+  std::unique_lock lock(mutex_);
+  cv_.wait(lock, [&] { return !busy_ || shutdown_; });
+  if (shutdown_ || cancel.cancelled()) return std::nullopt;
+  busy_ = true;
+  wanted_ = true;
+  ready_ = false;
+  want_s_ = duration_s;
+  started_.reset();
+  scan_ = LidarScan{};
+  // The loop keeps cycling while wanted_, so this wait ends after `duration_s` simulated seconds;
+  // the timeout only lets a cancelled request look at its token.
+  while (!ready_ && !shutdown_) cv_.wait_for(lock, std::chrono::milliseconds(20));
+  std::optional<LidarScan> out;
+  if (ready_ && !cancel.cancelled()) out = std::move(scan_);
+  wanted_ = false;
+  ready_ = false;
+  busy_ = false;
+  cv_.notify_all();
+  return out;
+}
+
+bool SimLidarFeed::scan_wanted() const {
+  std::lock_guard lock(mutex_);
+  return wanted_ && !ready_;
+}
+
+void SimLidarFeed::add_packet(std::size_t sensor, const sim::Vlp16Bytes& packet) {
+  pending_.emplace_back(sensor, packet);
+}
+
+void SimLidarFeed::end_step(hal::Time now, const model::JointVector& q, double opening_m) {
+  std::vector<std::pair<std::size_t, sim::Vlp16Bytes>> packets;
+  packets.swap(pending_);
+  std::lock_guard lock(mutex_);
+  const hal::Time step_start = last_step_end_.value_or(now);
+  last_step_end_ = now;
+  const bool scanning = wanted_ && !ready_;
+  if (!scanning && !recording_) return;
+  if (scanning && !started_) started_ = step_start;  // the LiDARs were on for this whole step
+  if (recording_ && !sweep_start_) sweep_start_ = step_start;
+  LidarScan step;
+  add_points(packets, q, opening_m, step);
+  if (recording_) {
+    sweep_.site_points.append(step.site_points);
+    sweep_.packets += step.packets;
+    sweep_.returns += step.returns;
+    sweep_.dropped_self += step.dropped_self;
+    sweep_.dropped_near += step.dropped_near;
+    sweep_.q = q;
+    sweep_.opening_m = opening_m;
+    sweep_.duration_s = hal::to_seconds(now - *sweep_start_);
+  }
+  if (!scanning) return;
+  scan_.site_points.append(step.site_points);
+  scan_.packets += step.packets;
+  scan_.returns += step.returns;
+  scan_.dropped_self += step.dropped_self;
+  scan_.dropped_near += step.dropped_near;
+  scan_.q = q;
+  scan_.opening_m = opening_m;
+  scan_.duration_s = hal::to_seconds(now - *started_);
+  if (scan_.duration_s + 1e-9 >= want_s_) {
+    ready_ = true;
+    ++scans_;
+    scan_s_ += scan_.duration_s;
+    cv_.notify_all();
+  }
+}
+
+void SimLidarFeed::add_points(const std::vector<std::pair<std::size_t, sim::Vlp16Bytes>>& packets,
+                              const model::JointVector& q, double opening_m, LidarScan& out) const {
+  // One machine pose for the step (10 ms: the cabin turns by at most ~4 mrad meanwhile).
+  const double slew = q[model::index(model::JointId::kCabinSlew)];
+  const auto self = perception::machine_self_geometry(machine_, q, opening_m, site_T_base_);
+  sim::Vlp16Packet decoded;
+  std::vector<hal::LidarPoint> points;
+  for (const auto& [sensor, bytes] : packets) {
+    if (sensor >= machine_.sensor_mounts().size()) continue;
+    if (!sim::decode_vlp16_packet(bytes, decoded).ok()) continue;
+    ++out.packets;
+    points.clear();
+    sim::vlp16_points(decoded, points);
+    const model::Transform site_T_sensor =
+        site_T_base_ * machine_.base_T_sensor(machine_.sensor_mounts()[sensor], slew);
+    for (const hal::LidarPoint& lp : points) {
+      ++out.returns;
+      const model::Vector3 local(lp.x, lp.y, lp.z);
+      if (local.norm() < min_range_m) {
+        ++out.dropped_near;
+        continue;
+      }
+      const model::Vector3 p = site_T_sensor * local;
+      bool on_machine = false;
+      for (const auto& shape : self)
+        if (shape.contains(p, self_margin_m)) {
+          on_machine = true;
+          break;
+        }
+      if (on_machine) {
+        ++out.dropped_self;
+        continue;
+      }
+      out.site_points.push_back(p);
+    }
+  }
+}
+
+void SimLidarFeed::set_recording(bool on) {
+  std::lock_guard lock(mutex_);
+  if (on && !recording_) {
+    sweep_ = LidarScan{};
+    sweep_start_.reset();
+  }
+  recording_ = on;
+}
+
+bool SimLidarFeed::recording() const {
+  std::lock_guard lock(mutex_);
+  return recording_;
+}
+
+LidarScan SimLidarFeed::last_sweep() const {
+  std::lock_guard lock(mutex_);
+  return sweep_;
+}
+
+void SimLidarFeed::shutdown() {
+  std::lock_guard lock(mutex_);
+  shutdown_ = true;
+  cv_.notify_all();
+}
+
+std::size_t SimLidarFeed::scans_taken() const {
+  std::lock_guard lock(mutex_);
+  return scans_;
+}
+
+double SimLidarFeed::simulated_scan_s() const {
+  std::lock_guard lock(mutex_);
+  return scan_s_;
+}
+
+}  // namespace drystone::firmware_like
