@@ -651,15 +651,27 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     std::iota(order.begin(), order.end(), std::size_t{0});
     std::stable_sort(order.begin(), order.end(),
                      [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
+    // First the best few of every stone; if that leaves room (few stones available), the next
+    // best of any stone fill it, so a small inventory is not starved.
     std::map<std::size_t, int> per_stone;
-    std::vector<PoseCandidate> kept;
+    std::vector<char> taken(survivors.size(), 0);
+    std::vector<std::size_t> kept;
     for (auto i : order) {
+      if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
       if (per_stone[survivors[i].stone] >= s.max_icp_per_stone) continue;
       ++per_stone[survivors[i].stone];
-      kept.push_back(survivors[i]);
-      if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
+      kept.push_back(i);
+      taken[i] = 1;
     }
-    survivors = std::move(kept);
+    for (auto i : order) {
+      if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
+      if (!taken[i]) kept.push_back(i);
+    }
+    std::sort(kept.begin(), kept.end(),
+              [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
+    std::vector<PoseCandidate> shortlisted;
+    for (auto i : kept) shortlisted.push_back(survivors[i]);
+    survivors = std::move(shortlisted);
   }
   stage("preranked", survivors.size());
 

@@ -55,7 +55,8 @@ struct PlannerSettings {
   bool course_poses{true};
   double course_candidate_spacing_m{0.45};
   /// Cheap before expensive: heuristic survivors are ranked by their score before ICP and only
-  /// the best max_icp_candidates (at most max_icp_per_stone per stone) are refined.
+  /// the best max_icp_candidates are refined: first at most max_icp_per_stone of each stone,
+  /// then, if that leaves room (a small inventory), the next best of any stone.
   int max_icp_candidates{48};
   int max_icp_per_stone{4};
   /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
