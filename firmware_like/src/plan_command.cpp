@@ -96,6 +96,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   world.set_terrain(terrain);
   std::vector<physics::BodyId> bodies;
   std::vector<physics::PlacedStone> placed;
+  std::vector<std::size_t> fallen;  // accepted by the planner, rolled off in the whole wall
   std::vector<std::size_t> available(stones.size());
   for (std::size_t i = 0; i < stones.size(); ++i) available[i] = i;
 
@@ -137,6 +138,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
       for (std::size_t k = 0; k < placed.size(); ++k)
         placed[k].site_T_stone = world.pose(bodies[k]);
       report.fell_after_placement.push_back(stone.id);
+      fallen.push_back(best.stone_index);
       continue;
     }
     bodies.push_back(body);
@@ -168,8 +170,10 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                                               report.stability_threshold_m);
   report.metrics =
       planner::measure_wall(site.wall, target, terrain, placed, report.metrics_settings);
+  // Unplaced and fallen stones keep their meshes in stones/, so a designer can continue.
   std::vector<model::Stone> unplaced;
   for (auto i : available) unplaced.push_back(stones[i]);
+  for (auto i : fallen) unplaced.push_back(stones[i]);
   planner::write_build_outputs(o.out, target, placed, report, unplaced);
   const auto& m = report.metrics;
   std::cout << fmt::format(

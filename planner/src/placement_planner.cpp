@@ -637,8 +637,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return result;
   }
   // Cheap before expensive (not in the paper, which refines every survivor): rank the survivors
-  // by the score of their seated pose and refine only the best max_icp_candidates, at most
-  // max_icp_per_stone of each stone so that the physics stage still sees several stones.
+  // by the score of their seated pose and refine only the best max_icp_candidates, first at
+  // most max_icp_per_stone of each stone so that the physics stage still sees several stones.
   if (static_cast<int>(survivors.size()) > s.max_icp_candidates) {
     std::vector<double> prescore(survivors.size());
     detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
