@@ -56,25 +56,20 @@ void SimLidarFeed::end_step(hal::Time now, const model::JointVector& q, double o
   if (recording_ && !sweep_start_) sweep_start_ = step_start;
   LidarScan step;
   add_points(packets, q, opening_m, step);
-  if (recording_) {
-    sweep_.site_points.append(step.site_points);
-    sweep_.packets += step.packets;
-    sweep_.returns += step.returns;
-    sweep_.dropped_self += step.dropped_self;
-    sweep_.dropped_near += step.dropped_near;
-    sweep_.q = q;
-    sweep_.opening_m = opening_m;
-    sweep_.duration_s = hal::to_seconds(now - *sweep_start_);
-  }
+  // One step's returns go into the sweep being recorded and into the requested scan alike.
+  auto accumulate = [&](LidarScan& into, hal::Time since) {
+    into.site_points.append(step.site_points);
+    into.packets += step.packets;
+    into.returns += step.returns;
+    into.dropped_self += step.dropped_self;
+    into.dropped_near += step.dropped_near;
+    into.q = q;
+    into.opening_m = opening_m;
+    into.duration_s = hal::to_seconds(now - since);
+  };
+  if (recording_) accumulate(sweep_, *sweep_start_);
   if (!scanning) return;
-  scan_.site_points.append(step.site_points);
-  scan_.packets += step.packets;
-  scan_.returns += step.returns;
-  scan_.dropped_self += step.dropped_self;
-  scan_.dropped_near += step.dropped_near;
-  scan_.q = q;
-  scan_.opening_m = opening_m;
-  scan_.duration_s = hal::to_seconds(now - *started_);
+  accumulate(scan_, *started_);
   if (scan_.duration_s + 1e-9 >= want_s_) {
     ready_ = true;
     ++scans_;
