@@ -5,7 +5,7 @@ file(GLOB planner_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cp
 drystone_add_library(planner
   SOURCES ${planner_sources}
   PUBLIC_DEPS drystone::model drystone::physics drystone::raycast
-  PRIVATE_DEPS drystone::model_pcl ${PCL_LIBRARIES} ${OMPL_LIBRARIES} PkgConfig::CCD nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
+  PRIVATE_DEPS drystone::model_pcl ${PCL_LIBRARIES} ${OMPL_LIBRARIES} PkgConfig::CCD nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads yaml-cpp)
 target_include_directories(drystone_planner SYSTEM PRIVATE ${PCL_INCLUDE_DIRS} ${OMPL_INCLUDE_DIRS})
 # GCC 12 reports -Warray-bounds false positives inside Eigen's SSE code once it is inlined into
 # PCL's registration templates; the code is correct (it is Eigen's aligned load path).

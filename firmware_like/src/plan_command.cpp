@@ -8,6 +8,7 @@
 #include "drystone/physics/world.hpp"
 #include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/placement_planner.hpp"
+#include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_metrics.hpp"
 
 #include <spdlog/spdlog.h>
@@ -27,6 +28,7 @@ struct PlanOptions {
   std::uint64_t seed{0};
   bool seed_given{false};
   int threads{0};
+  std::vector<std::string> planner_set;  // KEY=VALUE overrides of the site's planner settings
 };
 
 // A stone that moves more than this when settled in the whole wall has left its place.
@@ -68,6 +70,11 @@ namespace {
 
 void run_plan(CLI::App& command, const PlanOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
+  // Planner settings: defaults, then the site's `planner:` section, then --planner-set; all
+  // checked before any work starts.
+  planner::PlannerSettings settings;
+  planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
+  planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
   const auto target = model::build_target_wall(site.wall, terrain);
   const planner::WallGeometry wall(site.wall, terrain);
@@ -75,7 +82,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   spdlog::info("site '{}': {} stones, wall {:.1f} m long x {:.1f} m high", site.name, stones.size(),
                wall.length(), wall.height());
 
-  planner::PlannerSettings settings;
   settings.threads =
       o.threads > 0 ? o.threads : std::max(1, int(std::thread::hardware_concurrency()));
   planner::AttributeSettings attribute_settings;
@@ -201,6 +207,12 @@ void add_plan_command(CLI::App& app) {
   plan->add_option("--seed", options->seed, "Inventory seed (generated inventories)");
   plan->add_option("--threads", options->threads,
                    "Worker threads for candidate evaluation (default: all cores)");
+  std::string keys;
+  for (const auto& key : planner::planner_setting_keys()) keys += (keys.empty() ? "" : ", ") + key;
+  plan->add_option("--planner-set", options->planner_set,
+                   "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
+                   "planner: section). Keys: " +
+                       keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }
 

@@ -464,6 +464,15 @@ SiteSpec parse_site(const std::string& yaml_text, const std::filesystem::path& n
   } else {
     top.raw("perception");  // marks the optional key as known
   }
+  if (top.has("planner")) {
+    YAML::Emitter out;
+    YAML::Node section;
+    section["planner"] = top.raw("planner");
+    out << section;
+    site.planner_yaml = out.c_str();
+  } else {
+    top.raw("planner");  // marks the optional key as known
+  }
   top.finish();
   return site;
 }

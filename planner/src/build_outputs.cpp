@@ -244,6 +244,20 @@ void write_stones(const std::filesystem::path& dir, std::span<const physics::Pla
   for (const model::Stone* s : stones) model::write_ply(dir / "stones" / (s->id + ".ply"), s->mesh);
 }
 
+static std::string face_coverage_text(const WallMetrics& metrics, double grid_m) {
+  std::string text =
+      "# drystone face coverage map: one line per " + std::to_string(grid_m) +
+      " m row of target-face samples, top row first, samples along the face.\n"
+      "# '#' covered, '+' protruding beyond the covered bound, 'o' a hit behind it, '.' no hit "
+      "within the counted depth, '_' under the terrain.\n";
+  for (int f = 0; f < 2; ++f) {
+    text += "face " + std::to_string(f) + "\n";
+    const auto& rows = metrics.coverage_rows[f];
+    for (auto row = rows.rbegin(); row != rows.rend(); ++row) text += *row + "\n";
+  }
+  return text;
+}
+
 void write_build_outputs(const std::filesystem::path& dir, const model::TargetWall& target,
                          std::span<const physics::PlacedStone> placed, const BuildReport& report,
                          std::span<const model::Stone> more) {
@@ -254,6 +268,9 @@ void write_build_outputs(const std::filesystem::path& dir, const model::TargetWa
   write_target(dir, target);
   write_asbuilt(dir, placed);
   model::write_file_atomically(dir / "placements.json", placements_text);
+  model::write_file_atomically(
+      dir / "face_coverage.txt",
+      face_coverage_text(report.metrics, report.metrics_settings.face_grid_m));
   // The report last: its presence says the build directory is complete.
   model::write_file_atomically(dir / "report.json", report_text);
 }

@@ -426,9 +426,15 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   // bridged); the poses are seated on the real one.
   const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
   PlanResult last;
+  double last_band = -1.0;
   for (double band_scale : {1.0, 2.0, 4.0, 1000.0}) {
     SearchSpaceSettings search = s.search;
-    search.low_band_m *= band_scale;
+    // The widening stops at max_candidate_band_m: above that the planner would stack stones
+    // on a high spot while the low places stay open, and such a stack can fall.
+    search.low_band_m = std::min(search.low_band_m * band_scale,
+                                 std::max(s.search.low_band_m, s.max_candidate_band_m));
+    if (search.low_band_m <= last_band + 1e-9) break;
+    last_band = search.low_band_m;
     PlanResult attempt =
         plan_in_band(build_search_space(wall_, rim_surface, search, s.fpfh_radius_m), surface,
                      attributes, available, placed);
@@ -547,26 +553,29 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return -checks.penetration_of(a, pose);
   };
   enum class Adjust { kDone, kTooFarOut, kNoSeat };
-  auto adjust = [&](PoseCandidate& candidate) -> Adjust {
+  // One seat along the rim: the slide d (m, along the horizontal tangent) and the clearance
+  // there (negative: the lift needed to clear what lies below).
+  struct Seat {
+    double slide, clearance;
+  };
+  // Pushes the pose in until its most outward point is on the target face, then lists the slide
+  // positions where the stone, lowered or lifted onto what lies below it, rises at most
+  // max_rise_m: it sits in a gap rather than climbing onto its neighbour. Best first (least
+  // lift, a small preference for short slides breaks ties), at most `count`, at least
+  // seat_separation_m apart. The pose is left pushed in, not slid.
+  auto seats = [&](PoseCandidate& candidate, int count, std::vector<Seat>& out) -> Adjust {
     const StoneAttributes& a = attributes[candidate.stone];
     const RimPoint& rim = space.rim[candidate.rim];
     Transform& pose = candidate.pose;
-    auto shift = [&](const Vector3& d) { pose.translation() += d; };
     Vector3 inward = -rim.face_normal;
     inward.z() = 0.0;
     inward.normalize();
     const double protrusion = protrusion_of(a, pose) + s.face_inset_m;
     if (protrusion > s.max_inward_shift_m) return Adjust::kTooFarOut;
-    if (protrusion > 0.0) shift(protrusion * inward);
-    // Slide along the rim (horizontal tangent) to the nearest position where the stone, lowered
-    // or lifted onto what lies below it, rises at most max_rise_m: it sits in the gap rather than
-    // climbing onto its neighbour.
+    if (protrusion > 0.0) pose.translation() += protrusion * inward;
     Vector3 along = rim.tangent;
     along.z() = 0.0;
     along.normalize();
-    // Of all slide positions, take the one needing the least lift (a small preference for short
-    // slides breaks ties), so a stone drops into a gap where one fits and bridges a joint of the
-    // course below where none does.
     const Transform start = pose;
     // The slide also keeps the stone within the wall's end planes: a candidate at a wall end
     // starts half outside and is slid in (further than max_slide_m if it must).
@@ -580,37 +589,82 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
            high = std::min(s.max_slide_m, wall_.length() + end - u_max);
     if (low > high) low = -end - u_min, high = wall_.length() + end - u_max;
     if (low > high + 1e-9) return Adjust::kNoSeat;  // longer than the wall
-    double best_cost = 1e300, best_d = 0.0, best_clearance = 0.0;
+    std::vector<std::pair<double, Seat>> all;       // (cost, seat)
+    double least_rise = 1e300;
     for (double d = low; d <= high + 1e-9; d += s.slide_step_m) {
       pose = start;
-      shift(d * along);
+      pose.translation() += d * along;
       const double clearance = clearance_of(a, pose);
-      const double cost = std::max(0.0, -clearance) + 0.05 * std::abs(d);
-      if (-clearance <= s.max_rise_m && cost < best_cost)
-        best_cost = cost, best_d = d, best_clearance = clearance;
+      least_rise = std::min(least_rise, -clearance);
+      if (-clearance <= s.max_rise_m)
+        all.push_back({std::max(0.0, -clearance) + 0.05 * std::abs(d), Seat{d, clearance}});
     }
     pose = start;
-    if (best_cost >= 1e299) {
-      double least_rise = 1e300;
-      for (double d = low; d <= high + 1e-9; d += s.slide_step_m) {
-        pose = start;
-        shift(d * along);
-        least_rise = std::min(least_rise, -clearance_of(a, pose));
-      }
-      pose = start;
+    if (all.empty()) {
       spdlog::debug(
           "no seat: {} at rim side {} u {:.2f} z {:.2f}: slide [{:.2f}, {:.2f}], least rise {:.2f} "
           "m",
           a.stone->id, rim.side, rim.u, rim.position.z(), low, high, least_rise);
       return Adjust::kNoSeat;
     }
-    shift(best_d * along + Vector3(0, 0, -best_clearance));
+    out.clear();
+    if (s.snug_seats) {
+      // A mason sets a stone tight against its neighbour: the positions at the lowest seat
+      // height form a run along the rim (all of it on open ground), and its ends are where the
+      // stone starts to ride up onto a neighbour. Those ends come first, nearer one first.
+      std::size_t best = 0;
+      for (std::size_t k = 1; k < all.size(); ++k)
+        if (all[k].first < all[best].first) best = k;
+      const double seat_z = -all[best].second.clearance;
+      auto in_run = [&](std::size_t k) {
+        return std::abs(-all[k].second.clearance - seat_z) <= s.snug_tolerance_m &&
+               std::abs(all[k].second.slide - all[best].second.slide) <
+                   (std::abs(double(k) - double(best)) + 0.5) * s.slide_step_m;
+      };
+      std::size_t first = best, last = best;
+      while (first > 0 && in_run(first - 1)) --first;
+      while (last + 1 < all.size() && in_run(last + 1)) ++last;
+      Seat ends[2] = {all[first].second, all[last].second};
+      if (std::abs(ends[1].slide) < std::abs(ends[0].slide)) std::swap(ends[0], ends[1]);
+      for (const Seat& end : ends) {
+        if (static_cast<int>(out.size()) >= count) break;
+        if (out.empty() || std::abs(out.back().slide - end.slide) >= s.seat_separation_m - 1e-9)
+          out.push_back(end);
+      }
+    }
+    std::stable_sort(all.begin(), all.end(),
+                     [](const auto& x, const auto& y) { return x.first < y.first; });
+    for (const auto& [cost, seat] : all) {
+      if (static_cast<int>(out.size()) >= count) break;
+      if (std::any_of(out.begin(), out.end(), [&](const Seat& o) {
+            return std::abs(o.slide - seat.slide) < s.seat_separation_m - 1e-9;
+          }))
+        continue;
+      out.push_back(seat);
+    }
     return Adjust::kDone;
   };
+  auto apply_seat = [&](PoseCandidate& candidate, const Seat& seat) {
+    Vector3 along = space.rim[candidate.rim].tangent;
+    along.z() = 0.0;
+    along.normalize();
+    candidate.pose.translation() += seat.slide * along + Vector3(0, 0, -seat.clearance);
+  };
+  // The best seat only (used again after ICP).
+  auto adjust = [&](PoseCandidate& candidate) -> Adjust {
+    std::vector<Seat> best;
+    const Adjust status = seats(candidate, 1, best);
+    if (status == Adjust::kDone) apply_seat(candidate, best.front());
+    return status;
+  };
+  // The heuristics on the best seats in turn: the first that passes is the candidate's pose.
+  // With seat_tries 1 this is the paper's single seated pose; more tries let a stone that would
+  // sit unsupported in the lowest gap take the next seat along the rim.
   auto heuristics_verdict = [&](PoseCandidate& candidate) -> Verdict {
     const StoneAttributes& a = attributes[candidate.stone];
     const RimPoint& rim = space.rim[candidate.rim];
-    switch (adjust(candidate)) {
+    std::vector<Seat> options;
+    switch (seats(candidate, std::max(1, s.seat_tries), options)) {
       case Adjust::kTooFarOut:
         return kTooFarOut;
       case Adjust::kNoSeat:
@@ -618,7 +672,18 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       case Adjust::kDone:
         break;
     }
-    return checks.verdict(a, candidate.pose, rim);
+    const Transform pushed = candidate.pose;
+    Verdict first = kPass;
+    for (std::size_t k = 0; k < options.size(); ++k) {
+      candidate.pose = pushed;
+      apply_seat(candidate, options[k]);
+      const Verdict v = checks.verdict(a, candidate.pose, rim);
+      if (v == kPass) return kPass;
+      if (k == 0) first = v;
+    }
+    candidate.pose = pushed;
+    apply_seat(candidate, options.front());
+    return first;
   };
   std::vector<char> verdicts(poses.size(), kPass);
   detail::parallel_for(poses.size(), s.threads,

@@ -290,9 +290,18 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
   std::array<double, 2> face_top{0.0, 0.0};
   const double max_distance = settings.ray_start_outside_m + settings.max_depth_behind_face_m;
   for (int f = 0; f < 2; ++f) {
+    double row_z = -1e300;
     for (const FaceSample& s : sample_target_face(target.faces[f], settings.face_grid_m)) {
+      if (std::abs(s.point.z() - row_z) > 0.25 * settings.face_grid_m) {
+        row_z = s.point.z();
+        m.coverage_rows[f].emplace_back();
+      }
+      std::string& row = m.coverage_rows[f].back();
       const double height = s.point.z() - terrain.height_at(s.point.x(), s.point.y());
-      if (height < 0.0) continue;  // under the ground: not part of the wall's faces
+      if (height < 0.0) {  // under the ground: not part of the wall's faces
+        row.push_back('_');
+        continue;
+      }
       Measured out{height, false, 0.0};
       if (!placed.empty()) {
         model::Ray ray;
@@ -310,6 +319,10 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
           out.deviation = settings.ray_start_outside_m - hit.distance;
         }
       }
+      row.push_back(!out.counted                                           ? '.'
+                    : std::abs(out.deviation) <= settings.covered_within_m ? '#'
+                    : out.deviation > 0.0                                  ? '+'
+                                                                           : 'o');
       face_top[f] = std::max(face_top[f], height);
       samples[f].push_back(s);
       measured[f].push_back(out);

@@ -100,6 +100,9 @@ struct SiteSpec {
   /// module (perception::parse_perception_params) at start-up; empty when absent. The model
   /// layer does not know perception's parameters, so it only carries the section.
   std::string perception_yaml;
+  /// The optional `planner:` section as YAML text, validated strictly by the planner module
+  /// (planner::apply_planner_yaml) at start-up; empty when absent.
+  std::string planner_yaml;
 };
 
 /// Loads and validates a site file; relative paths inside it resolve against its directory.

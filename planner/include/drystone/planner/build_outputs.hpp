@@ -8,6 +8,8 @@
 /// - `stones/ID.ply`: each stone's mesh in its canonical frame.
 /// - `placements.json`: stone id -> as-built pose `site_T_stone` (maps stones/ID.ply into the
 ///   site): `position_m` [x, y, z], `quaternion_xyzw` (w >= 0) and the row-major 4x4 `matrix`.
+/// - `face_coverage.txt`: a character map of each target face (WallMetrics::coverage_rows), to
+///   see at a glance where a face is open.
 /// - `report.json`: the BuildReport: summary figures, the metric definitions used, per-stone
 ///   settle movements and one entry per placement (see report_json for the fields).
 ///

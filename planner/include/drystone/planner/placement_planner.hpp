@@ -58,6 +58,9 @@ struct PlannerSettings {
   /// the best max_icp_candidates are refined: first at most max_icp_per_stone of each stone,
   /// then, if that leaves room (a small inventory), the next best of any stone.
   int max_icp_candidates{48};
+  /// When no low candidate fits, the candidate band above the lowest rim point is widened step
+  /// by step (x2, x4, then unlimited), at most to this height, m.
+  double max_candidate_band_m{1e9};
   int max_icp_per_stone{4};
   /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
   /// outward point is on the target face, then slide it along the rim (at most max_slide_m) to
@@ -66,6 +69,15 @@ struct PlannerSettings {
   double slide_step_m{0.025};
   double max_inward_shift_m{0.30};
   double max_rise_m{1.0};  ///< lift needed to clear what lies below, at the chosen slide
+  /// Seats tried per pose (not in the paper): the heuristics run on the best seat along the
+  /// slide, then on the next best ones (at least seat_separation_m apart) until one passes.
+  int seat_tries{1};
+  double seat_separation_m{0.10};
+  /// Snug seats (not in the paper): the first seats tried are the two ends of the run of slide
+  /// positions at the lowest seat height (within snug_tolerance_m), i.e. tight against the
+  /// neighbour on either side, nearer end first; then the rest by least lift.
+  bool snug_seats{false};
+  double snug_tolerance_m{0.01};
   /// Static support check before physics (not in the paper): the stone's centre of mass must
   /// project inside the convex hull of its contact points (samples within contact_band_m of
   /// the upper surface) by at least support_margin_m; a stone resting on one point would roll.

@@ -115,6 +115,12 @@ struct WallMetrics {
   std::size_t void_solid_points{0};   ///< of those, inside a stone
   std::size_t parity_failures{0};     ///< (column, stone) pairs left out, see above
   double wall_volume_m3{0.0};         ///< void_volume_points * void_grid_m^3
+
+  /// Coverage map of each face, one string per face_grid_m row of samples, lowest row first,
+  /// samples in the order sample_target_face gives them (along the face): '#' covered, '+'
+  /// protruding more than covered_within_m, 'o' a hit deeper than covered_within_m, '.' no
+  /// counted hit, '_' under the terrain. For a quick look at where a face is open.
+  std::array<std::vector<std::string>, 2> coverage_rows;
 };
 
 /// Measures a wall against its target. `target` holds the two target face meshes (normals out
