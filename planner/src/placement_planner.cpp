@@ -230,11 +230,12 @@ enum Verdict : char {
   kTooFarOut,
   kNoSeat,
   kEndProtrusion,
-  kBlocksOppositeFace
+  kBlocksOppositeFace,
+  kJointGap
 };
 constexpr const char* kVerdictNames[] = {
-    "pass",    "ratio",       "protrusion", "penetration",    "top_normal",
-    "support", "too_far_out", "no_seat",    "end_protrusion", "blocks_opposite_face"};
+    "pass",        "ratio",   "protrusion",     "penetration",          "top_normal", "support",
+    "too_far_out", "no_seat", "end_protrusion", "blocks_opposite_face", "joint_gap"};
 
 // The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
 // PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
@@ -275,6 +276,50 @@ struct PoseChecks {
     const double other = std::max(gap[0], gap[1]);
     return other > s.through_stone_tolerance_m && other < s.min_opposite_slot_m;
   }
+  // The course's joints (not in the paper): along each face the stone touches, the opening it
+  // leaves to the next stone standing beside it (or to the wall end) must be closed (at most
+  // joint_tolerance_m) or wide enough for another stone (at least min_joint_slot_m); a gap in
+  // between stays open in the face for good. Neighbours are read on the real (not closed) upper
+  // surface within rim_depth_m behind the face: anything rising joint_neighbour_rise_m above
+  // the stone's underside stands beside it.
+  bool leaves_open_joint(const StoneAttributes& a, const Transform& pose) const {
+    if (!(s.min_joint_slot_m > s.joint_tolerance_m)) return false;  // the rule is off
+    double u_lo = 1e300, u_hi = -1e300, z_lo = 1e300;
+    double gap_to_face[2] = {1e300, 1e300};
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall.to_wall(pose * v);
+      u_lo = std::min(u_lo, w.u), u_hi = std::max(u_hi, w.u), z_lo = std::min(z_lo, w.z);
+      const double half = wall.half_width(w.z);
+      gap_to_face[0] = std::min(gap_to_face[0], half - w.s);
+      gap_to_face[1] = std::min(gap_to_face[1], half + w.s);
+    }
+    auto open = [&](double gap) { return gap > s.joint_tolerance_m && gap < s.min_joint_slot_m; };
+    const double step = 0.025;
+    for (int side = 0; side < 2; ++side) {
+      if (gap_to_face[side] > s.covered_face_m) continue;  // not a face stone on this side
+      for (double direction : {-1.0, 1.0}) {
+        const double from = direction > 0 ? u_hi : u_lo;
+        double gap = direction > 0 ? wall.length() - u_hi : u_lo;  // to the wall end
+        for (double d = step / 2; d < std::min(gap, s.min_joint_slot_m); d += step) {
+          const double u = from + direction * d;
+          const Vector3 foot = wall.face_point(side, u, z_lo);
+          const Vector3 inward = -wall.face_normal(side, u, z_lo);
+          double top = -1e300;
+          for (double depth = 0.0; depth <= s.search.rim_depth_m + 1e-9; depth += 0.025) {
+            const Vector3 q = foot + depth * inward;
+            if (surface.contains(q.x(), q.y()))
+              top = std::max(top, surface.height_at(q.x(), q.y()));
+          }
+          if (top > z_lo + s.joint_neighbour_rise_m) {
+            gap = d - step / 2;
+            break;
+          }
+        }
+        if (open(gap)) return true;
+      }
+    }
+    return false;
+  }
   // Whether the centre of mass projects inside the contact polygon (static stability).
   bool supported(const StoneAttributes& a, const Transform& pose) const {
     std::vector<Eigen::Vector2d> contacts;
@@ -304,6 +349,7 @@ struct PoseChecks {
     if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
     if (const Verdict v = protrusion_verdict(a, pose); v != kPass) return v;
     if (blocks_opposite_face(a, pose)) return kBlocksOppositeFace;
+    if (leaves_open_joint(a, pose)) return kJointGap;
     if (penetration_of(a, pose) > s.max_penetration_before_icp_m) return kPenetration;
     if (!supported(a, pose)) return kSupport;
     // Mean exposed top normal by rays from above over the stone's footprint (eq. 2); a level top

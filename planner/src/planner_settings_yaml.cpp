@@ -59,6 +59,10 @@ std::map<std::string, Reader> readers(PlannerSettings& s) {
   real("max_end_protrusion_m", s.max_end_protrusion_m);
   real("through_stone_tolerance_m", s.through_stone_tolerance_m);
   real("min_opposite_slot_m", s.min_opposite_slot_m);
+  real("joint_tolerance_m", s.joint_tolerance_m);
+  real("min_joint_slot_m", s.min_joint_slot_m);
+  real("covered_face_m", s.covered_face_m);
+  real("joint_neighbour_rise_m", s.joint_neighbour_rise_m);
   real("face_inset_m", s.face_inset_m);
   real("min_other_face_down", s.min_other_face_down);
   flag("level_beds", s.level_beds);
@@ -170,6 +174,10 @@ void validate_planner_settings(const PlannerSettings& s, const std::string& sour
            {"through_stone_tolerance_m", s.through_stone_tolerance_m},
            {"min_opposite_slot_m", s.min_opposite_slot_m},
            {"face_inset_m", s.face_inset_m},
+           {"joint_tolerance_m", s.joint_tolerance_m},
+           {"min_joint_slot_m", s.min_joint_slot_m},
+           {"covered_face_m", s.covered_face_m},
+           {"joint_neighbour_rise_m", s.joint_neighbour_rise_m},
            {"max_slide_m", s.max_slide_m},
            {"max_candidate_band_m", s.max_candidate_band_m},
            {"max_inward_shift_m", s.max_inward_shift_m},

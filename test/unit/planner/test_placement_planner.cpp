@@ -215,6 +215,30 @@ TEST_F(PoseChecks, ATopSlopingAt50DegreesFailsTheTopNormal) {
   EXPECT_EQ(result.verdict, "top_normal");
 }
 
+TEST_F(PoseChecks, AJointTooNarrowForAnotherStoneFailsAndASnugOrWideOnePasses) {
+  PlannerSettings settings;
+  settings.min_joint_slot_m = 0.45;
+  const PlacementPlanner joints{wall, terrain, settings};
+  const auto neighbour = add("neighbour", testing::centred_box(0.6, 0.45, 0.3));
+  const auto candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
+  // The neighbour on the ground at x 0.4-1.0 against the left face.
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(neighbour, at(0.7, 0.265, 0.15))};
+  auto verdict = [&](double x) {
+    return joints
+        .check_pose(attributes_, candidate, pose(candidate, at(x, 0.265, 0.15)), wall_so_far)
+        .verdict;
+  };
+  EXPECT_EQ(verdict(1.35), "pass");       // 5 cm joint: snug
+  EXPECT_EQ(verdict(1.50), "joint_gap");  // 0.2 m: no stone fits there
+  EXPECT_EQ(verdict(1.90), "pass");       // 0.6 m: room for another stone
+  EXPECT_EQ(verdict(3.55), "joint_gap");  // 0.15 m short of the wall end
+  // With the rule off (the default) the narrow joint passes.
+  EXPECT_EQ(
+      planner.check_pose(attributes_, candidate, pose(candidate, at(1.5, 0.265, 0.15)), wall_so_far)
+          .verdict,
+      "pass");
+}
+
 TEST_F(PoseChecks, ScoringRanksASnugPlacementAboveABridgingOne) {
   const auto left = add("left", testing::centred_box(0.6, 0.45, 0.3));
   const auto right = add("right", testing::centred_box(0.6, 0.45, 0.3));

@@ -42,6 +42,14 @@ struct PlannerSettings {
   /// face stone fits there); anything between is a slot no stone fills.
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
+  /// Joints along a face (not in the paper): the opening a face stone leaves to its neighbour
+  /// or the wall end must be at most joint_tolerance_m or at least min_joint_slot_m (0: off).
+  /// A stone is a face stone on a side when it comes within covered_face_m of that face; a
+  /// neighbour is what rises joint_neighbour_rise_m above the stone's underside.
+  double joint_tolerance_m{0.08};
+  double min_joint_slot_m{0.0};
+  double covered_face_m{0.10};
+  double joint_neighbour_rise_m{0.10};
   double face_inset_m{0.01};        ///< stones are posed this far inside the face
   double min_other_face_down{0.5};  ///< the non-face side of the edge must point down
   /// Besides the paper's pose (edge on the rim, face on the target face), also try the pose with
