@@ -79,12 +79,12 @@ struct PlannerSettings {
   double max_rise_m{1.0};  ///< lift needed to clear what lies below, at the chosen slide
   /// Seats tried per pose (not in the paper): the heuristics run on the best seat along the
   /// slide, then on the next best ones (at least seat_separation_m apart) until one passes.
-  int seat_tries{1};
+  int seat_tries{4};
   double seat_separation_m{0.10};
   /// Snug seats (not in the paper): the first seats tried are the two ends of the run of slide
   /// positions at the lowest seat height (within snug_tolerance_m), i.e. tight against the
   /// neighbour on either side, nearer end first; then the rest by least lift.
-  bool snug_seats{false};
+  bool snug_seats{true};
   double snug_tolerance_m{0.01};
   /// Static support check before physics (not in the paper): the stone's centre of mass must
   /// project inside the convex hull of its contact points (samples within contact_band_m of
