@@ -727,11 +727,27 @@ void Runtime::begin_at_current_setpoint() {
   // Setpoints stay continuous: a new trajectory starts at the position still being commanded
   // (the last trajectory's end, held), or where the arm is when it was holding still.
   if (!follow_ || follow_->trajectory.points.empty()) return;
-  auto& first = follow_->trajectory.points.front().position;
+  auto& points = follow_->trajectory.points;
+  auto& first = points.front().position;
+  std::optional<model::JointVector> from;
   if (last_command_ && last_command_->mode == hal::JointCommandMode::kPosition)
-    first = last_command_->setpoint;
+    from = last_command_->setpoint;
   else if (joints_.valid)
-    first = joints_.position;
+    from = joints_.position;
+  if (!from) return;
+  // Continuous joints (cabin slew, grapple yaw) are unwrapped along the trajectory from the held
+  // value: a plan at 2.93 rad after a setpoint of -3.35 rad (the same angle) was interpolated the
+  // long way round, a jump of 0.84 rad in one cycle that the arm refused (rate limit), and every
+  // later setpoint with it: a tracking-error stop.
+  for (std::size_t j = 0; j < model::kJointCount; ++j) {
+    if (!continuous_joint(j)) continue;
+    double previous = (*from)[j];
+    for (auto& p : points) {
+      p.position[j] = previous + hal::wrap_angle(p.position[j] - previous);
+      previous = p.position[j];
+    }
+  }
+  first = *from;
 }
 
 void Runtime::carry_out(hal::Time now, const fsm::Action& a) {
