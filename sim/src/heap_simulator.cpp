@@ -320,14 +320,30 @@ void HeapSimulator::release(bool slipped) {
 }
 
 bool HeapSimulator::flip_stone(std::size_t i) {
+  return flip_stone(i, Vector3::Zero());
+}
+
+bool HeapSimulator::flip_stone(std::size_t i, const model::Vector3& face_down) {
   if (i >= stones_.size() || held_ == i) return false;
   SimStone& s = stones_[i];
   const Transform pose = world_.pose(s.body);
   Vector3 axis = pose.linear().col(0);  // the long axis, made horizontal
   axis.z() = 0.0;
   if (axis.norm() < 1e-6) axis = Vector3::UnitX();
+  Eigen::Matrix3d turn = Eigen::AngleAxisd(M_PI, axis.normalized()).toRotationMatrix();
+  if (face_down.norm() > 1e-9) {
+    // The side's outward direction in the site frame, turned onto -z by the smallest rotation.
+    const Vector3 d = (pose.linear() * face_down.normalized()).normalized();
+    const Vector3 down(0.0, 0.0, -1.0);
+    const Vector3 c = d.cross(down);
+    if (c.norm() > 1e-6)
+      turn =
+          Eigen::AngleAxisd(std::atan2(c.norm(), d.dot(down)), c.normalized()).toRotationMatrix();
+    else if (d.dot(down) > 0.0)
+      turn = Eigen::Matrix3d::Identity();  // already down
+  }
   Transform flipped = pose;
-  flipped.linear() = Eigen::AngleAxisd(M_PI, axis.normalized()).toRotationMatrix() * pose.linear();
+  flipped.linear() = turn * pose.linear();
   // Lift so that every vertex clears the terrain under it by 3 cm; it then drops and settles.
   double lift = -std::numeric_limits<double>::infinity();
   for (const Vector3& v : s.stone.mesh.vertices) {

@@ -152,6 +152,22 @@ TEST(HeapSimulator, FlipStoneTurnsItOverWhereItLies) {
   EXPECT_LT((after.translation() - before.translation()).head<2>().norm(), 0.3);
 }
 
+TEST(HeapSimulator, FlipStoneOntoAFaceLaysThatSideDown) {
+  // The operator is asked to "put face -y down": after the flip and settling that side of the
+  // stone points down (within the tilt a resting stone keeps). Checked on the sides stone 1 rests
+  // on (the flat +-z sides and -y; laid on +y it rolls over, 0.58 m, as a real stone would).
+  for (const dm::Vector3& face :
+       {dm::Vector3(0, 0, -1), dm::Vector3(0, 0, 1), dm::Vector3(0, -1, 0)}) {
+    Rig rig(4);
+    const dm::Transform before = rig.sim->stone_pose(1);
+    ASSERT_TRUE(rig.sim->flip_stone(1, face));
+    rig.sim->run_for(dh::from_seconds(3.0));
+    const dm::Transform after = rig.sim->stone_pose(1);
+    EXPECT_LT((after.linear() * face).z(), -0.8) << "face " << face.transpose();
+    EXPECT_LT((after.translation() - before.translation()).head<2>().norm(), 0.3);
+  }
+}
+
 TEST(HeapSimulator, DeterministicForASeed) {
   auto run = [](std::uint64_t seed) {
     Rig rig(4, seed, true);

@@ -135,6 +135,10 @@ class HeapSimulator {
   /// Turns stone i over where it lies (rotated pi about its horizontal long axis, lifted clear of
   /// the terrain, then left to settle). False if the stone is held (or i is out of range).
   bool flip_stone(std::size_t i);
+  /// Same, but laid with `face_down` (a unit direction in the stone's canonical frame, e.g. -y)
+  /// pointing down: the smallest rotation that turns that side to the ground (as the operator
+  /// asked to "put face -y down"), pi about the long axis when it points straight up.
+  bool flip_stone(std::size_t i, const model::Vector3& face_down);
 
  private:
   struct SimStone {
