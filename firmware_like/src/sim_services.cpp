@@ -413,40 +413,135 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
     cloud.push_back(grapple_T_site * p);
   }
   const model::Stone& stone = truth_.stones()[*i];
-  const auto r = perception::refine_in_cloud(
-      stone, *prior, cloud, perception::OrientationPrior::kKnown, in_grapple_params_);
+  // A fit is accepted only near the planned grasp: the stone turns and slides in the jaws while
+  // they close by up to 0.12 m / 9.3 deg (measured), while a one-sided view of a few hundred
+  // points also fits a wrong pose well (0.12 m / 45 deg from the prior, 68 deg from the truth,
+  // fitness 0.976, was accepted once). Rejected: ICP again from starts turned about the grapple
+  // axes; then a longer rescan; then the planned grasp is kept (counted as rejected).
+  bool seen = false;  // some ICP start converged: the stone is in view
+  const auto offset_m = [&](const model::Transform& p) {
+    return (p.translation() - prior->translation()).norm();
+  };
+  const auto why_rejected = [&](const perception::RefinementResult& f) -> std::string {
+    if (!f.ok()) return f.message;
+    if (f.fitness < in_grapple_gate_.min_fitness)
+      return fmt::format("fitness {:.3f} < {:.2f}", f.fitness, in_grapple_gate_.min_fitness);
+    if (offset_m(f.pose) > in_grapple_gate_.max_offset_m ||
+        rotation_deg(f.pose, *prior) > in_grapple_gate_.max_offset_deg)
+      return fmt::format(
+          "{:.3f} m / {:.1f} deg from the planned grasp (limit {:.2f} m / {:.0f} deg)",
+          offset_m(f.pose), rotation_deg(f.pose, *prior), in_grapple_gate_.max_offset_m,
+          in_grapple_gate_.max_offset_deg);
+    return {};
+  };
+  // Best accepted fit over the prior and starts turned by +-angle about each grapple axis (about
+  // the stone's centre); two accepted fits that disagree by more than 3 cm / 5 deg within 0.01
+  // fitness make the answer ambiguous (rejected).
+  const auto fit = [&](const model::PointCloud& pts, bool multi_start, std::string& why) {
+    std::vector<model::Transform> starts{*prior};
+    if (multi_start)
+      for (int axis = 0; axis < 3; ++axis)
+        for (double deg : {-12.0, 12.0}) {
+          model::Transform st = *prior;
+          st.linear() =
+              Eigen::AngleAxisd(deg * M_PI / 180.0, model::Vector3::Unit(axis)) * prior->linear();
+          starts.push_back(st);
+        }
+    std::optional<perception::RefinementResult> best;
+    std::vector<perception::RefinementResult> accepted;
+    std::string first_why;
+    for (const auto& st : starts) {
+      auto f = perception::refine_in_cloud(stone, st, pts, perception::OrientationPrior::kKnown,
+                                           in_grapple_params_);
+      if (f.ok()) seen = true;
+      const std::string w = why_rejected(f);
+      if (!w.empty()) {
+        if (first_why.empty()) first_why = w;
+        continue;
+      }
+      accepted.push_back(f);
+      if (!best || f.fitness > best->fitness) best = f;
+    }
+    if (!best) {
+      why = first_why;
+      return best;
+    }
+    for (const auto& f : accepted)
+      if (f.fitness >= best->fitness - 0.01 &&
+          ((f.pose.translation() - best->pose.translation()).norm() > 0.03 ||
+           rotation_deg(f.pose, best->pose) > 5.0)) {
+        why = fmt::format("ambiguous: fits {:.3f} m / {:.1f} deg apart (fitness {:.3f}, {:.3f})",
+                          (f.pose.translation() - best->pose.translation()).norm(),
+                          rotation_deg(f.pose, best->pose), f.fitness, best->fitness);
+        return std::optional<perception::RefinementResult>{};
+      }
+    return best;
+  };
+  std::string why;
+  std::size_t returns = scan->returns;
+  auto r = fit(cloud, false, why);
+  bool retried = false, rescanned = false;
+  if (!r && !cloud.empty()) {
+    spdlog::warn("in-grapple ICP {}: fit rejected ({}); ICP again from 7 starts", stone_id, why);
+    retried = true;
+    r = fit(cloud, true, why);
+  }
+  if (!r) {
+    // Rescan: more returns of the same view (the noise and the sweep phase differ).
+    spdlog::warn("in-grapple ICP {}: rejected again ({}); rescanning for {:.1f} s", stone_id, why,
+                 3.0 * scan_s_);
+    rescanned = true;
+    const auto again = lidar_->request_scan(3.0 * scan_s_, cancel);
+    if (!again) return tasks::ServiceStatus::kCancelled;
+    returns += again->returns;
+    const model::Transform g_T_site =
+        (site_T_base_ * machine_->base_T_grapple(again->q)).inverse(Eigen::Isometry);
+    for (const auto& q : again->site_points) {
+      const model::Vector3 p = q.as_vector();
+      if (p.z() < terrain_.height_at(p.x(), p.y()) + 0.05) continue;
+      cloud.push_back(g_T_site * p);
+    }
+    r = fit(cloud, true, why);
+  }
   // Error figures against the simulator's truth (read for the report only).
   const auto snap = truth_.snapshot();
   const model::Transform true_grasp =
       snap.site_T_grapple.inverse(Eigen::Isometry) * snap.site_T_stone[*i];
   std::lock_guard lock(mutex_);
   ++figures_.in_grapple_attempts;
+  if (retried) ++figures_.in_grapple_retried;
+  if (rescanned) ++figures_.in_grapple_rescanned;
   figures_.grasp_offset_max_m = std::max(figures_.grasp_offset_max_m,
                                          (prior->translation() - true_grasp.translation()).norm());
   figures_.grasp_offset_max_deg =
       std::max(figures_.grasp_offset_max_deg, rotation_deg(*prior, true_grasp));
-  if (r.ok()) {
+  if (r) {
     ++figures_.in_grapple_found;
-    figures_.in_grapple_points_min = figures_.in_grapple_found == 1
-                                         ? r.scene_points
-                                         : std::min(figures_.in_grapple_points_min, r.scene_points);
-    const double e = (r.pose.translation() - true_grasp.translation()).norm();
+    figures_.in_grapple_points_min =
+        figures_.in_grapple_found == 1 ? r->scene_points
+                                       : std::min(figures_.in_grapple_points_min, r->scene_points);
+    const double e = (r->pose.translation() - true_grasp.translation()).norm();
     figures_.in_grapple_error_max_m = std::max(figures_.in_grapple_error_max_m, e);
     figures_.in_grapple_error_max_deg =
-        std::max(figures_.in_grapple_error_max_deg, rotation_deg(r.pose, true_grasp));
-    truth_.set_measured_grasp(stone_id, r.pose);
+        std::max(figures_.in_grapple_error_max_deg, rotation_deg(r->pose, true_grasp));
+    truth_.set_measured_grasp(stone_id, r->pose);
     spdlog::info(
         "in-grapple ICP {}: {} ({} of {} returns kept); moved {:.3f} m / {:.1f} deg from the "
         "planned grasp; error {:.3f} m / {:.1f} deg (planned grasp was off by {:.3f} m / {:.1f} "
         "deg)",
-        stone_id, r.message, cloud.size(), scan->returns,
-        (r.pose.translation() - prior->translation()).norm(), rotation_deg(r.pose, *prior), e,
-        rotation_deg(r.pose, true_grasp), (prior->translation() - true_grasp.translation()).norm(),
-        rotation_deg(*prior, true_grasp));
+        stone_id, r->message, cloud.size(), returns, offset_m(r->pose),
+        rotation_deg(r->pose, *prior), e, rotation_deg(r->pose, true_grasp),
+        (prior->translation() - true_grasp.translation()).norm(), rotation_deg(*prior, true_grasp));
   } else {
-    ++figures_.in_grapple_not_seen;
-    spdlog::warn("in-grapple ICP {}: {} ({} of {} returns kept); keeping the planned grasp",
-                 stone_id, r.message, cloud.size(), scan->returns);
+    if (seen)
+      ++figures_.in_grapple_rejected;
+    else
+      ++figures_.in_grapple_not_seen;
+    spdlog::warn(
+        "in-grapple ICP {}: no fit accepted ({}; {} of {} returns kept); keeping the planned "
+        "grasp (off by {:.3f} m / {:.1f} deg from the truth)",
+        stone_id, why, cloud.size(), returns,
+        (prior->translation() - true_grasp.translation()).norm(), rotation_deg(*prior, true_grasp));
   }
   return tasks::ServiceStatus::kOk;
 }
@@ -476,8 +571,14 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
                                                      const std::set<std::string>& names) const {
   // The named segments, in order, sampled every sample_dt_s (each segment's end included),
   // re-timed to start at 0; jaw segments are left out (the runtime works the grapple itself).
+  // Every interval between samples also lasts long enough that no joint exceeds
+  // max_velocity_fraction of its limit: the arm refuses a setpoint it cannot reach within one
+  // cycle, and after one refusal every later setpoint of the stream (a planned approach moved the
+  // boom 0.13 rad in 0.05 s, 7x its limit: the arm stopped, "did not arrive").
+  const model::JointLimits& limits = machine_.joint_limits();
   tasks::Trajectory out;
-  double elapsed = 0.0;
+  double t_out = 0.0, worst = 0.0;
+  std::string worst_segment;
   for (const auto& seg : t.segments) {
     if (!names.count(seg.name) || seg.duration <= 0.0) continue;
     const int n = std::max(1, static_cast<int>(std::ceil(seg.duration / settings_.sample_dt_s)));
@@ -485,14 +586,39 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
     // the last kept sample is, so its first sample is dropped.
     for (int k = out.points.empty() ? 0 : 1; k <= n; ++k) {
       const double local = seg.duration * k / n;
-      out.points.push_back({settings_.time_scale * (elapsed + local), t.sample(seg.t0 + local).q});
+      const model::JointVector q = t.sample(seg.t0 + local).q;
+      if (out.points.empty()) {
+        out.points.push_back({0.0, q});
+        continue;
+      }
+      double dt = settings_.time_scale * seg.duration / n;
+      const model::JointVector& prev = out.points.back().position;
+      double needed = 0.0;
+      for (std::size_t j = 0; j < model::kJointCount; ++j) {
+        double dq = q[j] - prev[j];
+        if (j == 0 || j == 6) dq = std::remainder(dq, 2.0 * M_PI);
+        needed = std::max(needed, std::abs(dq) / (settings_.max_velocity_fraction *
+                                                  std::max(1e-6, limits[j].max_velocity)));
+      }
+      if (needed > dt) {
+        if (needed / dt > worst) worst = needed / dt, worst_segment = seg.name;
+        dt = needed;
+        ++retimed_intervals_;
+      }
+      t_out += dt;
+      out.points.push_back({t_out, q});
     }
-    elapsed += seg.duration;
   }
+  if (worst > 0.0)
+    spdlog::warn(
+        "streamed trajectory: samples slowed to {:.0f} % of the joint velocity limits (the "
+        "planned {} segment was up to {:.1f}x too fast after the {:.0f}x time scale)",
+        settings_.max_velocity_fraction * 100.0, worst_segment, worst, settings_.time_scale);
   return out;
 }
 
-std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene() const {
+std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
+    std::optional<double> carried_contact_tolerance_m) const {
   // Every stone where the simulator has it now (GROUND TRUTH poses, no map cloud).
   const auto& stones = truth_.stones();
   const auto snap = truth_.snapshot();
@@ -502,7 +628,10 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene() 
   for (std::size_t i = 0; i < stones.size(); ++i)
     state.stones.push_back({stones[i].id, stones[i].mesh, truth_.believed_pose(i, snap),
                             stones[i].density_kg_m3, truth_.is_placed(i)});
-  return std::make_unique<planner::PlanningScene>(machine_, std::move(state));
+  planner::SceneSettings scene_settings;
+  if (carried_contact_tolerance_m)
+    scene_settings.carried_contact_tolerance_m = *carried_contact_tolerance_m;
+  return std::make_unique<planner::PlanningScene>(machine_, std::move(state), scene_settings);
 }
 
 tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest& request,
@@ -540,6 +669,7 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     out.detail = "put face " + result.grasps.flip->face + " down";
     std::lock_guard lock(mutex_);
     last_flip_ = request.stone_id;
+    last_flip_face_ = result.grasps.flip->face_down_stone;
     return out;
   }
   if (result.status != planner::MotionStatus::kExact) {
@@ -715,6 +845,24 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     return out;
   };
   const auto scene = make_scene();
+  // Transfers (to the scan station, the carry to the hover pose, a rejoin) in a scene where the
+  // held stone may not touch anything: the planner's 3 cm contact allowance is for setting a
+  // stone down on (and lifting it off) its support; a kinematically held stone carried 3 cm into
+  // a wall stone shoves it along (a wall stone pushed 8.7 cm during a carry into the hover pose).
+  const auto transfer = make_scene(settings_.transfer_contact_tolerance_m);
+  // A joint motion in the transfer scene, else (logged) in the planner's scene.
+  const auto transfer_motion = [&](const model::JointVector& from, const model::JointVector& to,
+                                   const planner::ArmQuery& context, const std::string& name) {
+    auto r = planner::plan_joint_motion(*transfer, {from, to, context, settings_.budget, name},
+                                        settings_.motion);
+    if (r.status == planner::MotionStatus::kExact || !context.carried) return r;
+    spdlog::warn("{}: no {} without contact ({}: {}); planned with the {:.0f} cm contact allowance",
+                 request.stone_id, name, planner::to_string(r.status), r.message,
+                 scene->settings().carried_contact_tolerance_m * 100.0);
+    ++contact_transfers_;
+    return planner::plan_joint_motion(*scene, {from, to, context, settings_.budget, name},
+                                      settings_.motion);
+  };
   const model::Transform base_T_site = site_T_base_.inverse(Eigen::Isometry);
   std::vector<planner::TrajectorySegment> segs;
   const auto take = [&](const char* name) {
@@ -722,11 +870,37 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   };
 
   if (request.goal == tasks::MotionGoal::kLift) {
-    take("lift");
-    if (settings_.scan_station && !segs.empty()) {
+    const auto* lift = find_segment(t, "lift");
+    if (lift && settings_.scan_station &&
+        max_joint_difference(segment_start(t, *lift), request.start) > settings_.start_tolerance) {
+      // Not where the grasp left the arm (a reset after a safe stop with the stone held): straight
+      // to the scan station from here, the stone where it was last measured in the jaws (not back
+      // to the pick pose along the cached lift, which the stone left long ago).
+      planner::ArmQuery carry = lift->context;
+      if (const auto measured = truth_.measured_grasp(request.stone_id))
+        carry.grapple_T_carried = *measured;
       std::string why;
-      if (auto to_scan =
-              to_scan_station(*scene, segment_end(t, segs.front()), segs.front().context, why)) {
+      auto to_scan = to_scan_station(*transfer, request.start, carry, why);
+      if (!to_scan) {
+        spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
+        ++contact_transfers_;
+        to_scan = to_scan_station(*scene, request.start, carry, why);
+      }
+      if (!to_scan) return fail(tasks::ServiceStatus::kUnreachable, why);
+      segs = std::move(*to_scan);
+    } else {
+      take("lift");
+    }
+    if (settings_.scan_station && !segs.empty() && segs.front().name == "lift") {
+      std::string why;
+      auto to_scan =
+          to_scan_station(*transfer, segment_end(t, segs.front()), segs.front().context, why);
+      if (!to_scan) {
+        spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
+        ++contact_transfers_;
+        to_scan = to_scan_station(*scene, segment_end(t, segs.front()), segs.front().context, why);
+      }
+      if (to_scan) {
         for (auto& s : *to_scan) segs.push_back(std::move(s));
       } else {
         spdlog::warn("{}: {}; the in-grapple scan is taken where the lift ends", request.stone_id,
@@ -746,17 +920,38 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     const auto planned = truth_.planned_grasp(request.stone_id);
     const auto target = truth_.target(request.stone_id);
     bool corrected = false;
-    if (measured && planned && target &&
+    const bool differs =
+        measured && planned && target &&
         ((measured->translation() - planned->translation()).norm() >= settings_.regrasp_m ||
-         rotation_deg(*measured, *planned) >= settings_.regrasp_deg)) {
+         rotation_deg(*measured, *planned) >= settings_.regrasp_deg);
+    // The set-down is always re-planned here, for the stone where it is measured in the jaws (else
+    // where the grasp planner put it): a carry without contact to set_down_from_m above the
+    // release pose, then straight down. The planner's own approach comes in along the direction
+    // of largest clearance, up to 40 deg off the vertical, with its 3 cm contact allowance (a
+    // wall stone pushed 4.6 cm by it).
+    const std::optional<model::Transform> held = measured ? measured : planned;
+    if (held && target) {
       planner::ArmQuery carry = set_down->context;
-      carry.grapple_T_carried = *measured;
+      carry.grapple_T_carried = *held;
       // Let go release_height_m above the placement (a stone forced kinematically into the
       // planner's settled pose shoves what the planner let it settle against).
-      model::Transform place = *target * measured->inverse(Eigen::Isometry);
+      if (spdlog::should_log(spdlog::level::debug)) {
+        // How deep the stone at its target sits in each stone already there (convex hulls).
+        const auto me = scene->stone_index(request.stone_id);
+        for (std::size_t k = 0; me && k < scene->state().stones.size(); ++k) {
+          if (k == *me || !scene->state().stones[k].in_wall) continue;
+          const double d =
+              planner::convex_penetration(scene->stone_hull(*me), *target, scene->stone_hull(k),
+                                          scene->state().stones[k].site_T_stone);
+          if (d > 0.0)
+            spdlog::debug("{} at its target: hull {:.3f} m into {}'s", request.stone_id, d,
+                          scene->state().stones[k].id);
+        }
+      }
+      model::Transform place = *target * held->inverse(Eigen::Isometry);
       place.translation().z() += settings_.release_height_m;
       model::Transform hover = place;
-      hover.translation().z() += settings_.motion.hover_m;
+      hover.translation().z() += settings_.set_down_from_m;
       std::string why;
       auto down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
                           hover, 1.0, why);
@@ -764,9 +959,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       std::string message;
       if (!down.empty()) {
         std::reverse(down.begin(), down.end());
-        const auto to_hover = planner::plan_joint_motion(
-            *scene, {request.start, down.front(), carry, settings_.budget, "carry"},
-            settings_.motion);
+        const auto to_hover = transfer_motion(request.start, down.front(), carry, "carry");
         if (to_hover.status == planner::MotionStatus::kExact) {
           place_segs = to_hover.segments;
           if (!line_segments(*scene, down, carry, "set_down", settings_.motion, place_segs,
@@ -794,15 +987,19 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         segs = std::move(place_segs);
         cached.retreat = chain(std::move(retreat_segs));
         corrected = true;
-        ++corrected_places_;
-        spdlog::info(
-            "{}: set-down corrected for the measured grasp ({:.3f} m, {:.1f} deg from "
-            "the planned one)",
-            request.stone_id, (measured->translation() - planned->translation()).norm(),
-            rotation_deg(*measured, *planned));
+        if (differs) ++corrected_places_;
+        if (measured && planned)
+          spdlog::info(
+              "{}: set-down for the measured grasp ({:.3f} m, {:.1f} deg from the planned one)",
+              request.stone_id, (measured->translation() - planned->translation()).norm(),
+              rotation_deg(*measured, *planned));
+        else
+          spdlog::info("{}: set-down for the planned grasp (not measured)", request.stone_id);
       } else {
-        spdlog::warn("{}: no set-down for the measured grasp ({}); the planned one is used",
-                     request.stone_id, message);
+        spdlog::warn(
+            "{}: no vertical set-down for the grasp as measured ({}); the planner's approach "
+            "and set-down (re-checked for the measured grasp)",
+            request.stone_id, message);
       }
     }
     if (!corrected) {
@@ -813,10 +1010,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       } else {
         // Not where the lift left the arm (the scan station, a safe stop): straight to the
         // approach's start in the carry context.
-        const auto r = planner::plan_joint_motion(*scene,
-                                                  {request.start, segment_start(t, *approach),
-                                                   approach->context, settings_.budget, "carry"},
-                                                  settings_.motion);
+        const auto r =
+            transfer_motion(request.start, segment_start(t, *approach), approach->context, "carry");
         if (r.status != planner::MotionStatus::kExact)
           return fail(
               tasks::ServiceStatus::kUnreachable,
@@ -825,6 +1020,27 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       }
       take("approach");
       take("set_down");
+      if (differs) {
+        // The planned route was made for the planned grasp: densely re-checked with the stone
+        // where in-grapple ICP measured it; blocked: no place motion (the runtime stops; the
+        // stone is not shoved into the wall).
+        for (auto& seg : segs) {
+          if (!seg.context.carried) continue;
+          seg.context.grapple_T_carried = *measured;
+          std::string what;
+          const planner::PlanningScene& check = seg.name == "carry" ? *transfer : *scene;
+          if (const auto bad = planner::first_invalid_time(
+                  check, seg, settings_.motion.verify_step_m, seg.context.margin, &what)) {
+            ++rejected_places_;
+            return fail(tasks::ServiceStatus::kUnreachable,
+                        fmt::format("no collision-free set-down for the measured grasp: the "
+                                    "planned {} is blocked at {:.2f} s ({})",
+                                    seg.name, *bad, what));
+          }
+        }
+        spdlog::info("{}: the planned set-down is clear for the measured grasp too",
+                     request.stone_id);
+      }
     }
   } else {
     if (cached.retreat)
@@ -867,10 +1083,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   // the plan's start first.
   planner::Trajectory plan = chain(segs);
   if (max_joint_difference(plan.sample(0.0).q, request.start) > settings_.start_tolerance) {
-    const auto rejoin = planner::plan_joint_motion(
-        *scene,
-        {request.start, plan.sample(0.0).q, segs.front().context, settings_.budget, "rejoin"},
-        settings_.motion);
+    const auto rejoin =
+        transfer_motion(request.start, plan.sample(0.0).q, segs.front().context, "rejoin");
     if (rejoin.status != planner::MotionStatus::kExact)
       return fail(tasks::ServiceStatus::kUnreachable, std::string("rejoining the cached plan: ") +
                                                           planner::to_string(rejoin.status) + ": " +
@@ -905,9 +1119,32 @@ std::optional<std::string> PlannerGraspMotionService::last_flip_stone() const {
   return last_flip_;
 }
 
+model::Vector3 PlannerGraspMotionService::last_flip_face() const {
+  std::lock_guard lock(mutex_);
+  return last_flip_face_;
+}
+
 std::size_t PlannerGraspMotionService::corrected_places() const {
   std::lock_guard lock(mutex_);
   return corrected_places_;
+}
+
+std::size_t PlannerGraspMotionService::rejected_places() const {
+  std::lock_guard lock(mutex_);
+  return rejected_places_;
+}
+
+std::size_t PlannerGraspMotionService::contact_transfers() const {
+  std::lock_guard lock(mutex_);
+  return contact_transfers_;
+}
+
+}  // namespace drystone::firmware_like
+
+namespace drystone::firmware_like {
+
+std::size_t PlannerGraspMotionService::retimed_intervals() const {
+  return retimed_intervals_;
 }
 
 }  // namespace drystone::firmware_like

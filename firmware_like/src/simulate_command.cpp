@@ -9,8 +9,9 @@
 // and the wall rescan on the simulated VLP-16s; the steps still on ground truth are listed
 // there and in report.json). --mode supervised gates every transition on `step`. Without
 // --script, in autonomous mode the simulated operator answers by itself: it acknowledges
-// alerts, says "flipped" after the sim-side flip (done on every flip alert, as a person with
-// another machine would), and after a safe stop caused by planning leaves the stone out and
+// alerts, turns the stone onto the side the flip alert names (sim-side, as a person with another
+// machine would) and says "flipped" once it lies still (a script's or the console's answer
+// waits for that too), and after a safe stop caused by planning leaves the stone out and
 // resets; in supervised mode the operator types on stdin (the simulated clock waits).
 //
 // Outputs as `drystone plan` (report.json, asbuilt.ply, target.ply, stones/, placements.json),
@@ -58,6 +59,7 @@ struct SimulateOptions {
   std::string script;
   double max_sim_s{0.0};
   unsigned iterations{20000};
+  double release_height_m{-1.0};  ///< < 0: GraspMotionSettings' default
   int threads{2};
 };
 
@@ -66,18 +68,25 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 }
 
 Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
-                     std::size_t corrected_set_downs) {
+                     std::size_t corrected_set_downs, std::size_t refused_set_downs,
+                     std::size_t contact_transfers, std::size_t retimed) {
   return Json{{"lidar_scans", lidar.scans_taken()},
               {"lidar_scan_simulated_s", lidar.simulated_scan_s()},
               {"in_grapple_attempts", f.in_grapple_attempts},
               {"in_grapple_found", f.in_grapple_found},
               {"in_grapple_not_seen", f.in_grapple_not_seen},
+              {"in_grapple_rejected", f.in_grapple_rejected},
+              {"in_grapple_retried", f.in_grapple_retried},
+              {"in_grapple_rescanned", f.in_grapple_rescanned},
               {"in_grapple_points_min", f.in_grapple_points_min},
               {"in_grapple_error_max_m", f.in_grapple_error_max_m},
               {"in_grapple_error_max_deg", f.in_grapple_error_max_deg},
               {"planned_grasp_offset_max_m", f.grasp_offset_max_m},
               {"planned_grasp_offset_max_deg", f.grasp_offset_max_deg},
               {"set_downs_corrected_for_measured_grasp", corrected_set_downs},
+              {"set_downs_refused_for_measured_grasp", refused_set_downs},
+              {"transfers_with_contact_allowance", contact_transfers},
+              {"streamed_intervals_slowed_to_limits", retimed},
               {"wall_rescans", f.wall_rescans},
               {"wall_stones_refined", f.wall_refined},
               {"wall_stones_not_seen", f.wall_not_seen},
@@ -147,6 +156,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   world.use_lidar(lidar, machine, site.machine.site_T_base());
   GraspMotionSettings gm_settings;
   gm_settings.budget = planner::PlanningBudget::of_iterations(o.iterations);
+  if (o.release_height_m >= 0.0) gm_settings.release_height_m = o.release_height_m;
   PlannerGraspMotionService grasp_motion(truth, machine, site, terrain, gm_settings);
 
   hal::HeapDriverConfig dc;
@@ -212,7 +222,9 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   std::map<std::size_t, WallWatch> wall_watch;
   fsm::State last_state = runtime.machine().state();
   std::size_t placed_count = 0;
-  std::optional<hal::Time> execution_start;
+  // From the first grasp move to the release; negative: not started (a plain value: an optional
+  // here drew a false -Wmaybe-uninitialized from GCC 12).
+  hal::Time execution_start{-1};
   std::string current_stone;
   std::uint64_t alerts_at_start = 0;
   std::map<std::string, int> flips;
@@ -225,6 +237,15 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   model::Transform at_release = model::Transform::Identity();
   double release_error_max = 0.0, retreat_shift_max = 0.0, retreat_logged = 0.0;
   std::string stop_reason;
+  // A stone the simulated operator turned over, until it lies still.
+  struct FlipSettle {
+    std::size_t index;
+    model::Transform ref;  ///< its pose when it last moved
+    double ref_t;          ///< simulated s
+    double since;
+    bool skip;  ///< answer `skip` (turned too often), not `flipped`
+  };
+  std::optional<FlipSettle> settling;
   const auto selected_stone = [&]() -> std::string {
     const auto& m = runtime.machine();
     if (m.selected() && *m.selected() < m.solutions().size())
@@ -302,7 +323,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           spdlog::debug("  {} at ({:.2f}, {:.2f}, {:.2f})", stones[i].id, p.x(), p.y(), p.z());
         }
       }
-      if (state == fsm::State::kGrasp && !execution_start) {
+      if (state == fsm::State::kGrasp && execution_start.count() < 0) {
         execution_start = heap.now();  // from the first grasp move to the release
         alerts_at_start = runtime.stats().alerts;
         current_stone = selected_stone();
@@ -311,14 +332,16 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
         // The person with another machine turns the stone over where it lies (sim-side).
         const auto id = grasp_motion.last_flip_stone();
         const auto i = id ? truth.index_of(*id) : std::nullopt;
-        if (i && heap.flip_stone(*i)) {
+        if (i && heap.flip_stone(*i, grasp_motion.last_flip_face())) {
           touched[*i] = true;
           ++flips[*id];
           spdlog::info("simulated operator: stone {} turned over (flip {})", *id, flips[*id]);
-        }
-        if (!script && !console_operator) {
+          // It is let go a few centimetres above the ground and rolls: the operator answers once
+          // it lies still (a grasp planned on the falling stone missed it by up to 0.2 m / 37 deg).
+          settling = FlipSettle{*i, heap.stone_pose(*i), now_s, now_s, flips[*id] > 2};
+        } else if (!script && !console_operator) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
-          runtime.post_command(i && flips[*id] <= 2 ? "flipped" : "skip");
+          runtime.post_command("skip");
         }
       }
       if (state == fsm::State::kSafeStop && !script && !console_operator) {
@@ -334,10 +357,29 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
           runtime.post_command("reset");
         }
-        execution_start.reset();
+        execution_start = hal::Time{-1};
       }
-      if (state == fsm::State::kSelect) execution_start.reset();  // skipped: start again
+      if (state == fsm::State::kSelect) execution_start = hal::Time{-1};  // skipped: start again
       last_state = state;
+    }
+    if (settling) {
+      // Still, when it moved less than 5 mm / 1 deg over the last second (or after 20 s anyway).
+      const model::Transform pose = heap.stone_pose(settling->index);
+      if ((pose.translation() - settling->ref.translation()).norm() > 0.005 ||
+          Eigen::AngleAxisd(pose.linear().transpose() * settling->ref.linear()).angle() >
+              M_PI / 180.0) {
+        settling->ref = pose;
+        settling->ref_t = now_s;
+      }
+      if (now_s - settling->ref_t >= 1.0 || now_s - settling->since >= 20.0) {
+        spdlog::info("simulated operator: stone {} lies still after {:.1f} s",
+                     stones[settling->index].id, now_s - settling->since);
+        if (m.in(fsm::State::kAwaitFlip) && !script && !console_operator) {
+          for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
+          runtime.post_command(settling->skip ? "skip" : "flipped");
+        }
+        settling.reset();
+      }
     }
     if (m.stones_placed() > placed_count) {
       placed_count = m.stones_placed();
@@ -356,7 +398,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           rec.candidates.push_back({name, count});
         rec.planning_s = plan->planning_s;
       }
-      rec.execution_s = execution_start ? hal::to_seconds(heap.now() - *execution_start) : 0.0;
+      rec.execution_s =
+          execution_start.count() < 0 ? 0.0 : hal::to_seconds(heap.now() - execution_start);
       rec.alert_count = static_cast<std::size_t>(runtime.stats().alerts - alerts_at_start);
       spdlog::info(
           "stone {} of {}: {} released; planning {:.1f} s placement + {:.1f} s grasp/motion "
@@ -364,9 +407,11 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           placed_count, n, id, rec.planning_s, grasp_motion.planning_s(id), *rec.execution_s,
           *rec.alert_count);
       records.push_back(std::move(rec));
-      execution_start.reset();
+      execution_start = hal::Time{-1};
     }
-    if (script) {
+    if (settling) {
+      // Nobody answers while the turned stone still moves.
+    } else if (script) {
       if (auto c = script->next(m)) runtime.post_command(*c);
     } else if (console_operator && waits_for_operator(m)) {
       // Lockstep: the simulated clock stands still while the person thinks.
@@ -479,31 +524,34 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     std::ifstream in(report_path);
     doc = Json::parse(in);
   }
-  doc["simulation"] = Json{
-      {"simulated_s", hal::to_seconds(heap.now())},
-      {"wall_clock_s", seconds_since(wall_start)},
-      {"cycles", runtime.stats().cycles},
-      {"alerts_total", runtime.stats().alerts},
-      {"mode", o.mode},
-      {"operator", script             ? "script"
-                   : console_operator ? "console"
-                                      : "simulated"},
-      {"script_lines", script ? Json{{"issued", script->issued()},
-                                     {"total", script->size()},
-                                     {"rules_fired", script->rules_fired()}}
-                              : Json()},
-      {"final_state", std::string(to_string(runtime.machine().state()))},
-      {"flips", flips.size()},
-      {"safe_stop_resets", resets},
-      {"disturbed_stones", disturbed_count},
-      {"disturbed_ids", disturbed_ids},
-      {"wall_max_shift_after_placement_m", wall_shift},
-      {"wall_shifts", wall_shifts},
-      {"max_placement_error_m", placement_error},
-      {"max_release_error_m", release_error_max},
-      {"max_shift_during_retreat_m", retreat_shift_max},
-      {"ground_truth_steps", world.ground_truth_steps()},
-      {"perception", perception_json(world.figures(), lidar, grasp_motion.corrected_places())}};
+  doc["simulation"] =
+      Json{{"simulated_s", hal::to_seconds(heap.now())},
+           {"wall_clock_s", seconds_since(wall_start)},
+           {"cycles", runtime.stats().cycles},
+           {"alerts_total", runtime.stats().alerts},
+           {"mode", o.mode},
+           {"operator", script             ? "script"
+                        : console_operator ? "console"
+                                           : "simulated"},
+           {"script_lines", script ? Json{{"issued", script->issued()},
+                                          {"total", script->size()},
+                                          {"rules_fired", script->rules_fired()}}
+                                   : Json()},
+           {"final_state", std::string(to_string(runtime.machine().state()))},
+           {"flips", flips.size()},
+           {"safe_stop_resets", resets},
+           {"disturbed_stones", disturbed_count},
+           {"disturbed_ids", disturbed_ids},
+           {"wall_max_shift_after_placement_m", wall_shift},
+           {"wall_shifts", wall_shifts},
+           {"max_placement_error_m", placement_error},
+           {"max_release_error_m", release_error_max},
+           {"max_shift_during_retreat_m", retreat_shift_max},
+           {"ground_truth_steps", world.ground_truth_steps()},
+           {"perception",
+            perception_json(world.figures(), lidar, grasp_motion.corrected_places(),
+                            grasp_motion.rejected_places(), grasp_motion.contact_transfers(),
+                            grasp_motion.retimed_intervals())}};
   model::write_file_atomically(report_path, doc.dump(2) + "\n");
 
   const auto& mt = report.metrics;
@@ -543,6 +591,9 @@ void add_simulate_command(CLI::App& app) {
                   "Stop after this much simulated time, s (default 600 s per stone)");
   cmd->add_option("--iterations", o->iterations, "OMPL iteration budget per query")
       ->capture_default_str();
+  cmd->add_option("--release-height", o->release_height_m,
+                  "Let go of a stone this far above its placement, m (default: the built-in "
+                  "GraspMotionSettings::release_height_m)");
   cmd->add_option("--threads", o->threads, "Placement planner worker threads")
       ->capture_default_str();
   cmd->callback([cmd, o] { run_simulate(*cmd, *o); });

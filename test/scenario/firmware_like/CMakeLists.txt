@@ -1,19 +1,21 @@
 # `drystone simulate` end to end (in-grapple ICP and the wall rescan on the simulated VLP-16s).
-# The 2-stone run takes about 20-30 s on 2 cores (fast set); the 6-stone run (about 2 min alone,
-# flips) is labelled long. Both check that no stone in the wall shifts by 5 cm or more.
+# The 6-stone run takes about 1-2.5 min on 2 shared cores (fast set, the CI's small variant); the
+# 12-stone run (about 5 min) is labelled long. Both check that no stone in the wall shifts by 5 cm
+# or more and that no motion moved a stone nobody handled.
 drystone_add_test(test_scenario_simulate
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like")
-target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STONES="2"
-  DRYSTONE_SIMULATE_MIN_PLACED=2 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
+target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STONES="6"
+  DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
+# 12 stones: 8 placed when measured (then the placement planner finds nothing stable), 7 required.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like;long")
-target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE_STONES="6"
-  DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
+target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE_STONES="12"
+  DRYSTONE_SIMULATE_MIN_PLACED=7 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
 # Supervised: a scripted operator steps through every transition of a 2-stone build and picks
 # the second-best solution once.

@@ -10,7 +10,9 @@
 ///    ground removed, is registered to the stone's mesh by perception::refine_in_cloud from the
 ///    planned grasp; the set-down is re-planned for the measured in-grapple pose when they
 ///    differ by 1 cm / 1 deg or more (the stone turns in the jaws by up to ~10 deg while they
-///    close). Not in view: the planned grasp is kept (counted).
+///    close). A fit is accepted only inside InGrappleGate (near the planned grasp, fitness);
+///    rejected: ICP again from 7 starts, then a 0.9 s rescan, then the planned grasp is kept
+///    (counted, logged). Not in view: the planned grasp is kept (counted).
 ///  - relocalize: the returns recorded while the arm retreated from the release and the cabin
 ///    swept lidar_right's vertical fan across the wall (2 cm voxel means) refine every placed
 ///    stone by perception::refine_in_map (orientation known; prior: the last estimate, else the
@@ -33,6 +35,7 @@
 /// from the simulation loop's thread while no planning task runs (the loop waits for the
 /// executor between cycles) or concurrently (the snapshot is copied under a mutex).
 
+#include <atomic>
 #include <chrono>
 #include <map>
 #include <memory>
@@ -115,6 +118,9 @@ struct PerceptionFigures {
   std::size_t in_grapple_attempts{0};
   std::size_t in_grapple_found{0};       ///< ICP converged (or ambiguous) in the grapple cloud
   std::size_t in_grapple_not_seen{0};    ///< too few points or no fit: the planned grasp is kept
+  std::size_t in_grapple_rejected{0};    ///< fits outside InGrappleGate only: planned grasp kept
+  std::size_t in_grapple_retried{0};     ///< first fit rejected: ICP from several starts
+  std::size_t in_grapple_rescanned{0};   ///< those rejected too: a longer second scan
   std::size_t in_grapple_points_min{0};  ///< scene points of the smallest successful fit
   double in_grapple_error_max_m{0.0};    ///< |measured - true| centroid offset, largest
   double in_grapple_error_max_deg{0.0};
@@ -126,6 +132,15 @@ struct PerceptionFigures {
   std::size_t placed_not_seen{0};  ///< placed stones never refined: their pose is the truth's
   double wall_error_max_m{0.0};    ///< |refined - true| of a placed stone, largest
   double wall_error_max_deg{0.0};
+};
+
+/// When an in-grapple ICP fit is believed: near the planned grasp (the stone moves in the jaws
+/// while they close by up to 0.12 m / 9.3 deg, measured on 6-stone runs; a one-sided view also
+/// fits poses 45 deg off well) and with most scene points on the model.
+struct InGrappleGate {
+  double max_offset_m{0.15};
+  double max_offset_deg{15.0};
+  double min_fitness{0.90};
 };
 
 /// What the last placement plan of a stone looked like (for report.json).
@@ -185,6 +200,7 @@ class SimWorldService final : public tasks::WorldService {
   model::Transform site_T_base_{model::Transform::Identity()};
   double scan_s_{0.3};
   perception::RefinementParams in_grapple_params_;
+  InGrappleGate in_grapple_gate_;
   perception::RefinementParams wall_params_;
   PerceptionFigures figures_;
 };
@@ -208,19 +224,30 @@ struct GraspMotionSettings {
   /// the joints' nominal limits, the hydraulic arm lags under a heavy stone (tracking error
   /// 0.25 rad for 10 cycles stops the machine).
   double time_scale{3.0};
+  /// ... and no sample interval moves a joint faster than this fraction of its velocity limit
+  /// (intervals are stretched where the time-scaled plan would).
+  double max_velocity_fraction{0.5};
   /// Lift ends at a scan station: the grapple scan_reach_m ahead of the slew axis, scan_height_m
   /// above the base, rotator vertical, where the held stone is in the horizontal VLP-16's view
   /// for the in-grapple ICP (the stone is out of both LiDARs' fans where the lift ends).
   bool scan_station{true};
   double scan_reach_m{4.0};
   double scan_height_m{3.05};
-  /// The set-down is re-planned for the measured in-grapple pose when it differs from the
-  /// planned grasp by at least this, ending release_height_m above the placement (the stone then
-  /// drops that far and settles by itself; 0: forced into the planner's settled pose, which may
-  /// shove a stone the planner let shift; not measured with > 0 yet).
+  /// The set-down is always re-planned here for the stone where in-grapple ICP measured it (else
+  /// the planned grasp), ending release_height_m above the placement (the stone then drops that
+  /// far and settles by itself; 0: forced into the planner's settled pose, which may shove a
+  /// stone the planner let shift; not measured with > 0 yet). A measured grasp at least
+  /// regrasp_m / regrasp_deg from the planned one counts as a correction, and when no set-down
+  /// of ours exists the planner's route is re-checked with it.
   double regrasp_m{0.01};
   double regrasp_deg{1.0};
   double release_height_m{0.0};
+  /// The corrected set-down is a vertical line from this high above the release pose (the carry
+  /// ends there, clear of the neighbours; the planner's approach ends 0.1 m above).
+  double set_down_from_m{0.3};
+  /// How deep a held stone may touch another stone or the ground during a transfer (scan
+  /// station, carry, rejoin), m; the planner's 3 cm stays for the lift and the set-down lines.
+  double transfer_contact_tolerance_m{0.0};
   /// After the retreat the cabin turns to +-rescan_sweep_rad (rad, the side it is on; 0: no
   /// sweep) so that lidar_right's vertical fan sweeps the wall in front of the machine; the
   /// returns recorded meanwhile are the rescan of Relocalize.
@@ -229,10 +256,15 @@ struct GraspMotionSettings {
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
 /// pick-and-place motion once (from the arm's current configuration to the chosen placement)
-/// and returns its transit + descend segments; plan_motion(kLift) returns the lift segment and
-/// plan_motion(kPlace) the carry, approach and set-down segments of that same plan and
-/// plan_motion(kRetreat) its retreat (the jaws backed off the released stone along the grapple's
-/// axis, 0.5 m), which the runtime runs right after the release.
+/// and returns its transit + descend segments; plan_motion(kLift) returns the lift segment and a
+/// joint motion to the scan station (from where the arm is, after a reset with the stone held);
+/// plan_motion(kPlace) a carry to set_down_from_m above the release pose and a vertical set-down
+/// for the measured grasp (fallback: the plan's carry, approach and set-down, re-checked);
+/// plan_motion(kRetreat) the retreat (the jaws backed off the released stone along the grapple's
+/// axis, retreat_m) and the rescan sweep, which the runtime runs right after the release.
+/// Transfers (scan station, carry, rejoin) are planned with no contact allowed for the held stone
+/// (transfer_contact_tolerance_m); the streamed samples keep every joint under
+/// max_velocity_fraction of its limit.
 class PlannerGraspMotionService final : public tasks::GraspMotionService {
  public:
   PlannerGraspMotionService(SimGroundTruth& truth, const model::MachineModel& machine,
@@ -248,8 +280,17 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   double planning_s(const std::string& stone_id) const;
   /// The stone of the last kNeedsFlip answer (the simulated operator turns it over).
   std::optional<std::string> last_flip_stone() const;
+  /// The side (stone frame, unit) that answer asked to put down.
+  model::Vector3 last_flip_face() const;
   /// Set-downs re-planned for a measured in-grapple pose.
   std::size_t corrected_places() const;
+  /// Place motions refused: no set-down collision-free with the stone where it was measured.
+  std::size_t rejected_places() const;
+  /// Transfers (scan station, carry, rejoin) that found no contact-free path and were planned
+  /// with the planner's contact allowance.
+  std::size_t contact_transfers() const;
+  /// Sample intervals of streamed trajectories slowed down to the joint velocity limits.
+  std::size_t retimed_intervals() const;
 
  private:
   struct Cached {
@@ -259,7 +300,9 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::optional<std::vector<planner::TrajectorySegment>> to_scan_station(
       const planner::PlanningScene& scene, const model::JointVector& from,
       const planner::ArmQuery& carry, std::string& why) const;
-  std::unique_ptr<planner::PlanningScene> make_scene() const;
+  /// nullopt: the planner's default contact allowance of a carried stone.
+  std::unique_ptr<planner::PlanningScene> make_scene(
+      std::optional<double> carried_contact_tolerance_m = std::nullopt) const;
   tasks::Trajectory extract(const planner::Trajectory& t, const std::set<std::string>& names) const;
 
   SimGroundTruth& truth_;
@@ -272,7 +315,11 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::map<std::string, Cached> plans_;
   std::map<std::string, double> planning_s_;
   std::optional<std::string> last_flip_;
+  model::Vector3 last_flip_face_{model::Vector3::Zero()};
   std::size_t corrected_places_{0};
+  std::size_t rejected_places_{0};
+  std::size_t contact_transfers_{0};
+  mutable std::atomic<std::size_t> retimed_intervals_{0};
 };
 
 }  // namespace drystone::firmware_like
