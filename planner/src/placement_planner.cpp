@@ -284,19 +284,30 @@ struct PoseChecks {
   // the stone's underside stands beside it.
   bool leaves_open_joint(const StoneAttributes& a, const Transform& pose) const {
     if (!(s.min_joint_slot_m > s.joint_tolerance_m)) return false;  // the rule is off
-    double u_lo = 1e300, u_hi = -1e300, z_lo = 1e300;
-    double gap_to_face[2] = {1e300, 1e300};
+    // The joint is measured at the face: the stone's ends there are those of its vertices
+    // within covered_face_m of the face (a chamfered end leaves the joint open at the face
+    // even where the stones touch further in).
+    double z_lo = 1e300;
+    double face_u_lo[2] = {1e300, 1e300}, face_u_hi[2] = {-1e300, -1e300};
+    std::vector<WallCoordinates> coordinates;
+    coordinates.reserve(a.hull.vertices.size());
     for (const auto& v : a.hull.vertices) {
-      const WallCoordinates w = wall.to_wall(pose * v);
-      u_lo = std::min(u_lo, w.u), u_hi = std::max(u_hi, w.u), z_lo = std::min(z_lo, w.z);
+      coordinates.push_back(wall.to_wall(pose * v));
+      z_lo = std::min(z_lo, coordinates.back().z);
+    }
+    for (const WallCoordinates& w : coordinates) {
       const double half = wall.half_width(w.z);
-      gap_to_face[0] = std::min(gap_to_face[0], half - w.s);
-      gap_to_face[1] = std::min(gap_to_face[1], half + w.s);
+      for (int side = 0; side < 2; ++side) {
+        if ((side == 0 ? half - w.s : half + w.s) > s.covered_face_m) continue;
+        face_u_lo[side] = std::min(face_u_lo[side], w.u);
+        face_u_hi[side] = std::max(face_u_hi[side], w.u);
+      }
     }
     auto open = [&](double gap) { return gap > s.joint_tolerance_m && gap < s.min_joint_slot_m; };
     const double step = 0.025;
     for (int side = 0; side < 2; ++side) {
-      if (gap_to_face[side] > s.covered_face_m) continue;  // not a face stone on this side
+      if (face_u_lo[side] > face_u_hi[side]) continue;  // not a face stone on this side
+      const double u_lo = face_u_lo[side], u_hi = face_u_hi[side];
       for (double direction : {-1.0, 1.0}) {
         const double from = direction > 0 ? u_hi : u_lo;
         double gap = direction > 0 ? wall.length() - u_hi : u_lo;  // to the wall end
