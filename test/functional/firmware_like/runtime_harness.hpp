@@ -133,12 +133,15 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       ++world_.retreats;
     } else {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
+      // The same angles written a turn away (a planner's wrapped output).
+      for (auto& pt : p.trajectory.points) pt.position[0] += place_slew_offset;
       std::lock_guard l(world_.m);
       world_.placed_last = req.stone_id;
     }
     return p;
   }
   double slew_step{0.3};
+  double place_slew_offset{0.0};  ///< added to the slew of every Place point (e.g. -2 pi)
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

@@ -7,6 +7,7 @@
 #include <set>
 
 #include "drystone/firmware_like/runtime_loop.hpp"
+#include "drystone/hal/heap_protocol.hpp"
 #include "drystone/model/errors.hpp"
 #include "runtime_harness.hpp"
 
@@ -32,6 +33,20 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
   for (const char* s :
        {"Survey", "Digitize", "Select", "Grasp", "Lift", "Place", "Relocalize", "Done"})
     EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
+}
+
+TEST(RuntimeMock, PlanWrittenATurnAwayOnTheSlewIsStreamedWithoutAJump) {
+  // The Place plan's slew angles are the right ones written 2 pi lower (as a planner that wraps
+  // to (-pi, pi] may hand them over): streamed from the held setpoint they must not be
+  // interpolated the long way round (a refused setpoint; after one refusal while moving every
+  // later one is refused too).
+  Rig rig(1);
+  rig.gm.place_slew_offset = -2.0 * M_PI;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);
+  EXPECT_NEAR(dh::wrap_angle(rig.machine.true_position()[0]), 0.3, 0.05);
 }
 
 TEST(RuntimeMock, HeartbeatLostDuringLiftSafeStopsWithinTheDeadmanGrappleKeepsGripResetByOperator) {
