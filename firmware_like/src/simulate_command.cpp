@@ -31,6 +31,7 @@
 #include "drystone/model/mesh_io.hpp"
 #include "drystone/model/site.hpp"
 #include "drystone/planner/build_outputs.hpp"
+#include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_metrics.hpp"
 #include "drystone/sim/heap_simulator.hpp"
 
@@ -103,6 +104,8 @@ bool waits_for_operator(const fsm::StateMachine& m) {
 
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
+  planner::PlannerSettings planner_settings;  // the site's planner: section, checked up front
+  planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   const bool supervised = o.mode == "supervised";
   // Who answers the operator's part: the script, else in supervised mode a person on stdin, else
   // (autonomous) the simulated operator of this loop.
@@ -150,7 +153,6 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     truth.publish(std::move(s));
   };
   publish();
-  planner::PlannerSettings planner_settings;
   planner_settings.threads = std::max(1, o.threads);
   SimWorldService world(truth, site, terrain, planner_settings);
   world.use_lidar(lidar, machine, site.machine.site_T_base());
