@@ -4,6 +4,8 @@
 #include "drystone/model/mesh_io.hpp"
 #include "drystone/model/site.hpp"
 #include "drystone/model/stone_generator.hpp"
+#include "drystone/perception/params.hpp"
+#include "drystone/planner/planner_settings_yaml.hpp"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -166,6 +168,11 @@ void add_site_commands(CLI::App& app) {
   check->add_option("site", *path, "Site file (YAML)")->required()->check(CLI::ExistingFile);
   check->callback([path] {
     const auto spec = model::load_site(*path);
+    // The sections other modules own are checked here too, as the commands that use them would.
+    planner::PlannerSettings planner_settings;
+    planner::apply_planner_yaml(spec.planner_yaml, spec.source, planner_settings);
+    if (!spec.perception_yaml.empty())
+      (void)perception::parse_perception_params(spec.perception_yaml, spec.source);
     const auto terrain = model::build_terrain(spec.terrain);
     const auto wall = model::build_target_wall(spec.wall, terrain);
     nlohmann::json out = {{"name", spec.name},
@@ -174,6 +181,8 @@ void add_site_commands(CLI::App& app) {
                           {"wall_height_m", spec.wall.height_m},
                           {"target_face_triangles", wall.faces[0].faces.size() + wall.faces[1].faces.size()},
                           {"inventory_count", spec.inventory.count},
+                          {"planner_section", !spec.planner_yaml.empty()},
+                          {"perception_section", !spec.perception_yaml.empty()},
                           {"valid", true}};
     std::cout << out.dump(2) << std::endl;
   });
