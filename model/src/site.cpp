@@ -455,24 +455,20 @@ SiteSpec parse_site(const std::string& yaml_text, const std::filesystem::path& n
     spec.seed = s->get_or<std::uint64_t>("seed", spec.seed);
     s->finish();
   }
-  if (top.has("perception")) {
+  // Sections other modules own are carried as YAML text and validated by them at start-up.
+  auto carry_section = [&top](const char* key, std::string& text) {
+    if (!top.has(key)) {
+      top.raw(key);  // marks the optional key as known
+      return;
+    }
     YAML::Emitter out;
     YAML::Node section;
-    section["perception"] = top.raw("perception");
+    section[key] = top.raw(key);
     out << section;
-    site.perception_yaml = out.c_str();
-  } else {
-    top.raw("perception");  // marks the optional key as known
-  }
-  if (top.has("planner")) {
-    YAML::Emitter out;
-    YAML::Node section;
-    section["planner"] = top.raw("planner");
-    out << section;
-    site.planner_yaml = out.c_str();
-  } else {
-    top.raw("planner");  // marks the optional key as known
-  }
+    text = out.c_str();
+  };
+  carry_section("perception", site.perception_yaml);
+  carry_section("planner", site.planner_yaml);
   top.finish();
   return site;
 }
