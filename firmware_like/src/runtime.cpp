@@ -39,6 +39,8 @@ double joint_error(std::size_t j, double a, double b) {
 
 /// Place runs kPlanning -> kFollowing -> kReleasing -> kPlanning (the retreat) -> kFollowing:
 /// the jaws leave the released stone before the next work is planned or the wall rescanned.
+/// RelocalizeFlipped runs kPlanning (the scan sweep) -> kFollowing -> kLocalizing (the ICP);
+/// without a sweep straight to kLocalizing.
 enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kReleasing };
 
 }  // namespace
@@ -423,12 +425,22 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
         return tasks::TaskResult::ok();
       });
       break;
-    case fsm::WorkKind::kRelocalizeFlipped:
-      g.add("multi_start_icp", [r, &world, stone](tasks::TaskContext& ctx) {
-        r->status = world.relocalize_stone(stone, ctx.token());
-        return tasks::TaskResult::ok();
-      });
+    case fsm::WorkKind::kRelocalizeFlipped: {
+      // First a sweep of the LiDARs across where the stone lay (streamed, recorded), then the
+      // multi-start ICP (start_localizing_flipped, once the sweep has arrived).
+      tasks::MotionRequest req;
+      req.goal = tasks::MotionGoal::kScanSweep;
+      req.stone_id = stone;
+      req.start = start;
+      g.add(
+          "plan_scan_sweep",
+          [r, &gm, req](tasks::TaskContext& ctx) {
+            r->motion = gm.plan_motion(req, ctx.token());
+            return tasks::TaskResult::ok();
+          },
+          {}, config_.plan_budget);
       break;
+    }
   }
   j.run = submit(std::move(g));
   log_.write(now, "work",
@@ -572,12 +584,24 @@ void Runtime::poll_work(hal::Time now) {
         complete_job(now, std::move(e));
         break;
       case fsm::WorkKind::kRelocalizeFlipped:
-        if (r.status != tasks::ServiceStatus::kOk) {
-          failed(r.status, "turned stone not found");
-          break;
+        if (job_->phase == Phase::kLocalizing) {
+          if (r.status != tasks::ServiceStatus::kOk) {
+            failed(r.status, "turned stone not found");
+            break;
+          }
+          e.kind = fsm::EventKind::kStoneFound;
+          complete_job(now, std::move(e));
+        } else if (r.motion.status == tasks::ServiceStatus::kOk &&
+                   r.motion.trajectory.points.size() >= 2) {
+          start_follow(r.motion.trajectory);
+        } else {
+          // No sweep (none needed, or none found): the stone is scanned from here.
+          log_.write(now, "work",
+                     "\"event\":\"no_scan_sweep\",\"work_id\":" + std::to_string(job_->work_id) +
+                         ",\"status\":" + json_string(to_string(r.motion.status)) +
+                         ",\"detail\":" + json_string(r.motion.detail));
+          start_localizing_flipped(now);
         }
-        e.kind = fsm::EventKind::kStoneFound;
-        complete_job(now, std::move(e));
         break;
     }
   }
@@ -633,6 +657,8 @@ void Runtime::advance_job(hal::Time now) {
         fsm::Event e;
         e.kind = fsm::EventKind::kPlaceDone;
         complete_job(now, std::move(e));
+      } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped) {
+        start_localizing_flipped(now);  // the arm holds the sweep's last setpoint meanwhile
       } else if (j.kind == fsm::WorkKind::kLift) {
         j.phase = Phase::kLocalizing;
         auto r = j.r;
@@ -694,6 +720,26 @@ void Runtime::advance_job(hal::Time now) {
       }
       return;
   }
+}
+
+void Runtime::start_localizing_flipped(hal::Time now) {
+  Job& j = *job_;
+  j.phase = Phase::kLocalizing;
+  j.phase_start = now;
+  auto r = j.r;
+  tasks::WorldService& world = world_;
+  const std::string stone = j.stone;
+  tasks::TaskGraph g("relocalize_flipped");
+  g.add("multi_start_icp", [r, &world, stone](tasks::TaskContext& ctx) {
+    r->status = world.relocalize_stone(stone, ctx.token());
+    return tasks::TaskResult::ok();
+  });
+  j.run = submit(std::move(g));
+}
+
+bool Runtime::scan_sweeping() const {
+  return job_ && job_->kind == fsm::WorkKind::kRelocalizeFlipped &&
+         job_->phase == Phase::kFollowing && follow_.has_value();
 }
 
 bool Runtime::retreating() const {

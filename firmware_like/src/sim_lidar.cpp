@@ -121,6 +121,7 @@ void SimLidarFeed::set_recording(bool on) {
   if (on && !recording_) {
     sweep_ = LidarScan{};
     sweep_start_.reset();
+    ++sweeps_;
   }
   recording_ = on;
 }
@@ -133,6 +134,11 @@ bool SimLidarFeed::recording() const {
 LidarScan SimLidarFeed::last_sweep() const {
   std::lock_guard lock(mutex_);
   return sweep_;
+}
+
+std::size_t SimLidarFeed::sweeps_started() const {
+  std::lock_guard lock(mutex_);
+  return sweeps_;
 }
 
 void SimLidarFeed::shutdown() {

@@ -12,6 +12,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace drystone::firmware_like {
 
@@ -47,6 +48,10 @@ model::PointCloud voxel_means(const model::PointCloud& cloud, double voxel_m) {
   return out;
 }
 
+// The turned stone's returns are fitted as means of voxels this large: the 72-start ICP costs
+// about linearly in the points (2 cm: 3451 points, 20 s on one shared core, same error).
+constexpr double kFlippedVoxelM = 0.04;
+
 double max_joint_difference(const model::JointVector& a, const model::JointVector& b) {
   double d = 0.0;
   for (std::size_t k = 0; k < model::kJointCount; ++k) {
@@ -69,6 +74,8 @@ SimGroundTruth::SimGroundTruth(std::vector<model::Stone> stones) : stones_(std::
 void SimGroundTruth::publish(Snapshot snapshot) {
   std::lock_guard lock(mutex_);
   snapshot_ = std::move(snapshot);
+  // A loose stone's estimate holds until the machine picks the stone up.
+  if (snapshot_.held) loose_estimate_.erase(*snapshot_.held);
 }
 
 SimGroundTruth::Snapshot SimGroundTruth::snapshot() const {
@@ -154,8 +161,34 @@ std::optional<model::Transform> SimGroundTruth::estimate(std::size_t index) cons
   return it->second;
 }
 
+void SimGroundTruth::set_loose_estimate(std::size_t index, const model::Transform& site_T_stone) {
+  std::lock_guard lock(mutex_);
+  loose_estimate_[index] = site_T_stone;
+}
+
+std::optional<model::Transform> SimGroundTruth::loose_estimate(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  const auto it = loose_estimate_.find(index);
+  if (it == loose_estimate_.end()) return std::nullopt;
+  return it->second;
+}
+
+void SimGroundTruth::set_flip_request(std::size_t index, const FlipRequest& request) {
+  std::lock_guard lock(mutex_);
+  flip_request_[index] = request;
+}
+
+std::optional<SimGroundTruth::FlipRequest> SimGroundTruth::flip_request(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  const auto it = flip_request_.find(index);
+  if (it == flip_request_.end()) return std::nullopt;
+  return it->second;
+}
+
 model::Transform SimGroundTruth::believed_pose(std::size_t index, const Snapshot& snapshot) const {
   if (auto e = estimate(index)) return *e;
+  if (snapshot.held != index && !is_placed(index))
+    if (auto e = loose_estimate(index)) return *e;
   return snapshot.site_T_stone.at(index);
 }
 
@@ -296,6 +329,10 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   // The returns recorded while the arm retreated and the cabin swept the wall (the runtime's
   // retreat; PlannerGraspMotionService appends the sweep), else a scan from where the arm is.
   std::optional<LidarScan> scan = lidar_->last_sweep();
+  {
+    std::lock_guard lock(mutex_);
+    sweep_used_ = lidar_->sweeps_started();
+  }
   if (scan->site_points.empty()) scan = lidar_->request_scan(scan_s_, cancel);
   if (!scan) return tasks::ServiceStatus::kCancelled;
   scan->site_points = voxel_means(scan->site_points, 0.02);
@@ -344,9 +381,128 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
 
 tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_id,
                                                        const tasks::CancellationToken& cancel) {
-  // GROUND TRUTH: the turned stone's pose is the simulator's (no multi-start ICP yet).
   if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
-  return truth_.index_of(stone_id) ? tasks::ServiceStatus::kOk : tasks::ServiceStatus::kNotFound;
+  const auto i = truth_.index_of(stone_id);
+  if (!i) return tasks::ServiceStatus::kNotFound;
+  // Without LiDARs (GROUND TRUTH): the planners read the turned stone's pose from the simulator.
+  if (!lidar_) return tasks::ServiceStatus::kOk;
+
+  // Paper 3.2: multi-start ICP of the stone's mesh on a scan of where it lay. Prior: where the
+  // stone was believed to be when the flip was asked for, turned so that the side asked for is
+  // down (the smallest rotation, as asked), resting on the terrain model; the starts are that
+  // orientation x the 24 cube rotations x yaws about the vertical (the operator's turn and the
+  // roll after it are unknown). The returns: the scan sweep RelocalizeFlipped streamed towards
+  // the stone (PlannerGraspMotionService, MotionGoal::kScanSweep), else a scan from here.
+  const model::Stone& stone = truth_.stones()[*i];
+  const auto snap = truth_.snapshot();
+  const auto request = truth_.flip_request(*i);
+  model::Transform prior = request ? request->site_T_stone : truth_.believed_pose(*i, snap);
+  if (request && request->face_down.norm() > 1e-9) {
+    const model::Vector3 d = (prior.linear() * request->face_down.normalized()).normalized();
+    const model::Vector3 down(0.0, 0.0, -1.0);
+    const model::Vector3 c = d.cross(down);
+    if (c.norm() > 1e-6)
+      prior.linear() =
+          Eigen::AngleAxisd(std::atan2(c.norm(), d.dot(down)), c.normalized()) * prior.linear();
+    else if (d.dot(down) < 0.0)
+      prior.linear() = Eigen::AngleAxisd(M_PI, model::Vector3::UnitX()) * prior.linear();
+  }
+  {
+    // Resting on the terrain: the lowest vertex at the terrain height under it.
+    double lift = -std::numeric_limits<double>::infinity();
+    for (const auto& v : stone.mesh.vertices) {
+      const model::Vector3 p = prior * v;
+      lift = std::max(lift, terrain_.height_at(p.x(), p.y()) - p.z());
+    }
+    if (std::isfinite(lift)) prior.translation().z() += lift;
+  }
+  std::optional<LidarScan> scan;
+  bool from_sweep = false;
+  {
+    const std::size_t sweep = lidar_->sweeps_started();
+    std::lock_guard lock(mutex_);
+    if (sweep != sweep_used_) {
+      scan = lidar_->last_sweep();
+      sweep_used_ = sweep;
+      from_sweep = !scan->site_points.empty();
+    }
+  }
+  if (!from_sweep) scan = lidar_->request_scan(3.0 * scan_s_, cancel);
+  if (!scan) return tasks::ServiceStatus::kCancelled;
+  // The feed dropped the machine's own returns; the ground (terrain model) goes here, and what
+  // lies beyond the refinement's own crop and ground search (the sweep saw the whole sector);
+  // the rest are kFlippedVoxelM voxel means.
+  double radius = 0.0;
+  for (const auto& v : stone.mesh.vertices) radius = std::max(radius, v.norm());
+  const double keep_m = radius + std::max(flipped_params_.prior_error_margin_m,
+                                          flipped_params_.ground_search_margin_m);
+  model::PointCloud cloud;
+  for (const auto& q : scan->site_points) {
+    const model::Vector3 p = q.as_vector();
+    if ((p - prior.translation()).norm() > keep_m) continue;
+    if (p.z() < terrain_.height_at(p.x(), p.y()) + flipped_params_.ground_distance_m) continue;
+    cloud.push_back(p);
+  }
+  cloud = voxel_means(cloud, kFlippedVoxelM);
+  // The other stones near it, where the services believe them, are left out of the fit.
+  std::vector<perception::KnownStonePose> others;
+  const auto& stones = truth_.stones();
+  for (std::size_t k = 0; k < stones.size(); ++k) {
+    if (k == *i) continue;
+    const model::Transform pose = truth_.believed_pose(k, snap);
+    if ((pose.translation() - prior.translation()).head<2>().norm() < 4.0)
+      others.push_back({&stones[k], pose});
+  }
+  const auto started = std::chrono::steady_clock::now();
+  const auto r = perception::refine_in_map(stone, prior, cloud, others,
+                                           perception::OrientationPrior::kUnknown, flipped_params_);
+  const double icp_s = seconds_since(started);
+  const double offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
+  std::string why;
+  if (r.status != perception::RefinementStatus::kConverged)
+    why = r.message;
+  else if (offset_m > flipped_gate_.max_offset_m)
+    why = fmt::format("{:.2f} m from where it lay (limit {:.2f} m)", offset_m,
+                      flipped_gate_.max_offset_m);
+  // Error figures against the simulator's truth (read for the report and the log only).
+  const model::Transform& truth = snap.site_T_stone[*i];
+  const double error_m = (r.pose.translation() - truth.translation()).norm();
+  const double error_deg = rotation_deg(r.pose, truth);
+  {
+    std::lock_guard lock(mutex_);
+    ++figures_.flipped_attempts;
+    if (from_sweep) ++figures_.flipped_from_sweep;
+    figures_.flipped_starts = r.starts;
+    figures_.flipped_icp_s_max = std::max(figures_.flipped_icp_s_max, icp_s);
+    if (why.empty()) {
+      ++figures_.flipped_found;
+      figures_.flipped_fitness_min = figures_.flipped_found == 1
+                                         ? r.fitness
+                                         : std::min(figures_.flipped_fitness_min, r.fitness);
+      figures_.flipped_error_max_m = std::max(figures_.flipped_error_max_m, error_m);
+      figures_.flipped_error_max_deg = std::max(figures_.flipped_error_max_deg, error_deg);
+    } else {
+      ++figures_.flipped_not_found;
+    }
+  }
+  if (!why.empty()) {
+    spdlog::warn(
+        "relocalize_stone {}: not found ({}; {} points of {} returns, {}, {} starts, fitness "
+        "{:.3f}, {:.1f} s ICP); the stone is not planned on",
+        stone_id, why, cloud.size(), scan->returns, from_sweep ? "scan sweep" : "fixed scan",
+        r.starts, r.fitness, icp_s);
+    return tasks::ServiceStatus::kNotFound;
+  }
+  truth_.set_loose_estimate(*i, r.pose);
+  spdlog::info(
+      "relocalize_stone {}: found by multi-start ICP ({} starts, fitness {:.3f}, runner-up "
+      "{:.3f}, {} scene points of {} returns, {}, {:.1f} s); {:.3f} m / {:.1f} deg from the "
+      "prior; error {:.3f} m / {:.1f} deg",
+      stone_id, r.starts, r.fitness, r.runner_up_fitness, r.scene_points, scan->returns,
+      from_sweep ? "scan sweep" : "fixed scan", icp_s,
+      (r.pose.translation() - prior.translation()).norm(), rotation_deg(r.pose, prior), error_m,
+      error_deg);
+  return tasks::ServiceStatus::kOk;
 }
 
 void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,
@@ -359,12 +515,19 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   // The prior is the planned grasp; the stone moves in the jaws by centimetres while they close.
   in_grapple_params_.prior_error_margin_m = 0.15;
   in_grapple_params_.max_cluster_distance_m = 0.10;
+  // The turned stone: its centre stays where it lay (it drops a few cm and may roll), its
+  // orientation is unknown up to the side asked for: yaws every 30 deg x the cube rotations.
+  flipped_params_.prior_error_margin_m = 0.5;
+  flipped_params_.max_cluster_distance_m = 0.4;
+  flipped_params_.multistart_yaw_steps = 3;
+  flipped_params_.multistart_keep = 4;
 }
 
 std::vector<std::string> SimWorldService::ground_truth_steps() const {
   std::lock_guard lock(mutex_);
-  std::vector<std::string> steps{"survey", "digitize", "relocalize_stone"};
+  std::vector<std::string> steps{"survey", "digitize"};
   if (!lidar_) {
+    steps.push_back("relocalize_stone");
     steps.push_back("relocalize");
     steps.push_back("localize_in_grapple");
   }
@@ -667,6 +830,9 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   if (result.grasps.status == planner::GraspStatus::kFlipRequired && result.grasps.flip) {
     out.status = tasks::ServiceStatus::kNeedsFlip;
     out.detail = "put face " + result.grasps.flip->face + " down";
+    // What relocalize_stone starts from: where the stone was planned on, the side asked for.
+    truth_.set_flip_request(*index, {truth_.believed_pose(*index, truth_.snapshot()),
+                                     result.grasps.flip->face_down_stone});
     std::lock_guard lock(mutex_);
     last_flip_ = request.stone_id;
     last_flip_face_ = result.grasps.flip->face_down_stone;
@@ -822,6 +988,91 @@ std::optional<std::vector<planner::TrajectorySegment>> PlannerGraspMotionService
   return r.segments;
 }
 
+tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionRequest& request) const {
+  tasks::MotionPlan out;
+  out.status = tasks::ServiceStatus::kUnreachable;
+  const auto index = truth_.index_of(request.stone_id);
+  if (!index) {
+    out.status = tasks::ServiceStatus::kFailed;
+    out.detail = "unknown stone " + request.stone_id;
+    return out;
+  }
+  if (settings_.stone_sweep_rad <= 0.0) {
+    out.status = tasks::ServiceStatus::kOk;  // no sweep wanted: an empty trajectory
+    out.detail = "no scan sweep (stone_sweep_rad 0)";
+    return out;
+  }
+  // Where the stone lay when the flip was asked for (the operator turns it where it lies).
+  const auto request_pose = truth_.flip_request(*index);
+  const model::Vector3 centre =
+      request_pose ? model::Vector3(request_pose->site_T_stone.translation())
+                   : model::Vector3(truth_.believed_pose(*index, truth_.snapshot()).translation());
+  const auto& mounts = machine_.sensor_mounts();
+  const auto mount = std::find_if(mounts.begin(), mounts.end(),
+                                  [](const auto& m) { return m.name == "lidar_right"; });
+  if (mount == mounts.end()) {
+    out.detail = "no lidar_right mount";
+    return out;
+  }
+  // The slew nearest to the current one at which the centre lies in the fan's plane (the
+  // sensor's x-y plane: elevation 0), searched every 0.25 deg over one turn each way.
+  const std::size_t slew = model::index(model::JointId::kCabinSlew);
+  const double s0 = request.start[slew];
+  const model::Transform base_T_site = site_T_base_.inverse(Eigen::Isometry);
+  const model::Vector3 c_base = base_T_site * centre;
+  const auto elevation = [&](double s) {
+    const model::Vector3 p = machine_.base_T_sensor(*mount, s).inverse(Eigen::Isometry) * c_base;
+    return std::atan2(p.z(), std::hypot(p.x(), p.y()));
+  };
+  std::optional<double> target;
+  const double step = 0.25 * M_PI / 180.0;
+  for (int k = 0; k * step <= M_PI && !target; ++k)
+    for (double s : {s0 + k * step, s0 - k * step}) {
+      const double e0 = elevation(s), e1 = elevation(s + step);
+      if ((e0 <= 0.0 && e1 >= 0.0) || (e0 >= 0.0 && e1 <= 0.0)) {
+        target = s + step * std::abs(e0) / std::max(1e-12, std::abs(e0) + std::abs(e1));
+        break;
+      }
+    }
+  if (!target) {
+    out.detail = "no slew puts the stone in lidar_right's fan";
+    return out;
+  }
+  // Through the target and stone_sweep_rad beyond it, from wherever the cabin is.
+  model::JointVector to = request.start;
+  to[slew] = *target + (s0 <= *target ? 1.0 : -1.0) * settings_.stone_sweep_rad;
+  planner::ArmQuery context;
+  context.q = request.start;
+  context.opening = settings_.stone_sweep_opening_m;
+  const auto scene = make_scene(settings_.transfer_contact_tolerance_m);
+  std::string message;
+  std::vector<planner::TrajectorySegment> turn;
+  if (!planner::make_segments(*scene, {request.start, to}, context, "scan_sweep", settings_.motion,
+                              turn, message)) {
+    turn.clear();
+    const auto r = planner::plan_joint_motion(
+        *scene, {request.start, to, context, settings_.budget, "scan_sweep"}, settings_.motion);
+    if (r.status != planner::MotionStatus::kExact) {
+      out.detail = fmt::format("no cabin turn to {:.2f} rad ({}; {}: {})", to[slew], message,
+                               planner::to_string(r.status), r.message);
+      return out;
+    }
+    turn = r.segments;
+  }
+  const planner::Trajectory plan = chain(std::move(turn));
+  std::set<std::string> names;
+  for (const auto& seg : plan.segments) names.insert(seg.name);
+  out.trajectory = extract(plan, names);
+  if (out.trajectory.points.size() < 2) {
+    out.detail = "empty scan sweep";
+    return out;
+  }
+  spdlog::info("{}: scan sweep, cabin {:.2f} -> {:.2f} rad (the fan passes the stone at {:.2f})",
+               request.stone_id, s0, to[slew], *target);
+  out.status = tasks::ServiceStatus::kOk;
+  return out;
+}
+
 tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& request,
                                                          const tasks::CancellationToken& cancel) {
   tasks::MotionPlan out;
@@ -829,6 +1080,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     out.status = tasks::ServiceStatus::kCancelled;
     return out;
   }
+  if (request.goal == tasks::MotionGoal::kScanSweep) return scan_sweep(request);
   std::lock_guard lock(mutex_);
   const auto it = plans_.find(request.stone_id);
   if (it == plans_.end()) {

@@ -5,9 +5,10 @@
 // waits until no planning task is in flight, so planning takes no simulated time and the run is
 // deterministic (no wall-clock sleeps); a LiDAR scan does take simulated time (the loop cycles
 // on while a perception step waits for it, sim_lidar.hpp). The world and grasp/motion services
-// are sim_services.hpp's (placement planner, grasp planner, OMPL pick-and-place, in-grapple ICP
-// and the wall rescan on the simulated VLP-16s; the steps still on ground truth are listed
-// there and in report.json). --mode supervised gates every transition on `step`. Without
+// are sim_services.hpp's (placement planner, grasp planner, OMPL pick-and-place, in-grapple ICP,
+// the wall rescan and the turned stone's multi-start ICP on the simulated VLP-16s; the steps
+// still on ground truth are listed there and in report.json). --mode supervised gates every
+// transition on `step`. Without
 // --script, in autonomous mode the simulated operator answers by itself: it acknowledges
 // alerts, turns the stone onto the side the flip alert names (sim-side, as a person with another
 // machine would) and says "flipped" once it lies still (a script's or the console's answer
@@ -93,7 +94,16 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"wall_stones_not_seen", f.wall_not_seen},
               {"placed_stones_never_seen", f.placed_not_seen},
               {"wall_error_max_m", f.wall_error_max_m},
-              {"wall_error_max_deg", f.wall_error_max_deg}};
+              {"wall_error_max_deg", f.wall_error_max_deg},
+              {"flipped_relocalize_attempts", f.flipped_attempts},
+              {"flipped_relocalize_found", f.flipped_found},
+              {"flipped_relocalize_not_found", f.flipped_not_found},
+              {"flipped_relocalize_from_sweep", f.flipped_from_sweep},
+              {"flipped_relocalize_starts", f.flipped_starts},
+              {"flipped_relocalize_fitness_min", f.flipped_fitness_min},
+              {"flipped_relocalize_error_max_m", f.flipped_error_max_m},
+              {"flipped_relocalize_error_max_deg", f.flipped_error_max_deg},
+              {"flipped_relocalize_icp_s_max", f.flipped_icp_s_max}};
 }
 
 /// The machine waits for the operator: a supervised step, an alert to answer, a latched stop.
@@ -186,7 +196,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   const int steps_per_cycle = std::max<int>(1, static_cast<int>(config.cycle / period));
   const auto step = [&] {
     // The retreat after a release (and the rescan sweep after it) is recorded for Relocalize.
-    lidar.set_recording(runtime.retreating());
+    // So is RelocalizeFlipped's scan sweep towards a turned stone, for relocalize_stone.
+    lidar.set_recording(runtime.retreating() || runtime.scan_sweeping());
     for (int k = 0; k < steps_per_cycle; ++k) {
       heap.set_lidars_active(lidar.scan_wanted() || lidar.recording());
       heap.step();

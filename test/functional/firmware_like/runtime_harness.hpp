@@ -31,7 +31,8 @@ class FakeWorld final : public dt::WorldService {
   std::vector<std::string> inventory;  // not yet placed
   std::set<std::string> excluded;
   std::string placed_last;
-  int retreats{0};  // retreat motions planned (one after each release)
+  int retreats{0};     // retreat motions planned (one after each release)
+  int scan_sweeps{0};  // scan sweeps planned (one before each relocalize_stone)
   bool no_solution{false};
   std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
   std::atomic<int> granules_after_cancel{-1};
@@ -131,6 +132,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 1, 0.05, 1.0);  // boom up, off the released stone
       std::lock_guard l(world_.m);
       ++world_.retreats;
+    } else if (req.goal == dt::MotionGoal::kScanSweep) {
+      p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs past the stone
+      std::lock_guard l(world_.m);
+      ++world_.scan_sweeps;
     } else {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
       // The same angles written a turn away (a planner's wrapped output).

@@ -133,7 +133,8 @@ TEST(RuntimeMock, FlipRequiredRaisesAlertWaitsForFlippedThenRelocalizesAndContin
   ASSERT_TRUE(rig.run_until_state(State::kDone));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
   EXPECT_NE(std::find(rig.world.calls.begin(), rig.world.calls.end(), "relocalize_stone s1"),
-            rig.world.calls.end());  // multi-start ICP ran on that stone
+            rig.world.calls.end());     // multi-start ICP ran on that stone
+  EXPECT_EQ(rig.world.scan_sweeps, 1);  // after a sweep of the LiDARs towards it
 }
 
 TEST(RuntimeMock, StoneSlipsDuringTransportSafeStopThenRescanAndReplan) {

@@ -23,3 +23,10 @@ drystone_add_test(test_scenario_simulate_supervised
   SOURCES test_simulate_supervised.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like")
+
+# A turned stone found again by multi-start ICP on a scan sweep (issue 7): the 2-stone build, one
+# flip; about 30 s.
+drystone_add_test(test_scenario_simulate_flip
+  SOURCES test_simulate_flip.cpp
+  LIBS drystone::firmware_like nlohmann_json::nlohmann_json
+  LABELS "scenario;firmware_like")

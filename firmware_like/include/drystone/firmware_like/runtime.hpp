@@ -165,9 +165,14 @@ class Runtime {
   /// True while Place streams the motion after the release (the retreat, and whatever the
   /// motion service appended to it, e.g. a rescan sweep).
   bool retreating() const;
+  /// True while RelocalizeFlipped streams its scan sweep (MotionGoal::kScanSweep) towards the
+  /// turned stone; relocalize_stone runs once it has arrived.
+  bool scan_sweeping() const;
 
  private:
   struct Job;
+  /// RelocalizeFlipped: submits relocalize_stone (after the sweep, or without one).
+  void start_localizing_flipped(hal::Time now);
   struct Follow {
     tasks::Trajectory trajectory;
     hal::Time start{0};

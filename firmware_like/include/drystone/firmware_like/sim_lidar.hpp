@@ -1,7 +1,8 @@
 #pragma once
 /// @file sim_lidar.hpp
 /// The controller's end of the simulated VLP-16s in `drystone simulate`: scans on demand for the
-/// perception steps (in-grapple localisation in Lift, the wall rescan in Relocalize).
+/// perception steps (in-grapple localisation in Lift, the wall rescan in Relocalize, the turned
+/// stone in RelocalizeFlipped).
 ///
 /// Protocol (lockstep): a perception step on a worker thread calls request_scan(duration), which
 /// blocks. The simulation loop, which otherwise waits for the workers between cycles (planning
@@ -74,6 +75,9 @@ class SimLidarFeed {
   bool recording() const;
   /// The last sweep (worker side; a copy, possibly still growing while recording).
   LidarScan last_sweep() const;
+  /// Sweeps started so far (the number of the last one: a worker tells a new sweep from one it
+  /// has used already).
+  std::size_t sweeps_started() const;
 
   std::size_t scans_taken() const;
   double simulated_scan_s() const;  ///< simulated time spent scanning, summed
@@ -101,6 +105,7 @@ class SimLidarFeed {
   bool recording_{false};
   LidarScan sweep_;
   std::optional<hal::Time> sweep_start_;
+  std::size_t sweeps_{0};
   std::size_t scans_{0};
   double scan_s_{0.0};
 };

@@ -19,14 +19,26 @@
 ///    placement aimed at; the other placed stones' points left out); the estimates are the
 ///    as-built model the planners see. A placed stone no rescan showed stays at the simulator's
 ///    pose (GROUND TRUTH, counted and listed in report.json).
+///  - relocalize_stone (after the operator turned a stone over, paper 3.2): RelocalizeFlipped
+///    first streams a cabin turn (plan_motion(kScanSweep)) through the slew at which
+///    lidar_right's vertical fan passes the stone's last known centre, recorded like the rescan
+///    sweep; its returns (the machine's own removed by the feed; the ground, terrain model
+///    + 4 cm, removed here; 2 cm voxel means; the other stones at their believed poses left out)
+///    go to perception::refine_in_map with an unknown orientation: starts = the pose before the
+///    flip turned so that the side asked for is down and set on the terrain, x the 24 cube
+///    rotations x 3 yaws (72). Accepted only when converged (fitness >= min_fitness, not
+///    ambiguous) and within FlippedGate of where the stone lay; else kNotFound (the runtime
+///    stops: the stone is not planned on a wrong pose). No sweep planned: a 0.9 s scan from
+///    where the machine stands. The accepted pose is the stone's loose estimate
+///    (SimGroundTruth::set_loose_estimate), which the grasp and motion planning of that stone
+///    use until it is picked up.
 /// What still stands in for perception (GROUND TRUTH, read from SimGroundTruth, which the
 /// simulation loop publishes after every step):
 ///  - survey: the stone list and the loose stones' poses are the simulator's (no scene map /
-///    detect_stones);
+///    detect_stones), except a turned stone's after relocalize_stone;
 ///  - digitize_next: the stone's mesh is the simulator's (no spin scan / reconstruction); its
-///    planner attributes (VSA, FPFH, ...) are computed from it here;
-///  - relocalize_stone: the turned stone's pose is the simulator's (no multi-start ICP).
-/// Without use_lidar() relocalize and localize_in_grapple are ground truth too.
+///    planner attributes (VSA, FPFH, ...) are computed from it here.
+/// Without use_lidar() relocalize, localize_in_grapple and relocalize_stone are ground truth too.
 /// Planning is real: plan_placement runs planner::PlacementPlanner::plan on the as-built wall;
 /// plan_grasp / plan_motion run planner::plan_pick_and_place on a PlanningScene of every stone
 /// where the services believe it is.
@@ -97,8 +109,21 @@ class SimGroundTruth {
   /// A placed stone's pose as the last wall rescan refined it (ICP).
   void set_estimate(std::size_t index, const model::Transform& site_T_stone);
   std::optional<model::Transform> estimate(std::size_t index) const;
+  /// A loose (not placed) stone's pose as perception found it (relocalize_stone after a flip).
+  /// Valid until the machine picks the stone up: publish() drops it once the snapshot says the
+  /// stone is held.
+  void set_loose_estimate(std::size_t index, const model::Transform& site_T_stone);
+  std::optional<model::Transform> loose_estimate(std::size_t index) const;
+  /// A flip was asked for: where the controller believed the stone to be at that moment and the
+  /// side (stone frame, unit) it asked to put down; the prior of relocalize_stone.
+  struct FlipRequest {
+    model::Transform site_T_stone{model::Transform::Identity()};
+    model::Vector3 face_down{model::Vector3::Zero()};
+  };
+  void set_flip_request(std::size_t index, const FlipRequest& request);
+  std::optional<FlipRequest> flip_request(std::size_t index) const;
   /// Where the services take a stone to be: the refined estimate of a placed stone if there is
-  /// one, else the snapshot's (truth) pose.
+  /// one, else the loose estimate of a stone not held, else the snapshot's (truth) pose.
   model::Transform believed_pose(std::size_t index, const Snapshot& snapshot) const;
 
  private:
@@ -110,6 +135,8 @@ class SimGroundTruth {
   std::set<std::size_t> excluded_;
   std::map<std::string, model::Transform> planned_grasp_, target_, measured_grasp_;
   std::map<std::size_t, model::Transform> estimate_;
+  std::map<std::size_t, model::Transform> loose_estimate_;
+  std::map<std::size_t, FlipRequest> flip_request_;
 };
 
 /// Figures of the perception steps that run on the LiDAR data (report.json); errors are against
@@ -132,6 +159,23 @@ struct PerceptionFigures {
   std::size_t placed_not_seen{0};  ///< placed stones never refined: their pose is the truth's
   double wall_error_max_m{0.0};    ///< |refined - true| of a placed stone, largest
   double wall_error_max_deg{0.0};
+  std::size_t flipped_attempts{0};    ///< relocalize_stone calls on the LiDAR data
+  std::size_t flipped_found{0};       ///< fits accepted (the estimate the planners then use)
+  std::size_t flipped_not_found{0};   ///< no accepted fit: kNotFound, the stone is not planned on
+  std::size_t flipped_from_sweep{0};  ///< attempts on a scan sweep's returns (else a fixed scan)
+  std::size_t flipped_starts{0};      ///< ICP starts of the last attempt
+  double flipped_fitness_min{0.0};    ///< of the accepted fits
+  double flipped_error_max_m{0.0};    ///< |found - true| of an accepted fit, largest
+  double flipped_error_max_deg{0.0};
+  double flipped_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
+};
+
+/// When a turned stone's multi-start ICP fit (relocalize_stone) is believed: converged (not
+/// ambiguous) with the perception fitness gate (RefinementParams::min_fitness), and its centre
+/// within max_offset_m of where the stone lay before the flip (the flip keeps the centre; the
+/// stone drops a few cm and may roll).
+struct FlippedGate {
+  double max_offset_m{0.8};
 };
 
 /// When an in-grapple ICP fit is believed: near the planned grasp (the stone moves in the jaws
@@ -202,6 +246,9 @@ class SimWorldService final : public tasks::WorldService {
   perception::RefinementParams in_grapple_params_;
   InGrappleGate in_grapple_gate_;
   perception::RefinementParams wall_params_;
+  perception::RefinementParams flipped_params_;
+  FlippedGate flipped_gate_;
+  std::size_t sweep_used_{0};  ///< the last SimLidarFeed sweep a perception step consumed
   PerceptionFigures figures_;
 };
 
@@ -252,6 +299,13 @@ struct GraspMotionSettings {
   /// sweep) so that lidar_right's vertical fan sweeps the wall in front of the machine; the
   /// returns recorded meanwhile are the rescan of Relocalize.
   double rescan_sweep_rad{2.1};
+  /// RelocalizeFlipped's scan sweep (MotionGoal::kScanSweep): the cabin alone turns through the
+  /// slew at which lidar_right's vertical fan passes through the turned stone's last known
+  /// centre, on to stone_sweep_rad past it (rad; 0: no sweep, a fixed scan from where it stands).
+  double stone_sweep_rad{0.35};
+  /// Jaw opening assumed for the sweep's collision checks (the jaws stay as the last release
+  /// left them), m.
+  double stone_sweep_opening_m{1.0};
 };
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
@@ -261,7 +315,9 @@ struct GraspMotionSettings {
 /// plan_motion(kPlace) a carry to set_down_from_m above the release pose and a vertical set-down
 /// for the measured grasp (fallback: the plan's carry, approach and set-down, re-checked);
 /// plan_motion(kRetreat) the retreat (the jaws backed off the released stone along the grapple's
-/// axis, retreat_m) and the rescan sweep, which the runtime runs right after the release.
+/// axis, retreat_m) and the rescan sweep, which the runtime runs right after the release;
+/// plan_motion(kScanSweep) a cabin turn that sweeps lidar_right's fan across a turned stone's
+/// last known centre (stone_sweep_rad; kUnreachable when none is collision-free).
 /// Transfers (scan station, carry, rejoin) are planned with no contact allowed for the held stone
 /// (transfer_contact_tolerance_m); the streamed samples keep every joint under
 /// max_velocity_fraction of its limit.
@@ -297,6 +353,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
     planner::Trajectory trajectory;
     std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
   };
+  tasks::MotionPlan scan_sweep(const tasks::MotionRequest& request) const;
   std::optional<std::vector<planner::TrajectorySegment>> to_scan_station(
       const planner::PlanningScene& scene, const model::JointVector& from,
       const planner::ArmQuery& carry, std::string& why) const;

@@ -104,7 +104,10 @@ struct GraspPlan {
   double close_pressure_pa{25e6};
 };
 
-enum class MotionGoal : std::uint8_t { kLift, kPlace, kRetreat };
+/// kScanSweep: before the turned stone is found again (RelocalizeFlipped), a motion that sweeps
+/// the LiDARs across where the stone lay (no stone held); an empty or failed plan: it is scanned
+/// from where the machine stands.
+enum class MotionGoal : std::uint8_t { kLift, kPlace, kRetreat, kScanSweep };
 
 struct MotionRequest {
   MotionGoal goal{MotionGoal::kLift};
