@@ -159,6 +159,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                           {"face_gap_m", best.metrics.face_gap_m},
                           {"height_m", best.metrics.height_m},
                           {"course_step_m", best.metrics.course_step_m},
+                          {"face_cover_m2", best.metrics.face_cover_m2},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
     for (const auto& [name, count] : result.stage_counts)
       record.candidates.push_back({name, count});

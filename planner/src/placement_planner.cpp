@@ -421,19 +421,28 @@ struct PoseChecks {
     u_min = std::max(u_min, 0.0), u_max = std::min(u_max, wall.length());
     double face_sum = 0.0;
     int face_count = 0;
-    for (double u = u_min + cell / 2; u < u_max; u += cell) {
-      const Vector3 foot = wall.face_point(side, u, wall.base_z());
-      const double rim_z = surface.height_at(foot.x(), foot.y());
-      for (double z = std::max(rim_z, box.min.z()) + cell / 2; z < box.max.z(); z += cell) {
-        const Vector3 n = wall.face_normal(side, u, z);
-        const Vector3 origin = wall.face_point(side, u, z) + 0.3 * n;
-        model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
-        const auto hit = a.caster->cast(ray);
-        face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
-        ++face_count;
+    // Face cover: on both faces, the target-face cells above the current upper surface (so not
+    // covered yet) that the stone's surface comes within covered_face_m of.
+    int covered_cells = 0;
+    for (int face = 0; face < 2; ++face) {
+      for (double u = u_min + cell / 2; u < u_max; u += cell) {
+        const Vector3 foot = wall.face_point(face, u, wall.base_z());
+        const double rim_z = surface.height_at(foot.x(), foot.y());
+        for (double z = std::max(rim_z, box.min.z()) + cell / 2; z < box.max.z(); z += cell) {
+          const Vector3 n = wall.face_normal(face, u, z);
+          const Vector3 origin = wall.face_point(face, u, z) + 0.3 * n;
+          model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
+          const auto hit = a.caster->cast(ray);
+          if (hit.hit() && std::abs(hit.distance - 0.3) <= s.covered_face_m) ++covered_cells;
+          if (face != side) continue;
+          face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
+          ++face_count;
+        }
       }
+      if (s.weight_face_cover <= 0.0) break;  // the other face only matters for the cover
     }
     metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
+    metrics.face_cover_m2 = s.weight_face_cover > 0.0 ? covered_cells * cell * cell : 0.0;
     // The wall rises course by course: a stone placed high while low places are still open
     // pays for the height of its underside above the lowest rim point.
     metrics.height_m = std::max(0.0, box.min.z() - lowest_rim_z);
@@ -458,7 +467,8 @@ struct PoseChecks {
     metrics.course_step_m = steps > 0 ? step_sum / steps : 0.0;
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
-                    s.weight_course_step * metrics.course_step_m;
+                    s.weight_course_step * metrics.course_step_m -
+                    s.weight_face_cover * metrics.face_cover_m2;
   }
 };
 
@@ -761,168 +771,221 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // Cheap before expensive (not in the paper, which refines every survivor): rank the survivors
   // by the score of their seated pose and refine only the best max_icp_candidates, first at
   // most max_icp_per_stone of each stone so that the physics stage still sees several stones.
-  if (static_cast<int>(survivors.size()) > s.max_icp_candidates) {
-    std::vector<double> prescore(survivors.size());
+  // When every candidate of a round fails the physics, the next ones follow (next_chunk below,
+  // at most physics_rounds rounds): a step that would otherwise end the wall looks further down
+  // the ranking, while a step that succeeds in its first round is unchanged.
+  std::vector<double> prescore;
+  const bool prerank = static_cast<int>(survivors.size()) > s.max_icp_candidates;
+  if (prerank) {
+    prescore.resize(survivors.size());
     detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
       CandidateMetrics m;
       checks.score(attributes[survivors[i].stone], survivors[i].pose,
                    space.rim[survivors[i].rim].side, space.lowest_rim_z, m);
       prescore[i] = m.score;
     });
-    std::vector<std::size_t> order(survivors.size());
-    std::iota(order.begin(), order.end(), std::size_t{0});
+  }
+  std::vector<std::size_t> order(survivors.size());
+  std::iota(order.begin(), order.end(), std::size_t{0});
+  if (prerank)
     std::stable_sort(order.begin(), order.end(),
                      [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
-    // First the best few of every stone; if that leaves room (few stones available), the next
-    // best of any stone fill it, so a small inventory is not starved.
-    std::map<std::size_t, int> per_stone;
-    std::vector<char> taken(survivors.size(), 0);
+  std::vector<char> taken(survivors.size(), 0);
+  // The next max_icp_candidates survivors not refined yet: first the best few of every stone;
+  // if that leaves room (few stones available), the next best of any stone fill it, so a small
+  // inventory is not starved.
+  auto next_chunk = [&]() {
     std::vector<std::size_t> kept;
+    std::map<std::size_t, int> per_stone;
     for (auto i : order) {
       if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
-      if (per_stone[survivors[i].stone] >= s.max_icp_per_stone) continue;
+      if (taken[i] || per_stone[survivors[i].stone] >= s.max_icp_per_stone) continue;
       ++per_stone[survivors[i].stone];
       kept.push_back(i);
       taken[i] = 1;
     }
     for (auto i : order) {
       if (static_cast<int>(kept.size()) >= s.max_icp_candidates) break;
-      if (!taken[i]) kept.push_back(i);
+      if (!taken[i]) kept.push_back(i), taken[i] = 1;
     }
-    std::sort(kept.begin(), kept.end(),
-              [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
-    std::vector<PoseCandidate> shortlisted;
-    for (auto i : kept) shortlisted.push_back(survivors[i]);
-    survivors = std::move(shortlisted);
-  }
-  stage("preranked", survivors.size());
+    if (prerank)
+      std::sort(kept.begin(), kept.end(),
+                [&](std::size_t x, std::size_t y) { return prescore[x] < prescore[y]; });
+    else
+      std::sort(kept.begin(), kept.end());
+    std::vector<PoseCandidate> chunk;
+    for (auto i : kept) chunk.push_back(survivors[i]);
+    return chunk;
+  };
 
   // --- ICP refinement against the surroundings and the goal surface ------------------------------
-  detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
-    auto& candidate = survivors[i];
-    const StoneAttributes& a = attributes[candidate.stone];
-    const Vector3 centre = candidate.pose.translation();
-    const double reach = a.hull.radius_about(Vector3::Zero()) + 0.1;
-    std::vector<Vector3> target_points, target_normals, source_points, source_normals;
-    for (std::size_t k = 0; k < space.boundary_points.size(); ++k) {
-      if ((space.boundary_points[k] - centre).squaredNorm() > reach * reach) continue;
-      target_points.push_back(space.boundary_points[k]);
-      target_normals.push_back(space.boundary_normals[k]);
+  auto refine = [&](std::vector<PoseCandidate>& chunk) {
+    detail::parallel_for(chunk.size(), s.threads, [&](std::size_t i) {
+      auto& candidate = chunk[i];
+      const StoneAttributes& a = attributes[candidate.stone];
+      const Vector3 centre = candidate.pose.translation();
+      const double reach = a.hull.radius_about(Vector3::Zero()) + 0.1;
+      std::vector<Vector3> target_points, target_normals, source_points, source_normals;
+      for (std::size_t k = 0; k < space.boundary_points.size(); ++k) {
+        if ((space.boundary_points[k] - centre).squaredNorm() > reach * reach) continue;
+        target_points.push_back(space.boundary_points[k]);
+        target_normals.push_back(space.boundary_normals[k]);
+      }
+      for (std::size_t k = 0; k < a.samples.size(); k += 2) {
+        source_points.push_back(candidate.pose * a.samples[k]);
+        source_normals.push_back(candidate.pose.linear() * a.sample_normals[k]);
+      }
+      const auto icp =
+          detail::point_to_plane_icp(source_points, source_normals, target_points, target_normals,
+                                     s.icp_max_correspondence_m, s.icp_iterations);
+      if (!icp.converged || icp.inlier_fraction < s.min_icp_inlier_fraction) {
+        candidate.alive = false;
+        candidate.icp_fitness = -1.0;  // marks "ICP failed" for the rejection count
+        return;
+      }
+      // ICP may pull the stone into its neighbours: re-adjust (push in, slide, lower) the
+      // refined pose; if it still overlaps, keep the adjusted pre-ICP pose, which passed the
+      // heuristics.
+      PoseCandidate refined = candidate;
+      refined.pose = icp.target_T_source * candidate.pose;
+      auto acceptable = [&](const Transform& pose) {
+        return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) == kPass &&
+               !checks.blocks_opposite_face(a, pose) && supported(a, pose);
+      };
+      if (adjust(refined) == Adjust::kDone && acceptable(refined.pose)) {
+        candidate.pose = refined.pose;
+      } else if (!acceptable(candidate.pose)) {
+        candidate.alive = false;
+        return;
+      }
+      candidate.icp_fitness = icp.fitness_m2;
+    });
+    std::vector<PoseCandidate> refined;
+    for (auto& c : chunk) {
+      if (c.alive)
+        refined.push_back(c);
+      else
+        ++result.rejections[c.icp_fitness < 0.0 ? "icp_failed" : "icp_fit"];
     }
-    for (std::size_t k = 0; k < a.samples.size(); k += 2) {
-      source_points.push_back(candidate.pose * a.samples[k]);
-      source_normals.push_back(candidate.pose.linear() * a.sample_normals[k]);
-    }
-    const auto icp =
-        detail::point_to_plane_icp(source_points, source_normals, target_points, target_normals,
-                                   s.icp_max_correspondence_m, s.icp_iterations);
-    if (!icp.converged || icp.inlier_fraction < s.min_icp_inlier_fraction) {
-      candidate.alive = false;
-      candidate.icp_fitness = -1.0;  // marks "ICP failed" for the rejection count
-      return;
-    }
-    // ICP may pull the stone into its neighbours: re-adjust (push in, slide, lower) the refined
-    // pose; if it still overlaps, keep the adjusted pre-ICP pose, which passed the heuristics.
-    PoseCandidate refined = candidate;
-    refined.pose = icp.target_T_source * candidate.pose;
-    auto acceptable = [&](const Transform& pose) {
-      return penetration_of(a, pose) <= s.max_penetration_m && protrusion_ok(a, pose) == kPass &&
-             !checks.blocks_opposite_face(a, pose) && supported(a, pose);
-    };
-    if (adjust(refined) == Adjust::kDone && acceptable(refined.pose)) {
-      candidate.pose = refined.pose;
-    } else if (!acceptable(candidate.pose)) {
-      candidate.alive = false;
-      return;
-    }
-    candidate.icp_fitness = icp.fitness_m2;
-  });
-  std::vector<PoseCandidate> refined;
-  for (auto& c : survivors) {
-    if (c.alive)
-      refined.push_back(c);
-    else
-      ++result.rejections[c.icp_fitness < 0.0 ? "icp_failed" : "icp_fit"];
-  }
-  stage("icp", refined.size());
-  if (refined.empty()) {
-    result.status = PlanStatus::kAllRejected;
-    result.reason =
-        "no pose survived ICP refinement within the penetration and protrusion tolerances";
-    return result;
-  }
-  // Sort by ICP score; drop near-duplicates (same stone, nearly the same pose) to keep variety.
-  std::stable_sort(refined.begin(), refined.end(),
-                   [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
-  std::vector<PoseCandidate> shortlist;
-  for (const auto& c : refined) {
-    const bool duplicate =
-        std::any_of(shortlist.begin(), shortlist.end(), [&](const PoseCandidate& o) {
-          return o.stone == c.stone &&
-                 (o.pose.translation() - c.pose.translation()).norm() < 0.05 &&
-                 model::rotation_angle_between(o.pose, c.pose) < 5.0 * M_PI / 180.0;
-        });
-    if (!duplicate) shortlist.push_back(c);
-    if (static_cast<int>(shortlist.size()) >= s.max_physics_candidates) break;
-  }
-  stage("physics_input", shortlist.size());
+    // Sorted by ICP score.
+    std::stable_sort(refined.begin(), refined.end(),
+                     [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
+    return refined;
+  };
 
   // --- physics validation with ODE, in parallel
   // ---------------------------------------------------
   const physics::SettleScene scene(terrain_, placed, 3);
-  std::vector<physics::SettleResult> settled(shortlist.size());
-  std::vector<char> reseated(shortlist.size(), 0);
-  detail::parallel_for(shortlist.size(), s.threads, [&](std::size_t i) {
-    auto& candidate = shortlist[i];
-    const auto& a = attributes[candidate.stone];
-    settled[i] = scene.validate(*a.stone, a.hull, candidate.pose, s.settle);
-    // Seating by physics (not in the paper): a stone that came to rest beyond the movement
-    // limits without disturbing the wall found a seat of its own, a little away from the planned
-    // one. That rest pose is a new candidate: if it passes the fit checks (protrusion,
-    // penetration) it is validated again from scratch, with the same limits; the machine then
-    // places it at that pose.
-    const auto& first = settled[i];
-    if (!s.reseat_in_physics || first.status != physics::SettleStatus::kMovedTooFar ||
-        !first.came_to_rest || first.candidate_translation_m > s.max_reseat_translation_m ||
-        first.candidate_rotation_rad > s.max_reseat_rotation_rad ||
-        first.max_placed_translation_m > s.settle.max_placed_translation_m)
-      return;
-    const Transform seat = first.settled_site_T_candidate;
-    if (checks.protrusion_verdict(a, seat) != kPass || checks.blocks_opposite_face(a, seat) ||
-        penetration_of(a, seat) > s.max_penetration_m)
-      return;
-    auto second = scene.validate(*a.stone, a.hull, seat, s.settle);
-    if (second.status != physics::SettleStatus::kStable) return;
-    candidate.pose = seat;
-    settled[i] = std::move(second);
-    reseated[i] = 1;
-  });
-  std::size_t reseated_count = 0;
-  for (char r : reseated) reseated_count += r;
+  auto simulate = [&](std::vector<PoseCandidate>& shortlist, std::vector<char>& reseated) {
+    std::vector<physics::SettleResult> settled(shortlist.size());
+    reseated.assign(shortlist.size(), 0);
+    detail::parallel_for(shortlist.size(), s.threads, [&](std::size_t i) {
+      auto& candidate = shortlist[i];
+      const auto& a = attributes[candidate.stone];
+      settled[i] = scene.validate(*a.stone, a.hull, candidate.pose, s.settle);
+      // Seating by physics (not in the paper): a stone that came to rest beyond the movement
+      // limits without disturbing the wall found a seat of its own, a little away from the
+      // planned one. That rest pose is a new candidate: if it passes the fit checks
+      // (protrusion, penetration) it is validated again from scratch, with the same limits; the
+      // machine then places it at that pose.
+      const auto& first = settled[i];
+      if (!s.reseat_in_physics || first.status != physics::SettleStatus::kMovedTooFar ||
+          !first.came_to_rest || first.candidate_translation_m > s.max_reseat_translation_m ||
+          first.candidate_rotation_rad > s.max_reseat_rotation_rad ||
+          first.max_placed_translation_m > s.settle.max_placed_translation_m)
+        return;
+      const Transform seat = first.settled_site_T_candidate;
+      if (checks.protrusion_verdict(a, seat) != kPass || checks.blocks_opposite_face(a, seat) ||
+          penetration_of(a, seat) > s.max_penetration_m)
+        return;
+      auto second = scene.validate(*a.stone, a.hull, seat, s.settle);
+      if (second.status != physics::SettleStatus::kStable) return;
+      candidate.pose = seat;
+      settled[i] = std::move(second);
+      reseated[i] = 1;
+    });
+    return settled;
+  };
 
   // --- scoring ---------------------------------------------------------------------------------
   auto score = [&](const PoseCandidate& c, const Transform& pose, CandidateMetrics& metrics) {
     checks.score(attributes[c.stone], pose, space.rim[c.rim].side, space.lowest_rim_z, metrics);
   };
-  for (std::size_t i = 0; i < shortlist.size(); ++i) {
-    if (settled[i].status != physics::SettleStatus::kStable) {
-      ++result.rejections[std::string("physics_") + physics::to_string(settled[i].status)];
+
+  // --- rounds: refine a chunk, simulate its best max_physics_candidates, until one is stable ----
+  std::size_t preranked_count = 0, icp_count = 0, physics_count = 0, reseated_count = 0;
+  int rounds = 0;
+  std::vector<PoseCandidate> pending;  // refined, best ICP score first, not simulated yet
+  std::vector<PoseCandidate> simulated;
+  bool chunks_left = true;
+  while (rounds < std::max(1, s.physics_rounds)) {
+    ++rounds;
+    // Every round refines a new chunk; what a round left of the earlier chunks competes with it
+    // by ICP score.
+    if (chunks_left) {
+      auto chunk = next_chunk();
+      chunks_left = !chunk.empty();
+      preranked_count += chunk.size();
+      auto refined = refine(chunk);
+      icp_count += refined.size();
+      pending.insert(pending.end(), refined.begin(), refined.end());
+      std::stable_sort(pending.begin(), pending.end(),
+                       [](const auto& a, const auto& b) { return a.icp_fitness < b.icp_fitness; });
+    }
+    // The shortlist drops near-duplicates (same stone, nearly the same pose) to keep variety.
+    std::vector<PoseCandidate> shortlist, rest;
+    for (const auto& c : pending) {
+      auto same = [&](const PoseCandidate& o) {
+        return o.stone == c.stone && (o.pose.translation() - c.pose.translation()).norm() < 0.05 &&
+               model::rotation_angle_between(o.pose, c.pose) < 5.0 * M_PI / 180.0;
+      };
+      if (std::any_of(shortlist.begin(), shortlist.end(), same) ||
+          std::any_of(simulated.begin(), simulated.end(), same))
+        continue;
+      (static_cast<int>(shortlist.size()) < s.max_physics_candidates ? shortlist : rest)
+          .push_back(c);
+    }
+    pending = std::move(rest);
+    if (shortlist.empty()) {
+      if (!chunks_left) break;
       continue;
     }
-    const auto& c = shortlist[i];
-    Placement placement;
-    placement.stone_index = c.stone;
-    placement.stone_id = attributes[c.stone].stone->id;
-    placement.site_T_stone = c.pose;
-    placement.settled_site_T_stone = settled[i].settled_site_T_candidate;
-    placement.rim_index = c.rim;
-    placement.metrics.icp_fitness_m2 = c.icp_fitness;
-    placement.metrics.settle = settled[i].status;
-    score(c, placement.settled_site_T_stone, placement.metrics);
-    result.ranked.push_back(placement);
+    physics_count += shortlist.size();
+    std::vector<char> reseated;
+    const auto settled = simulate(shortlist, reseated);
+    for (std::size_t i = 0; i < shortlist.size(); ++i) {
+      reseated_count += reseated[i];
+      simulated.push_back(shortlist[i]);
+      if (settled[i].status != physics::SettleStatus::kStable) {
+        ++result.rejections[std::string("physics_") + physics::to_string(settled[i].status)];
+        continue;
+      }
+      const auto& c = shortlist[i];
+      Placement placement;
+      placement.stone_index = c.stone;
+      placement.stone_id = attributes[c.stone].stone->id;
+      placement.site_T_stone = c.pose;
+      placement.settled_site_T_stone = settled[i].settled_site_T_candidate;
+      placement.rim_index = c.rim;
+      placement.metrics.icp_fitness_m2 = c.icp_fitness;
+      placement.metrics.settle = settled[i].status;
+      score(c, placement.settled_site_T_stone, placement.metrics);
+      result.ranked.push_back(placement);
+    }
+    if (!result.ranked.empty() || (!chunks_left && pending.empty())) break;
   }
+  stage("preranked", preranked_count);
+  stage("icp", icp_count);
+  stage("physics_input", physics_count);
+  stage("physics_rounds", static_cast<std::size_t>(rounds));
   stage("reseated", reseated_count);
   stage("stable", result.ranked.size());
+  if (icp_count == 0) {
+    result.status = PlanStatus::kAllRejected;
+    result.reason =
+        "no pose survived ICP refinement within the penetration and protrusion tolerances";
+    return result;
+  }
   if (result.ranked.empty()) {
     result.status = PlanStatus::kAllUnstable;
     result.reason = "every candidate failed the physics validation";

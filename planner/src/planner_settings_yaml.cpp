@@ -100,6 +100,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   integer("icp_iterations", s.icp_iterations, kAtLeastOne);
   real("min_icp_inlier_fraction", s.min_icp_inlier_fraction, kNonNegative);
   integer("max_physics_candidates", s.max_physics_candidates, kAtLeastOne);
+  integer("physics_rounds", s.physics_rounds, kAtLeastOne);
   flag("reseat_in_physics", s.reseat_in_physics);
   real("max_reseat_translation_m", s.max_reseat_translation_m, kNonNegative);
   degrees("max_reseat_rotation_deg", s.max_reseat_rotation_rad, kNonNegative);
@@ -107,6 +108,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_face_gap", s.weight_face_gap, kNonNegative);
   real("weight_height", s.weight_height, kNonNegative);
   real("weight_course_step", s.weight_course_step, kNonNegative);
+  real("weight_face_cover", s.weight_face_cover, kNonNegative);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

@@ -118,6 +118,51 @@ TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
   EXPECT_FALSE(result.reason.empty());
 }
 
+TEST(PlacementPlanner, WhenEveryCandidateFailsThePhysicsTheNextRoundsAreTried) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  model::StoneGeneratorSettings generator;
+  generator.count = 3;
+  generator.mass_min_kg = 300;
+  generator.mass_max_kg = 500;
+  const auto stones = model::generate_stones(generator);
+  std::vector<StoneAttributes> attributes;
+  for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  const std::vector<std::size_t> available = {0, 1, 2};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.max_icp_candidates = 2;
+  settings.max_physics_candidates = 1;
+  settings.reseat_in_physics = false;
+  // No candidate can come to rest this close to its planned pose: every round fails.
+  settings.settle.max_candidate_translation_m = 1e-7;
+  auto count = [](const PlanResult& r, const std::string& stage) {
+    for (const auto& [name, n] : r.stage_counts)
+      if (name == stage) return n;
+    return std::size_t{0};
+  };
+  settings.physics_rounds = 1;
+  const auto one = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_EQ(one.status, PlanStatus::kAllUnstable) << one.reason;
+  EXPECT_EQ(count(one, "physics_rounds"), 1u);
+  EXPECT_EQ(count(one, "physics_input"), 1u);
+  EXPECT_EQ(count(one, "preranked"), 2u);
+  settings.physics_rounds = 3;
+  const auto three = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_EQ(three.status, PlanStatus::kAllUnstable) << three.reason;
+  EXPECT_EQ(count(three, "physics_rounds"), 3u);
+  EXPECT_EQ(count(three, "preranked"), 6u);  // a new chunk refined in every round
+  // Each round simulates the best candidate not simulated yet (near-duplicates of one already
+  // simulated are skipped, so a round may find none).
+  const std::size_t simulated = count(three, "physics_input");
+  EXPECT_GE(simulated, 2u);
+  EXPECT_LE(simulated, 3u);
+  std::size_t failed = 0;
+  for (const auto& [name, n] : three.rejections)
+    if (name.rfind("physics_", 0) == 0) failed += n;
+  EXPECT_EQ(failed, simulated);
+}
+
 // --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
 // A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
 class PoseChecks : public ::testing::Test {
@@ -251,6 +296,28 @@ TEST_F(PoseChecks, ScoringRanksASnugPlacementAboveABridgingOne) {
   const auto bridging = check(candidate, at(1.2, 0.265, 0.45), wall_so_far);
   EXPECT_LT(snug.metrics.under_gap_m, bridging.metrics.under_gap_m);
   EXPECT_LT(snug.metrics.score, bridging.metrics.score);
+}
+
+TEST_F(PoseChecks, FaceCoverCountsTheTargetFaceAStoneCoversOnBothFaces) {
+  PlannerSettings settings;
+  settings.weight_face_cover = 1.0;
+  const PlacementPlanner covering(wall, terrain, settings);
+  auto cover_of = [&](std::size_t stone, const model::Transform& site_T_source) {
+    return covering.check_pose(attributes_, stone, pose(stone, site_T_source), {}).metrics;
+  };
+  // A 0.6 x 0.45 x 0.3 block flush with the left face covers 0.6 x 0.3 of it.
+  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
+  const auto flush = cover_of(block, at(1.0, 0.265, 0.15));
+  EXPECT_NEAR(flush.face_cover_m2, 0.18, 0.03);
+  // Set back 15 cm (beyond the 10 cm the report counts as covered) it covers nothing.
+  EXPECT_NEAR(cover_of(block, at(1.0, 0.115, 0.15)).face_cover_m2, 0.0, 1e-9);
+  // A through stone covers both faces.
+  const auto through = add("through", testing::centred_box(0.6, 0.95, 0.3));
+  EXPECT_NEAR(cover_of(through, at(1.0, 0.0, 0.15)).face_cover_m2, 0.36, 0.05);
+  // The score pays weight_face_cover per m^2; with the weight 0 the cover is not computed.
+  const auto plain = check(block, at(1.0, 0.265, 0.15));
+  EXPECT_EQ(plain.metrics.face_cover_m2, 0.0);
+  EXPECT_NEAR(flush.score, plain.metrics.score - flush.face_cover_m2, 1e-9);
 }
 
 }  // namespace

@@ -97,6 +97,11 @@ struct PlannerSettings {
   double min_icp_inlier_fraction{0.05};
   /// Candidates kept for physics after sorting by ICP score.
   int max_physics_candidates{12};
+  /// Rounds before a band gives up (not in the paper): when every physics candidate of a round
+  /// fails, the next max_icp_candidates heuristic survivors are refined and the best
+  /// max_physics_candidates not yet simulated (of those and the earlier rounds' rest) are
+  /// simulated. 1: a single round.
+  int physics_rounds{3};
   /// Physics validation; a placed stone may shift up to 3 cm when a heavy stone lands on it.
   physics::SettleParameters settle{.max_placed_translation_m = 0.03};
   /// Seating by physics: a candidate that came to rest beyond the settle limits, but within
@@ -114,6 +119,10 @@ struct PlannerSettings {
   /// Per metre between the stone's top and the top of a neighbour standing beside it on the
   /// same face: courses come out level, so the next course finds a level bed.
   double weight_course_step{0.3};
+  /// Subtracted per m^2 of target face (either face) the stone covers where the wall does not
+  /// yet: cells above the current upper surface that its surface comes within covered_face_m of
+  /// (the report's "covered"). Favours big face and through stones. 0: off.
+  double weight_face_cover{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -133,6 +142,7 @@ struct CandidateMetrics {
   double face_gap_m{0.0};
   double height_m{0.0};  ///< underside above the lowest rim point (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
+  double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
@@ -150,7 +160,8 @@ struct PlanResult {
   PlanStatus status{PlanStatus::kNoCandidate};
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
   /// Candidates left after each stage, in order (rim_points, candidates, matches,
-  /// course_poses, poses, heuristics, preranked, icp, physics_input, reseated, stable).
+  /// course_poses, poses, heuristics, preranked, icp, physics_input, physics_rounds, reseated,
+  /// stable); preranked, icp and physics_input are summed over the rounds.
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
