@@ -2,3 +2,11 @@ drystone_add_test(test_functional_firmware_like
   SOURCES test_runtime_mock.cpp test_self_test.cpp test_runtime_can.cpp
   LIBS drystone::firmware_like_runtime nlohmann_json::nlohmann_json
   LABELS "functional;firmware_like")
+
+# relocalize_stone on the simulated VLP-16s: a stone turned over sim-side is found again by
+# multi-start ICP on a cabin sweep's returns (the simulator stepped and the cabin commanded over
+# CAN by the test, no runtime, no planner); ~10-20 s.
+drystone_add_test(test_functional_relocalize_flipped
+  SOURCES test_relocalize_flipped.cpp
+  LIBS drystone::firmware_like drystone::sim drystone::hal
+  LABELS "functional;firmware_like")

@@ -1,7 +1,8 @@
-# `drystone simulate` end to end (in-grapple ICP and the wall rescan on the simulated VLP-16s).
-# The 6-stone run takes about 1-2.5 min on 2 shared cores (fast set, the CI's small variant); the
-# 12-stone run (about 5 min) is labelled long. Both check that no stone in the wall shifts by 5 cm
-# or more and that no motion moved a stone nobody handled.
+# `drystone simulate` end to end (in-grapple ICP, the wall rescan and the turned stones'
+# multi-start ICP on the simulated VLP-16s). The 6-stone run takes about 1-2.5 min on 2 shared
+# cores (fast set, the CI's small variant); the 12-stone run (about 5 min) is labelled long. Both
+# check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
+# handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
@@ -21,12 +22,5 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # the second-best solution once.
 drystone_add_test(test_scenario_simulate_supervised
   SOURCES test_simulate_supervised.cpp
-  LIBS drystone::firmware_like nlohmann_json::nlohmann_json
-  LABELS "scenario;firmware_like")
-
-# A turned stone found again by multi-start ICP on a scan sweep (issue 7): the 2-stone build, one
-# flip; about 30 s.
-drystone_add_test(test_scenario_simulate_flip
-  SOURCES test_simulate_flip.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like")

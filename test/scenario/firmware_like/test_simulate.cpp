@@ -1,10 +1,12 @@
 // `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
 // simulated HEAP in lockstep over an in-process CAN bus, the real placement, grasp and motion
-// planners, in-grapple ICP and the wall rescan on the simulated LiDARs (the other perception
-// steps on the simulator's ground truth). Checks that stones get placed, that no motion disturbed
-// a stone nobody handled nor shifted one in the wall, and that every output exists.
+// planners, in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the
+// simulated LiDARs (survey and digitize on the simulator's ground truth). Checks that stones get
+// placed, that no motion disturbed a stone nobody handled nor shifted one in the wall, that every
+// turned stone was found again within 5 cm / 5 deg, and that every output exists.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -56,6 +58,20 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
     EXPECT_GT(p.at("execution_s").get<double>(), 0.0);
     EXPECT_TRUE(p.contains("alert_count"));
   }
+  // A stone the simulated operator turned over was found again by multi-start ICP on the LiDAR
+  // data (issue 7; relocalize_stone is no ground-truth step): every attempt on a scan sweep's
+  // returns, accepted, within 5 cm / 5 deg of the simulator's pose (the grasp is planned there).
+  const auto& perception = sim.at("perception");
+  const auto& steps = sim.at("ground_truth_steps");
+  EXPECT_EQ(std::find(steps.begin(), steps.end(), "relocalize_stone"), steps.end());
+  const int attempts = perception.at("flipped_relocalize_attempts").get<int>();
+  if (sim.at("flips").get<int>() > 0) {
+    EXPECT_GE(attempts, 1);
+  }
+  EXPECT_EQ(perception.at("flipped_relocalize_found").get<int>(), attempts);
+  EXPECT_EQ(perception.at("flipped_relocalize_from_sweep").get<int>(), attempts);
+  EXPECT_LT(perception.at("flipped_relocalize_error_max_m").get<double>(), 0.05);
+  EXPECT_LT(perception.at("flipped_relocalize_error_max_deg").get<double>(), 5.0);
   // Every placement reached the event log.
   std::ifstream events(out / "events.jsonl");
   std::string line;
