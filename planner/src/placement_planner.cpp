@@ -1,6 +1,7 @@
 #include "drystone/planner/placement_planner.hpp"
 
 #include "drystone/model/assert.hpp"
+#include "drystone/planner/wall_metrics.hpp"
 #include "parallel.hpp"
 #include "pcl_tools.hpp"
 
@@ -264,17 +265,37 @@ struct PoseChecks {
   }
   // A double-faced wall (not in the paper): a face stone may reach across to the other face (a
   // through stone) or leave room there for another face stone, but not leave a slot narrower
-  // than min_opposite_slot_m that no stone can fill.
+  // than min_opposite_slot_m that no stone can fill. A slot that is already filled (with
+  // fill_filled_slots: the upper surface in its middle stands at least at the stone's
+  // mid-height at two of three places along the stone) is no slot: the stone closes against
+  // the stone on the other face.
   bool blocks_opposite_face(const StoneAttributes& a, const Transform& pose) const {
     double gap[2] = {1e300, 1e300};  // to side 0 (s > 0) and side 1 faces
+    double u_lo = 1e300, u_hi = -1e300, z_lo = 1e300, z_hi = -1e300;
+    double s_lo = 1e300, s_hi = -1e300;
     for (const auto& v : a.hull.vertices) {
       const WallCoordinates w = wall.to_wall(pose * v);
       const double half = wall.half_width(w.z);
       gap[0] = std::min(gap[0], half - w.s);
       gap[1] = std::min(gap[1], half + w.s);
+      u_lo = std::min(u_lo, w.u), u_hi = std::max(u_hi, w.u);
+      z_lo = std::min(z_lo, w.z), z_hi = std::max(z_hi, w.z);
+      s_lo = std::min(s_lo, w.s), s_hi = std::max(s_hi, w.s);
     }
-    const double other = std::max(gap[0], gap[1]);
-    return other > s.through_stone_tolerance_m && other < s.min_opposite_slot_m;
+    const int far = gap[0] > gap[1] ? 0 : 1;
+    const double other = gap[far];
+    if (!(other > s.through_stone_tolerance_m && other < s.min_opposite_slot_m)) return false;
+    if (!s.fill_filled_slots) return true;
+    const double mid_z = 0.5 * (z_lo + z_hi);
+    const double half = wall.half_width(mid_z);
+    const double s_middle = far == 0 ? 0.5 * (s_hi + half) : 0.5 * (s_lo - half);
+    int filled = 0;
+    for (double f : {0.25, 0.5, 0.75}) {
+      const double u = std::clamp(u_lo + f * (u_hi - u_lo), 0.0, wall.length());
+      const Vector3 p = wall.centre(u) + s_middle * wall.left_normal(u);
+      if (surface.contains(p.x(), p.y()) && surface.height_at(p.x(), p.y()) >= mid_z) ++filled;
+    }
+    return filled < 2;
   }
   // The course's joints (not in the paper): along each face the stone touches, the opening it
   // leaves to the next stone standing beside it (or to the wall end) must be closed (at most
@@ -994,6 +1015,42 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   std::stable_sort(
       result.ranked.begin(), result.ranked.end(),
       [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
+  // --- whole-wall check (not in the paper) ------------------------------------------------------
+  // The settle validation sees the candidate's neighbours only, with the ring beyond them held
+  // fixed; a placement can still leave a stone further away on the point of falling. The best
+  // candidate, at its settled pose, is simulated with every placed stone dynamic, as the
+  // report's final stability check does; if it moves a stone (one that stands still without
+  // it) more than whole_wall_max_translation_m, the next best one is checked.
+  if (s.whole_wall_check_s > 0.0 && !placed.empty()) {
+    const auto baseline = check_stability(terrain_, placed, s.whole_wall_check_s,
+                                          s.whole_wall_max_translation_m, s.settle.world);
+    std::vector<char> moving_anyway(placed.size(), 0);
+    for (std::size_t k = 0; k < placed.size(); ++k)
+      moving_anyway[k] = baseline.stones[k].translation_m > s.whole_wall_max_translation_m;
+    std::vector<physics::PlacedStone> wall(placed.begin(), placed.end());
+    wall.push_back({});
+    std::size_t checked = 0;
+    while (!result.ranked.empty()) {
+      const Placement& best = result.ranked.front();
+      wall.back() = {attributes[best.stone_index].stone, best.settled_site_T_stone};
+      const auto check = check_stability(terrain_, wall, s.whole_wall_check_s,
+                                         s.whole_wall_max_translation_m, s.settle.world);
+      ++checked;
+      bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
+      for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
+        moves_wall =
+            !moving_anyway[k] && check.stones[k].translation_m > s.whole_wall_max_translation_m;
+      if (!moves_wall) break;
+      ++result.rejections["whole_wall_moved"];
+      result.ranked.erase(result.ranked.begin());
+    }
+    stage("whole_wall_checked", checked);
+    if (result.ranked.empty()) {
+      result.status = PlanStatus::kAllUnstable;
+      result.reason = "every stable candidate moved the wall in the whole-wall check";
+      return result;
+    }
+  }
   result.status = PlanStatus::kPlaced;
   return result;
 }

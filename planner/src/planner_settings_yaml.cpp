@@ -93,6 +93,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   integer("seat_tries", s.seat_tries, kAtLeastOne);
   real("seat_separation_m", s.seat_separation_m, kNonNegative);
   flag("snug_seats", s.snug_seats);
+  flag("fill_filled_slots", s.fill_filled_slots);
   real("snug_tolerance_m", s.snug_tolerance_m, kNonNegative);
   real("contact_band_m", s.contact_band_m, kNonNegative);
   real("support_margin_m", s.support_margin_m, kNonNegative);
@@ -102,6 +103,8 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   integer("max_physics_candidates", s.max_physics_candidates, kAtLeastOne);
   integer("physics_rounds", s.physics_rounds, kAtLeastOne);
   flag("reseat_in_physics", s.reseat_in_physics);
+  real("whole_wall_check_s", s.whole_wall_check_s, kNonNegative);
+  real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
   real("max_reseat_translation_m", s.max_reseat_translation_m, kNonNegative);
   degrees("max_reseat_rotation_deg", s.max_reseat_rotation_rad, kNonNegative);
   real("weight_under_gap", s.weight_under_gap, kNonNegative);

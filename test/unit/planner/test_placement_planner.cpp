@@ -163,6 +163,52 @@ TEST(PlacementPlanner, WhenEveryCandidateFailsThePhysicsTheNextRoundsAreTried) {
   EXPECT_EQ(failed, simulated);
 }
 
+TEST(PlacementPlanner,
+     TheWholeWallCheckRejectsACandidateThatMovesTheWallButNotForAStoneFallingAnyway) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  model::StoneGeneratorSettings generator;
+  generator.count = 3;
+  generator.mass_min_kg = 300;
+  generator.mass_max_kg = 500;
+  const auto stones = model::generate_stones(generator);
+  std::vector<StoneAttributes> attributes;
+  for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  PlannerSettings settings;
+  settings.threads = 2;
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  // The wall so far: the first stone, and a cube standing on its edge 2 m outside the wall,
+  // which falls whatever the planner does.
+  const auto cube =
+      model::make_stone("cube", testing::subdivide(testing::centred_box(0.4, 0.4, 0.4), 3));
+  model::Transform on_edge = model::Transform::Identity();
+  on_edge.linear() = Eigen::AngleAxisd(40.0 * M_PI / 180.0, Vector3::UnitX()).toRotationMatrix();
+  on_edge.translation() = Vector3(2.0, 2.5, 0.4 * std::sqrt(0.5) + 0.01);
+  const std::vector<physics::PlacedStone> placed = {
+      {attributes[first.ranked.front().stone_index].stone,
+       first.ranked.front().settled_site_T_stone},
+      {&cube, on_edge * cube.canonical_T_source.inverse()}};
+  std::vector<std::size_t> rest;
+  for (std::size_t i = 0; i < 3; ++i)
+    if (i != first.ranked.front().stone_index) rest.push_back(i);
+  auto checked = [](const PlanResult& r) {
+    for (const auto& [name, n] : r.stage_counts)
+      if (name == "whole_wall_checked") return n;
+    return std::size_t{0};
+  };
+  // The falling cube is no reason to reject a candidate.
+  const auto second = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(second.status, PlanStatus::kPlaced) << second.reason;
+  EXPECT_GE(checked(second), 1u);
+  // With no movement allowed at all, every candidate moves the wall (by a hair).
+  settings.whole_wall_max_translation_m = 0.0;
+  const auto strict = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_EQ(strict.status, PlanStatus::kAllUnstable);
+  EXPECT_NE(strict.reason.find("whole-wall"), std::string::npos) << strict.reason;
+  EXPECT_GE(strict.rejections.count("whole_wall_moved"), 1u);
+}
+
 // --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
 // A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
 class PoseChecks : public ::testing::Test {
@@ -217,6 +263,25 @@ TEST_F(PoseChecks, AFaceStoneLeavingAnUnfillableSlotFailsAndAThroughStonePasses)
   // 0.95 deep: it reaches to within 4 cm of the right face, a through stone.
   const auto through = add("through", testing::centred_box(0.6, 0.95, 0.3));
   EXPECT_EQ(check(through, at(1.0, 0.015, 0.15)).verdict, "pass");
+}
+
+TEST_F(PoseChecks, ASlotTheOtherFacesStoneAlreadyFillsIsNoSlot) {
+  // The 0.8 deep stone of the test above, now closing against a stone that already stands on
+  // the right face in that slot (0.18 deep, y -0.49 to -0.31, as high as it): it passes.
+  const auto deep = add("deep", testing::centred_box(0.6, 0.8, 0.3));
+  const auto opposite = add("opposite", testing::centred_box(0.6, 0.18, 0.3));
+  PlannerSettings settings;
+  settings.fill_filled_slots = true;
+  const PlacementPlanner filling(wall, terrain, settings);
+  auto check = [&](std::size_t stone, const model::Transform& site_T_source,
+                   const std::vector<physics::PlacedStone>& placed_stones) {
+    return filling.check_pose(attributes_, stone, pose(stone, site_T_source), placed_stones);
+  };
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(opposite, at(1.0, -0.40, 0.15))};
+  EXPECT_EQ(check(deep, at(1.0, 0.095, 0.15), wall_so_far).verdict, "pass");
+  // The opposite stone 1 m further along leaves the slot open: it fails again.
+  const std::vector<physics::PlacedStone> elsewhere = {placed(opposite, at(2.0, -0.40, 0.15))};
+  EXPECT_EQ(check(deep, at(1.0, 0.095, 0.15), elsewhere).verdict, "blocks_opposite_face");
 }
 
 TEST_F(PoseChecks, ASlabStandingOnEdgeFailsTheRatio) {

@@ -42,6 +42,10 @@ struct PlannerSettings {
   /// face stone fits there); anything between is a slot no stone fills.
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
+  /// A slot the other face's stones already fill (the upper surface in its middle at least at
+  /// the stone's mid-height) does not count: the stone closes against them. Off: measured on
+  /// paper-wall seeds 1-3 it placed 22 / 23 / 22 (one not stable) against 23 / 24 / 25.
+  bool fill_filled_slots{false};
   /// Joints along a face (not in the paper): the opening a face stone leaves to its neighbour
   /// or the wall end must be at most joint_tolerance_m or at least min_joint_slot_m (0: off).
   /// A stone is a face stone on a side when it comes within covered_face_m of that face; a
@@ -107,6 +111,12 @@ struct PlannerSettings {
   /// Seating by physics: a candidate that came to rest beyond the settle limits, but within
   /// these, without disturbing a placed stone, is re-validated from its rest pose (which must
   /// pass the protrusion and penetration checks) and, if stable there, kept at that pose.
+  /// Whole-wall check (not in the paper): the best stable candidate, at its settled pose, is
+  /// simulated for whole_wall_check_s with every placed stone dynamic; if a stone (the
+  /// candidate, or one that stands still without it) moves more than
+  /// whole_wall_max_translation_m, the next best is checked. 0 s: off.
+  double whole_wall_check_s{3.0};
+  double whole_wall_max_translation_m{0.02};
   bool reseat_in_physics{true};
   double max_reseat_translation_m{0.25};
   double max_reseat_rotation_rad{0.45};
@@ -161,7 +171,7 @@ struct PlanResult {
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
   /// Candidates left after each stage, in order (rim_points, candidates, matches,
   /// course_poses, poses, heuristics, preranked, icp, physics_input, physics_rounds, reseated,
-  /// stable); preranked, icp and physics_input are summed over the rounds.
+  /// stable, whole_wall_checked); preranked, icp and physics_input are summed over the rounds.
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
