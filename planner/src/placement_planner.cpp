@@ -445,7 +445,9 @@ struct PoseChecks {
     // Face cover: on both faces, the target-face cells above the current upper surface (so not
     // covered yet) that the stone's surface comes within covered_face_m of.
     int covered_cells = 0;
-    for (int face = 0; face < 2; ++face) {
+    // The stone's own face first: its face gap is the score's; the other face only counts for the
+    // cover.
+    for (const int face : {side, 1 - side}) {
       for (double u = u_min + cell / 2; u < u_max; u += cell) {
         const Vector3 foot = wall.face_point(face, u, wall.base_z());
         const double rim_z = surface.height_at(foot.x(), foot.y());

@@ -131,7 +131,10 @@ struct PlannerSettings {
   double weight_course_step{0.3};
   /// Subtracted per m^2 of target face (either face) the stone covers where the wall does not
   /// yet: cells above the current upper surface that its surface comes within covered_face_m of
-  /// (the report's "covered"). Favours big face and through stones. 0: off.
+  /// (the report's "covered"). Favours big face and through stones. 0: off (default). 0.5 with
+  /// the whole-wall check, paper-wall seeds 1-3: 26 / 19 / 21 placed, all stable, wall height
+  /// 0.5 / 0.5 / 0 m (docs/status.md); the 6-stone simulate run then meets a turned stone whose
+  /// multi-start ICP picks a wrong pose (0.20 m / 170 deg), so it stays off until that is solved.
   double weight_face_cover{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
