@@ -43,8 +43,8 @@ struct PlannerSettings {
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
   /// A slot the other face's stones already fill (the upper surface in its middle at least at
-  /// the stone's mid-height) does not count: the stone closes against them. Off: measured on
-  /// paper-wall seeds 1-3 it placed 22 / 23 / 22 (one not stable) against 23 / 24 / 25.
+  /// the stone's mid-height) does not count: the stone closes against them. Off: not yet measured
+  /// on its own (the one 3-seed run had a scoring bug, since fixed).
   bool fill_filled_slots{false};
   /// Joints along a face (not in the paper): the opening a face stone leaves to its neighbour
   /// or the wall end must be at most joint_tolerance_m or at least min_joint_slot_m (0: off).
