@@ -176,6 +176,7 @@ TEST(PlacementPlanner,
   for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
   PlannerSettings settings;
   settings.threads = 2;
+  settings.whole_wall_check_s = 3.0;
   const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
   ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
   // The wall so far: the first stone, and a cube standing on its edge 2 m outside the wall,

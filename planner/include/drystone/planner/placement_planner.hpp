@@ -114,8 +114,10 @@ struct PlannerSettings {
   /// Whole-wall check (not in the paper): the best stable candidate, at its settled pose, is
   /// simulated for whole_wall_check_s with every placed stone dynamic; if a stone (the
   /// candidate, or one that stands still without it) moves more than
-  /// whole_wall_max_translation_m, the next best is checked. 0 s: off.
-  double whole_wall_check_s{3.0};
+  /// whole_wall_max_translation_m, the next best is checked. 0 s: off (default: at 3 s / 2 cm it
+  /// ended paper-wall seeds 2 and 3 at 18 and 17 stones, "every stable candidate moved the wall",
+  /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
+  double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
   bool reseat_in_physics{true};
   double max_reseat_translation_m{0.25};
