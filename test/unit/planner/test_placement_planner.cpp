@@ -10,6 +10,28 @@ namespace {
 
 using model::Vector3;
 
+// `count` generated stones of 300-500 kg (seed 1) and their attributes; the stones outlive the
+// attributes that point at them.
+struct SmallInventory {
+  std::vector<model::Stone> stones;
+  std::vector<StoneAttributes> attributes;
+  explicit SmallInventory(std::size_t count) {
+    model::StoneGeneratorSettings generator;
+    generator.count = count;
+    generator.mass_min_kg = 300;
+    generator.mass_max_kg = 500;
+    stones = model::generate_stones(generator);
+    for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  }
+};
+
+// The count of a stage in PlanResult::stage_counts (0 when absent).
+std::size_t stage_count(const PlanResult& result, const std::string& stage) {
+  for (const auto& [name, n] : result.stage_counts)
+    if (name == stage) return n;
+  return 0;
+}
+
 TEST(PlacementPlanner, EmptyInventoryIsAStatus) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
@@ -22,13 +44,8 @@ TEST(PlacementPlanner, EmptyInventoryIsAStatus) {
 TEST(PlacementPlanner, FirstStoneGoesToAWallEndInsideTheFacesAndIsStable) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
-  model::StoneGeneratorSettings generator;
-  generator.count = 4;
-  generator.mass_min_kg = 300;
-  generator.mass_max_kg = 500;
-  const auto stones = model::generate_stones(generator);
-  std::vector<StoneAttributes> attributes;
-  for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  const SmallInventory inventory(4);
+  const auto& attributes = inventory.attributes;
   std::vector<std::size_t> available = {0, 1, 2, 3};
   PlannerSettings settings;
   settings.threads = 2;
@@ -121,13 +138,8 @@ TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
 TEST(PlacementPlanner, WhenEveryCandidateFailsThePhysicsTheNextRoundsAreTried) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
-  model::StoneGeneratorSettings generator;
-  generator.count = 3;
-  generator.mass_min_kg = 300;
-  generator.mass_max_kg = 500;
-  const auto stones = model::generate_stones(generator);
-  std::vector<StoneAttributes> attributes;
-  for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
   const std::vector<std::size_t> available = {0, 1, 2};
   PlannerSettings settings;
   settings.threads = 2;
@@ -136,25 +148,20 @@ TEST(PlacementPlanner, WhenEveryCandidateFailsThePhysicsTheNextRoundsAreTried) {
   settings.reseat_in_physics = false;
   // No candidate can come to rest this close to its planned pose: every round fails.
   settings.settle.max_candidate_translation_m = 1e-7;
-  auto count = [](const PlanResult& r, const std::string& stage) {
-    for (const auto& [name, n] : r.stage_counts)
-      if (name == stage) return n;
-    return std::size_t{0};
-  };
   settings.physics_rounds = 1;
   const auto one = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
   EXPECT_EQ(one.status, PlanStatus::kAllUnstable) << one.reason;
-  EXPECT_EQ(count(one, "physics_rounds"), 1u);
-  EXPECT_EQ(count(one, "physics_input"), 1u);
-  EXPECT_EQ(count(one, "preranked"), 2u);
+  EXPECT_EQ(stage_count(one, "physics_rounds"), 1u);
+  EXPECT_EQ(stage_count(one, "physics_input"), 1u);
+  EXPECT_EQ(stage_count(one, "preranked"), 2u);
   settings.physics_rounds = 3;
   const auto three = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
   EXPECT_EQ(three.status, PlanStatus::kAllUnstable) << three.reason;
-  EXPECT_EQ(count(three, "physics_rounds"), 3u);
-  EXPECT_EQ(count(three, "preranked"), 6u);  // a new chunk refined in every round
+  EXPECT_EQ(stage_count(three, "physics_rounds"), 3u);
+  EXPECT_EQ(stage_count(three, "preranked"), 6u);  // a new chunk refined in every round
   // Each round simulates the best candidate not simulated yet (near-duplicates of one already
   // simulated are skipped, so a round may find none).
-  const std::size_t simulated = count(three, "physics_input");
+  const std::size_t simulated = stage_count(three, "physics_input");
   EXPECT_GE(simulated, 2u);
   EXPECT_LE(simulated, 3u);
   std::size_t failed = 0;
@@ -167,13 +174,8 @@ TEST(PlacementPlanner,
      TheWholeWallCheckRejectsACandidateThatMovesTheWallButNotForAStoneFallingAnyway) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
-  model::StoneGeneratorSettings generator;
-  generator.count = 3;
-  generator.mass_min_kg = 300;
-  generator.mass_max_kg = 500;
-  const auto stones = model::generate_stones(generator);
-  std::vector<StoneAttributes> attributes;
-  for (const auto& s : stones) attributes.push_back(compute_stone_attributes(s));
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
   PlannerSettings settings;
   settings.threads = 2;
   settings.whole_wall_check_s = 3.0;
@@ -193,15 +195,10 @@ TEST(PlacementPlanner,
   std::vector<std::size_t> rest;
   for (std::size_t i = 0; i < 3; ++i)
     if (i != first.ranked.front().stone_index) rest.push_back(i);
-  auto checked = [](const PlanResult& r) {
-    for (const auto& [name, n] : r.stage_counts)
-      if (name == "whole_wall_checked") return n;
-    return std::size_t{0};
-  };
   // The falling cube is no reason to reject a candidate.
   const auto second = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
   ASSERT_EQ(second.status, PlanStatus::kPlaced) << second.reason;
-  EXPECT_GE(checked(second), 1u);
+  EXPECT_GE(stage_count(second, "whole_wall_checked"), 1u);
   // With no movement allowed at all, every candidate moves the wall (by a hair).
   settings.whole_wall_max_translation_m = 0.0;
   const auto strict = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
