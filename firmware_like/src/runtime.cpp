@@ -40,7 +40,8 @@ double joint_error(std::size_t j, double a, double b) {
 /// Place runs kPlanning -> kFollowing -> kReleasing -> kPlanning (the retreat) -> kFollowing:
 /// the jaws leave the released stone before the next work is planned or the wall rescanned.
 /// RelocalizeFlipped runs kPlanning (the scan sweep) -> kFollowing -> kLocalizing (the ICP);
-/// without a sweep straight to kLocalizing.
+/// without a sweep straight to kLocalizing. Survey likewise: kPlanning (the survey sweep) ->
+/// kFollowing -> kLocalizing (detection).
 enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kReleasing };
 
 }  // namespace
@@ -357,12 +358,21 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
   const std::size_t top_k = config_.top_k;
   tasks::TaskGraph g(std::string(to_string(a.work)));
   switch (a.work) {
-    case fsm::WorkKind::kSurvey:
-      g.add("scan_and_detect", [r, &world](tasks::TaskContext& ctx) {
-        r->survey = world.survey(ctx.token());
-        return tasks::TaskResult::ok();
-      });
+    case fsm::WorkKind::kSurvey: {
+      // First a sweep of the LiDARs across the site (streamed, recorded), then the detection
+      // (start_surveying, once the sweep has arrived).
+      tasks::MotionRequest req;
+      req.goal = tasks::MotionGoal::kSurveySweep;
+      req.start = start;
+      g.add(
+          "plan_survey_sweep",
+          [r, &gm, req](tasks::TaskContext& ctx) {
+            r->motion = gm.plan_motion(req, ctx.token());
+            return tasks::TaskResult::ok();
+          },
+          {}, config_.plan_budget);
       break;
+    }
     case fsm::WorkKind::kDigitize:
       g.add("digitize_next", [r, &world](tasks::TaskContext& ctx) {
         r->status = world.digitize_next(r->remaining, ctx.token());
@@ -512,13 +522,26 @@ void Runtime::poll_work(hal::Time now) {
     };
     switch (job_->kind) {
       case fsm::WorkKind::kSurvey:
-        if (r.survey.status != tasks::ServiceStatus::kOk) {
-          failed(r.survey.status, r.survey.detail);
-          break;
+        if (job_->phase == Phase::kLocalizing) {
+          if (r.survey.status != tasks::ServiceStatus::kOk) {
+            failed(r.survey.status, r.survey.detail);
+            break;
+          }
+          e.kind = fsm::EventKind::kSurveyDone;
+          e.index = r.survey.stones.size();
+          e.detail = r.survey.detail;
+          complete_job(now, std::move(e));
+        } else if (r.motion.status == tasks::ServiceStatus::kOk &&
+                   r.motion.trajectory.points.size() >= 2) {
+          start_follow(r.motion.trajectory);
+        } else {
+          // No sweep (none wanted, or none collision-free): the site is scanned from here.
+          log_.write(now, "work",
+                     "\"event\":\"no_survey_sweep\",\"work_id\":" + std::to_string(job_->work_id) +
+                         ",\"status\":" + json_string(to_string(r.motion.status)) +
+                         ",\"detail\":" + json_string(r.motion.detail));
+          start_surveying(now);
         }
-        e.kind = fsm::EventKind::kSurveyDone;
-        e.index = r.survey.stones.size();
-        complete_job(now, std::move(e));
         break;
       case fsm::WorkKind::kDigitize:
         if (r.status != tasks::ServiceStatus::kOk) {
@@ -659,6 +682,8 @@ void Runtime::advance_job(hal::Time now) {
         complete_job(now, std::move(e));
       } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped) {
         start_localizing_flipped(now);  // the arm holds the sweep's last setpoint meanwhile
+      } else if (j.kind == fsm::WorkKind::kSurvey) {
+        start_surveying(now);  // likewise
       } else if (j.kind == fsm::WorkKind::kLift) {
         j.phase = Phase::kLocalizing;
         auto r = j.r;
@@ -737,8 +762,24 @@ void Runtime::start_localizing_flipped(hal::Time now) {
   j.run = submit(std::move(g));
 }
 
+void Runtime::start_surveying(hal::Time now) {
+  Job& j = *job_;
+  j.phase = Phase::kLocalizing;
+  j.phase_start = now;
+  auto r = j.r;
+  tasks::WorldService& world = world_;
+  tasks::TaskGraph g("survey");
+  g.add("detect_stones", [r, &world](tasks::TaskContext& ctx) {
+    r->survey = world.survey(ctx.token());
+    return tasks::TaskResult::ok();
+  });
+  j.run = submit(std::move(g));
+}
+
 bool Runtime::scan_sweeping() const {
-  return job_ && job_->kind == fsm::WorkKind::kRelocalizeFlipped &&
+  return job_ &&
+         (job_->kind == fsm::WorkKind::kRelocalizeFlipped ||
+          job_->kind == fsm::WorkKind::kSurvey) &&
          job_->phase == Phase::kFollowing && follow_.has_value();
 }
 

@@ -3,6 +3,7 @@
 // here, in the runtime layer; the planners read no clock.
 #include "drystone/firmware_like/sim_services.hpp"
 
+#include "drystone/perception/detection.hpp"
 #include "drystone/perception/refinement.hpp"
 #include "drystone/planner/grasp_planner.hpp"
 #include "drystone/planner/planning_scene.hpp"
@@ -13,6 +14,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <tuple>
 
 namespace drystone::firmware_like {
 
@@ -206,37 +208,209 @@ SimWorldService::SimWorldService(SimGroundTruth& truth, const model::SiteSpec& s
 }
 
 tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& cancel) {
-  // GROUND TRUTH: the simulator's inventory stands in for scene map + detect_stones.
   if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
   tasks::SurveyResult r;
+  if (!lidar_) {
+    // GROUND TRUTH: the simulator's inventory stands in for the sweep + detect_stones.
+    r.status = tasks::ServiceStatus::kOk;
+    for (const auto& s : truth_.stones()) r.stones.push_back(s.id);
+    r.detail = "ground truth: simulator inventory";
+    std::lock_guard lock(mutex_);
+    digitized_ = 0;
+    return r;
+  }
+  // Paper 3.2: ground segmentation and Euclidean clustering on the map of the site. The
+  // returns: the full cabin turn Survey streamed (MotionGoal::kSurveySweep), else a scan from
+  // here; the machine's own returns were dropped by the feed.
+  std::optional<LidarScan> scan;
+  bool from_sweep = false;
+  {
+    const std::size_t sweep = lidar_->sweeps_started();
+    std::lock_guard lock(mutex_);
+    if (sweep != sweep_used_) {
+      scan = lidar_->last_sweep();
+      sweep_used_ = sweep;
+      from_sweep = !scan->site_points.empty();
+    }
+  }
+  if (!from_sweep) scan = lidar_->request_scan(3.0 * scan_s_, cancel);
+  if (!scan) return {tasks::ServiceStatus::kCancelled, {}, {}};
+  const model::PointCloud cloud = voxel_means(scan->site_points, 0.02);
+  if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
+  const auto started = std::chrono::steady_clock::now();
+  const perception::DetectionResult detected =
+      perception::detect_stones(cloud, {}, survey_detection_params_);
+  if (detected.status != perception::DetectionStatus::kOk) {
+    r.status = tasks::ServiceStatus::kFailed;
+    r.detail = fmt::format("stone detection: {}: {}", perception::to_string(detected.status),
+                           detected.message);
+    return r;
+  }
+  // Which stone each detection is: the digitize stand-in (see the header). Greedy on the xy
+  // distance between the detection's box centre and the loose stones' true centres.
+  const auto snap = truth_.snapshot();
+  const auto& stones = truth_.stones();
+  struct Pair {
+    double distance_m;
+    std::size_t detection, stone;
+  };
+  std::vector<Pair> pairs;
+  for (std::size_t d = 0; d < detected.detections.size(); ++d) {
+    const model::Vector3 c = detected.detections[d].box.pose.translation();
+    for (std::size_t k = 0; k < stones.size(); ++k) {
+      if (truth_.is_placed(k) || truth_.is_excluded(k) || snap.held == k) continue;
+      const double dist = (snap.site_T_stone[k].translation() - c).head<2>().norm();
+      if (dist <= survey_gate_.max_identity_m) pairs.push_back({dist, d, k});
+    }
+  }
+  std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) {
+    return std::tie(a.distance_m, a.detection, a.stone) <
+           std::tie(b.distance_m, b.detection, b.stone);
+  });
+  std::vector<bool> detection_used(detected.detections.size(), false);
+  std::map<std::size_t, SurveyedStone> surveyed;
+  for (const Pair& p : pairs) {
+    if (detection_used[p.detection] || surveyed.count(p.stone)) continue;
+    detection_used[p.detection] = true;
+    const perception::Detection& d = detected.detections[p.detection];
+    surveyed[p.stone] = {d.points, d.box.pose.translation(), d.ground_z_m};
+  }
+  const std::size_t ghosts =
+      static_cast<std::size_t>(std::count(detection_used.begin(), detection_used.end(), false));
+  std::vector<std::string> missed;
+  for (std::size_t k = 0; k < stones.size(); ++k) {
+    if (truth_.is_placed(k) || truth_.is_excluded(k) || snap.held == k) continue;
+    if (surveyed.count(k)) {
+      r.stones.push_back(stones[k].id);
+      continue;
+    }
+    double nearest = std::numeric_limits<double>::infinity();
+    for (const auto& d : detected.detections)
+      nearest = std::min(
+          nearest,
+          (snap.site_T_stone[k].translation() - d.box.pose.translation()).head<2>().norm());
+    missed.push_back(fmt::format("{} (nearest detection {:.2f} m away)", stones[k].id, nearest));
+    truth_.exclude(k);  // the controller does not know it is there
+  }
+  const double detect_s = seconds_since(started);
+  {
+    std::lock_guard lock(mutex_);
+    surveyed_ = std::move(surveyed);
+    digitized_ = 0;
+    figures_.survey_from_sweep = from_sweep;
+    figures_.survey_returns = scan->site_points.size();
+    figures_.survey_points = cloud.size();
+    figures_.survey_detections = detected.detections.size();
+    figures_.survey_ghosts = ghosts;
+    figures_.survey_missed = missed.size();
+  }
+  for (const auto& id : missed)
+    spdlog::warn("survey: no detection at stone {}: it is left out of the build", id);
+  for (std::size_t d = 0; d < detected.detections.size(); ++d)
+    if (!detection_used[d])
+      spdlog::info("survey: detection at ({:.2f}, {:.2f}), {} points: no stone lies there",
+                   detected.detections[d].box.pose.translation().x(),
+                   detected.detections[d].box.pose.translation().y(),
+                   detected.detections[d].points.size());
   r.status = tasks::ServiceStatus::kOk;
-  for (const auto& s : truth_.stones()) r.stones.push_back(s.id);
-  r.detail = "ground truth: simulator inventory";
-  std::lock_guard lock(mutex_);
-  digitized_ = 0;
+  r.detail = fmt::format(
+      "{} detections on {} points ({} returns, {}), {} stones, {} ignored, {} missed; {:.1f} s",
+      detected.detections.size(), cloud.size(), scan->site_points.size(),
+      from_sweep ? "survey sweep" : "fixed scan", r.stones.size(), ghosts, missed.size(), detect_s);
+  spdlog::info("survey: {}", r.detail);
   return r;
 }
 
 tasks::ServiceStatus SimWorldService::digitize_next(std::size_t& remaining,
                                                     const tasks::CancellationToken& cancel) {
   // GROUND TRUTH: the simulator's mesh stands in for the spin scan + reconstruct_held_stone; the
-  // planner's attributes are computed from it (real work).
-  std::size_t i = 0;
+  // planner's attributes are computed from it (real work), and with the LiDARs the stone is then
+  // localised where it lies (localize_surveyed, real work).
+  const auto to_do = [&](std::size_t k) { return !attributes_[k] && !truth_.is_excluded(k); };
+  std::optional<std::size_t> next;
   {
     std::lock_guard lock(mutex_);
-    while (digitized_ < attributes_.size() && attributes_[digitized_]) ++digitized_;
-    i = digitized_;
+    for (std::size_t k = digitized_; k < attributes_.size() && !next; ++k)
+      if (to_do(k)) next = k;
   }
-  if (i < attributes_.size()) {
+  if (next) {
     if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
-    auto a = planner::compute_stone_attributes(truth_.stones()[i], attribute_settings_);
-    std::lock_guard lock(mutex_);
-    attributes_[i] = std::move(a);
-    digitized_ = i + 1;
+    auto a = planner::compute_stone_attributes(truth_.stones()[*next], attribute_settings_);
+    {
+      std::lock_guard lock(mutex_);
+      attributes_[*next] = std::move(a);
+      digitized_ = *next + 1;
+    }
+    bool surveyed = false;
+    {
+      std::lock_guard lock(mutex_);
+      surveyed = lidar_ && surveyed_.count(*next);
+    }
+    if (surveyed) localize_surveyed(*next, cancel);
+    if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
   }
   std::lock_guard lock(mutex_);
-  remaining = attributes_.size() - std::min(digitized_, attributes_.size());
+  remaining = 0;
+  for (std::size_t k = digitized_; k < attributes_.size(); ++k)
+    if (to_do(k)) ++remaining;
   return tasks::ServiceStatus::kOk;
+}
+
+void SimWorldService::localize_surveyed(std::size_t index, const tasks::CancellationToken& cancel) {
+  // Multi-start ICP of the stone's mesh on its cluster (the ground is already off it); the
+  // orientation is unknown: 24 cube rotations x yaws from the box centre.
+  SurveyedStone surveyed;
+  {
+    std::lock_guard lock(mutex_);
+    surveyed = surveyed_.at(index);
+  }
+  const model::Stone& stone = truth_.stones()[index];
+  model::Transform prior = model::Transform::Identity();
+  prior.translation() = surveyed.box_centre;
+  const model::PointCloud cloud = voxel_means(surveyed.points, kFlippedVoxelM);
+  if (cancel.cancelled()) return;
+  const auto started = std::chrono::steady_clock::now();
+  const auto r = perception::refine_in_map(stone, prior, cloud, {},
+                                           perception::OrientationPrior::kUnknown, survey_params_);
+  const double icp_s = seconds_since(started);
+  const double offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
+  std::string why;
+  if (r.status != perception::RefinementStatus::kConverged)
+    why = r.message;
+  else if (offset_m > survey_gate_.max_offset_m)
+    why = fmt::format("{:.2f} m from its detection (limit {:.2f} m)", offset_m,
+                      survey_gate_.max_offset_m);
+  // Error figures against the simulator's truth (read for the report and the log only).
+  const model::Transform truth = truth_.snapshot().site_T_stone[index];
+  const double error_m = (r.pose.translation() - truth.translation()).norm();
+  const double error_deg = rotation_deg(r.pose, truth);
+  {
+    std::lock_guard lock(mutex_);
+    figures_.survey_icp_s_max = std::max(figures_.survey_icp_s_max, icp_s);
+    if (why.empty()) {
+      ++figures_.survey_localized;
+      figures_.survey_fitness_min = figures_.survey_localized == 1
+                                        ? r.fitness
+                                        : std::min(figures_.survey_fitness_min, r.fitness);
+      figures_.survey_error_max_m = std::max(figures_.survey_error_max_m, error_m);
+      figures_.survey_error_max_deg = std::max(figures_.survey_error_max_deg, error_deg);
+    } else {
+      ++figures_.survey_not_localized;
+    }
+  }
+  if (!why.empty()) {
+    spdlog::warn(
+        "digitize {}: not localised where it lies ({}; {} points, {} starts, fitness {:.3f}, "
+        "{:.1f} s ICP); it is left out of the build",
+        stone.id, why, cloud.size(), r.starts, r.fitness, icp_s);
+    truth_.exclude(index);
+    return;
+  }
+  truth_.set_loose_estimate(index, r.pose);
+  spdlog::info(
+      "digitize {}: localised by multi-start ICP ({} starts, fitness {:.3f}, runner-up {:.3f}, "
+      "{} points, {:.1f} s); error {:.3f} m / {:.1f} deg",
+      stone.id, r.starts, r.fitness, r.runner_up_fitness, cloud.size(), icp_s, error_m, error_deg);
 }
 
 tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
@@ -521,11 +695,15 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   flipped_params_.max_cluster_distance_m = 0.4;
   flipped_params_.multistart_yaw_steps = 3;
   flipped_params_.multistart_keep = 4;
+  // A surveyed stone: the box centre of a one-sided view is off its centre by up to half its
+  // depth; the orientation is unknown.
+  survey_params_ = flipped_params_;
 }
 
 std::vector<std::string> SimWorldService::ground_truth_steps() const {
   std::lock_guard lock(mutex_);
   std::vector<std::string> steps{"survey", "digitize"};
+  if (lidar_) steps = {"digitize (the mesh of the stone at each detection)"};
   if (!lidar_) {
     steps.push_back("relocalize_stone");
     steps.push_back("relocalize");
@@ -781,14 +959,15 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
 }
 
 std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
-    std::optional<double> carried_contact_tolerance_m) const {
-  // Every stone where the simulator has it now (GROUND TRUTH poses, no map cloud).
+    std::optional<double> carried_contact_tolerance_m, bool with_stones) const {
+  // Every stone where the services believe it is (believed_pose: the perception estimates, the
+  // truth where there is none), no map cloud.
   const auto& stones = truth_.stones();
   const auto snap = truth_.snapshot();
   planner::SiteState state;
   state.site_T_base = site_T_base_;
   state.terrain = terrain_;
-  for (std::size_t i = 0; i < stones.size(); ++i)
+  for (std::size_t i = 0; i < stones.size() && with_stones; ++i)
     state.stones.push_back({stones[i].id, stones[i].mesh, truth_.believed_pose(i, snap),
                             stones[i].density_kg_m3, truth_.is_placed(i)});
   planner::SceneSettings scene_settings;
@@ -1073,6 +1252,75 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
   return out;
 }
 
+tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
+    const tasks::MotionRequest& request) const {
+  tasks::MotionPlan out;
+  out.status = tasks::ServiceStatus::kUnreachable;
+  if (settings_.survey_sweep_rad <= 0.0) {
+    out.status = tasks::ServiceStatus::kOk;  // no sweep wanted: an empty trajectory
+    out.detail = "no survey sweep (survey_sweep_rad 0)";
+    return out;
+  }
+  // The controller knows of no stone yet, so the arm first rises to where it clears any stone
+  // lying around the machine (the grapple survey_reach_m ahead of the slew axis and
+  // survey_height_m above the base, rotator vertical; the parked grapple hangs about 0.9 m high,
+  // and a turn from there sweeps through the stones), then the cabin alone turns, one way round
+  // (the slew is continuous). Both are checked against the terrain only.
+  const std::size_t slew = model::index(model::JointId::kCabinSlew);
+  const double s0 = request.start[slew];
+  const model::Vector3 ahead(std::cos(s0), std::sin(s0), 0.0);
+  model::Transform goal = model::Transform::Identity();
+  const model::Vector3 z(0.0, 0.0, -1.0);
+  const model::Vector3 y = z.cross(ahead);
+  goal.linear().col(0) = y.cross(z);
+  goal.linear().col(1) = y;
+  goal.linear().col(2) = z;
+  goal.translation() =
+      settings_.survey_reach_m * ahead + model::Vector3(0, 0, settings_.survey_height_m);
+  const auto raised = kinematics_.solve(goal, request.start);
+  if (!raised) {
+    out.detail = "the survey pose is out of reach";
+    return out;
+  }
+  model::JointVector to = *raised;
+  to[slew] += settings_.survey_sweep_rad;
+  planner::ArmQuery context;
+  context.q = request.start;
+  context.opening = settings_.stone_sweep_opening_m;
+  const auto scene = make_scene(settings_.transfer_contact_tolerance_m, /*with_stones=*/false);
+  std::string message;
+  std::vector<planner::TrajectorySegment> rise, turn;
+  if (!planner::make_segments(*scene, {request.start, *raised}, context, "survey_rise",
+                              settings_.motion, rise, message)) {
+    const auto r = planner::plan_joint_motion(
+        *scene, {request.start, *raised, context, settings_.budget, "survey_rise"},
+        settings_.motion);
+    if (r.status != planner::MotionStatus::kExact) {
+      out.detail = fmt::format("no motion to the survey pose ({}; {}: {})", message,
+                               planner::to_string(r.status), r.message);
+      return out;
+    }
+    rise = r.segments;
+  }
+  context.q = *raised;
+  if (!planner::make_segments(*scene, {*raised, to}, context, "survey_sweep", settings_.motion,
+                              turn, message)) {
+    out.detail = fmt::format("no cabin turn to {:.2f} rad ({})", to[slew], message);
+    return out;
+  }
+  rise.insert(rise.end(), turn.begin(), turn.end());
+  const planner::Trajectory plan = chain(std::move(rise));
+  out.trajectory = extract(plan, {"survey_rise", "survey_sweep"});
+  if (out.trajectory.points.size() < 2) {
+    out.detail = "empty survey sweep";
+    return out;
+  }
+  spdlog::info("survey sweep: the arm rises, then the cabin turns {:.2f} -> {:.2f} rad; {:.1f} s",
+               s0, to[slew], out.trajectory.duration_s());
+  out.status = tasks::ServiceStatus::kOk;
+  return out;
+}
+
 tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& request,
                                                          const tasks::CancellationToken& cancel) {
   tasks::MotionPlan out;
@@ -1081,6 +1329,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     return out;
   }
   if (request.goal == tasks::MotionGoal::kScanSweep) return scan_sweep(request);
+  if (request.goal == tasks::MotionGoal::kSurveySweep) return survey_sweep(request);
   std::lock_guard lock(mutex_);
   const auto it = plans_.find(request.stone_id);
   if (it == plans_.end()) {

@@ -103,7 +103,19 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"flipped_relocalize_fitness_min", f.flipped_fitness_min},
               {"flipped_relocalize_error_max_m", f.flipped_error_max_m},
               {"flipped_relocalize_error_max_deg", f.flipped_error_max_deg},
-              {"flipped_relocalize_icp_s_max", f.flipped_icp_s_max}};
+              {"flipped_relocalize_icp_s_max", f.flipped_icp_s_max},
+              {"survey_from_sweep", f.survey_from_sweep},
+              {"survey_returns", f.survey_returns},
+              {"survey_points", f.survey_points},
+              {"survey_detections", f.survey_detections},
+              {"survey_detections_ignored", f.survey_ghosts},
+              {"survey_stones_missed", f.survey_missed},
+              {"survey_stones_localized", f.survey_localized},
+              {"survey_stones_not_localized", f.survey_not_localized},
+              {"survey_fitness_min", f.survey_fitness_min},
+              {"survey_error_max_m", f.survey_error_max_m},
+              {"survey_error_max_deg", f.survey_error_max_deg},
+              {"survey_icp_s_max", f.survey_icp_s_max}};
 }
 
 /// The machine waits for the operator: a supervised step, an alert to answer, a latched stop.

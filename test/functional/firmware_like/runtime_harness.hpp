@@ -31,8 +31,9 @@ class FakeWorld final : public dt::WorldService {
   std::vector<std::string> inventory;  // not yet placed
   std::set<std::string> excluded;
   std::string placed_last;
-  int retreats{0};     // retreat motions planned (one after each release)
-  int scan_sweeps{0};  // scan sweeps planned (one before each relocalize_stone)
+  int retreats{0};       // retreat motions planned (one after each release)
+  int survey_sweeps{0};  // survey sweeps planned (one before each survey)
+  int scan_sweeps{0};    // scan sweeps planned (one before each relocalize_stone)
   bool no_solution{false};
   std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
   std::atomic<int> granules_after_cancel{-1};
@@ -132,6 +133,15 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 1, 0.05, 1.0);  // boom up, off the released stone
       std::lock_guard l(world_.m);
       ++world_.retreats;
+    } else if (req.goal == dt::MotionGoal::kSurveySweep) {
+      if (no_survey_sweep) {
+        p.status = dt::ServiceStatus::kUnreachable;
+        p.detail = "no collision-free sweep";
+        return p;
+      }
+      p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs over the site
+      std::lock_guard l(world_.m);
+      ++world_.survey_sweeps;
     } else if (req.goal == dt::MotionGoal::kScanSweep) {
       p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs past the stone
       std::lock_guard l(world_.m);
@@ -146,6 +156,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     return p;
   }
   double slew_step{0.3};
+  bool no_survey_sweep{false};    ///< plan_motion(kSurveySweep) fails
   double place_slew_offset{0.0};  ///< added to the slew of every Place point (e.g. -2 pi)
 
  private:

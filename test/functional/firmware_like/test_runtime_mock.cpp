@@ -24,8 +24,10 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
   EXPECT_EQ(rig.count_log("\"type\":\"placement\""), 2U);
   EXPECT_EQ(rig.count_log("\"type\":\"done\""), 1U);
-  // The arm really moved: two place motions slewed the cabin by 0.3 rad each.
-  EXPECT_NEAR(rig.machine.true_position()[0], 0.6, 0.05);
+  // The arm really moved: the survey sweep slewed the cabin by 0.1 rad, then two place motions
+  // by 0.3 rad each.
+  EXPECT_NEAR(rig.machine.true_position()[0], 0.7, 0.05);
+  EXPECT_EQ(rig.world.survey_sweeps, 1);
   EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);
   // Each release was followed by a retreat (planned and run inside Place).
   EXPECT_EQ(rig.world.retreats, 2);
@@ -33,6 +35,33 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
   for (const char* s :
        {"Survey", "Digitize", "Select", "Grasp", "Lift", "Place", "Relocalize", "Done"})
     EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
+}
+
+TEST(RuntimeMock, SurveyStreamsItsSweepAcrossTheSiteBeforeTheStonesAreDetected) {
+  Rig rig(1);
+  rig.command("start");
+  // Survey first plans and streams the sweep (the LiDARs record meanwhile) ...
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kSurvey && rig.runtime->scan_sweeping(); }));
+  EXPECT_EQ(rig.world.survey_sweeps, 1);
+  EXPECT_TRUE(rig.world.calls.empty());  // detection waits for the sweep's returns
+  // ... and detects once the cabin has arrived.
+  ASSERT_TRUE(rig.run_until_state(State::kDigitize, 5s));
+  EXPECT_FALSE(rig.runtime->scan_sweeping());
+  ASSERT_FALSE(rig.world.calls.empty());
+  EXPECT_EQ(rig.world.calls.front(), "survey");
+  EXPECT_NEAR(rig.machine.true_position()[0], 0.1, 0.04);  // arrived (within the tolerance)
+}
+
+TEST(RuntimeMock, WithoutASurveySweepTheSiteIsScannedFromWhereTheMachineStands) {
+  Rig rig(1);
+  rig.gm.no_survey_sweep = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDigitize, 5s));
+  EXPECT_EQ(rig.count_log("\"no_survey_sweep\""), 1U);
+  EXPECT_NEAR(rig.machine.true_position()[0], 0.0, 0.02);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
 }
 
 TEST(RuntimeMock, PlanWrittenATurnAwayOnTheSlewIsStreamedWithoutAJump) {
@@ -46,7 +75,8 @@ TEST(RuntimeMock, PlanWrittenATurnAwayOnTheSlewIsStreamedWithoutAJump) {
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
   EXPECT_EQ(rig.runtime->stats().commands_refused, 0U);
-  EXPECT_NEAR(dh::wrap_angle(rig.machine.true_position()[0]), 0.3, 0.05);
+  // The survey sweep's 0.1 rad and the place motion's 0.3 rad.
+  EXPECT_NEAR(dh::wrap_angle(rig.machine.true_position()[0]), 0.4, 0.05);
 }
 
 TEST(RuntimeMock, HeartbeatLostDuringLiftSafeStopsWithinTheDeadmanGrappleKeepsGripResetByOperator) {
@@ -329,6 +359,9 @@ TEST(RuntimeMock, CleanShutdownCancelsWorkRampsTheArmToRestAndKeepsTheGrip) {
 
 TEST(RuntimeMockDeathTest, ProgrammerBugCommandsTheSafeStopThenAborts) {
   Rig rig(1);
+  // Entering Grasp with the arm still (no survey sweep before it, whose motion would still be
+  // dying away): an instant stop is within the joints' deceleration limits, accepted at once.
+  rig.gm.no_survey_sweep = true;
   rig.command("start");
   ASSERT_TRUE(rig.run_until([&] { return rig.state() == State::kGrasp; }));
   dh::ManualClock clock(rig.t);

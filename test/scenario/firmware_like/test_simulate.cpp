@@ -1,9 +1,11 @@
 // `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
 // simulated HEAP in lockstep over an in-process CAN bus, the real placement, grasp and motion
-// planners, in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the
-// simulated LiDARs (survey and digitize on the simulator's ground truth). Checks that stones get
-// placed, that no motion disturbed a stone nobody handled nor shifted one in the wall, that every
-// turned stone was found again within 5 cm / 5 deg, and that every output exists.
+// planners, the survey (sweep, detection, multi-start ICP of each stone where it lies),
+// in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the simulated LiDARs
+// (digitize's meshes are the simulator's). Checks that stones get placed, that no motion
+// disturbed a stone nobody handled nor shifted one in the wall, that the survey found and
+// localised every stone within 5 cm / 5 deg, that every turned stone was found again within
+// 5 cm / 5 deg, and that every output exists.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -64,6 +66,16 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   const auto& perception = sim.at("perception");
   const auto& steps = sim.at("ground_truth_steps");
   EXPECT_EQ(std::find(steps.begin(), steps.end(), "relocalize_stone"), steps.end());
+  EXPECT_EQ(std::find(steps.begin(), steps.end(), "survey"), steps.end());
+  // The survey: one sweep, every stone detected and localised where it lies (the grasps are
+  // planned on those poses).
+  EXPECT_TRUE(perception.at("survey_from_sweep").get<bool>());
+  EXPECT_EQ(perception.at("survey_stones_missed").get<int>(), 0);
+  EXPECT_EQ(perception.at("survey_stones_not_localized").get<int>(), 0);
+  EXPECT_EQ(perception.at("survey_stones_localized").get<int>(),
+            report.at("stones_available").get<int>());
+  EXPECT_LT(perception.at("survey_error_max_m").get<double>(), 0.05);
+  EXPECT_LT(perception.at("survey_error_max_deg").get<double>(), 5.0);
   const int attempts = perception.at("flipped_relocalize_attempts").get<int>();
   if (sim.at("flips").get<int>() > 0) {
     EXPECT_GE(attempts, 1);

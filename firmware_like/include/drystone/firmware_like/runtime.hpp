@@ -166,13 +166,16 @@ class Runtime {
   /// motion service appended to it, e.g. a rescan sweep).
   bool retreating() const;
   /// True while RelocalizeFlipped streams its scan sweep (MotionGoal::kScanSweep) towards the
-  /// turned stone; relocalize_stone runs once it has arrived.
+  /// turned stone (relocalize_stone runs once it has arrived), or Survey its sweep across the
+  /// site (MotionGoal::kSurveySweep; survey runs once it has arrived).
   bool scan_sweeping() const;
 
  private:
   struct Job;
   /// RelocalizeFlipped: submits relocalize_stone (after the sweep, or without one).
   void start_localizing_flipped(hal::Time now);
+  /// Survey: submits survey (after the sweep, or without one).
+  void start_surveying(hal::Time now);
   struct Follow {
     tasks::Trajectory trajectory;
     hal::Time start{0};

@@ -32,13 +32,25 @@
 ///    where the machine stands. The accepted pose is the stone's loose estimate
 ///    (SimGroundTruth::set_loose_estimate), which the grasp and motion planning of that stone
 ///    use until it is picked up.
+///  - survey (paper 3.2): Survey first streams a full cabin turn (plan_motion(kSurveySweep)),
+///    recorded like the rescan sweep; its returns (2 cm voxel means) go to
+///    perception::detect_stones (per-tile RANSAC ground, Euclidean clusters). The stones are the
+///    detections; a stone no detection found is left out of the build (counted).
+///  - digitize_next, after the mesh (below): the stone is localised where it lies by
+///    multi-start ICP of its mesh on its detection's cluster (perception::refine_in_map,
+///    orientation unknown: 24 cube rotations x 3 yaws from the cluster's box centre, gated like
+///    FlippedGate around the box centre); the accepted pose is the stone's loose estimate, which
+///    grasp and motion planning use. A stone not localised is left out (counted).
 /// What still stands in for perception (GROUND TRUTH, read from SimGroundTruth, which the
 /// simulation loop publishes after every step):
-///  - survey: the stone list and the loose stones' poses are the simulator's (no scene map /
-///    detect_stones), except a turned stone's after relocalize_stone;
-///  - digitize_next: the stone's mesh is the simulator's (no spin scan / reconstruction); its
-///    planner attributes (VSA, FPFH, ...) are computed from it here.
-/// Without use_lidar() relocalize, localize_in_grapple and relocalize_stone are ground truth too.
+///  - digitize_next: the stone's mesh is the simulator's (no in-grapple spin scan /
+///    reconstruction, which would take the machine ~1.5 min per stone); its planner attributes
+///    (VSA, FPFH, ...) are computed from it here. Which simulator stone (so which mesh) a
+///    detection is, is part of that stand-in: the stone whose true centre is nearest the
+///    detection's box centre in xy (within SurveyGate::max_identity_m); the real digitize knows
+///    it by construction (it scans the cluster it picked up).
+/// Without use_lidar() survey, relocalize, localize_in_grapple and relocalize_stone are ground
+/// truth too (the stone list and the loose stones' poses are the simulator's).
 /// Planning is real: plan_placement runs planner::PlacementPlanner::plan on the as-built wall;
 /// plan_grasp / plan_motion run planner::plan_pick_and_place on a PlanningScene of every stone
 /// where the services believe it is.
@@ -168,6 +180,28 @@ struct PerceptionFigures {
   double flipped_error_max_m{0.0};    ///< |found - true| of an accepted fit, largest
   double flipped_error_max_deg{0.0};
   double flipped_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
+  bool survey_from_sweep{false};  ///< the survey ran on a sweep's returns (else a fixed scan)
+  std::size_t survey_returns{0};  ///< self-filtered returns of the survey scan
+  std::size_t survey_points{0};   ///< after the 2 cm voxel means
+  std::size_t survey_detections{0};
+  std::size_t survey_ghosts{0};         ///< detections no stone lies at (ignored)
+  std::size_t survey_missed{0};         ///< stones no detection found (left out of the build)
+  std::size_t survey_localized{0};      ///< stones localised by multi-start ICP (digitize_next)
+  std::size_t survey_not_localized{0};  ///< no accepted fit: left out of the build
+  double survey_fitness_min{0.0};       ///< of the accepted fits
+  double survey_error_max_m{0.0};       ///< |found - true| of an accepted fit, largest
+  double survey_error_max_deg{0.0};
+  double survey_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
+};
+
+/// When a survey detection and its stone's fit are believed: the stone stand-in's identity
+/// gate (a detection whose box centre lies within max_identity_m, xy, of a loose stone's true
+/// centre is that stone), and the multi-start ICP fit within max_offset_m, xy, of the
+/// detection's box centre (the box of a partial view is off the stone's centre by up to half
+/// its depth).
+struct SurveyGate {
+  double max_identity_m{0.6};
+  double max_offset_m{0.6};
 };
 
 /// When a turned stone's multi-start ICP fit (relocalize_stone) is believed: converged (not
@@ -249,7 +283,19 @@ class SimWorldService final : public tasks::WorldService {
   perception::RefinementParams flipped_params_;
   FlippedGate flipped_gate_;
   std::size_t sweep_used_{0};  ///< the last SimLidarFeed sweep a perception step consumed
+  /// The survey's cluster of each stone it detected (simulator index), site frame.
+  struct SurveyedStone {
+    model::PointCloud points;
+    model::Vector3 box_centre{model::Vector3::Zero()};
+    double ground_z_m{0.0};
+  };
+  std::map<std::size_t, SurveyedStone> surveyed_;
+  perception::DetectionParams survey_detection_params_;
+  perception::RefinementParams survey_params_;
+  SurveyGate survey_gate_;
   PerceptionFigures figures_;
+  /// digitize_next, on the LiDAR data: the multi-start ICP of stone `index` on its cluster.
+  void localize_surveyed(std::size_t index, const tasks::CancellationToken& cancel);
 };
 
 /// The motion settings of the end-to-end run: the planner's, with a retreat after the release of
@@ -306,6 +352,15 @@ struct GraspMotionSettings {
   /// Jaw opening assumed for the sweep's collision checks (the jaws stay as the last release
   /// left them), m.
   double stone_sweep_opening_m{1.0};
+  /// Survey's sweep (MotionGoal::kSurveySweep): the cabin alone turns this far from where it
+  /// stands (rad; 2 pi: one full turn, so that lidar_right's vertical fan passes over the whole
+  /// site around the machine; 0: no sweep, the site is scanned from where the machine stands).
+  double survey_sweep_rad{2.0 * 3.14159265358979323846};
+  /// Where the grapple is during that turn: this far ahead of the slew axis and this high above
+  /// the base (m), rotator vertical, clear of any stone lying around the machine (the scan
+  /// station's pose).
+  double survey_reach_m{4.0};
+  double survey_height_m{3.05};
 };
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
@@ -317,7 +372,8 @@ struct GraspMotionSettings {
 /// plan_motion(kRetreat) the retreat (the jaws backed off the released stone along the grapple's
 /// axis, retreat_m) and the rescan sweep, which the runtime runs right after the release;
 /// plan_motion(kScanSweep) a cabin turn that sweeps lidar_right's fan across a turned stone's
-/// last known centre (stone_sweep_rad; kUnreachable when none is collision-free).
+/// last known centre (stone_sweep_rad; kUnreachable when none is collision-free);
+/// plan_motion(kSurveySweep) a cabin turn of survey_sweep_rad over the whole site.
 /// Transfers (scan station, carry, rejoin) are planned with no contact allowed for the held stone
 /// (transfer_contact_tolerance_m); the streamed samples keep every joint under
 /// max_velocity_fraction of its limit.
@@ -354,12 +410,15 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
     std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
   };
   tasks::MotionPlan scan_sweep(const tasks::MotionRequest& request) const;
+  tasks::MotionPlan survey_sweep(const tasks::MotionRequest& request) const;
   std::optional<std::vector<planner::TrajectorySegment>> to_scan_station(
       const planner::PlanningScene& scene, const model::JointVector& from,
       const planner::ArmQuery& carry, std::string& why) const;
-  /// nullopt: the planner's default contact allowance of a carried stone.
+  /// nullopt: the planner's default contact allowance of a carried stone. `with_stones` false:
+  /// the terrain alone (before the survey the controller knows of no stone).
   std::unique_ptr<planner::PlanningScene> make_scene(
-      std::optional<double> carried_contact_tolerance_m = std::nullopt) const;
+      std::optional<double> carried_contact_tolerance_m = std::nullopt,
+      bool with_stones = true) const;
   tasks::Trajectory extract(const planner::Trajectory& t, const std::set<std::string>& names) const;
 
   SimGroundTruth& truth_;

@@ -68,7 +68,8 @@ struct SurveyResult {
 class WorldService {
  public:
   virtual ~WorldService() = default;
-  /// Scans the site and detects the stones.
+  /// Detects the stones on the site, on the returns of the survey sweep the runtime streamed
+  /// just before (MotionGoal::kSurveySweep), or of a scan from where the machine stands.
   virtual SurveyResult survey(const CancellationToken& cancel) = 0;
   /// Digitizes one stone not yet scanned (reconstruct its mesh); returns kOk and sets
   /// `remaining` to the number still to digitize after this one.
@@ -107,7 +108,10 @@ struct GraspPlan {
 /// kScanSweep: before the turned stone is found again (RelocalizeFlipped), a motion that sweeps
 /// the LiDARs across where the stone lay (no stone held); an empty or failed plan: it is scanned
 /// from where the machine stands.
-enum class MotionGoal : std::uint8_t { kLift, kPlace, kRetreat, kScanSweep };
+/// kSurveySweep: before Survey detects the stones, a motion that sweeps the LiDARs across the
+/// site (no stone held, `stone_id` empty); an empty or failed plan: the site is scanned from
+/// where the machine stands.
+enum class MotionGoal : std::uint8_t { kLift, kPlace, kRetreat, kScanSweep, kSurveySweep };
 
 struct MotionRequest {
   MotionGoal goal{MotionGoal::kLift};
