@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <optional>
@@ -1017,6 +1018,49 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   std::stable_sort(
       result.ranked.begin(), result.ranked.end(),
       [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
+  // --- robustness check (not in the paper) -----------------------------------------------------
+  // A placement that is stable only where the planner put it fails on the machine, which sets
+  // stones down a centimetre off; the best candidate must also come to rest from four shifted,
+  // slightly lifted starts. Only the first of the ranked list is checked (lazily, in order).
+  if (s.robust_offset_m > 0.0) {
+    const double d = s.robust_offset_m;
+    const std::array<Vector3, 4> shifts{{{d, 0, 0}, {-d, 0, 0}, {0, d, 0}, {0, -d, 0}}};
+    physics::SettleParameters shifted = s.settle;
+    shifted.drop_height_m = s.settle.drop_height_m + s.robust_drop_m;
+    std::size_t checked = 0;
+    std::vector<Placement> fragile;  // stable only where planned, best first
+    while (!result.ranked.empty()) {
+      const Placement& best = result.ranked.front();
+      const auto& a = attributes[best.stone_index];
+      std::array<char, 4> stable{};
+      detail::parallel_for(shifts.size(), s.threads, [&](std::size_t i) {
+        Transform start = best.settled_site_T_stone;
+        start.translation() += shifts[i];
+        stable[i] = scene.validate(*a.stone, a.hull, start, shifted).status ==
+                    physics::SettleStatus::kStable;
+      });
+      ++checked;
+      if (std::all_of(stable.begin(), stable.end(), [](char ok) { return ok != 0; })) break;
+      ++result.rejections["robustness_failed"];
+      fragile.push_back(std::move(result.ranked.front()));
+      result.ranked.erase(result.ranked.begin());
+    }
+    stage("robust_checked", checked);
+    stage("robust", result.ranked.empty() ? 0 : 1);
+    if (result.ranked.empty()) {
+      if (s.robust_required || fragile.empty()) {
+        result.status = PlanStatus::kAllUnstable;
+        result.reason = "every stable candidate rolled off from a start a little off its pose";
+        return result;
+      }
+      // None is robust: the best stable one all the same (the wall would end here otherwise).
+      result.ranked = std::move(fragile);
+    } else {
+      // The robust one first, the fragile (better scored) ones after it as alternatives.
+      result.ranked.insert(result.ranked.begin() + 1, std::make_move_iterator(fragile.begin()),
+                           std::make_move_iterator(fragile.end()));
+    }
+  }
   // --- whole-wall check (not in the paper) ------------------------------------------------------
   // The settle validation sees the candidate's neighbours only, with the ring beyond them held
   // fixed; a placement can still leave a stone further away on the point of falling. The best

@@ -207,6 +207,44 @@ TEST(PlacementPlanner,
   EXPECT_GE(strict.rejections.count("whole_wall_moved"), 1u);
 }
 
+TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedStart) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.robust_offset_m = 0.015;
+  // A stone on flat ground comes to rest from a start 1.5 cm off and 2 cm up.
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  EXPECT_EQ(stage_count(first, "robust_checked"), 1u);
+  EXPECT_EQ(first.rejections.count("robustness_failed"), 0u);
+  // Shifted by 0.6 m, a start beside the first stone lies inside it: the stones fly apart, so
+  // the candidate next to it fails and a later one is taken (or none).
+  const std::vector<physics::PlacedStone> placed = {
+      {attributes[first.ranked.front().stone_index].stone,
+       first.ranked.front().settled_site_T_stone}};
+  std::vector<std::size_t> rest;
+  for (std::size_t i = 0; i < 3; ++i)
+    if (i != first.ranked.front().stone_index) rest.push_back(i);
+  settings.robust_offset_m = 0.6;
+  const auto far = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_GE(far.rejections.count("robustness_failed"), 1u);
+  // Robust or not, a stable placement is returned (the best stable one when none is robust) ...
+  ASSERT_EQ(far.status, PlanStatus::kPlaced) << far.reason;
+  // ... unless a robust one is required.
+  settings.robust_required = true;
+  const auto required = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  if (stage_count(far, "robust") == 0) {
+    EXPECT_EQ(required.status, PlanStatus::kAllUnstable);
+    EXPECT_NE(required.reason.find("a little off its pose"), std::string::npos) << required.reason;
+  } else {
+    ASSERT_EQ(required.status, PlanStatus::kPlaced);
+    EXPECT_EQ(required.ranked.front().stone_id, far.ranked.front().stone_id);
+  }
+}
+
 // --- the heuristics and the scoring on hand-built poses (PlacementPlanner::check_pose) -----------
 // A straight wall along +x from 0 to 4 m, 1 m thick (left face at y = +0.5), on flat ground.
 class PoseChecks : public ::testing::Test {

@@ -119,6 +119,17 @@ struct PlannerSettings {
   /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
   double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
+  /// Robustness check (not in the paper): the machine sets a stone down within about a
+  /// centimetre and a degree of the planned pose, and a stone balanced on a ridge rolls off
+  /// from there (measured in `drystone simulate`: 0.47 m right after a release 1 cm off). The
+  /// best stable candidate is validated again from its settled pose shifted by
+  /// robust_offset_m along +-x and +-y of the site and lifted by robust_drop_m (so that the shift
+  /// does not push it into a neighbour); unless all four come to rest within the settle
+  /// limits, the next best is checked. When none passes, the best stable one is placed all the
+  /// same (stage `robust` 0), unless robust_required (then kAllUnstable). 0 m: off (default).
+  double robust_offset_m{0.0};
+  double robust_drop_m{0.02};
+  bool robust_required{false};
   bool reseat_in_physics{true};
   double max_reseat_translation_m{0.25};
   double max_reseat_rotation_rad{0.45};
@@ -176,7 +187,8 @@ struct PlanResult {
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
   /// Candidates left after each stage, in order (rim_points, candidates, matches,
   /// course_poses, poses, heuristics, preranked, icp, physics_input, physics_rounds, reseated,
-  /// stable, whole_wall_checked); preranked, icp and physics_input are summed over the rounds.
+  /// stable, robust_checked, whole_wall_checked; the last two only when on); preranked, icp and
+  /// physics_input are summed over the rounds.
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
