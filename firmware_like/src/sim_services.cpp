@@ -267,13 +267,32 @@ tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& canc
     return std::tie(a.distance_m, a.detection, a.stone) <
            std::tie(b.distance_m, b.detection, b.stone);
   });
+  // What the ICP of each stone sees: its cluster and the points around it that are no stone's
+  // (the ground, whose RANSAC plane the refinement removes itself: on the cluster alone it took
+  // a broad facet of the stone for the ground and cut the stone away; other detections' points
+  // are left out, as relocalize_stone leaves out the other stones).
+  const auto key = [](const model::Vector3& v) {
+    return std::array<std::int64_t, 3>{std::llround(v.x() * 1000.0), std::llround(v.y() * 1000.0),
+                                       std::llround(v.z() * 1000.0)};
+  };
+  std::set<std::array<std::int64_t, 3>> on_a_stone;
+  for (const auto& d : detected.detections)
+    for (const auto& q : d.points) on_a_stone.insert(key(q.as_vector()));
+  std::vector<model::Vector3> free_points;
+  for (const auto& q : cloud)
+    if (!on_a_stone.count(key(q.as_vector()))) free_points.push_back(q.as_vector());
   std::vector<bool> detection_used(detected.detections.size(), false);
   std::map<std::size_t, SurveyedStone> surveyed;
   for (const Pair& p : pairs) {
     if (detection_used[p.detection] || surveyed.count(p.stone)) continue;
     detection_used[p.detection] = true;
     const perception::Detection& d = detected.detections[p.detection];
-    surveyed[p.stone] = {d.points, d.box.pose.translation(), d.ground_z_m};
+    SurveyedStone& out = surveyed[p.stone];
+    out = {d.points, d.box.pose.translation(), d.box.extents(), d.ground_z_m};
+    const double reach = 0.5 * d.box.extents().norm() + survey_params_.prior_error_margin_m +
+                         survey_params_.ground_search_margin_m;
+    for (const auto& v : free_points)
+      if ((v - out.box_centre).head<2>().norm() <= reach) out.points.push_back(v);
   }
   const std::size_t ghosts =
       static_cast<std::size_t>(std::count(detection_used.begin(), detection_used.end(), false));
@@ -401,8 +420,11 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
   if (!why.empty()) {
     spdlog::warn(
         "digitize {}: not localised where it lies ({}; {} points, {} starts, fitness {:.3f}, "
-        "{:.1f} s ICP); it is left out of the build",
-        stone.id, why, cloud.size(), r.starts, r.fitness, icp_s);
+        "{:.1f} s ICP; detection box {:.2f} x {:.2f} x {:.2f} m, its centre {:.2f} m from the "
+        "stone's); it is left out of the build",
+        stone.id, why, cloud.size(), r.starts, r.fitness, icp_s, surveyed.box_extents_m.x(),
+        surveyed.box_extents_m.y(), surveyed.box_extents_m.z(),
+        (surveyed.box_centre - truth.translation()).norm());
     truth_.exclude(index);
     return;
   }

@@ -63,6 +63,7 @@ struct SimulateOptions {
   unsigned iterations{20000};
   double release_height_m{-1.0};  ///< < 0: GraspMotionSettings' default
   int threads{2};
+  std::vector<std::string> planner_set;  ///< KEY=VALUE overrides of the site's planner settings
 };
 
 double seconds_since(std::chrono::steady_clock::time_point start) {
@@ -126,8 +127,15 @@ bool waits_for_operator(const fsm::StateMachine& m) {
 
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
-  planner::PlannerSettings planner_settings;  // the site's planner: section, checked up front
+  // Planner settings, checked up front: the controller's defaults, then the site's planner:
+  // section, then --planner-set. The controller's planner demands robust placements (the
+  // robustness check at 1.5 cm, the machine's set-down accuracy: releases land 0.7-1.7 cm off
+  // their targets): without it a stone balanced on a ridge rolled 0.47 m off right after its
+  // release. `drystone plan` places exactly and keeps the check off.
+  planner::PlannerSettings planner_settings;
+  planner_settings.robust_offset_m = 0.015;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
+  planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
   const bool supervised = o.mode == "supervised";
   // Who answers the operator's part: the script, else in supervised mode a person on stdin, else
   // (autonomous) the simulated operator of this loop.
@@ -621,6 +629,13 @@ void add_simulate_command(CLI::App& app) {
                   "GraspMotionSettings::release_height_m)");
   cmd->add_option("--threads", o->threads, "Placement planner worker threads")
       ->capture_default_str();
+  std::string keys;
+  for (const auto& key : planner::planner_setting_keys()) keys += (keys.empty() ? "" : ", ") + key;
+  cmd->add_option("--planner-set", o->planner_set,
+                  "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
+                  "planner: section; the controller's default differs from `plan` in "
+                  "robust_offset_m=0.015). Keys: " +
+                      keys);
   cmd->callback([cmd, o] { run_simulate(*cmd, *o); });
 }
 

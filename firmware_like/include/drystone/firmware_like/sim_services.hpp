@@ -37,7 +37,8 @@
 ///    perception::detect_stones (per-tile RANSAC ground, Euclidean clusters). The stones are the
 ///    detections; a stone no detection found is left out of the build (counted).
 ///  - digitize_next, after the mesh (below): the stone is localised where it lies by
-///    multi-start ICP of its mesh on its detection's cluster (perception::refine_in_map,
+///    multi-start ICP of its mesh on its detection's cluster and the ground around it (other
+///    detections' points left out; perception::refine_in_map,
 ///    orientation unknown: 24 cube rotations x 3 yaws from the cluster's box centre, gated like
 ///    FlippedGate around the box centre); the accepted pose is the stone's loose estimate, which
 ///    grasp and motion planning use. A stone not localised is left out (counted).
@@ -283,10 +284,12 @@ class SimWorldService final : public tasks::WorldService {
   perception::RefinementParams flipped_params_;
   FlippedGate flipped_gate_;
   std::size_t sweep_used_{0};  ///< the last SimLidarFeed sweep a perception step consumed
-  /// The survey's cluster of each stone it detected (simulator index), site frame.
+  /// The survey's cluster of each stone it detected (simulator index), site frame, with the
+  /// points around it that lie on no detection (the ground), for the ICP's own ground fit.
   struct SurveyedStone {
     model::PointCloud points;
     model::Vector3 box_centre{model::Vector3::Zero()};
+    model::Vector3 box_extents_m{model::Vector3::Zero()};
     double ground_z_m{0.0};
   };
   std::map<std::size_t, SurveyedStone> surveyed_;

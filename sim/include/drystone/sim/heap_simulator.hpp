@@ -60,8 +60,9 @@ struct HeapSimConfig {
   double grip_force_N{1500.0};             ///< per-jaw normal force that counts as a grip
   double closing_flow_pressure_pa{2.0e6};  ///< pressure while the jaws move without load
   double jaw_stone_friction{0.8};          ///< for the weight-carrying check of a grip
-  double settle_time_s{4.0};               ///< start-up settling budget (simulated)
-  bool pose_noise{true};                   ///< add the site's pose noise to the reported cabin pose
+  double settle_time_s{15.0};  ///< start-up settling budget (simulated; 40 staged stones were still
+                               ///< creeping after 4 s and then counted as disturbed by the arm)
+  bool pose_noise{true};       ///< add the site's pose noise to the reported cabin pose
 };
 
 /// Fault knobs and counters.
