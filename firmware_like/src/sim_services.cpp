@@ -54,6 +54,11 @@ model::PointCloud voxel_means(const model::PointCloud& cloud, double voxel_m) {
 // about linearly in the points (2 cm: 3451 points, 20 s on one shared core, same error).
 constexpr double kFlippedVoxelM = 0.04;
 
+// A placed stone whose rescan fit lands this far from its last estimate has rolled or turned
+// (placed stones settle by at most ~3 cm, the planner's settle limit).
+constexpr double kRolledOffM = 0.06;
+constexpr double kRolledOffDeg = 8.0;
+
 double max_joint_difference(const model::JointVector& a, const model::JointVector& b) {
   double d = 0.0;
   for (std::size_t k = 0; k < model::kJointCount; ++k) {
@@ -536,7 +541,7 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   const auto snap = truth_.snapshot();
   std::vector<std::size_t> order = truth_.placed();
   std::reverse(order.begin(), order.end());
-  std::size_t refined = 0, not_seen = 0;
+  std::size_t refined = 0, not_seen = 0, rolled_checked = 0, rolled_found = 0;
   double error_m = 0.0, error_deg = 0.0;
   for (std::size_t i : order) {
     if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
@@ -546,8 +551,32 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
     std::vector<perception::KnownStonePose> others;
     for (std::size_t k : order)
       if (k != i) others.push_back({&stones[k], truth_.believed_pose(k, snap)});
-    const auto r = perception::refine_in_map(stones[i], *prior, scan->site_points, others,
-                                             perception::OrientationPrior::kKnown, wall_params_);
+    auto r = perception::refine_in_map(stones[i], *prior, scan->site_points, others,
+                                       perception::OrientationPrior::kKnown, wall_params_);
+    // A stone that rolled or turned after its release (0.33 m and about 80 deg in one 40-stone
+    // run) is not where its estimate says: the fit from there either fails or moves far from
+    // it, and an orientation-known ICP then latches onto a wrong pose (it did, at fitness 0.8+,
+    // and the planner planned on that phantom from then on). Then the stone is searched for as
+    // a turned stone is: multi-start ICP with the orientation unknown, the better fit kept.
+    const double moved_m = (r.pose.translation() - prior->translation()).norm();
+    const double turned_deg = rotation_deg(r.pose, *prior);
+    if (!r.ok() || moved_m > kRolledOffM || turned_deg > kRolledOffDeg) {
+      const auto wide =
+          perception::refine_in_map(stones[i], r.ok() ? r.pose : *prior, scan->site_points, others,
+                                    perception::OrientationPrior::kUnknown, flipped_params_);
+      ++rolled_checked;
+      if (wide.status == perception::RefinementStatus::kConverged &&
+          (!r.ok() || wide.fitness > r.fitness)) {
+        spdlog::info(
+            "rescan: {} moved since its last estimate ({:.3f} m / {:.1f} deg by the first fit): "
+            "multi-start ICP fitness {:.3f} against {:.3f}; error {:.3f} m / {:.1f} deg",
+            stones[i].id, moved_m, turned_deg, wide.fitness, r.fitness,
+            (wide.pose.translation() - snap.site_T_stone[i].translation()).norm(),
+            rotation_deg(wide.pose, snap.site_T_stone[i]));
+        r = wide;
+        ++rolled_found;
+      }
+    }
     if (r.ok()) {
       ++refined;
       truth_.set_estimate(i, r.pose);
@@ -570,6 +599,8 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   ++figures_.wall_rescans;
   figures_.wall_refined += refined;
   figures_.wall_not_seen += not_seen;
+  figures_.wall_multistart += rolled_checked;
+  figures_.wall_multistart_taken += rolled_found;
   figures_.wall_error_max_m = std::max(figures_.wall_error_max_m, error_m);
   figures_.wall_error_max_deg = std::max(figures_.wall_error_max_deg, error_deg);
   return tasks::ServiceStatus::kOk;

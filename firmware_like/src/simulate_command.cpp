@@ -94,6 +94,8 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"wall_stones_refined", f.wall_refined},
               {"wall_stones_not_seen", f.wall_not_seen},
               {"placed_stones_never_seen", f.placed_not_seen},
+              {"wall_stones_searched_by_multistart", f.wall_multistart},
+              {"wall_stones_multistart_kept", f.wall_multistart_taken},
               {"wall_error_max_m", f.wall_error_max_m},
               {"wall_error_max_deg", f.wall_error_max_deg},
               {"flipped_relocalize_attempts", f.flipped_attempts},
@@ -243,6 +245,17 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   for (std::size_t i = 0; i < n; ++i) initial.push_back(heap.stone_pose(i));
   std::vector<bool> touched(n, false);  // grasped (or flipped) at some time
   std::vector<bool> disturbed(n, false);
+  // A loose stone that moves while the grapple is far from it moves by itself (a boulder still
+  // rolling down the site's gentle slopes after the start-up settling: ODE has no rolling
+  // resistance); its reference pose follows it and it is listed apart, not as disturbed. Far:
+  // the grapple's centre more than kMachineClearanceM beyond the stone's bounding radius (the
+  // arm's other links pass above the stones).
+  constexpr double kMachineClearanceM = 2.0;
+  std::vector<double> stone_radius(n, 0.0);
+  for (std::size_t i = 0; i < n; ++i)
+    for (const auto& v : stones[i].mesh.vertices)
+      stone_radius[i] = std::max(stone_radius[i], v.norm());
+  std::vector<bool> moved_by_itself(n, false);
   // Stones in the wall: the pose when the world counted them placed, their largest shift since,
   // and what the machine was doing when it grew (the cause of a disturbed wall).
   struct WallWatch {
@@ -460,8 +473,18 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       if (touched[i] || truth.is_placed(i)) continue;
       if (!disturbed[i] &&
           (heap.stone_pose(i).translation() - initial[i].translation()).norm() > 0.03) {
-        disturbed[i] = true;
         const auto g = heap.site_T_grapple().translation();
+        if ((g - heap.stone_pose(i).translation()).norm() > stone_radius[i] + kMachineClearanceM) {
+          if (!moved_by_itself[i])
+            spdlog::info("stone {} moves by itself ({:.3f} m; the grapple is {:.1f} m away)",
+                         stones[i].id,
+                         (heap.stone_pose(i).translation() - initial[i].translation()).norm(),
+                         (g - heap.stone_pose(i).translation()).norm());
+          moved_by_itself[i] = true;
+          initial[i] = heap.stone_pose(i);
+          continue;
+        }
+        disturbed[i] = true;
         spdlog::warn(
             "stone {} disturbed (moved {:.3f} m) during {}; grapple at ({:.2f}, {:.2f}, "
             "{:.2f}), holding {}",
@@ -545,12 +568,14 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   planner::write_build_outputs(o.out, target, placed, report, unplaced);
 
   std::size_t disturbed_count = 0;
-  Json disturbed_ids = Json::array();
-  for (std::size_t i = 0; i < n; ++i)
+  Json disturbed_ids = Json::array(), self_moved_ids = Json::array();
+  for (std::size_t i = 0; i < n; ++i) {
     if (disturbed[i]) {
       ++disturbed_count;
       disturbed_ids.push_back(stones[i].id);
     }
+    if (moved_by_itself[i]) self_moved_ids.push_back(stones[i].id);
+  }
   const auto report_path = std::filesystem::path(o.out) / "report.json";
   Json doc;
   {
@@ -575,6 +600,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"safe_stop_resets", resets},
            {"disturbed_stones", disturbed_count},
            {"disturbed_ids", disturbed_ids},
+           {"stones_moving_by_themselves", self_moved_ids},
            {"wall_max_shift_after_placement_m", wall_shift},
            {"wall_shifts", wall_shifts},
            {"max_placement_error_m", placement_error},

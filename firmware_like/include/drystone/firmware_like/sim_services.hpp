@@ -17,8 +17,10 @@
 ///    swept lidar_right's vertical fan across the wall (2 cm voxel means) refine every placed
 ///    stone by perception::refine_in_map (orientation known; prior: the last estimate, else the
 ///    placement aimed at; the other placed stones' points left out); the estimates are the
-///    as-built model the planners see. A placed stone no rescan showed stays at the simulator's
-///    pose (GROUND TRUTH, counted and listed in report.json).
+///    as-built model the planners see. A fit that fails or lands more than 6 cm / 8 deg from the
+///    estimate means the stone rolled or turned: it is searched again by multi-start ICP with
+///    the orientation unknown, and the better converged fit is kept. A placed stone no rescan
+///    showed stays at the simulator's pose (GROUND TRUTH, counted and listed in report.json).
 ///  - relocalize_stone (after the operator turned a stone over, paper 3.2): RelocalizeFlipped
 ///    first streams a cabin turn (plan_motion(kScanSweep)) through the slew at which
 ///    lidar_right's vertical fan passes the stone's last known centre, recorded like the rescan
@@ -170,7 +172,9 @@ struct PerceptionFigures {
   std::size_t wall_refined{0};     ///< placed-stone poses ICP refined in a rescan
   std::size_t wall_not_seen{0};    ///< placed stones a rescan could not refine (kept as they were)
   std::size_t placed_not_seen{0};  ///< placed stones never refined: their pose is the truth's
-  double wall_error_max_m{0.0};    ///< |refined - true| of a placed stone, largest
+  std::size_t wall_multistart{0};  ///< rescan fits far from the estimate: searched by multi-start
+  std::size_t wall_multistart_taken{0};  ///< ... whose multi-start fit was better and kept
+  double wall_error_max_m{0.0};          ///< |refined - true| of a placed stone, largest
   double wall_error_max_deg{0.0};
   std::size_t flipped_attempts{0};    ///< relocalize_stone calls on the LiDAR data
   std::size_t flipped_found{0};       ///< fits accepted (the estimate the planners then use)
