@@ -18,15 +18,16 @@ drystone_add_test(test_scenario_simulate_long
 target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE_STONES="12"
   DRYSTONE_SIMULATE_MIN_PLACED=7 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
-# The paper's whole site, 40 stones (issue 7's end-to-end run; about 20 min on 2 cores): 12
-# placed when measured (session 6, then the placement planner found nothing stable: far from
-# the issue's 36), 10 required.
+# The paper's whole site, 40 stones: issue 7's end-to-end target (at least 36 placed, no
+# collision, no wall stone shifted). It FAILS today (session 6, d2514b9, 30 min on 2 cores): 21
+# placed before the placement planner found nothing stable, a wall stone shifted 1.05 m, 15 of
+# 16 turned stones found again; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like;long")
 target_compile_definitions(test_scenario_simulate_40 PRIVATE DRYSTONE_SIMULATE_STONES="40"
-  DRYSTONE_SIMULATE_MIN_PLACED=10 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
+  DRYSTONE_SIMULATE_MIN_PLACED=36 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
 # Supervised: a scripted operator steps through every transition of a 2-stone build and picks
 # the second-best solution once.
