@@ -360,7 +360,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
   switch (a.work) {
     case fsm::WorkKind::kSurvey: {
       // First a sweep of the LiDARs across the site (streamed, recorded), then the detection
-      // (start_surveying, once the sweep has arrived).
+      // (start_localizing_after_sweep, once the sweep has arrived).
       tasks::MotionRequest req;
       req.goal = tasks::MotionGoal::kSurveySweep;
       req.start = start;
@@ -437,7 +437,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       break;
     case fsm::WorkKind::kRelocalizeFlipped: {
       // First a sweep of the LiDARs across where the stone lay (streamed, recorded), then the
-      // multi-start ICP (start_localizing_flipped, once the sweep has arrived).
+      // multi-start ICP (start_localizing_after_sweep, once the sweep has arrived).
       tasks::MotionRequest req;
       req.goal = tasks::MotionGoal::kScanSweep;
       req.stone_id = stone;
@@ -520,27 +520,31 @@ void Runtime::poll_work(hal::Time now) {
       job_->phase = Phase::kFollowing;
       job_->phase_start = now;
     };
+    // Survey and RelocalizeFlipped: their sweep is planned; stream it, or without one (none
+    // wanted, or none collision-free) localise from where the machine stands.
+    const auto follow_sweep_or_localize = [&](std::string_view no_sweep_event) {
+      if (r.motion.status == tasks::ServiceStatus::kOk && r.motion.trajectory.points.size() >= 2) {
+        start_follow(r.motion.trajectory);
+        return;
+      }
+      log_.write(now, "work",
+                 "\"event\":" + json_string(no_sweep_event) +
+                     ",\"work_id\":" + std::to_string(job_->work_id) +
+                     ",\"status\":" + json_string(to_string(r.motion.status)) +
+                     ",\"detail\":" + json_string(r.motion.detail));
+      start_localizing_after_sweep(now);
+    };
     switch (job_->kind) {
       case fsm::WorkKind::kSurvey:
-        if (job_->phase == Phase::kLocalizing) {
-          if (r.survey.status != tasks::ServiceStatus::kOk) {
-            failed(r.survey.status, r.survey.detail);
-            break;
-          }
+        if (job_->phase != Phase::kLocalizing) {
+          follow_sweep_or_localize("no_survey_sweep");
+        } else if (r.survey.status != tasks::ServiceStatus::kOk) {
+          failed(r.survey.status, r.survey.detail);
+        } else {
           e.kind = fsm::EventKind::kSurveyDone;
           e.index = r.survey.stones.size();
           e.detail = r.survey.detail;
           complete_job(now, std::move(e));
-        } else if (r.motion.status == tasks::ServiceStatus::kOk &&
-                   r.motion.trajectory.points.size() >= 2) {
-          start_follow(r.motion.trajectory);
-        } else {
-          // No sweep (none wanted, or none collision-free): the site is scanned from here.
-          log_.write(now, "work",
-                     "\"event\":\"no_survey_sweep\",\"work_id\":" + std::to_string(job_->work_id) +
-                         ",\"status\":" + json_string(to_string(r.motion.status)) +
-                         ",\"detail\":" + json_string(r.motion.detail));
-          start_surveying(now);
         }
         break;
       case fsm::WorkKind::kDigitize:
@@ -607,23 +611,13 @@ void Runtime::poll_work(hal::Time now) {
         complete_job(now, std::move(e));
         break;
       case fsm::WorkKind::kRelocalizeFlipped:
-        if (job_->phase == Phase::kLocalizing) {
-          if (r.status != tasks::ServiceStatus::kOk) {
-            failed(r.status, "turned stone not found");
-            break;
-          }
+        if (job_->phase != Phase::kLocalizing) {
+          follow_sweep_or_localize("no_scan_sweep");
+        } else if (r.status != tasks::ServiceStatus::kOk) {
+          failed(r.status, "turned stone not found");
+        } else {
           e.kind = fsm::EventKind::kStoneFound;
           complete_job(now, std::move(e));
-        } else if (r.motion.status == tasks::ServiceStatus::kOk &&
-                   r.motion.trajectory.points.size() >= 2) {
-          start_follow(r.motion.trajectory);
-        } else {
-          // No sweep (none needed, or none found): the stone is scanned from here.
-          log_.write(now, "work",
-                     "\"event\":\"no_scan_sweep\",\"work_id\":" + std::to_string(job_->work_id) +
-                         ",\"status\":" + json_string(to_string(r.motion.status)) +
-                         ",\"detail\":" + json_string(r.motion.detail));
-          start_localizing_flipped(now);
         }
         break;
     }
@@ -680,10 +674,8 @@ void Runtime::advance_job(hal::Time now) {
         fsm::Event e;
         e.kind = fsm::EventKind::kPlaceDone;
         complete_job(now, std::move(e));
-      } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped) {
-        start_localizing_flipped(now);  // the arm holds the sweep's last setpoint meanwhile
-      } else if (j.kind == fsm::WorkKind::kSurvey) {
-        start_surveying(now);  // likewise
+      } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped || j.kind == fsm::WorkKind::kSurvey) {
+        start_localizing_after_sweep(now);  // the arm holds the sweep's last setpoint meanwhile
       } else if (j.kind == fsm::WorkKind::kLift) {
         j.phase = Phase::kLocalizing;
         auto r = j.r;
@@ -747,33 +739,28 @@ void Runtime::advance_job(hal::Time now) {
   }
 }
 
-void Runtime::start_localizing_flipped(hal::Time now) {
+void Runtime::start_localizing_after_sweep(hal::Time now) {
   Job& j = *job_;
   j.phase = Phase::kLocalizing;
   j.phase_start = now;
   auto r = j.r;
   tasks::WorldService& world = world_;
   const std::string stone = j.stone;
-  tasks::TaskGraph g("relocalize_flipped");
-  g.add("multi_start_icp", [r, &world, stone](tasks::TaskContext& ctx) {
-    r->status = world.relocalize_stone(stone, ctx.token());
-    return tasks::TaskResult::ok();
-  });
-  j.run = submit(std::move(g));
-}
-
-void Runtime::start_surveying(hal::Time now) {
-  Job& j = *job_;
-  j.phase = Phase::kLocalizing;
-  j.phase_start = now;
-  auto r = j.r;
-  tasks::WorldService& world = world_;
-  tasks::TaskGraph g("survey");
-  g.add("detect_stones", [r, &world](tasks::TaskContext& ctx) {
-    r->survey = world.survey(ctx.token());
-    return tasks::TaskResult::ok();
-  });
-  j.run = submit(std::move(g));
+  if (j.kind == fsm::WorkKind::kSurvey) {
+    tasks::TaskGraph g("survey");
+    g.add("detect_stones", [r, &world](tasks::TaskContext& ctx) {
+      r->survey = world.survey(ctx.token());
+      return tasks::TaskResult::ok();
+    });
+    j.run = submit(std::move(g));
+  } else {
+    tasks::TaskGraph g("relocalize_flipped");
+    g.add("multi_start_icp", [r, &world, stone](tasks::TaskContext& ctx) {
+      r->status = world.relocalize_stone(stone, ctx.token());
+      return tasks::TaskResult::ok();
+    });
+    j.run = submit(std::move(g));
+  }
 }
 
 bool Runtime::scan_sweeping() const {

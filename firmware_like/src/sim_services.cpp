@@ -59,6 +59,15 @@ constexpr double kFlippedVoxelM = 0.04;
 constexpr double kRolledOffM = 0.06;
 constexpr double kRolledOffDeg = 8.0;
 
+// One accepted fit into a set of figures: the count, the lowest fitness, the largest errors.
+void record_accepted_fit(std::size_t& accepted, double& fitness_min, double& error_max_m,
+                         double& error_max_deg, double fitness, double error_m, double error_deg) {
+  ++accepted;
+  fitness_min = accepted == 1 ? fitness : std::min(fitness_min, fitness);
+  error_max_m = std::max(error_max_m, error_m);
+  error_max_deg = std::max(error_max_deg, error_deg);
+}
+
 double max_joint_difference(const model::JointVector& a, const model::JointVector& b) {
   double d = 0.0;
   for (std::size_t k = 0; k < model::kJointCount; ++k) {
@@ -412,12 +421,9 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
     std::lock_guard lock(mutex_);
     figures_.survey_icp_s_max = std::max(figures_.survey_icp_s_max, icp_s);
     if (why.empty()) {
-      ++figures_.survey_localized;
-      figures_.survey_fitness_min = figures_.survey_localized == 1
-                                        ? r.fitness
-                                        : std::min(figures_.survey_fitness_min, r.fitness);
-      figures_.survey_error_max_m = std::max(figures_.survey_error_max_m, error_m);
-      figures_.survey_error_max_deg = std::max(figures_.survey_error_max_deg, error_deg);
+      record_accepted_fit(figures_.survey_localized, figures_.survey_fitness_min,
+                          figures_.survey_error_max_m, figures_.survey_error_max_deg, r.fitness,
+                          error_m, error_deg);
     } else {
       ++figures_.survey_not_localized;
     }
@@ -702,12 +708,9 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     figures_.flipped_starts = r.starts;
     figures_.flipped_icp_s_max = std::max(figures_.flipped_icp_s_max, icp_s);
     if (why.empty()) {
-      ++figures_.flipped_found;
-      figures_.flipped_fitness_min = figures_.flipped_found == 1
-                                         ? r.fitness
-                                         : std::min(figures_.flipped_fitness_min, r.fitness);
-      figures_.flipped_error_max_m = std::max(figures_.flipped_error_max_m, error_m);
-      figures_.flipped_error_max_deg = std::max(figures_.flipped_error_max_deg, error_deg);
+      record_accepted_fit(figures_.flipped_found, figures_.flipped_fitness_min,
+                          figures_.flipped_error_max_m, figures_.flipped_error_max_deg, r.fitness,
+                          error_m, error_deg);
     } else {
       ++figures_.flipped_not_found;
     }

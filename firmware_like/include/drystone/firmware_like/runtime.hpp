@@ -172,10 +172,9 @@ class Runtime {
 
  private:
   struct Job;
-  /// RelocalizeFlipped: submits relocalize_stone (after the sweep, or without one).
-  void start_localizing_flipped(hal::Time now);
-  /// Survey: submits survey (after the sweep, or without one).
-  void start_surveying(hal::Time now);
+  /// After the sweep (or without one): Survey submits survey, RelocalizeFlipped
+  /// relocalize_stone.
+  void start_localizing_after_sweep(hal::Time now);
   struct Follow {
     tasks::Trajectory trajectory;
     hal::Time start{0};
