@@ -15,6 +15,7 @@ drystone_add_library(hal
     src/heap_protocol.cpp
     src/inproc_bus.cpp
     src/lifecycle.cpp
+    src/lockstep_bus.cpp
     src/socketcan_bus.cpp
   PUBLIC_DEPS drystone::model Eigen3::Eigen
   PRIVATE_DEPS spdlog::spdlog)

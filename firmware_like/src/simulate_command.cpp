@@ -1,7 +1,9 @@
 // `drystone simulate`: the whole construction on the simulated HEAP. The controller runtime
-// (Runtime over the HEAP CAN driver) and the simulator (HeapSimulator) share an in-process CAN
-// bus and one simulated clock: each 20 ms control cycle the simulator steps twice (its 10 ms
-// period), publishes its ground truth for the services, and the runtime cycles; then the loop
+// (Runtime over the HEAP CAN driver) drives the simulator (by default `drystone heap-sim` as a
+// child process over cannelloni and UDP VLP-16 packets on loopback; `--can inproc`: a
+// HeapSimulator in this process on an in-process bus; simulated_heap.hpp) on one simulated
+// clock: each 20 ms control cycle the simulator steps twice (its 10 ms period), its ground truth
+// is published for the services, and the runtime cycles; then the loop
 // waits until no planning task is in flight, so planning takes no simulated time and the run is
 // deterministic (no wall-clock sleeps); a LiDAR scan does take simulated time (the loop cycles
 // on while a perception step waits for it, sim_lidar.hpp). The world and grasp/motion services
@@ -23,10 +25,10 @@
 #include "drystone/firmware_like/runtime.hpp"
 #include "drystone/firmware_like/sim_lidar.hpp"
 #include "drystone/firmware_like/sim_services.hpp"
+#include "drystone/firmware_like/simulated_heap.hpp"
 
 #include "drystone/hal/dbc.hpp"
 #include "drystone/hal/heap_can_driver.hpp"
-#include "drystone/hal/inproc_bus.hpp"
 #include "drystone/model/errors.hpp"
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/mesh_io.hpp"
@@ -34,7 +36,6 @@
 #include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_metrics.hpp"
-#include "drystone/sim/heap_simulator.hpp"
 
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
@@ -64,6 +65,8 @@ struct SimulateOptions {
   double release_height_m{-1.0};  ///< < 0: GraspMotionSettings' default
   int threads{2};
   std::vector<std::string> planner_set;  ///< KEY=VALUE overrides of the site's planner settings
+  std::string can{"cannelloni:127.0.0.1:0:0"};  ///< the heap-sim child's link, or inproc
+  std::string heap_sim_exe;                     ///< empty: this executable
 };
 
 double seconds_since(std::chrono::steady_clock::time_point start) {
@@ -159,18 +162,35 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   const auto terrain = model::build_terrain(site.terrain);
   const auto target = model::build_target_wall(site.wall, terrain);
 
-  hal::InprocNetwork net;
-  auto machine_bus = net.open("can");
-  auto controller_bus = net.open("can");
-  sim::HeapSimConfig sim_config;
-  sim_config.seed = site.inventory.seed;
-  sim::HeapSimulator heap(site, machine, dbc, *machine_bus, sim_config);
   // The LiDARs cast rays only while a perception step scans (sim_lidar.hpp).
   SimLidarFeed lidar(machine, site.machine.site_T_base());
-  heap.set_lidars_active(false);
-  heap.set_lidar_sink([&lidar](std::size_t sensor, const sim::Vlp16Bytes& packet) {
+  const LidarSink sink = [&lidar](std::size_t sensor, const sim::Vlp16Bytes& packet) {
     lidar.add_packet(sensor, packet);
-  });
+  };
+  // The simulated machine: a heap-sim child process over cannelloni and UDP LiDAR packets, or
+  // (--can inproc) a simulator in this process; both in lockstep (simulated_heap.hpp). Started
+  // before any worker thread exists (the child is forked).
+  std::unique_ptr<SimulatedHeap> simulated;
+  const bool in_process = o.can == "inproc";
+  if (in_process) {
+    simulated = make_in_process_heap(site, machine, site.inventory.seed, sink);
+  } else {
+    ChildHeapOptions child;
+    child.can_uri = o.can;
+    child.executable = o.heap_sim_exe;
+    child.site_file = o.site;
+    if (command.count("--stones")) child.stones = site.inventory.count;
+    if (command.count("--seed")) child.inventory_seed = site.inventory.seed;
+    child.seed = site.inventory.seed;
+    try {
+      simulated = make_child_process_heap(site, child, sink);
+    } catch (const InputError& e) {
+      throw BadInput(e.what());
+    }
+  }
+  SimulatedHeap& heap = *simulated;
+  spdlog::info("simulated HEAP: {}", heap.description());
+  heap.set_lidars_active(false);
   const std::size_t n = heap.stone_count();
   std::vector<model::Stone> stones;
   for (std::size_t i = 0; i < n; ++i) stones.push_back(heap.stone(i));
@@ -196,7 +216,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   hal::HeapDriverConfig dc;
   dc.joint_limits = machine.joint_limits();
   dc.protocol = hal::ProtocolConfig::from_dbc(dbc);
-  hal::HeapCanDriver driver(*controller_bus, dbc, dc);
+  hal::HeapCanDriver driver(heap.controller_bus(), dbc, dc);
   auto link = make_driver_link(driver);
   tasks::ManualTime time;
   tasks::Executor executor(time, 2);
@@ -588,6 +608,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"cycles", runtime.stats().cycles},
            {"alerts_total", runtime.stats().alerts},
            {"mode", o.mode},
+           {"machine", in_process ? "in-process simulator" : "heap-sim child process"},
+           {"machine_link", in_process ? "inproc" : o.can},
            {"operator", script             ? "script"
                         : console_operator ? "console"
                                            : "simulated"},
@@ -630,8 +652,9 @@ void add_simulate_command(CLI::App& app) {
   auto o = std::make_shared<SimulateOptions>();
   auto* cmd = app.add_subcommand(
       "simulate",
-      "Build a wall end to end on the simulated HEAP (controller + simulator over an in-process "
-      "CAN bus, lockstep); writes the outputs of `plan` plus events.jsonl");
+      "Build a wall end to end on the simulated HEAP (the controller drives `drystone heap-sim`, "
+      "a child process, over cannelloni and UDP VLP-16 packets on loopback, in lockstep); writes "
+      "the outputs of `plan` plus events.jsonl");
   cmd->add_option("--site", o->site, "Site file (YAML)")->required()->check(CLI::ExistingFile);
   cmd->add_option("--out", o->out, "Output directory")->required();
   cmd->add_option("--stones", o->stones, "Use this many stones (generated inventory: count)");
@@ -662,6 +685,15 @@ void add_simulate_command(CLI::App& app) {
                   "planner: section; the controller's default differs from `plan` in "
                   "robust_offset_m=0.015). Keys: " +
                       keys);
+  cmd->add_option("--can", o->can,
+                  "The simulated HEAP's CAN link, the controller's end: "
+                  "cannelloni:127.0.0.1:REMOTE_PORT:LOCAL_PORT starts `drystone heap-sim` as a "
+                  "child process on it (port 0: a free one; its VLP-16 packets come over UDP on "
+                  "loopback too); inproc runs the simulator in this process. Both in lockstep.")
+      ->capture_default_str();
+  cmd->add_option("--heap-sim-exe", o->heap_sim_exe,
+                  "The drystone executable whose heap-sim the child runs (default: this one)")
+      ->check(CLI::ExistingFile);
   cmd->callback([cmd, o] { run_simulate(*cmd, *o); });
 }
 

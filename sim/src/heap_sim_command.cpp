@@ -2,11 +2,13 @@
 
 #include "drystone/hal/can_uri.hpp"
 #include "drystone/hal/cannelloni_bus.hpp"
+#include "drystone/hal/lockstep_bus.hpp"
 #include "drystone/model/errors.hpp"
 #include "drystone/sim/heap_simulator.hpp"
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <spdlog/spdlog.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -16,6 +18,7 @@
 #include <atomic>
 #include <csignal>
 #include <iostream>
+#include <optional>
 #include <sstream>
 #include <thread>
 
@@ -38,6 +41,9 @@ struct Options {
   int debug_port{-1};
   std::string urdf;
   std::string dbc;
+  bool lockstep{false};
+  std::size_t stones{0};  ///< 0: the site's inventory count
+  std::optional<std::uint64_t> inventory_seed;
 };
 
 // A non-blocking UDP socket; closes itself.
@@ -85,12 +91,73 @@ nlohmann::json pose_json(const model::Transform& t) {
           {"quaternion_wxyz", {q.w(), q.x(), q.y(), q.z()}}};
 }
 
+// What a lockstep step needs beyond the simulator: the counting bus and the LiDAR packet totals.
+struct Lockstep {
+  hal::LockstepBus* bus{nullptr};  ///< null: not in lockstep mode
+  std::array<std::uint64_t, 2> lidar_packets{};
+  std::uint64_t frames_missing{0};  ///< steps taken before every announced frame had arrived
+};
+
+// The ground truth a lockstep controller reads after each step: time, the totals of frames and
+// LiDAR packets sent so far, the joints, the grip, and every pose as position + row-major
+// rotation matrix (12 numbers; JSON doubles round-trip, so the controller sees the simulator's
+// poses bit for bit).
+nlohmann::json truth_json(const HeapSimulator& sim, const Lockstep& lockstep) {
+  nlohmann::json r{{"ok", true},
+                   {"command", "truth"},
+                   {"time_ns", sim.now().count()},
+                   {"frames_sent", lockstep.bus ? lockstep.bus->frames_sent() : 0},
+                   {"lidar_packets", lockstep.lidar_packets}};
+  const auto q = sim.joint_positions();
+  r["joints"] = std::vector<double>(q.begin(), q.end());
+  r["opening_m"] = sim.grapple_opening();
+  r["held_stone"] = sim.held_stone() ? static_cast<long>(*sim.held_stone()) : -1L;
+  auto pose12 = [](const model::Transform& t) {
+    std::vector<double> v{t.translation().x(), t.translation().y(), t.translation().z()};
+    for (int row = 0; row < 3; ++row)
+      for (int col = 0; col < 3; ++col) v.push_back(t.linear()(row, col));
+    return v;
+  };
+  r["grapple"] = pose12(sim.site_T_grapple());
+  nlohmann::json stones = nlohmann::json::array();
+  for (std::size_t i = 0; i < sim.stone_count(); ++i) stones.push_back(pose12(sim.stone_pose(i)));
+  r["stones"] = std::move(stones);
+  return r;
+}
+
+// `step FRAMES LIDAR`: waits until FRAMES controller frames (a running total) have arrived,
+// turns the LiDARs on or off, steps once and replies with the ground truth the controller's
+// simulation loop reads (every stone's pose, exactly: JSON doubles round-trip) and the totals
+// of frames and packets sent so far, so the controller in turn waits for all of them.
+nlohmann::json handle_step(HeapSimulator& sim, Lockstep& lockstep, std::istringstream& in) {
+  if (lockstep.bus == nullptr)
+    return {{"ok", false}, {"error", "step needs --lockstep (the simulation runs by itself)"}};
+  std::uint64_t frames = 0;
+  int lidar = 0;
+  if (!(in >> frames >> lidar))
+    return {{"ok", false}, {"error", "expected: step FRAMES_SENT LIDAR(0|1)"}};
+  if (!lockstep.bus->await_received(frames, std::chrono::milliseconds(2000))) {
+    ++lockstep.frames_missing;
+    spdlog::warn("heap-sim: step at t = {:.2f} s with {} of {} controller frames",
+                 hal::to_seconds(sim.now()), lockstep.bus->frames_received(), frames);
+  }
+  sim.set_lidars_active(lidar != 0);
+  sim.step();
+  return truth_json(sim, lockstep);
+}
+
 // One debug command -> one JSON reply.
-nlohmann::json handle_debug(HeapSimulator& sim, const std::string& line, bool& quit) {
+nlohmann::json handle_debug(HeapSimulator& sim, Lockstep& lockstep, const std::string& line,
+                            bool& quit) {
   std::istringstream in(line);
   std::string cmd;
   in >> cmd;
-  nlohmann::json r{{"ok", true}, {"command", cmd}, {"time_s", hal::to_seconds(sim.now())}};
+  nlohmann::json r{{"ok", true},
+                   {"command", cmd},
+                   {"time_s", hal::to_seconds(sim.now())},
+                   {"time_ns", sim.now().count()}};
+  if (cmd == "step") return handle_step(sim, lockstep, in);
+  if (cmd == "truth") return truth_json(sim, lockstep);
   if (cmd == "status") {
     const auto q = sim.joint_positions();
     r["joints"] = std::vector<double>(q.begin(), q.end());
@@ -102,10 +169,20 @@ nlohmann::json handle_debug(HeapSimulator& sim, const std::string& line, bool& q
     r["stones"] = sim.stone_count();
     r["grapple"] = pose_json(sim.site_T_grapple());
     r["frames_rejected"] = sim.counters().frames_rejected;
+    r["lockstep_frames_missing"] = lockstep.frames_missing;
   } else if (cmd == "stone" || cmd == "flip") {
     std::size_t i = 0;
     if (!(in >> i) || i >= sim.stone_count()) return {{"ok", false}, {"error", "bad stone index"}};
-    if (cmd == "flip") r["flipped"] = sim.flip_stone(i);
+    if (cmd == "flip") {
+      // `flip I` turns it about its long axis; `flip I X Y Z` lays that side (stone frame) down.
+      model::Vector3 face;
+      if (in >> face.x() >> face.y() >> face.z()) {
+        if (!(face.norm() > 1e-9)) return {{"ok", false}, {"error", "face direction is zero"}};
+        r["flipped"] = sim.flip_stone(i, face.normalized());
+      } else {
+        r["flipped"] = sim.flip_stone(i);
+      }
+    }
     r["index"] = i;
     r["id"] = sim.stone(i).id;
     r["mass_kg"] = sim.stone(i).mass();
@@ -124,7 +201,11 @@ nlohmann::json handle_debug(HeapSimulator& sim, const std::string& line, bool& q
 }
 
 void run(const Options& o) {
-  const model::SiteSpec site = model::load_site(o.site);
+  model::SiteSpec site = model::load_site(o.site);
+  // The same overrides as `drystone simulate --stones/--seed`, so that a controller starting this
+  // process sees the inventory it built itself.
+  if (o.stones > 0) site.inventory.count = o.stones;
+  if (o.inventory_seed) site.inventory.seed = *o.inventory_seed;
   const model::MachineModel machine = model::MachineModel::load(
       o.urdf.empty() ? model::default_machine_urdf_path() : std::filesystem::path(o.urdf));
   const hal::Dbc dbc = [&] {
@@ -141,10 +222,21 @@ void run(const Options& o) {
     throw InputError(std::string("heap-sim: --can: ") + e.what());
   }
 
+  if (o.lockstep && o.debug_port < 0)
+    throw InputError("heap-sim: --lockstep needs --debug (the step commands come on that port)");
   HeapSimConfig config;
   config.seed = o.seed;
   config.lidars_enabled = !o.lidar.empty();
-  HeapSimulator sim(site, machine, dbc, *bus, config);
+  // In lockstep the simulator sees the bus through the counting wrapper.
+  std::optional<hal::LockstepBus> lockstep_bus;
+  if (o.lockstep) lockstep_bus.emplace(*bus);
+  HeapSimulator sim(site, machine, dbc,
+                    lockstep_bus ? static_cast<hal::CanBus&>(*lockstep_bus) : *bus, config);
+  Lockstep lockstep;
+  if (lockstep_bus) {
+    lockstep.bus = &*lockstep_bus;
+    sim.set_lidars_active(false);  // until a step asks for them
+  }
 
   std::unique_ptr<UdpSocket> lidar_socket;
   std::array<sockaddr_in, 2> lidar_to{};
@@ -154,6 +246,7 @@ void run(const Options& o) {
     lidar_to[1].sin_port = htons(static_cast<std::uint16_t>(ntohs(lidar_to[0].sin_port) + 1));
     lidar_socket = std::make_unique<UdpSocket>();
     sim.set_lidar_sink([&](std::size_t sensor, const Vlp16Bytes& packet) {
+      ++lockstep.lidar_packets[sensor % 2];
       // A full socket buffer drops the packet, as a real sensor's network would.
       (void)::sendto(lidar_socket->fd(), packet.data(), packet.size(), 0,
                      reinterpret_cast<const sockaddr*>(&lidar_to[sensor % 2]), sizeof(sockaddr_in));
@@ -184,6 +277,7 @@ void run(const Options& o) {
                               {"can", o.can},
                               {"can_local_port", can_local_port},
                               {"debug_port", debug_port},
+                              {"lockstep", o.lockstep},
                               {"stones", sim.stone_count()}}
                    .dump()
             << std::endl;
@@ -195,7 +289,26 @@ void run(const Options& o) {
   const hal::Time sim_start = sim.now();
   bool quit = false;
   std::array<char, 512> buffer{};
-  while (!g_stop && !quit) {
+  if (o.lockstep) {
+    // Steps come from the controller only; between them the world stands still (planning takes
+    // no simulated time). The poll timeout only lets a signal end the wait.
+    while (!g_stop && !quit) {
+      pollfd p{debug->fd(), POLLIN, 0};
+      if (::poll(&p, 1, 100) <= 0) continue;
+      sockaddr_in from{};
+      socklen_t from_len = sizeof from;
+      const ssize_t n = ::recvfrom(debug->fd(), buffer.data(), buffer.size(), 0,
+                                   reinterpret_cast<sockaddr*>(&from), &from_len);
+      if (n <= 0) continue;
+      const std::string reply =
+          handle_debug(sim, lockstep, std::string(buffer.data(), static_cast<std::size_t>(n)), quit)
+              .dump();
+      if (::sendto(debug->fd(), reply.data(), reply.size(), 0, reinterpret_cast<sockaddr*>(&from),
+                   from_len) < 0)
+        spdlog::error("heap-sim: debug reply of {} bytes not sent", reply.size());
+    }
+  }
+  while (!o.lockstep && !g_stop && !quit) {
     if (o.duration_s > 0.0 && hal::to_seconds(sim.now() - sim_start) >= o.duration_s) break;
     sim.step();
     if (debug) {
@@ -205,7 +318,9 @@ void run(const Options& o) {
                                    reinterpret_cast<sockaddr*>(&from), &from_len);
       if (n > 0) {
         const std::string reply =
-            handle_debug(sim, std::string(buffer.data(), static_cast<std::size_t>(n)), quit).dump();
+            handle_debug(sim, lockstep, std::string(buffer.data(), static_cast<std::size_t>(n)),
+                         quit)
+                .dump();
         (void)::sendto(debug->fd(), reply.data(), reply.size(), 0,
                        reinterpret_cast<sockaddr*>(&from), from_len);
       }
@@ -242,6 +357,13 @@ void add_heap_sim_command(CLI::App& app) {
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--debug", options->debug_port, "Debug UDP port on 127.0.0.1 (0 = ephemeral)")
       ->check(CLI::Range(0, 65535));
+  cmd->add_flag("--lockstep", options->lockstep,
+                "Step only on `step` commands on the debug port (a controller drives the clock, as "
+                "ArduPilot SITL's lockstep does); needs --debug");
+  cmd->add_option("--stones", options->stones, "Use this many stones (the site's inventory count)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--inventory-seed", options->inventory_seed,
+                  "Seed of the generated inventory (the site's inventory seed)");
   cmd->add_option("--urdf", options->urdf, "Machine URDF (default: config/machine/heap.urdf)");
   cmd->add_option("--dbc", options->dbc, "CAN database (default: hal/dbc/heap.dbc)");
   cmd->callback([options] { run(*options); });

@@ -10,3 +10,11 @@ drystone_add_test(test_functional_relocalize_flipped
   SOURCES test_relocalize_flipped.cpp
   LIBS drystone::firmware_like drystone::sim drystone::hal
   LABELS "functional;firmware_like")
+
+# `drystone heap-sim` as a lockstep child process against the in-process simulator: the same
+# commands give the same states and LiDAR bytes, bit for bit (~10 s). Spawns build/bin/drystone.
+drystone_add_test(test_functional_simulated_heap
+  SOURCES test_simulated_heap.cpp
+  LIBS drystone::firmware_like drystone::sim drystone::hal
+  LABELS "functional;firmware_like")
+add_dependencies(test_functional_simulated_heap drystone)

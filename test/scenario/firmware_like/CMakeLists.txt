@@ -35,3 +35,8 @@ drystone_add_test(test_scenario_simulate_supervised
   SOURCES test_simulate_supervised.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
   LABELS "scenario;firmware_like")
+
+# The simulate runs (except the supervised one, --can inproc) start build/bin/drystone heap-sim.
+add_dependencies(test_scenario_simulate drystone)
+add_dependencies(test_scenario_simulate_long drystone)
+add_dependencies(test_scenario_simulate_40 drystone)

@@ -1,5 +1,6 @@
 // `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
-// simulated HEAP in lockstep over an in-process CAN bus, the real placement, grasp and motion
+// simulated HEAP (`drystone heap-sim`, a child process) in lockstep over cannelloni and UDP
+// VLP-16 packets on loopback, the real placement, grasp and motion
 // planners, the survey (sweep, detection, multi-start ICP of each stone where it lies),
 // in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the simulated LiDARs
 // (digitize's meshes are the simulator's). Checks that stones get placed, that no motion
@@ -36,8 +37,11 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
       fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "simulate-" DRYSTONE_SIMULATE_STONES;
   fs::remove_all(out);
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
+  // The machine is `drystone heap-sim` as a child process (the default link: cannelloni and
+  // VLP-16 packets over loopback UDP, lockstep).
   ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones",
-                 DRYSTONE_SIMULATE_STONES}),
+                 DRYSTONE_SIMULATE_STONES, "--heap-sim-exe",
+                 std::string(DRYSTONE_BINARY_DIR) + "/bin/drystone"}),
             0);
   for (const char* f :
        {"report.json", "asbuilt.ply", "target.ply", "placements.json", "events.jsonl"})
@@ -48,6 +52,7 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   const auto report = nlohmann::json::parse(in);
   EXPECT_GE(report.at("stones_placed").get<int>(), 1);
   const auto& sim = report.at("simulation");
+  EXPECT_EQ(sim.at("machine").get<std::string>(), "heap-sim child process");
   std::cout << "simulate: " << DRYSTONE_SIMULATE_STONES << " stones: " << sim.dump() << '\n';
   EXPECT_GE(report.at("stones_placed").get<int>(), DRYSTONE_SIMULATE_MIN_PLACED);
   // No motion moved a stone nobody handled.

@@ -4,7 +4,9 @@
 // operator: no simulated operator answers for it (its standing rules step every transition and
 // answer the flip alert). Checks that the run completes (both stones
 // placed, every script line issued, Done), that the pick was accepted and executed (the placement
-// record of rank 1), and that no motion disturbed a stone nobody handled.
+// record of rank 1), and that no motion disturbed a stone nobody handled. It runs the simulator
+// in this process (`--can inproc`), the other of simulate's two machines (test_scenario_simulate
+// runs the heap-sim child).
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -45,7 +47,7 @@ TEST(SimulateSupervised, ScriptedOperatorStepsThroughAndPicksTheSecondBestSoluti
   std::ofstream(script) << kScript;
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
   ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones", "2",
-                 "--mode", "supervised", "--script", script.string()}),
+                 "--mode", "supervised", "--script", script.string(), "--can", "inproc"}),
             0);
 
   std::ifstream in(out / "report.json");
