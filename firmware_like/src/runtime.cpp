@@ -399,6 +399,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       break;
     case fsm::WorkKind::kGrasp: {
       grasp_open_m_.reset();
+      release_open_m_.reset();
       tasks::GraspRequest req;
       req.stone_id = stone;
       req.start = start;
@@ -582,6 +583,7 @@ void Runtime::poll_work(hal::Time now) {
         } else {
           grapple_command_ = {hal::GrappleMode::kOpen, r.grasp.open_m, 0.0};
           grasp_open_m_ = r.grasp.open_m;
+          if (r.grasp.release_open_m > 0.0) release_open_m_ = r.grasp.release_open_m;
           job_->phase = Phase::kOpening;
           job_->phase_start = now;
         }
@@ -705,9 +707,23 @@ void Runtime::advance_job(hal::Time now) {
         fail("grapple closed on nothing");
       }
       return;
-    case Phase::kReleasing:
-      if (grapple_.valid && !grapple_.holding &&
-          grapple_.opening >= std::min(config_.release_opening_m, release_target() - 0.02)) {
+    case Phase::kReleasing: {
+      // Released once the jaws are open to the release opening (checked free at the placement):
+      // jaws left near the stone drag it along on the retreat. Jaws that stop short (a map
+      // error) but let go and opened beyond release_opening_m count as released at the timeout.
+      const bool let_go = grapple_.valid && !grapple_.holding;
+      const bool open = let_go && grapple_.opening >= release_target() - 0.02;
+      const bool stalled =
+          let_go && in_phase > config_.grapple_timeout &&
+          grapple_.opening >= std::min(config_.release_opening_m, release_target() - 0.02);
+      if (stalled && !open) {
+        log_.write(now, "runtime",
+                   "\"event\":\"release_short\",\"opening_m\":" + num(grapple_.opening) +
+                       ",\"target_m\":" + num(release_target()));
+        console("jaws stopped at " + num(grapple_.opening) + " m of the release opening " +
+                num(release_target()) + " m");
+      }
+      if (open || stalled) {
         // Released: hold the jaws open and the arm at the release pose (the last setpoint) while
         // the retreat is planned from here; PlaceDone once the jaws are off the stone.
         grapple_command_ = hal::GrappleCommand{};
@@ -736,6 +752,7 @@ void Runtime::advance_job(hal::Time now) {
         fail("grapple did not release");
       }
       return;
+    }
   }
 }
 
@@ -778,6 +795,7 @@ bool Runtime::retreating() const {
 double Runtime::release_target() const {
   // The jaws open as far as the grasp planner opened them around this stone (checked against
   // its neighbours at the place pose), not wider.
+  if (release_open_m_) return *release_open_m_;
   return grasp_open_m_ ? *grasp_open_m_ : config_.release_target_m;
 }
 

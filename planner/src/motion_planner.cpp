@@ -849,8 +849,25 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
         set_down.error = approach.error;
         continue;
       }
-      retreat = straight_line(scene, kinematics, released, q_place, place_grapple, retreat_pose,
-                              settings, "retreat", 0.4);
+      // The widest release opening the place pose and the retreat allow, else the pick's.
+      released.opening = g.open_width;
+      retreat.error = "not tried";
+      const double widest =
+          std::min(scene.machine().grapple().max_opening,
+                   g.open_width + std::max(0.0, settings.release_extra_opening_m));
+      for (double w = widest; w > g.open_width + 1e-9 && !retreat.error.empty(); w -= 0.02) {
+        ArmQuery wide = released;
+        wide.opening = w;
+        wide.q = q_place;
+        if (!scene.valid(wide)) continue;
+        retreat = straight_line(scene, kinematics, wide, q_place, place_grapple, retreat_pose,
+                                settings, "retreat", 0.4);
+        if (retreat.error.empty()) released.opening = w;
+        break;  // one retreat check, at the widest opening valid at the place pose
+      }
+      if (!retreat.error.empty())
+        retreat = straight_line(scene, kinematics, released, q_place, place_grapple, retreat_pose,
+                                settings, "retreat", 0.4);
       if (!retreat.error.empty()) {
         set_down.error = retreat.error;
         continue;
@@ -902,7 +919,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     open.context = released;
     open.spline = JointSpline::fit({q_place}, machine.joint_limits());
     open.opening0 = g.contact_width;
-    open.opening1 = g.open_width;
+    open.opening1 = released.opening;
     segs.push_back(open);
     ok = ok && make_segments(scene, retreat.q, released, "retreat", settings, segs, message);
     if (!ok) {

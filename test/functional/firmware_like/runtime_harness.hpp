@@ -121,6 +121,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     }
     p.status = dt::ServiceStatus::kOk;
     p.open_m = 1.0;
+    p.release_open_m = release_open_m;
     p.approach = line(req.start, 1, -0.05, 1.0);
     return p;
   }
@@ -156,6 +157,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     return p;
   }
   double slew_step{0.3};
+  double release_open_m{0.0};     ///< GraspPlan::release_open_m (0: as open_m)
   bool no_survey_sweep{false};    ///< plan_motion(kSurveySweep) fails
   double place_slew_offset{0.0};  ///< added to the slew of every Place point (e.g. -2 pi)
 

@@ -37,6 +37,24 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
     EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
 }
 
+TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
+  // The grasp plan opens the jaws 1.0 m for the pick and allows 1.4 m at the placement: the
+  // retreat starts only once they are that wide (jaws left near the stone drag it along).
+  Rig rig(1);
+  rig.gm.release_open_m = 1.4;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }));
+  EXPECT_GE(rig.machine.true_opening(), 1.38);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  // Without a release opening the jaws release at the pick opening, as before.
+  Rig plain(1);
+  plain.command("start");
+  ASSERT_TRUE(plain.run_until([&] { return plain.runtime->retreating(); }));
+  EXPECT_LT(plain.machine.true_opening(), 1.1);
+  EXPECT_GE(plain.machine.true_opening(), 0.98);
+}
+
 TEST(RuntimeMock, SurveyStreamsItsSweepAcrossTheSiteBeforeTheStonesAreDetected) {
   Rig rig(1);
   rig.command("start");

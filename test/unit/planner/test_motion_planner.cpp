@@ -138,6 +138,7 @@ TEST(MotionPlanner, AnIterationBudgetTooSmallTimesOut) {
 TEST(PickAndPlace, SeededScenesGiveDenselyCollisionFreeTrajectoriesWithinLimits) {
   const ArmKinematics kin(machine());
   int exact = 0;
+  int opened_wider = 0;
   for (std::uint64_t seed = 1; seed <= 6; ++seed) {
     const auto rs = testing::random_scene(seed);
     const PlanningScene scene(machine(), rs.state);
@@ -165,8 +166,19 @@ TEST(PickAndPlace, SeededScenesGiveDenselyCollisionFreeTrajectoriesWithinLimits)
             rs.state.site_T_base * machine().base_T_grapple(end.q) * g.stone_T_grapple.inverse();
         EXPECT_LT((site_T_stone.translation() - rs.site_T_place.translation()).norm(), 2e-3);
       }
+    // The release opens at least as wide as the pick, wider where the place pose leaves room,
+    // and the retreat is checked (above) with the jaws that wide.
+    for (const auto& s : result.trajectory.segments)
+      if (s.name == "open_jaws") {
+        const auto& g = result.grasps.grasps[*result.grasp];
+        EXPECT_GE(s.opening1, g.open_width - 1e-9);
+        EXPECT_LE(s.opening1, machine().grapple().max_opening + 1e-9);
+        EXPECT_DOUBLE_EQ(s.context.opening, s.opening1);
+        if (s.opening1 > g.open_width + 0.01) ++opened_wider;
+      }
   }
   EXPECT_GE(exact, 5);
+  EXPECT_GE(opened_wider, 1);
 }
 
 TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {

@@ -215,7 +215,8 @@ class Runtime {
   hal::GrappleCommand grapple_command_{};
   bool grapple_dirty_{false};
   bool expect_holding_{false};
-  std::optional<double> grasp_open_m_;  ///< the approach opening of the current stone's grasp
+  std::optional<double> grasp_open_m_;    ///< the approach opening of the current stone's grasp
+  std::optional<double> release_open_m_;  ///< its release opening (GraspPlan::release_open_m)
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;

@@ -78,6 +78,11 @@ struct MotionSettings {
   double approach_distance_m{0.6};
   double hover_m{0.1};
   double retreat_m{0.5};
+  /// After the release the jaws open up to this much wider than at the pick, as far as the place
+  /// pose and the retreat leave room (checked down in 2 cm steps): jaws left at the pick opening
+  /// touched a stone that had settled a centimetre after its release and dragged it 0.64 m off
+  /// its seat during the retreat (`drystone simulate`). 0: open to the pick opening only.
+  double release_extra_opening_m{0.3};
   double approach_cone_rad{0.7};  ///< largest tilt of a candidate approach direction
   std::size_t approach_rings{3};
   std::size_t approach_azimuths{8};

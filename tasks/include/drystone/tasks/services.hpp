@@ -102,6 +102,9 @@ struct GraspPlan {
   std::string detail;   ///< kNeedsFlip: which face must go down
   Trajectory approach;  ///< from start to the grasp pose (jaws open)
   double open_m{1.0};   ///< jaw opening for the approach, m
+  /// Jaw opening to release the stone at its placement and retreat with, m (checked free there;
+  /// at least open_m); 0: open_m.
+  double release_open_m{0.0};
   double close_pressure_pa{25e6};
 };
 

@@ -151,6 +151,7 @@ class MockMachine {
   /// Ground truth, unaffected by sensor faults.
   const model::JointVector& true_position() const { return position_; }
   const model::JointVector& true_velocity() const { return velocity_; }
+  double true_opening() const { return opening_; }  ///< m, jaw tip distance
   Time now() const { return now_; }
 
  private:
