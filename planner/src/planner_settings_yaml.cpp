@@ -78,7 +78,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("min_joint_slot_m", s.min_joint_slot_m, kNonNegative);
   real("covered_face_m", s.covered_face_m, kNonNegative);
   real("joint_neighbour_rise_m", s.joint_neighbour_rise_m, kNonNegative);
-  real("face_inset_m", s.face_inset_m, kNonNegative);
+  real("face_inset_m", s.face_inset_m, kAny);  // < 0: proud of the face, checked below
   real("min_other_face_down", s.min_other_face_down, kCosine);
   flag("level_beds", s.level_beds);
   flag("course_poses", s.course_poses);
@@ -184,6 +184,11 @@ void validate_planner_settings(const PlannerSettings& settings, const std::strin
     if (broken)
       throw InputError(source + ": planner." + key + ": " + broken + " (got " + number(v) + ")");
   }
+  // A stone set proud of the face must still pass the protrusion check it is posed for.
+  if (!(settings.face_inset_m > -settings.max_protrusion_m))
+    throw InputError(source + ": planner.face_inset_m: must be > -max_protrusion_m (" +
+                     number(-settings.max_protrusion_m) + ") (got " +
+                     number(settings.face_inset_m) + ")");
 }
 
 void apply_planner_yaml(const std::string& yaml_text, const std::filesystem::path& name,

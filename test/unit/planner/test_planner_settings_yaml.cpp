@@ -69,6 +69,14 @@ TEST(PlannerSettingsYaml, BadValuesNameFileAndField) {
   EXPECT_NE(error_of("planner: 3\n").find("expected a mapping"), std::string::npos);
 }
 
+TEST(PlannerSettingsYaml, AStoneMayBeSetProudOfTheFaceOnlyWithinTheProtrusionTolerance) {
+  EXPECT_EQ(error_of("planner:\n  face_inset_m: -0.025\n"), "");  // max_protrusion_m 0.04
+  EXPECT_NE(error_of("planner:\n  face_inset_m: -0.05\n")
+                .find("planner.face_inset_m: must be > -max_protrusion_m (-0.04) (got -0.05)"),
+            std::string::npos);
+  EXPECT_EQ(error_of("planner:\n  face_inset_m: -0.05\n  max_protrusion_m: 0.06\n"), "");
+}
+
 TEST(PlannerSettingsYaml, AllOrNothing) {
   PlannerSettings settings;
   EXPECT_THROW(apply_planner_yaml("planner:\n  seat_tries: 5\n  knn: 0\n", "site.yaml", settings),

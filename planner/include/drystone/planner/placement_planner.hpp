@@ -54,7 +54,10 @@ struct PlannerSettings {
   double min_joint_slot_m{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
-  double face_inset_m{0.01};        ///< stones are posed this far inside the face
+  /// Stones are posed with their most outward point this far inside the face; negative: proud of
+  /// it (at most max_protrusion_m), so that more of a rounded face lies within the report's
+  /// 10 cm "covered" band.
+  double face_inset_m{0.01};
   double min_other_face_down{0.5};  ///< the non-face side of the edge must point down
   /// Besides the paper's pose (edge on the rim, face on the target face), also try the pose with
   /// the edge's other face (the bed) turned level and the face yawed onto the target face.
