@@ -70,9 +70,16 @@ namespace {
 
 void run_plan(CLI::App& command, const PlanOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
-  // Planner settings: defaults, then the site's `planner:` section, then --planner-set; all
-  // checked before any work starts.
+  // Planner settings: the virtual build's defaults, then the site's `planner:` section, then
+  // --planner-set; all checked before any work starts. The virtual build sets its stones 2 cm
+  // proud of the face (more of each rounded face within the report's 10 cm "covered" band) and
+  // checks the whole wall for every placement (3 s): paper-wall seeds 1-3 placed 23 / 25 / 22,
+  // all stable, wall height 0 / 0.5 / 0.5 m, against 23 / 24 / 25, all stable, 0 / 0 / 0 m
+  // with the library defaults (docs/status.md, session 7). The controller keeps the library
+  // defaults (its 6-stone run placed 5 of 6 with these, 6 of 6 without).
   planner::PlannerSettings settings;
+  settings.face_inset_m = -0.02;
+  settings.whole_wall_check_s = 3.0;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -212,7 +219,8 @@ void add_plan_command(CLI::App& app) {
   for (const auto& key : planner::planner_setting_keys()) keys += (keys.empty() ? "" : ", ") + key;
   plan->add_option("--planner-set", options->planner_set,
                    "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
-                   "planner: section). Keys: " +
+                   "planner: section; plan's defaults differ from the library's in "
+                   "face_inset_m=-0.02 and whole_wall_check_s=3). Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }
