@@ -793,8 +793,8 @@ bool Runtime::retreating() const {
 }
 
 double Runtime::release_target() const {
-  // The jaws open as far as the grasp planner opened them around this stone (checked against
-  // its neighbours at the place pose), not wider.
+  // As wide as the grasp plan allows at the placement (GraspPlan::release_open_m: checked free at
+  // the place pose and along the retreat), else as wide as at the pick, never wider.
   if (release_open_m_) return *release_open_m_;
   return grasp_open_m_ ? *grasp_open_m_ : config_.release_target_m;
 }

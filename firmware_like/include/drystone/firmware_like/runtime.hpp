@@ -110,7 +110,9 @@ struct RuntimeConfig {
   double arrival_tolerance{0.03};   ///< rad|m, end of a trajectory reached
   hal::Duration arrival_timeout{std::chrono::seconds(10)};  ///< after the trajectory's end
   hal::Duration grapple_timeout{std::chrono::seconds(10)};  ///< open/close must finish by then
-  double release_opening_m{0.3};  ///< Place: released when opened beyond this (or the target)
+  /// Place: released once the jaws reach the release target; jaws that stop short count as
+  /// released at grapple_timeout when they let go and opened beyond this.
+  double release_opening_m{0.3};
   /// Place: jaw opening commanded to let go, m, when the grasp did not say (else the grasp's
   /// approach opening). After the release the Place work retreats (MotionGoal::kRetreat) before
   /// it reports PlaceDone.
