@@ -32,6 +32,21 @@ std::size_t stage_count(const PlanResult& result, const std::string& stage) {
   return 0;
 }
 
+// The best placement of `result` as a stone of the wall (settled pose).
+physics::PlacedStone best_as_placed(const std::vector<StoneAttributes>& attributes,
+                                    const PlanResult& result) {
+  return {attributes[result.ranked.front().stone_index].stone,
+          result.ranked.front().settled_site_T_stone};
+}
+
+// Stones 0 .. count-1 but the one `result` placed.
+std::vector<std::size_t> all_but_best(std::size_t count, const PlanResult& result) {
+  std::vector<std::size_t> rest;
+  for (std::size_t i = 0; i < count; ++i)
+    if (i != result.ranked.front().stone_index) rest.push_back(i);
+  return rest;
+}
+
 TEST(PlacementPlanner, EmptyInventoryIsAStatus) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
@@ -189,12 +204,8 @@ TEST(PlacementPlanner,
   on_edge.linear() = Eigen::AngleAxisd(40.0 * M_PI / 180.0, Vector3::UnitX()).toRotationMatrix();
   on_edge.translation() = Vector3(2.0, 2.5, 0.4 * std::sqrt(0.5) + 0.01);
   const std::vector<physics::PlacedStone> placed = {
-      {attributes[first.ranked.front().stone_index].stone,
-       first.ranked.front().settled_site_T_stone},
-      {&cube, on_edge * cube.canonical_T_source.inverse()}};
-  std::vector<std::size_t> rest;
-  for (std::size_t i = 0; i < 3; ++i)
-    if (i != first.ranked.front().stone_index) rest.push_back(i);
+      best_as_placed(attributes, first), {&cube, on_edge * cube.canonical_T_source.inverse()}};
+  const auto rest = all_but_best(3, first);
   // The falling cube is no reason to reject a candidate.
   const auto second = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
   ASSERT_EQ(second.status, PlanStatus::kPlaced) << second.reason;
@@ -222,12 +233,8 @@ TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedS
   EXPECT_EQ(first.rejections.count("robustness_failed"), 0u);
   // Shifted by 0.6 m, a start beside the first stone lies inside it: the stones fly apart, so
   // the candidate next to it fails and a later one is taken (or none).
-  const std::vector<physics::PlacedStone> placed = {
-      {attributes[first.ranked.front().stone_index].stone,
-       first.ranked.front().settled_site_T_stone}};
-  std::vector<std::size_t> rest;
-  for (std::size_t i = 0; i < 3; ++i)
-    if (i != first.ranked.front().stone_index) rest.push_back(i);
+  const std::vector<physics::PlacedStone> placed = {best_as_placed(attributes, first)};
+  const auto rest = all_but_best(3, first);
   settings.robust_offset_m = 0.6;
   const auto far = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
   EXPECT_GE(far.rejections.count("robustness_failed"), 1u);
