@@ -6,7 +6,8 @@
 // (digitize's meshes are the simulator's). Checks that stones get placed, that no motion
 // disturbed a stone nobody handled nor shifted one in the wall, that the survey found and
 // localised every stone within 5 cm / 5 deg, that every turned stone was found again within
-// 5 cm / 5 deg, and that every output exists.
+// 5 cm / 5 deg, that no released stone was dragged off its seat by the retreat, and that every
+// output exists.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -60,6 +61,10 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   if (DRYSTONE_SIMULATE_CHECK_WALL_SHIFT) {  // nor a stone already in the wall
     EXPECT_LT(sim.at("wall_max_shift_after_placement_m").get<double>(), 0.05);
   }
+  // The jaws open wide before the retreat: no released stone is dragged off its seat (jaws left
+  // at the pick opening dragged one 0.64 m; with the wide release, 5.5 cm at most, by a stone
+  // still settling).
+  EXPECT_LT(sim.at("max_shift_during_retreat_m").get<double>(), 0.15);
   for (const auto& p : report.at("placements")) {
     EXPECT_TRUE(p.contains("execution_s"));
     EXPECT_GT(p.at("execution_s").get<double>(), 0.0);
