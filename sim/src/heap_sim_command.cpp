@@ -300,9 +300,16 @@ void run(const Options& o) {
       const ssize_t n = ::recvfrom(debug->fd(), buffer.data(), buffer.size(), 0,
                                    reinterpret_cast<sockaddr*>(&from), &from_len);
       if (n <= 0) continue;
-      const std::string reply =
+      std::string reply =
           handle_debug(sim, lockstep, std::string(buffer.data(), static_cast<std::size_t>(n)), quit)
               .dump();
+      // One reply is one datagram: a site too large for it gets an error, not silence.
+      if (reply.size() > 65000)
+        reply = nlohmann::json{{"ok", false},
+                               {"error", "reply of " + std::to_string(reply.size()) +
+                                             " bytes exceeds one UDP datagram (" +
+                                             std::to_string(sim.stone_count()) + " stones)"}}
+                    .dump();
       if (::sendto(debug->fd(), reply.data(), reply.size(), 0, reinterpret_cast<sockaddr*>(&from),
                    from_len) < 0)
         spdlog::error("heap-sim: debug reply of {} bytes not sent", reply.size());
