@@ -145,12 +145,16 @@ class ChildProcessHeap final : public SimulatedHeap {
     std::string host;
     std::uint16_t remote = 0, local = 0;
     parse_uri(o.can_uri, host, remote, local);
-    if (remote == 0) remote = free_port();
-    if (local == 0) local = free_port();
-    // Our LiDAR sockets first, so that the child has somewhere to send from its first step.
+    // Our LiDAR sockets first (held, so the free CAN ports below cannot be theirs), so that the
+    // child has somewhere to send from its first step.
     auto [left, right] = bind_port_pair();
     lidar_[0] = std::move(left);
     lidar_[1] = std::move(right);
+    if (remote != 0 && remote == local)
+      throw InputError("--can '" + o.can_uri + "': REMOTE_PORT and LOCAL_PORT must differ");
+    const bool pick_remote = remote == 0, pick_local = local == 0;
+    while (pick_remote && (remote == 0 || remote == local)) remote = free_port();
+    while (pick_local && (local == 0 || local == remote)) local = free_port();
     for (auto& s : lidar_) {
       const int size = 8 << 20;  // a 20 ms step is ~30 packets; generous for a loaded machine
       (void)::setsockopt(s->fd(), SOL_SOCKET, SO_RCVBUF, &size, sizeof size);

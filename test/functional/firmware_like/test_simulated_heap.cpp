@@ -173,6 +173,8 @@ TEST(SimulatedHeap, ACanUriOffLoopbackOrNotCannelloniIsBadInput) {
   EXPECT_THROW((void)dfl::make_child_process_heap(two_stone_site(), o, {}), drystone::InputError);
   o.can_uri = "cannelloni:127.0.0.1:70000:0";
   EXPECT_THROW((void)dfl::make_child_process_heap(two_stone_site(), o, {}), drystone::InputError);
+  o.can_uri = "cannelloni:127.0.0.1:20000:20000";
+  EXPECT_THROW((void)dfl::make_child_process_heap(two_stone_site(), o, {}), drystone::InputError);
 }
 
 TEST(SimulatedHeap, AHeapSimThatCannotStartIsReportedWithItsExitStatus) {
