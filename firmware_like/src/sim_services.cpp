@@ -1090,13 +1090,14 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
                     result.grasps.grasps[*result.grasp].stone_T_grapple.inverse(Eigen::Isometry),
                     request.site_T_stone_goal);
   // The jaw opening of the approach: the gap at the start of the close_jaws segment.
+  // and the release opening: where the open_jaws segment ends (the motion planner opens wider
+  // than at the pick where the place pose and the retreat leave room).
   out.open_m = 1.0;
-  for (const auto& seg : result.trajectory.segments)
+  for (const auto& seg : result.trajectory.segments) {
     if (seg.name == "close_jaws") out.open_m = seg.opening0;
-  // The release opening: where the open_jaws segment ends (the motion planner opens wider than
-  // at the pick where the place pose and the retreat leave room).
-  for (const auto& seg : result.trajectory.segments)
-    if (seg.name == "open_jaws") out.release_open_m = std::max(seg.opening1, out.open_m);
+    if (seg.name == "open_jaws") out.release_open_m = seg.opening1;
+  }
+  out.release_open_m = std::max(out.release_open_m, out.open_m);
   out.status = tasks::ServiceStatus::kOk;
   out.approach = std::move(approach);
   out.detail = fmt::format("grasp planned in {:.2f} s, motion {:.1f} s", seconds,

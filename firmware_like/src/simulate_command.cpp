@@ -173,7 +173,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   std::unique_ptr<SimulatedHeap> simulated;
   const bool in_process = o.can == "inproc";
   if (in_process) {
-    simulated = make_in_process_heap(site, machine, site.inventory.seed, sink);
+    simulated = make_in_process_heap(site, machine, dbc, site.inventory.seed, sink);
   } else {
     ChildHeapOptions child;
     child.can_uri = o.can;

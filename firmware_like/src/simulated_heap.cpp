@@ -36,12 +36,11 @@ namespace {
 
 class InProcessHeap final : public SimulatedHeap {
  public:
-  InProcessHeap(const model::SiteSpec& site, const model::MachineModel& machine, std::uint64_t seed,
-                LidarSink sink)
-      : dbc_(hal::Dbc::from_file(hal::default_heap_dbc_path())),
-        machine_bus_(network_.open("can")),
+  InProcessHeap(const model::SiteSpec& site, const model::MachineModel& machine,
+                const hal::Dbc& dbc, std::uint64_t seed, LidarSink sink)
+      : machine_bus_(network_.open("can")),
         controller_bus_(network_.open("can")),
-        heap_(site, machine, dbc_, *machine_bus_, config(seed)) {
+        heap_(site, machine, dbc, *machine_bus_, config(seed)) {
     heap_.set_lidars_active(false);
     heap_.set_lidar_sink(std::move(sink));
   }
@@ -68,7 +67,6 @@ class InProcessHeap final : public SimulatedHeap {
     c.seed = seed;
     return c;
   }
-  hal::Dbc dbc_;
   hal::InprocNetwork network_;
   std::unique_ptr<hal::InprocBus> machine_bus_, controller_bus_;
   sim::HeapSimulator heap_;
@@ -220,7 +218,8 @@ class ChildProcessHeap final : public SimulatedHeap {
     read_truth(r);
   }
   hal::Time now() const override { return now_; }
-  hal::Duration control_period() const override { return std::chrono::milliseconds(10); }
+  // The child runs the default HeapSimConfig, as make_in_process_heap does.
+  hal::Duration control_period() const override { return sim::HeapSimConfig{}.control_period; }
   void set_lidars_active(bool active) override { lidars_active_ = active; }
   std::size_t stone_count() const override { return stones_.size(); }
   const model::Stone& stone(std::size_t i) const override { return stones_.at(i); }
@@ -243,30 +242,17 @@ class ChildProcessHeap final : public SimulatedHeap {
  private:
   static void parse_uri(const std::string& uri, std::string& host, std::uint16_t& remote,
                         std::uint16_t& local) {
-    // cannelloni:HOST:REMOTE:LOCAL, as hal::open_can_bus reads it (that parser also checks it).
-    const std::string scheme = "cannelloni:";
-    if (uri.rfind(scheme, 0) != 0)
+    if (uri.rfind("cannelloni:", 0) != 0)
       throw InputError("--can '" + uri +
                        "': the heap-sim child speaks cannelloni (cannelloni:HOST:REMOTE:LOCAL); "
                        "use inproc for the in-process simulator");
-    const std::string rest = uri.substr(scheme.size());
-    const auto last = rest.rfind(':');
-    const auto middle = last == std::string::npos ? last : rest.rfind(':', last - 1);
-    if (last == std::string::npos || middle == std::string::npos || middle == 0)
-      throw InputError("--can '" + uri + "': expected cannelloni:HOST:REMOTE_PORT:LOCAL_PORT");
-    host = rest.substr(0, middle);
-    auto port = [&](const std::string& text, const char* what) {
-      try {
-        std::size_t used = 0;
-        const long v = std::stol(text, &used);
-        if (used == text.size() && v >= 0 && v <= 65535) return static_cast<std::uint16_t>(v);
-      } catch (const std::exception&) {
-      }
-      throw InputError("--can '" + uri + "': " + what + " must be a port 0-65535 (got '" + text +
-                       "')");
-    };
-    remote = port(rest.substr(middle + 1, last - middle - 1), "REMOTE_PORT");
-    local = port(rest.substr(last + 1), "LOCAL_PORT");
+    hal::CannelloniUri c;
+    try {
+      c = hal::parse_cannelloni_uri(uri);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(std::string("--can: ") + e.what());
+    }
+    host = c.host, remote = c.remote_port, local = c.local_port;
     in_addr a{};
     if (::inet_pton(AF_INET, host.c_str(), &a) != 1 || (ntohl(a.s_addr) >> 24) != 127)
       throw InputError("--can '" + uri +
@@ -498,8 +484,9 @@ class ChildProcessHeap final : public SimulatedHeap {
 
 std::unique_ptr<SimulatedHeap> make_in_process_heap(const model::SiteSpec& site,
                                                     const model::MachineModel& machine,
-                                                    std::uint64_t seed, LidarSink sink) {
-  return std::make_unique<InProcessHeap>(site, machine, seed, std::move(sink));
+                                                    const hal::Dbc& dbc, std::uint64_t seed,
+                                                    LidarSink sink) {
+  return std::make_unique<InProcessHeap>(site, machine, dbc, seed, std::move(sink));
 }
 
 std::unique_ptr<SimulatedHeap> make_child_process_heap(const model::SiteSpec& site,

@@ -28,6 +28,22 @@ std::uint16_t port(std::string_view uri, std::string_view text, const char* whic
 
 }  // namespace
 
+CannelloniUri parse_cannelloni_uri(std::string_view uri) {
+  constexpr std::string_view scheme = "cannelloni:";
+  if (uri.substr(0, scheme.size()) != scheme) bad_uri(uri, "not a cannelloni: URI");
+  const std::string_view rest = uri.substr(scheme.size());
+  // HOST:REMOTE_PORT:LOCAL_PORT; the host is everything before the last two colons.
+  const auto last = rest.rfind(':');
+  if (last == std::string_view::npos || last == 0) bad_uri(uri, "missing REMOTE_PORT:LOCAL_PORT");
+  const auto middle = rest.rfind(':', last - 1);
+  if (middle == std::string_view::npos || middle == 0) bad_uri(uri, "missing HOST or a port");
+  CannelloniUri c;
+  c.host = std::string(rest.substr(0, middle));
+  c.remote_port = port(uri, rest.substr(middle + 1, last - middle - 1), "REMOTE_PORT");
+  c.local_port = port(uri, rest.substr(last + 1), "LOCAL_PORT");
+  return c;
+}
+
 std::unique_ptr<CanBus> open_can_bus(std::string_view uri, const CanBusOptions& options) {
   const auto colon = uri.find(':');
   if (colon == std::string_view::npos) bad_uri(uri, "no scheme");
@@ -39,16 +55,9 @@ std::unique_ptr<CanBus> open_can_bus(std::string_view uri, const CanBusOptions& 
     return std::make_unique<SocketCanBus>(std::string(rest));
   }
   if (scheme == "cannelloni") {
-    // HOST:REMOTE_PORT:LOCAL_PORT; the host is everything before the last two colons.
-    const auto last = rest.rfind(':');
-    if (last == std::string_view::npos || last == 0) bad_uri(uri, "missing REMOTE_PORT:LOCAL_PORT");
-    const auto middle = rest.rfind(':', last - 1);
-    if (middle == std::string_view::npos || middle == 0) bad_uri(uri, "missing HOST or a port");
-    const std::string_view host = rest.substr(0, middle);
-    const auto remote = port(uri, rest.substr(middle + 1, last - middle - 1), "REMOTE_PORT");
-    const auto local = port(uri, rest.substr(last + 1), "LOCAL_PORT");
-    if (remote == 0) bad_uri(uri, "REMOTE_PORT must not be 0");
-    return std::make_unique<CannelloniBus>(std::string(host), remote, local);
+    const CannelloniUri c = parse_cannelloni_uri(uri);
+    if (c.remote_port == 0) bad_uri(uri, "REMOTE_PORT must not be 0");
+    return std::make_unique<CannelloniBus>(c.host, c.remote_port, c.local_port);
   }
   if (scheme == "inproc") {
     if (options.inproc_network == nullptr)

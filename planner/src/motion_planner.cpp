@@ -849,23 +849,29 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
         set_down.error = approach.error;
         continue;
       }
-      // The widest release opening the place pose and the retreat allow, else the pick's.
+      // The widest release opening (2 cm steps) valid at the place pose; the retreat with it,
+      // else with the pick's opening.
       released.opening = g.open_width;
-      retreat.error = "not tried";
-      const double widest =
-          std::min(scene.machine().grapple().max_opening,
-                   g.open_width + std::max(0.0, settings.release_extra_opening_m));
-      for (double w = widest; w > g.open_width + 1e-9 && !retreat.error.empty(); w -= 0.02) {
-        ArmQuery wide = released;
-        wide.opening = w;
-        wide.q = q_place;
-        if (!scene.valid(wide)) continue;
-        retreat = straight_line(scene, kinematics, wide, q_place, place_grapple, retreat_pose,
-                                settings, "retreat", 0.4);
-        if (retreat.error.empty()) released.opening = w;
-        break;  // one retreat check, at the widest opening valid at the place pose
+      double wide = g.open_width;
+      for (double w = std::min(scene.machine().grapple().max_opening,
+                               g.open_width + std::max(0.0, settings.release_extra_opening_m));
+           w > g.open_width + 1e-9; w -= 0.02) {
+        ArmQuery at_place = released;
+        at_place.opening = w;
+        at_place.q = q_place;
+        if (scene.valid(at_place)) {
+          wide = w;
+          break;
+        }
       }
-      if (!retreat.error.empty())
+      if (wide > g.open_width) {
+        ArmQuery wide_open = released;
+        wide_open.opening = wide;
+        retreat = straight_line(scene, kinematics, wide_open, q_place, place_grapple, retreat_pose,
+                                settings, "retreat", 0.4);
+        if (retreat.error.empty()) released.opening = wide;
+      }
+      if (released.opening == g.open_width)
         retreat = straight_line(scene, kinematics, released, q_place, place_grapple, retreat_pose,
                                 settings, "retreat", 0.4);
       if (!retreat.error.empty()) {

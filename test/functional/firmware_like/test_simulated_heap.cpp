@@ -56,7 +56,7 @@ struct Rig {
       o.seed = site.inventory.seed;
       heap = dfl::make_child_process_heap(site, o, sink);
     } else {
-      heap = dfl::make_in_process_heap(site, machine, site.inventory.seed, sink);
+      heap = dfl::make_in_process_heap(site, machine, dbc, site.inventory.seed, sink);
     }
     hal::HeapDriverConfig dc;
     dc.joint_limits = machine.joint_limits();

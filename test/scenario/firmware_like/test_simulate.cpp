@@ -19,19 +19,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "drystone/firmware_like/cli.hpp"
+#include "../run_drystone.hpp"
 
 namespace fs = std::filesystem;
 
-namespace {
-
-int run(std::vector<std::string> args) {
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  return drystone::firmware_like::run_cli(static_cast<int>(argv.size()), argv.data());
-}
-
-}  // namespace
+using drystone::testing::run_drystone;
 
 TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   const fs::path out =
@@ -40,9 +32,9 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
   // The machine is `drystone heap-sim` as a child process (the default link: cannelloni and
   // VLP-16 packets over loopback UDP, lockstep).
-  ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones",
-                 DRYSTONE_SIMULATE_STONES, "--heap-sim-exe",
-                 std::string(DRYSTONE_BINARY_DIR) + "/bin/drystone"}),
+  ASSERT_EQ(run_drystone({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones",
+                          DRYSTONE_SIMULATE_STONES, "--heap-sim-exe",
+                          std::string(DRYSTONE_BINARY_DIR) + "/bin/drystone"}),
             0);
   for (const char* f :
        {"report.json", "asbuilt.ply", "target.ply", "placements.json", "events.jsonl"})

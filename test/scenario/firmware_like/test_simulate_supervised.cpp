@@ -17,17 +17,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "drystone/firmware_like/cli.hpp"
+#include "../run_drystone.hpp"
 
 namespace fs = std::filesystem;
+using drystone::testing::run_drystone;
 
 namespace {
-
-int run(std::vector<std::string> args) {
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  return drystone::firmware_like::run_cli(static_cast<int>(argv.size()), argv.data());
-}
 
 // The operator steps every gated transition, turns a stone over when the flip alert asks (the
 // loop's sim-side flip does the turning), and in the first Select takes the second-best solution.
@@ -46,9 +41,10 @@ TEST(SimulateSupervised, ScriptedOperatorStepsThroughAndPicksTheSecondBestSoluti
   const fs::path script = out / "operator.script";
   std::ofstream(script) << kScript;
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
-  ASSERT_EQ(run({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones", "2",
-                 "--mode", "supervised", "--script", script.string(), "--can", "inproc"}),
-            0);
+  ASSERT_EQ(
+      run_drystone({"drystone", "simulate", "--site", site, "--out", out.string(), "--stones", "2",
+                    "--mode", "supervised", "--script", script.string(), "--can", "inproc"}),
+      0);
 
   std::ifstream in(out / "report.json");
   const auto report = nlohmann::json::parse(in);

@@ -12,26 +12,18 @@
 
 #include <nlohmann/json.hpp>
 
-#include "drystone/firmware_like/cli.hpp"
+#include "../run_drystone.hpp"
 
 namespace fs = std::filesystem;
 
-namespace {
-
-int run(std::vector<std::string> args) {
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  return drystone::firmware_like::run_cli(static_cast<int>(argv.size()), argv.data());
-}
-
-}  // namespace
+using drystone::testing::run_drystone;
 
 TEST(Plan, ASmallInventoryIsBuiltVirtuallyAndEveryOutputIsWritten) {
   const fs::path out = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "plan-4";
   fs::remove_all(out);
   const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
-  ASSERT_EQ(run({"drystone", "plan", "--site", site, "--out", out.string(), "--stones", "4",
-                 "--threads", "2"}),
+  ASSERT_EQ(run_drystone({"drystone", "plan", "--site", site, "--out", out.string(), "--stones",
+                          "4", "--threads", "2"}),
             0);
   for (const char* f :
        {"report.json", "asbuilt.ply", "target.ply", "placements.json", "face_coverage.txt"})

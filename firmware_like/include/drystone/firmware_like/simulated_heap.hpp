@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "drystone/hal/can_bus.hpp"
+#include "drystone/hal/dbc.hpp"
 #include "drystone/hal/time.hpp"
 #include "drystone/model/geometry.hpp"
 #include "drystone/model/machine_model.hpp"
@@ -66,9 +67,11 @@ class SimulatedHeap {
 };
 
 /// A sim::HeapSimulator in this process on an in-process CAN bus; `seed` as HeapSimConfig::seed.
+/// `machine` and `dbc` must outlive it.
 std::unique_ptr<SimulatedHeap> make_in_process_heap(const model::SiteSpec& site,
                                                     const model::MachineModel& machine,
-                                                    std::uint64_t seed, LidarSink sink);
+                                                    const hal::Dbc& dbc, std::uint64_t seed,
+                                                    LidarSink sink);
 
 struct ChildHeapOptions {
   /// The controller's view: cannelloni:HOST:REMOTE_PORT:LOCAL_PORT, HOST a loopback address;
