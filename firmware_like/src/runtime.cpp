@@ -44,6 +44,13 @@ double joint_error(std::size_t j, double a, double b) {
 /// kFollowing -> kLocalizing (detection).
 enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kReleasing };
 
+/// Digitize (paper 3.2) with a stone to scan: kChoose (digitize_next) -> kGrasp (plan_grasp with
+/// put_back, open, approach, close) -> kLift (to the scan station) -> kSpin (the spin, its
+/// returns recorded) -> kReconstruct (reconstruct_held) -> kPutBack (set-down where the stone
+/// lay, release, retreat) -> kLocate (locate_digitized) -> DigitizeDone. kGrasp, kLift and
+/// kPutBack run the phases of Grasp, Lift and Place.
+enum class DigitizeStage { kChoose, kGrasp, kLift, kSpin, kReconstruct, kPutBack, kLocate };
+
 }  // namespace
 
 void report_internal_error(std::string_view) {
@@ -107,11 +114,12 @@ struct Runtime::Job {
   std::size_t index{0};
   Phase phase{Phase::kPlanning};
   bool retreating{false};  ///< Place: released, now moving the jaws off the stone
+  DigitizeStage stage{DigitizeStage::kChoose};
   std::uint64_t run{0};
   hal::Time phase_start{0};
   struct Results {
     tasks::SurveyResult survey;
-    std::size_t remaining{0};
+    tasks::DigitizeTarget digitize;
     tasks::ServiceStatus status{tasks::ServiceStatus::kFailed};
     tasks::PlacementResult placement;
     tasks::GraspPlan grasp;
@@ -119,6 +127,23 @@ struct Runtime::Job {
   };
   // Shared with the tasks: a cancelled run may still be writing after the job is gone.
   std::shared_ptr<Results> r = std::make_shared<Results>();
+
+  /// The work whose phases this job runs now: a Digitize job runs those of Grasp, Lift and
+  /// Place while it picks the stone up, takes it to the scan station and sets it back down.
+  fsm::WorkKind acts_as() const {
+    if (kind != fsm::WorkKind::kDigitize) return kind;
+    switch (stage) {
+      case DigitizeStage::kGrasp:
+        return fsm::WorkKind::kGrasp;
+      case DigitizeStage::kLift:
+      case DigitizeStage::kSpin:
+        return fsm::WorkKind::kLift;
+      case DigitizeStage::kPutBack:
+        return fsm::WorkKind::kPlace;
+      default:
+        return fsm::WorkKind::kDigitize;
+    }
+  }
 };
 
 Runtime::Runtime(MachineLink& link, tasks::Executor& executor, tasks::WorldService& world,
@@ -164,7 +189,13 @@ std::string Runtime::status_line() const {
   if (job_) {
     static constexpr const char* kPhase[] = {"planning", "opening",    "moving",
                                              "closing",  "localizing", "releasing"};
-    s += ", " + std::string(to_string(job_->kind)) + ": " + kPhase[static_cast<int>(job_->phase)];
+    static constexpr const char* kStage[] = {"choosing",  "pick-up",        "to the scan station",
+                                             "spin scan", "reconstruction", "put-back",
+                                             "locating"};
+    s += ", " + std::string(to_string(job_->kind));
+    if (job_->kind == fsm::WorkKind::kDigitize && !job_->stone.empty())
+      s += " " + job_->stone + " (" + kStage[static_cast<int>(job_->stage)] + ")";
+    s += ": " + std::string(kPhase[static_cast<int>(job_->phase)]);
   }
   if (fsm_.pending()) s += ", waiting for step";
   if (!fsm_.open_alerts().empty())
@@ -375,7 +406,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
     }
     case fsm::WorkKind::kDigitize:
       g.add("digitize_next", [r, &world](tasks::TaskContext& ctx) {
-        r->status = world.digitize_next(r->remaining, ctx.token());
+        r->digitize = world.digitize_next(ctx.token());
         return tasks::TaskResult::ok();
       });
       break;
@@ -535,7 +566,7 @@ void Runtime::poll_work(hal::Time now) {
                      ",\"detail\":" + json_string(r.motion.detail));
       start_localizing_after_sweep(now);
     };
-    switch (job_->kind) {
+    switch (job_->acts_as()) {
       case fsm::WorkKind::kSurvey:
         if (job_->phase != Phase::kLocalizing) {
           follow_sweep_or_localize("no_survey_sweep");
@@ -549,13 +580,79 @@ void Runtime::poll_work(hal::Time now) {
         }
         break;
       case fsm::WorkKind::kDigitize:
-        if (r.status != tasks::ServiceStatus::kOk) {
-          failed(r.status, "");
-          break;
+        if (job_->stage == DigitizeStage::kChoose) {
+          if (r.digitize.status != tasks::ServiceStatus::kOk) {
+            failed(r.digitize.status, r.digitize.detail);
+            break;
+          }
+          if (r.digitize.scan_needed && !r.digitize.stone_id.empty()) {
+            // Pick it up on what the survey saw of it, to be set back down where it lies.
+            job_->stone = r.digitize.stone_id;
+            job_->stage = DigitizeStage::kGrasp;
+            log_.write(now, "work",
+                       "\"event\":\"digitize\",\"stone\":" + json_string(job_->stone) +
+                           ",\"remaining\":" + std::to_string(r.digitize.remaining));
+            console("digitize " + job_->stone + ": pick up, spin scan, put back (" +
+                    std::to_string(r.digitize.remaining) + " more to go)");
+            grasp_open_m_.reset();
+            release_open_m_.reset();
+            tasks::GraspRequest req;
+            req.stone_id = job_->stone;
+            req.start = joints_.position;
+            req.put_back = true;
+            auto rr = job_->r;
+            tasks::GraspMotionService& gm = grasp_motion_;
+            tasks::TaskGraph g("digitize_grasp");
+            g.add(
+                "plan_grasp",
+                [rr, &gm, req](tasks::TaskContext& ctx) {
+                  rr->grasp = gm.plan_grasp(req, ctx.token());
+                  return tasks::TaskResult::ok();
+                },
+                {}, config_.plan_budget);
+            job_->run = submit(std::move(g));
+            break;
+          }
+          e.kind = fsm::EventKind::kDigitizeDone;
+          e.index = r.digitize.remaining;
+          e.detail = r.digitize.detail;
+          complete_job(now, std::move(e));
+        } else if (job_->stage == DigitizeStage::kReconstruct) {
+          // No closed mesh (kNotFound): the stone is put back all the same, and left out.
+          if (r.status != tasks::ServiceStatus::kOk &&
+              r.status != tasks::ServiceStatus::kNotFound) {
+            failed(r.status, "reconstruction of " + job_->stone);
+            break;
+          }
+          job_->stage = DigitizeStage::kPutBack;
+          plan_job_motion(now, tasks::MotionGoal::kPlace, "digitize_put_back");
+        } else if (job_->stage == DigitizeStage::kLocate && job_->phase == Phase::kPlanning) {
+          // The sweep towards where it was set down: streamed (recorded), or none (an empty or
+          // failed plan): found from where the machine stands.
+          if (r.motion.status == tasks::ServiceStatus::kOk &&
+              r.motion.trajectory.points.size() >= 2) {
+            start_follow(r.motion.trajectory);
+          } else {
+            log_.write(now, "work",
+                       "\"event\":\"no_scan_sweep\",\"work_id\":" + std::to_string(job_->work_id) +
+                           ",\"status\":" + json_string(to_string(r.motion.status)) +
+                           ",\"detail\":" + json_string(r.motion.detail));
+            digitize_localize(now, false);
+          }
+        } else if (job_->stage == DigitizeStage::kLocate) {
+          if (r.status != tasks::ServiceStatus::kOk &&
+              r.status != tasks::ServiceStatus::kNotFound) {
+            failed(r.status, "locating " + job_->stone);
+            break;
+          }
+          // Not found where it was set down: left out of the build (the service says so).
+          e.kind = fsm::EventKind::kDigitizeDone;
+          e.index = r.digitize.remaining;
+          e.detail = job_->stone + (r.status == tasks::ServiceStatus::kOk
+                                        ? " digitized"
+                                        : " digitized, not found again: left out");
+          complete_job(now, std::move(e));
         }
-        e.kind = fsm::EventKind::kDigitizeDone;
-        e.index = r.remaining;
-        complete_job(now, std::move(e));
         break;
       case fsm::WorkKind::kPlan:
         if (r.placement.status == tasks::ServiceStatus::kNoSolution) {
@@ -574,7 +671,10 @@ void Runtime::poll_work(hal::Time now) {
         complete_job(now, std::move(e));
         break;
       case fsm::WorkKind::kGrasp:
-        if (r.grasp.status == tasks::ServiceStatus::kNeedsFlip) {
+        if (r.grasp.status == tasks::ServiceStatus::kNeedsFlip &&
+            job_->kind == fsm::WorkKind::kDigitize) {
+          failed(r.grasp.status, "no grasp to pick " + job_->stone + " up as it lies");
+        } else if (r.grasp.status == tasks::ServiceStatus::kNeedsFlip) {
           e.kind = fsm::EventKind::kFlipRequired;
           e.detail = r.grasp.detail;
           complete_job(now, std::move(e));
@@ -667,10 +767,18 @@ void Runtime::advance_job(hal::Time now) {
       }
       // Arrived: hold the final setpoint (position mode) while the grapple works.
       j.phase_start = now;
-      if (j.kind == fsm::WorkKind::kGrasp) {
+      const fsm::WorkKind as = j.acts_as();
+      if (as == fsm::WorkKind::kGrasp) {
         j.phase = Phase::kClosing;
         grapple_command_ = {hal::GrappleMode::kClose, 0.0, j.r->grasp.close_pressure_pa};
-      } else if (j.kind == fsm::WorkKind::kPlace && j.retreating) {
+      } else if (as == fsm::WorkKind::kPlace && j.retreating &&
+                 j.kind == fsm::WorkKind::kDigitize) {
+        follow_.reset();
+        stopping_ = true;
+        j.retreating = false;
+        j.stage = DigitizeStage::kLocate;  // sweep the LiDARs across it, then find it
+        plan_job_motion(now, tasks::MotionGoal::kScanSweep, "digitize_scan_sweep");
+      } else if (as == fsm::WorkKind::kPlace && j.retreating) {
         follow_.reset();
         stopping_ = true;
         fsm::Event e;
@@ -678,6 +786,14 @@ void Runtime::advance_job(hal::Time now) {
         complete_job(now, std::move(e));
       } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped || j.kind == fsm::WorkKind::kSurvey) {
         start_localizing_after_sweep(now);  // the arm holds the sweep's last setpoint meanwhile
+      } else if (j.kind == fsm::WorkKind::kDigitize && j.stage == DigitizeStage::kLocate) {
+        digitize_localize(now, false);  // the arm holds the sweep's last setpoint meanwhile
+      } else if (j.kind == fsm::WorkKind::kDigitize && j.stage == DigitizeStage::kLift) {
+        j.stage = DigitizeStage::kSpin;  // at the scan station: spin the stone there
+        plan_job_motion(now, tasks::MotionGoal::kSpinScan, "digitize_spin_scan");
+      } else if (j.kind == fsm::WorkKind::kDigitize && j.stage == DigitizeStage::kSpin) {
+        j.stage = DigitizeStage::kReconstruct;  // the arm holds the spin's last setpoint
+        digitize_localize(now, true);
       } else if (j.kind == fsm::WorkKind::kLift) {
         j.phase = Phase::kLocalizing;
         auto r = j.r;
@@ -697,7 +813,12 @@ void Runtime::advance_job(hal::Time now) {
       return;
     }
     case Phase::kClosing:
-      if (grapple_.valid && grapple_.holding) {
+      if (grapple_.valid && grapple_.holding && j.kind == fsm::WorkKind::kDigitize) {
+        expect_holding_ = true;
+        grapple_command_ = hal::GrappleCommand{};  // hold the grip
+        j.stage = DigitizeStage::kLift;
+        plan_job_motion(now, tasks::MotionGoal::kLift, "digitize_lift");
+      } else if (grapple_.valid && grapple_.holding) {
         expect_holding_ = true;
         grapple_command_ = hal::GrappleCommand{};  // hold the grip
         fsm::Event e;
@@ -728,32 +849,60 @@ void Runtime::advance_job(hal::Time now) {
         // the retreat is planned from here; PlaceDone once the jaws are off the stone.
         grapple_command_ = hal::GrappleCommand{};
         j.retreating = true;
-        j.phase = Phase::kPlanning;
-        j.phase_start = now;
-        tasks::MotionRequest req;
-        req.goal = tasks::MotionGoal::kRetreat;
-        req.stone_id = j.stone;
-        req.start = last_command_ && last_command_->mode == hal::JointCommandMode::kPosition
-                        ? last_command_->setpoint
-                        : joints_.position;
-        if (j.index < placement_.size()) req.site_T_stone_goal = placement_[j.index].site_T_stone;
-        auto r = j.r;
-        tasks::GraspMotionService& gm = grasp_motion_;
-        tasks::TaskGraph g("retreat");
-        g.add(
-            "plan_retreat",
-            [r, &gm, req](tasks::TaskContext& ctx) {
-              r->motion = gm.plan_motion(req, ctx.token());
-              return tasks::TaskResult::ok();
-            },
-            {}, config_.plan_budget);
-        j.run = submit(std::move(g));
+        plan_job_motion(now, tasks::MotionGoal::kRetreat, "retreat");
       } else if (in_phase > config_.grapple_timeout) {
         fail("grapple did not release");
       }
       return;
     }
   }
+}
+
+void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name) {
+  Job& j = *job_;
+  j.phase = Phase::kPlanning;
+  j.phase_start = now;
+  tasks::MotionRequest req;
+  req.goal = goal;
+  req.stone_id = j.stone;
+  // From the setpoint the arm holds (the last one streamed): the measured joints lag it.
+  req.start = last_command_ && last_command_->mode == hal::JointCommandMode::kPosition
+                  ? last_command_->setpoint
+                  : joints_.position;
+  if (j.kind != fsm::WorkKind::kDigitize && j.index < placement_.size())
+    req.site_T_stone_goal = placement_[j.index].site_T_stone;
+  auto r = j.r;
+  tasks::GraspMotionService& gm = grasp_motion_;
+  tasks::TaskGraph g(graph_name);
+  g.add(
+      "plan_motion",
+      [r, &gm, req](tasks::TaskContext& ctx) {
+        r->motion = gm.plan_motion(req, ctx.token());
+        return tasks::TaskResult::ok();
+      },
+      {}, config_.plan_budget);
+  j.run = submit(std::move(g));
+}
+
+void Runtime::digitize_localize(hal::Time now, bool reconstruct) {
+  Job& j = *job_;
+  j.phase = Phase::kLocalizing;
+  j.phase_start = now;
+  auto r = j.r;
+  tasks::WorldService& world = world_;
+  const std::string stone = j.stone;
+  tasks::TaskGraph g(reconstruct ? "reconstruct" : "locate_digitized");
+  if (reconstruct)
+    g.add("reconstruct_held", [r, &world, stone](tasks::TaskContext& ctx) {
+      r->status = world.reconstruct_held(stone, ctx.token());
+      return tasks::TaskResult::ok();
+    });
+  else
+    g.add("locate_digitized", [r, &world, stone](tasks::TaskContext& ctx) {
+      r->status = world.locate_digitized(stone, ctx.token());
+      return tasks::TaskResult::ok();
+    });
+  j.run = submit(std::move(g));
 }
 
 void Runtime::start_localizing_after_sweep(hal::Time now) {
@@ -782,13 +931,22 @@ void Runtime::start_localizing_after_sweep(hal::Time now) {
 
 bool Runtime::scan_sweeping() const {
   return job_ &&
-         (job_->kind == fsm::WorkKind::kRelocalizeFlipped ||
-          job_->kind == fsm::WorkKind::kSurvey) &&
+         (job_->kind == fsm::WorkKind::kRelocalizeFlipped || job_->kind == fsm::WorkKind::kSurvey ||
+          (job_->kind == fsm::WorkKind::kDigitize && job_->stage == DigitizeStage::kLocate)) &&
          job_->phase == Phase::kFollowing && follow_.has_value();
 }
 
 bool Runtime::retreating() const {
-  return job_ && job_->kind == fsm::WorkKind::kPlace && job_->retreating &&
+  return job_ && job_->acts_as() == fsm::WorkKind::kPlace && job_->retreating &&
+         job_->phase == Phase::kFollowing && follow_.has_value();
+}
+
+std::string Runtime::work_stone() const {
+  return job_ ? job_->stone : std::string();
+}
+
+bool Runtime::spin_scanning() const {
+  return job_ && job_->kind == fsm::WorkKind::kDigitize && job_->stage == DigitizeStage::kSpin &&
          job_->phase == Phase::kFollowing && follow_.has_value();
 }
 

@@ -56,6 +56,18 @@ void SimLidarFeed::end_step(hal::Time now, const model::JointVector& q, double o
   if (recording_ && !sweep_start_) sweep_start_ = step_start;
   LidarScan step;
   add_points(packets, q, opening_m, step);
+  if (recording_ && grapple_radius_m_ > 0.0) {
+    // A spin recording: the held stone's returns, each step in the grapple pose of its end (the
+    // rotator turns ~7 mrad per 10 ms step at its top speed: ~3 mm at 0.5 m).
+    perception::GrappleScan g;
+    g.site_T_grapple = site_T_base_ * machine_.base_T_grapple(q);
+    const double r2 = grapple_radius_m_ * grapple_radius_m_;
+    for (const auto& pt : step.site_points)
+      if ((pt.as_vector() - g.site_T_grapple.translation()).squaredNorm() <= r2)
+        g.points_site.push_back(pt.as_vector());
+    step.site_points = g.points_site;
+    if (!g.points_site.empty()) sweep_.grapple_scans.push_back(std::move(g));
+  }
   // One step's returns go into the sweep being recorded and into the requested scan alike.
   auto accumulate = [&](LidarScan& into, hal::Time since) {
     into.site_points.append(step.site_points);
@@ -116,14 +128,15 @@ void SimLidarFeed::add_points(const std::vector<std::pair<std::size_t, sim::Vlp1
   }
 }
 
-void SimLidarFeed::set_recording(bool on) {
+void SimLidarFeed::set_recording(bool on, double grapple_radius_m) {
   std::lock_guard lock(mutex_);
-  if (on && !recording_) {
+  if (on && (!recording_ || grapple_radius_m != grapple_radius_m_)) {
     sweep_ = LidarScan{};
     sweep_start_.reset();
     ++sweeps_;
   }
   recording_ = on;
+  grapple_radius_m_ = on ? grapple_radius_m : 0.0;
 }
 
 bool SimLidarFeed::recording() const {

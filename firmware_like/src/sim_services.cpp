@@ -3,8 +3,12 @@
 // here, in the runtime layer; the planners read no clock.
 #include "drystone/firmware_like/sim_services.hpp"
 
+#include "drystone/model/assert.hpp"
+
 #include "drystone/perception/detection.hpp"
+#include "drystone/perception/reconstruction.hpp"
 #include "drystone/perception/refinement.hpp"
+#include "drystone/physics/convex_hull.hpp"
 #include "drystone/planner/grasp_planner.hpp"
 #include "drystone/planner/planning_scene.hpp"
 
@@ -83,8 +87,45 @@ double max_joint_difference(const model::JointVector& a, const model::JointVecto
 // ---------------------------------------------------------------- SimGroundTruth
 
 SimGroundTruth::SimGroundTruth(std::vector<model::Stone> stones) : stones_(std::move(stones)) {
-  for (std::size_t i = 0; i < stones_.size(); ++i) index_[stones_[i].id] = i;
+  for (std::size_t i = 0; i < stones_.size(); ++i) {
+    index_[stones_[i].id] = i;
+    models_.push_back(std::make_shared<const model::Stone>(stones_[i]));
+  }
+  true_T_model_.assign(stones_.size(), model::Transform::Identity());
   snapshot_.site_T_stone.assign(stones_.size(), model::Transform::Identity());
+}
+
+std::shared_ptr<const model::Stone> SimGroundTruth::model(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  return models_.at(index);
+}
+
+void SimGroundTruth::set_model(std::size_t index, model::Stone stone,
+                               const model::Transform& true_T_model, bool digitized) {
+  DRYSTONE_DEMAND(stone.id == stones_.at(index).id, "a stone's model keeps the stone's id");
+  std::lock_guard lock(mutex_);
+  models_.at(index) = std::make_shared<const model::Stone>(std::move(stone));
+  true_T_model_.at(index) = true_T_model;
+  if (digitized) digitized_.insert(index);
+  // The estimates of the old model's frame mean nothing for the new one.
+  estimate_.erase(index);
+  loose_estimate_.erase(index);
+}
+
+model::Transform SimGroundTruth::true_T_model(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  return true_T_model_.at(index);
+}
+
+bool SimGroundTruth::is_digitized(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  return digitized_.count(index) > 0;
+}
+
+model::Transform SimGroundTruth::true_model_pose(std::size_t index,
+                                                 const Snapshot& snapshot) const {
+  std::lock_guard lock(mutex_);
+  return snapshot.site_T_stone.at(index) * true_T_model_.at(index);
 }
 
 void SimGroundTruth::publish(Snapshot snapshot) {
@@ -205,7 +246,7 @@ model::Transform SimGroundTruth::believed_pose(std::size_t index, const Snapshot
   if (auto e = estimate(index)) return *e;
   if (snapshot.held != index && !is_placed(index))
     if (auto e = loose_estimate(index)) return *e;
-  return snapshot.site_T_stone.at(index);
+  return true_model_pose(index, snapshot);
 }
 
 // ---------------------------------------------------------------- SimWorldService
@@ -217,8 +258,14 @@ SimWorldService::SimWorldService(SimGroundTruth& truth, const model::SiteSpec& s
       terrain_(terrain),
       wall_(site.wall, terrain),
       planner_(wall_, terrain_, settings),
-      attributes_(truth.stones().size()) {
+      attributes_(truth.stones().size()),
+      attribute_models_(truth.stones().size()) {
   attribute_settings_.fpfh_radius_m = settings.fpfh_radius_m;
+}
+
+void SimWorldService::set_spin_scan_digitize(bool on) {
+  std::lock_guard lock(mutex_);
+  spin_scan_digitize_ = on;
 }
 
 tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& cancel) {
@@ -302,7 +349,7 @@ tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& canc
     detection_used[p.detection] = true;
     const perception::Detection& d = detected.detections[p.detection];
     SurveyedStone& out = surveyed[p.stone];
-    out = {d.points, d.box.pose.translation(), d.box.extents(), d.ground_z_m};
+    out = {d.points, d.points, d.box.pose.translation(), d.box.extents(), d.ground_z_m};
     const double reach = 0.5 * d.box.extents().norm() + survey_params_.prior_error_margin_m +
                          survey_params_.ground_search_margin_m;
     for (const auto& v : free_points)
@@ -354,38 +401,299 @@ tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& canc
   return r;
 }
 
-tasks::ServiceStatus SimWorldService::digitize_next(std::size_t& remaining,
-                                                    const tasks::CancellationToken& cancel) {
-  // GROUND TRUTH: the simulator's mesh stands in for the spin scan + reconstruct_held_stone; the
-  // planner's attributes are computed from it (real work), and with the LiDARs the stone is then
-  // localised where it lies (localize_surveyed, real work).
+namespace {
+
+/// What the survey saw of a stone, as a solid to plan its pick-up on (paper 3.2: "an initial
+/// grasp configuration on the not yet reconstructed stone segments"): the hull of its cluster and
+/// of the cluster's shadow on the ground under it (the side on the ground is never seen).
+/// Returns the stone (canonical frame) and its site pose; nullopt for a cluster with no volume.
+std::optional<std::pair<model::Stone, model::Transform>> survey_proxy(
+    const std::string& id, const model::PointCloud& cluster, const model::Heightfield& terrain,
+    double density_kg_m3) {
+  std::vector<model::Vector3> points;
+  for (const auto& q : cluster) {
+    const model::Vector3 p = q.as_vector();
+    points.push_back(p);
+    points.emplace_back(p.x(), p.y(), terrain.height_at(p.x(), p.y()));
+  }
+  try {
+    const physics::ConvexHull hull = physics::compute_convex_hull(points);
+    model::TriangleMesh mesh;
+    mesh.vertices = hull.vertices;
+    for (const auto& f : hull.faces)
+      for (std::size_t k = 1; k + 1 < f.vertices.size(); ++k)
+        mesh.faces.push_back({static_cast<int>(f.vertices[0]), static_cast<int>(f.vertices[k]),
+                              static_cast<int>(f.vertices[k + 1])});
+    model::Stone stone = model::make_stone(id, std::move(mesh), density_kg_m3);
+    const model::Transform site_T_stone = stone.canonical_T_source.inverse(Eigen::Isometry);
+    return std::make_pair(std::move(stone), site_T_stone);
+  } catch (const std::invalid_argument&) {
+    return std::nullopt;
+  }
+}
+
+}  // namespace
+
+model::PointCloud SimWorldService::stone_scene(const model::PointCloud& site_points,
+                                               const model::Stone& stone,
+                                               const model::Vector3& centre,
+                                               const perception::RefinementParams& params,
+                                               double voxel_m) const {
+  // The returns the refinement's own crop and ground search can use, above the terrain model;
+  // voxel means.
+  double radius = 0.0;
+  for (const auto& v : stone.mesh.vertices) radius = std::max(radius, v.norm());
+  const double keep_m =
+      radius + std::max(params.prior_error_margin_m, params.ground_search_margin_m);
+  model::PointCloud cloud;
+  for (const auto& q : site_points) {
+    const model::Vector3 p = q.as_vector();
+    if ((p - centre).norm() > keep_m) continue;
+    if (p.z() < terrain_.height_at(p.x(), p.y()) + params.ground_distance_m) continue;
+    cloud.push_back(p);
+  }
+  return voxel_means(cloud, voxel_m);
+}
+
+std::vector<perception::KnownStonePose> SimWorldService::stones_near(
+    std::size_t index, const model::Vector3& centre, const SimGroundTruth::Snapshot& snapshot,
+    std::vector<std::shared_ptr<const model::Stone>>& pinned) const {
+  std::vector<perception::KnownStonePose> others;
+  for (std::size_t k = 0; k < truth_.stones().size(); ++k) {
+    if (k == index) continue;
+    const model::Transform pose = truth_.believed_pose(k, snapshot);
+    if ((pose.translation() - centre).head<2>().norm() < 4.0) {
+      pinned.push_back(truth_.model(k));
+      others.push_back({pinned.back().get(), pose});
+    }
+  }
+  return others;
+}
+
+tasks::DigitizeTarget SimWorldService::digitize_next(const tasks::CancellationToken& cancel) {
+  tasks::DigitizeTarget out;
+  if (cancel.cancelled()) {
+    out.status = tasks::ServiceStatus::kCancelled;
+    return out;
+  }
   const auto to_do = [&](std::size_t k) { return !attributes_[k] && !truth_.is_excluded(k); };
+  const auto count_to_do = [&](std::optional<std::size_t> but) {
+    std::size_t n = 0;
+    for (std::size_t k = 0; k < attributes_.size(); ++k)
+      if (k != but && to_do(k)) ++n;
+    return n;
+  };
   std::optional<std::size_t> next;
+  bool spin = false;
+  std::optional<SurveyedStone> surveyed;
   {
     std::lock_guard lock(mutex_);
     for (std::size_t k = digitized_; k < attributes_.size() && !next; ++k)
       if (to_do(k)) next = k;
+    if (!next) {
+      out.status = tasks::ServiceStatus::kOk;
+      out.remaining = 0;
+      out.detail = "every stone digitized";
+      return out;
+    }
+    digitized_ = *next + 1;
+    if (lidar_ && surveyed_.count(*next)) surveyed = surveyed_.at(*next);
+    spin = spin_scan_digitize_ && surveyed.has_value();
   }
-  if (next) {
-    if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
-    auto a = planner::compute_stone_attributes(truth_.stones()[*next], attribute_settings_);
-    {
-      std::lock_guard lock(mutex_);
-      attributes_[*next] = std::move(a);
-      digitized_ = *next + 1;
+  const std::size_t k = *next;
+  const auto truth_stone = truth_.stones()[k];
+  if (spin) {
+    // Paper 3.2: pick the stone up on what the survey saw of it; the runtime then spins it in
+    // front of the LiDARs (reconstruct_held) and sets it back down (locate_digitized).
+    auto proxy = survey_proxy(truth_stone.id, surveyed->cluster, terrain_,
+                              reconstruction_params_.density_kg_m3);
+    std::lock_guard lock(mutex_);
+    if (!proxy) {
+      spdlog::warn("digitize {}: its survey cluster ({} points) spans no volume; left out",
+                   truth_stone.id, surveyed->cluster.size());
+      truth_.exclude(k);
+      out.status = tasks::ServiceStatus::kOk;
+      out.remaining = count_to_do(std::nullopt);
+      out.detail = truth_stone.id + " left out (no volume in its survey cluster)";
+      return out;
     }
-    bool surveyed = false;
-    {
-      std::lock_guard lock(mutex_);
-      surveyed = lidar_ && surveyed_.count(*next);
-    }
-    if (surveyed) localize_surveyed(*next, cancel);
-    if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
+    // GROUND TRUTH for the stand-ins and error figures only: the proxy's frame in the stone's.
+    const model::Transform true_T_proxy =
+        truth_.snapshot().site_T_stone[k].inverse(Eigen::Isometry) * proxy->second;
+    const double proxy_volume = proxy->first.mass_properties.volume;
+    truth_.set_model(k, std::move(proxy->first), true_T_proxy, false);
+    truth_.set_loose_estimate(k, proxy->second);
+    out.status = tasks::ServiceStatus::kOk;
+    out.stone_id = truth_stone.id;
+    out.scan_needed = true;
+    out.remaining = count_to_do(k);
+    out.detail = fmt::format("{}: pick-up planned on its survey hull ({} points, {:.2f} m3)",
+                             truth_stone.id, surveyed->cluster.size(), proxy_volume);
+    spdlog::info("digitize {}", out.detail);
+    return out;
+  }
+  // GROUND TRUTH: the simulator's mesh stands in for the spin scan + reconstruct_held_stone; the
+  // planner's attributes are computed from it (real work), and with the LiDARs the stone is then
+  // localised where it lies (localize_surveyed, real work).
+  auto model = truth_.model(k);
+  auto a = planner::compute_stone_attributes(*model, attribute_settings_);
+  {
+    std::lock_guard lock(mutex_);
+    attributes_[k] = std::move(a);
+    attribute_models_[k] = model;
+  }
+  if (surveyed) localize_surveyed(k, cancel);
+  if (cancel.cancelled()) {
+    out.status = tasks::ServiceStatus::kCancelled;
+    return out;
   }
   std::lock_guard lock(mutex_);
-  remaining = 0;
-  for (std::size_t k = digitized_; k < attributes_.size(); ++k)
-    if (to_do(k)) ++remaining;
+  out.status = tasks::ServiceStatus::kOk;
+  out.remaining = count_to_do(std::nullopt);
+  out.detail = truth_stone.id + ": the simulator's mesh (ground truth)";
+  return out;
+}
+
+tasks::ServiceStatus SimWorldService::reconstruct_held(const std::string& stone_id,
+                                                       const tasks::CancellationToken& cancel) {
+  if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
+  const auto i = truth_.index_of(stone_id);
+  if (!i || !lidar_) return tasks::ServiceStatus::kFailed;
+  // Paper 3.2 "Reconstruction": the returns of the held stone recorded while the rotator spun it
+  // (the feed dropped the machine's own, the grapple and jaws included), each step in the
+  // grapple's pose by forward kinematics; perception filters the grapple once more, cleans,
+  // Poisson-reconstructs and closes the surface.
+  LidarScan sweep = lidar_->last_sweep();
+  {
+    std::lock_guard lock(mutex_);
+    sweep_used_ = lidar_->sweeps_started();
+  }
+  std::vector<perception::ConvexPolytope> grapple;
+  for (const auto& shape : machine_->grapple_collision(sweep.opening_m))
+    grapple.push_back(perception::ConvexPolytope::from_vertices(shape.vertices));
+  std::size_t points = 0;
+  for (const auto& g : sweep.grapple_scans) points += g.points_site.size();
+  const auto started = std::chrono::steady_clock::now();
+  const auto rec = perception::reconstruct_held_stone(sweep.grapple_scans, grapple, stone_id,
+                                                      reconstruction_params_);
+  const double reconstruct_s = seconds_since(started);
+  if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
+  const auto snap = truth_.snapshot();
+  std::lock_guard lock(mutex_);
+  ++figures_.digitize_scanned;
+  figures_.digitize_scan_points_min =
+      figures_.digitize_scanned == 1 ? points : std::min(figures_.digitize_scan_points_min, points);
+  figures_.digitize_reconstruct_s_max =
+      std::max(figures_.digitize_reconstruct_s_max, reconstruct_s);
+  if (rec.status != perception::ReconstructionStatus::kOk || !rec.stone) {
+    ++figures_.digitize_not_reconstructed;
+    spdlog::warn(
+        "digitize {}: no stone reconstructed from the spin scan ({}: {}; {} returns in {} "
+        "steps, {:.1f} s); it is put back and left out of the build",
+        stone_id, perception::to_string(rec.status), rec.message, points,
+        sweep.grapple_scans.size(), sweep.duration_s);
+    truth_.exclude(*i);
+    return tasks::ServiceStatus::kNotFound;
+  }
+  // Where it lay: the grapple at the pick (the pick-up's goal and planned grasp, on the proxy),
+  // with the stone where the reconstruction has it in the jaws. The set-down aims there.
+  const model::Transform grapple_T_model = rec.grapple_T_stone;
+  const auto planned = truth_.planned_grasp(stone_id);
+  const auto goal = truth_.target(stone_id);
+  if (!planned || !goal) return tasks::ServiceStatus::kFailed;
+  const model::Transform site_T_grapple_pick = *goal * planned->inverse(Eigen::Isometry);
+  const model::Transform put_back = site_T_grapple_pick * grapple_T_model;
+  // GROUND TRUTH for the stand-ins and error figures only.
+  const model::Transform true_T_model =
+      snap.site_T_stone[*i].inverse(Eigen::Isometry) * snap.site_T_grapple * grapple_T_model;
+  const double true_volume = truth_.stones()[*i].mass_properties.volume;
+  const double volume = rec.stone->mass_properties.volume;
+  const double volume_error = std::abs(volume - true_volume) / std::max(1e-9, true_volume);
+  truth_.set_model(*i, *rec.stone, true_T_model, true);
+  truth_.set_plan(stone_id, grapple_T_model, put_back);
+  truth_.set_measured_grasp(stone_id, grapple_T_model);
+  auto model = truth_.model(*i);
+  attributes_[*i] = planner::compute_stone_attributes(*model, attribute_settings_);
+  attribute_models_[*i] = model;
+  ++figures_.digitize_reconstructed;
+  figures_.digitize_volume_error_max = std::max(figures_.digitize_volume_error_max, volume_error);
+  spdlog::info(
+      "digitize {}: reconstructed from {} returns in {} steps ({:.1f} s of spin, Poisson depth "
+      "{}, {} holes filled, {:.1f} s): {:.3f} m3, {:.0f} kg (true {:.3f} m3: {:+.1f} %)",
+      stone_id, points, sweep.grapple_scans.size(), sweep.duration_s, rec.poisson_depth_used,
+      rec.holes_filled, reconstruct_s, volume, model->mass(), true_volume,
+      100.0 * (volume - true_volume) / std::max(1e-9, true_volume));
+  return tasks::ServiceStatus::kOk;
+}
+
+tasks::ServiceStatus SimWorldService::locate_digitized(const std::string& stone_id,
+                                                       const tasks::CancellationToken& cancel) {
+  if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
+  const auto i = truth_.index_of(stone_id);
+  if (!i || !lidar_) return tasks::ServiceStatus::kFailed;
+  if (truth_.is_excluded(*i)) return tasks::ServiceStatus::kNotFound;
+  const auto prior = truth_.target(stone_id);
+  if (!prior) return tasks::ServiceStatus::kFailed;
+  // ICP of the new model, orientation known (it was just set down as held), on the returns
+  // recorded during the retreat, else a scan from here; the terrain and the other stones near it
+  // (where the services believe them) are left out.
+  std::optional<LidarScan> scan;
+  {
+    const std::size_t sweep = lidar_->sweeps_started();
+    std::lock_guard lock(mutex_);
+    if (sweep != sweep_used_) {
+      scan = lidar_->last_sweep();
+      sweep_used_ = sweep;
+      if (scan->site_points.empty()) scan.reset();
+    }
+  }
+  if (!scan) scan = lidar_->request_scan(3.0 * scan_s_, cancel);
+  if (!scan) return tasks::ServiceStatus::kCancelled;
+  const auto model = truth_.model(*i);
+  const model::PointCloud cloud =
+      stone_scene(scan->site_points, *model, prior->translation(), put_back_params_, 0.02);
+  const auto snap = truth_.snapshot();
+  std::vector<std::shared_ptr<const model::Stone>> other_models;
+  const auto others = stones_near(*i, prior->translation(), snap, other_models);
+  auto r = perception::refine_in_map(*model, *prior, cloud, others,
+                                     perception::OrientationPrior::kKnown, put_back_params_);
+  const bool known_ok = r.ok();
+  if (!known_ok)
+    r = perception::refine_in_map(*model, *prior, cloud, others,
+                                  perception::OrientationPrior::kUnknown, flipped_params_);
+  const double offset_m = (r.pose.translation() - prior->translation()).head<2>().norm();
+  std::string why;
+  if (!r.ok())
+    why = r.message;
+  else if (offset_m > flipped_gate_.max_offset_m)
+    why = fmt::format("{:.2f} m from where it was set down (limit {:.2f} m)", offset_m,
+                      flipped_gate_.max_offset_m);
+  const model::Transform truth = truth_.true_model_pose(*i, snap);
+  const double error_m = (r.pose.translation() - truth.translation()).norm();
+  const double error_deg = rotation_deg(r.pose, truth);
+  std::lock_guard lock(mutex_);
+  if (!why.empty()) {
+    ++figures_.digitize_not_located;
+    spdlog::warn(
+        "digitize {}: not found where it was set down ({}; {} points of {} returns, set down at "
+        "({:.2f}, {:.2f}, {:.2f}), {:.2f} m from the truth); it is left out of the build",
+        stone_id, why, cloud.size(), scan->returns, prior->translation().x(),
+        prior->translation().y(), prior->translation().z(),
+        (prior->translation() - truth.translation()).norm());
+    truth_.exclude(*i);
+    return tasks::ServiceStatus::kNotFound;
+  }
+  ++figures_.digitize_located;
+  figures_.digitize_locate_error_max_m = std::max(figures_.digitize_locate_error_max_m, error_m);
+  figures_.digitize_locate_error_max_deg =
+      std::max(figures_.digitize_locate_error_max_deg, error_deg);
+  truth_.set_loose_estimate(*i, r.pose);
+  spdlog::info(
+      "digitize {}: found where it was set down ({}ICP, fitness {:.3f}, {} points); {:.3f} m / "
+      "{:.1f} deg from the set-down; error {:.3f} m / {:.1f} deg",
+      stone_id, known_ok ? "" : "multi-start ", r.fitness, cloud.size(),
+      (r.pose.translation() - prior->translation()).norm(), rotation_deg(r.pose, *prior), error_m,
+      error_deg);
   return tasks::ServiceStatus::kOk;
 }
 
@@ -397,7 +705,8 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
     std::lock_guard lock(mutex_);
     surveyed = surveyed_.at(index);
   }
-  const model::Stone& stone = truth_.stones()[index];
+  const auto model = truth_.model(index);
+  const model::Stone& stone = *model;
   model::Transform prior = model::Transform::Identity();
   prior.translation() = surveyed.box_centre;
   const model::PointCloud cloud = voxel_means(surveyed.points, kFlippedVoxelM);
@@ -414,7 +723,7 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
     why = fmt::format("{:.2f} m from its detection (limit {:.2f} m)", offset_m,
                       survey_gate_.max_offset_m);
   // Error figures against the simulator's truth (read for the report and the log only).
-  const model::Transform truth = truth_.snapshot().site_T_stone[index];
+  const model::Transform truth = truth_.true_model_pose(index, truth_.snapshot());
   const double error_m = (r.pose.translation() - truth.translation()).norm();
   const double error_deg = rotation_deg(r.pose, truth);
   {
@@ -452,22 +761,28 @@ tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
   const auto& stones = truth_.stones();
   // plan() takes one attributes list; stones not digitized yet are simply not available.
   std::vector<planner::StoneAttributes> attributes(stones.size());
+  std::vector<std::shared_ptr<const model::Stone>> pinned;  // the models the attributes point at
   std::vector<std::size_t> available;
   {
     std::lock_guard lock(mutex_);
     for (std::size_t i = 0; i < stones.size(); ++i) {
       if (!attributes_[i]) continue;
       attributes[i] = *attributes_[i];
+      pinned.push_back(attribute_models_[i]);
       if (!truth_.is_placed(i) && !truth_.is_excluded(i)) available.push_back(i);
     }
   }
   if (available.empty())
     return {tasks::ServiceStatus::kEmpty, {}, "no stone left (placed or excluded)"};
-  // The as-built wall: the placed stones where the simulator has them now (GROUND TRUTH poses).
+  // The as-built wall: the placed stones' models where the services believe them (the wall
+  // rescan's estimates; GROUND TRUTH poses without LiDARs).
   const auto snap = truth_.snapshot();
+  std::vector<std::shared_ptr<const model::Stone>> placed_models;
   std::vector<physics::PlacedStone> placed;
-  for (std::size_t i : truth_.placed())
-    placed.push_back({&stones[i], truth_.believed_pose(i, snap)});
+  for (std::size_t i : truth_.placed()) {
+    placed_models.push_back(truth_.model(i));
+    placed.push_back({placed_models.back().get(), truth_.believed_pose(i, snap)});
+  }
 
   const auto started = std::chrono::steady_clock::now();
   const planner::PlanResult result = planner_.plan(attributes, available, placed);
@@ -543,21 +858,28 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   if (scan->site_points.empty()) scan = lidar_->request_scan(scan_s_, cancel);
   if (!scan) return tasks::ServiceStatus::kCancelled;
   scan->site_points = voxel_means(scan->site_points, 0.02);
-  const auto& stones = truth_.stones();
   const auto snap = truth_.snapshot();
   std::vector<std::size_t> order = truth_.placed();
   std::reverse(order.begin(), order.end());
+  // The placed stones' models (pinned for the fits) and, for the error figures only, the
+  // simulator's poses in the models' frames (GROUND TRUTH).
+  std::map<std::size_t, std::shared_ptr<const model::Stone>> models;
+  std::map<std::size_t, model::Transform> truth_pose;
+  for (std::size_t i : order) {
+    models[i] = truth_.model(i);
+    truth_pose[i] = truth_.true_model_pose(i, snap);
+  }
   std::size_t refined = 0, not_seen = 0, rolled_checked = 0, rolled_found = 0;
   double error_m = 0.0, error_deg = 0.0;
   for (std::size_t i : order) {
     if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
     std::optional<model::Transform> prior = truth_.estimate(i);
-    if (!prior) prior = truth_.target(stones[i].id);
-    if (!prior) prior = snap.site_T_stone[i];  // placed before any plan was recorded: no prior
+    if (!prior) prior = truth_.target(models[i]->id);
+    if (!prior) prior = truth_pose[i];  // placed before any plan was recorded: no prior
     std::vector<perception::KnownStonePose> others;
     for (std::size_t k : order)
-      if (k != i) others.push_back({&stones[k], truth_.believed_pose(k, snap)});
-    auto r = perception::refine_in_map(stones[i], *prior, scan->site_points, others,
+      if (k != i) others.push_back({models[k].get(), truth_.believed_pose(k, snap)});
+    auto r = perception::refine_in_map(*models[i], *prior, scan->site_points, others,
                                        perception::OrientationPrior::kKnown, wall_params_);
     // A stone that rolled or turned after its release (0.33 m and about 80 deg in one 40-stone
     // run) is not where its estimate says: the fit from there either fails or moves far from
@@ -568,7 +890,7 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
     const double turned_deg = rotation_deg(r.pose, *prior);
     if (!r.ok() || moved_m > kRolledOffM || turned_deg > kRolledOffDeg) {
       const auto wide =
-          perception::refine_in_map(stones[i], r.ok() ? r.pose : *prior, scan->site_points, others,
+          perception::refine_in_map(*models[i], r.ok() ? r.pose : *prior, scan->site_points, others,
                                     perception::OrientationPrior::kUnknown, flipped_params_);
       ++rolled_checked;
       if (wide.status == perception::RefinementStatus::kConverged &&
@@ -576,9 +898,9 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
         spdlog::info(
             "rescan: {} moved since its last estimate ({:.3f} m / {:.1f} deg by the first fit): "
             "multi-start ICP fitness {:.3f} against {:.3f}; error {:.3f} m / {:.1f} deg",
-            stones[i].id, moved_m, turned_deg, wide.fitness, r.fitness,
-            (wide.pose.translation() - snap.site_T_stone[i].translation()).norm(),
-            rotation_deg(wide.pose, snap.site_T_stone[i]));
+            models[i]->id, moved_m, turned_deg, wide.fitness, r.fitness,
+            (wide.pose.translation() - truth_pose[i].translation()).norm(),
+            rotation_deg(wide.pose, truth_pose[i]));
         r = wide;
         ++rolled_found;
       }
@@ -586,14 +908,13 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
     if (r.ok()) {
       ++refined;
       truth_.set_estimate(i, r.pose);
-      error_m =
-          std::max(error_m, (r.pose.translation() - snap.site_T_stone[i].translation()).norm());
-      error_deg = std::max(error_deg, rotation_deg(r.pose, snap.site_T_stone[i]));
-      spdlog::debug("rescan: {} refined: {} (error {:.3f} m)", stones[i].id, r.message,
-                    (r.pose.translation() - snap.site_T_stone[i].translation()).norm());
+      error_m = std::max(error_m, (r.pose.translation() - truth_pose[i].translation()).norm());
+      error_deg = std::max(error_deg, rotation_deg(r.pose, truth_pose[i]));
+      spdlog::debug("rescan: {} refined: {} (error {:.3f} m)", models[i]->id, r.message,
+                    (r.pose.translation() - truth_pose[i].translation()).norm());
     } else {
       ++not_seen;
-      spdlog::debug("rescan: {} not refined: {}", stones[i].id, r.message);
+      spdlog::debug("rescan: {} not refined: {}", models[i]->id, r.message);
     }
   }
   spdlog::info(
@@ -626,7 +947,8 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
   // orientation x the 24 cube rotations x yaws about the vertical (the operator's turn and the
   // roll after it are unknown). The returns: the scan sweep RelocalizeFlipped streamed towards
   // the stone (PlannerGraspMotionService, MotionGoal::kScanSweep), else a scan from here.
-  const model::Stone& stone = truth_.stones()[*i];
+  const auto model = truth_.model(*i);
+  const model::Stone& stone = *model;
   const auto snap = truth_.snapshot();
   const auto request = truth_.flip_request(*i);
   model::Transform prior = request ? request->site_T_stone : truth_.believed_pose(*i, snap);
@@ -665,27 +987,11 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
   // The feed dropped the machine's own returns; the ground (terrain model) goes here, and what
   // lies beyond the refinement's own crop and ground search (the sweep saw the whole sector);
   // the rest are kFlippedVoxelM voxel means.
-  double radius = 0.0;
-  for (const auto& v : stone.mesh.vertices) radius = std::max(radius, v.norm());
-  const double keep_m = radius + std::max(flipped_params_.prior_error_margin_m,
-                                          flipped_params_.ground_search_margin_m);
-  model::PointCloud cloud;
-  for (const auto& q : scan->site_points) {
-    const model::Vector3 p = q.as_vector();
-    if ((p - prior.translation()).norm() > keep_m) continue;
-    if (p.z() < terrain_.height_at(p.x(), p.y()) + flipped_params_.ground_distance_m) continue;
-    cloud.push_back(p);
-  }
-  cloud = voxel_means(cloud, kFlippedVoxelM);
+  const model::PointCloud cloud =
+      stone_scene(scan->site_points, stone, prior.translation(), flipped_params_, kFlippedVoxelM);
   // The other stones near it, where the services believe them, are left out of the fit.
-  std::vector<perception::KnownStonePose> others;
-  const auto& stones = truth_.stones();
-  for (std::size_t k = 0; k < stones.size(); ++k) {
-    if (k == *i) continue;
-    const model::Transform pose = truth_.believed_pose(k, snap);
-    if ((pose.translation() - prior.translation()).head<2>().norm() < 4.0)
-      others.push_back({&stones[k], pose});
-  }
+  std::vector<std::shared_ptr<const model::Stone>> other_models;
+  const auto others = stones_near(*i, prior.translation(), snap, other_models);
   const auto started = std::chrono::steady_clock::now();
   const auto r = perception::refine_in_map(stone, prior, cloud, others,
                                            perception::OrientationPrior::kUnknown, flipped_params_);
@@ -698,7 +1004,7 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     why = fmt::format("{:.2f} m from where it lay (limit {:.2f} m)", offset_m,
                       flipped_gate_.max_offset_m);
   // Error figures against the simulator's truth (read for the report and the log only).
-  const model::Transform& truth = snap.site_T_stone[*i];
+  const model::Transform truth = truth_.true_model_pose(*i, snap);
   const double error_m = (r.pose.translation() - truth.translation()).norm();
   const double error_deg = rotation_deg(r.pose, truth);
   {
@@ -754,12 +1060,25 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   // A surveyed stone: the box centre of a one-sided view is off its centre by up to half its
   // depth; the orientation is unknown.
   survey_params_ = flipped_params_;
+  // The spin scan never sees the patches under the jaw pads (their returns are dropped with the
+  // jaws, 5 cm grown): the holes there, up to ~50 edges at depth 7, are filled; larger ones
+  // still make the reconstruction fail.
+  reconstruction_params_.max_hole_edges = 64;
+  // A surface left with a non-manifold edge or an open hole at one depth is usually closed at
+  // another (the octree cells fall differently).
+  reconstruction_params_.poisson_retry_depths = {8, 6, 9};
+  // The put-back lands within centimetres of where it was aimed (orientation known).
+  put_back_params_.prior_error_margin_m = 0.2;
 }
 
 std::vector<std::string> SimWorldService::ground_truth_steps() const {
   std::lock_guard lock(mutex_);
   std::vector<std::string> steps{"survey", "digitize"};
-  if (lidar_) steps = {"digitize (the mesh of the stone at each detection)"};
+  if (lidar_) steps.clear();
+  if (lidar_ && !spin_scan_digitize_)
+    steps.push_back("digitize (the mesh of the stone at each detection)");
+  // Which simulator stone a detection is stays a label (the report's stone ids); with the spin
+  // scan no planning input comes from it.
   if (!lidar_) {
     steps.push_back("relocalize_stone");
     steps.push_back("relocalize");
@@ -809,7 +1128,8 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
     if (p.z() < terrain_.height_at(p.x(), p.y()) + 0.05) continue;
     cloud.push_back(grapple_T_site * p);
   }
-  const model::Stone& stone = truth_.stones()[*i];
+  const auto model = truth_.model(*i);
+  const model::Stone& stone = *model;
   // A fit is accepted only near the planned grasp: the stone turns and slides in the jaws while
   // they close by up to 0.12 m / 9.3 deg (measured), while a one-sided view of a few hundred
   // points also fits a wrong pose well (0.12 m / 45 deg from the prior, 68 deg from the truth,
@@ -903,7 +1223,7 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
   // Error figures against the simulator's truth (read for the report only).
   const auto snap = truth_.snapshot();
   const model::Transform true_grasp =
-      snap.site_T_grapple.inverse(Eigen::Isometry) * snap.site_T_stone[*i];
+      snap.site_T_grapple.inverse(Eigen::Isometry) * truth_.true_model_pose(*i, snap);
   std::lock_guard lock(mutex_);
   ++figures_.in_grapple_attempts;
   if (retried) ++figures_.in_grapple_retried;
@@ -1018,14 +1338,15 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
     std::optional<double> carried_contact_tolerance_m, bool with_stones) const {
   // Every stone where the services believe it is (believed_pose: the perception estimates, the
   // truth where there is none), no map cloud.
-  const auto& stones = truth_.stones();
   const auto snap = truth_.snapshot();
   planner::SiteState state;
   state.site_T_base = site_T_base_;
   state.terrain = terrain_;
-  for (std::size_t i = 0; i < stones.size() && with_stones; ++i)
-    state.stones.push_back({stones[i].id, stones[i].mesh, truth_.believed_pose(i, snap),
-                            stones[i].density_kg_m3, truth_.is_placed(i)});
+  for (std::size_t i = 0; i < truth_.stones().size() && with_stones; ++i) {
+    const auto model = truth_.model(i);
+    state.stones.push_back({model->id, model->mesh, truth_.believed_pose(i, snap),
+                            model->density_kg_m3, truth_.is_placed(i)});
+  }
   planner::SceneSettings scene_settings;
   if (carried_contact_tolerance_m)
     scene_settings.carried_contact_tolerance_m = *carried_contact_tolerance_m;
@@ -1047,12 +1368,15 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   }
   // The runtime has retreated from the last release already (Place ends with the retreat).
   const model::JointVector start = request.start;
+  // Digitize: picked up to be scanned, then set back down where it lies (the survey's proxy).
+  const model::Transform goal = request.put_back ? truth_.believed_pose(*index, truth_.snapshot())
+                                                 : request.site_T_stone_goal;
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
   const auto result = planner::plan_pick_and_place(
-      *scene, kinematics_, {request.stone_id, request.site_T_stone_goal, start, settings_.budget},
-      settings_.grasp, settings_.motion);
+      *scene, kinematics_, {request.stone_id, goal, start, settings_.budget}, settings_.grasp,
+      settings_.motion);
   const double seconds = seconds_since(started);
   {
     std::lock_guard lock(mutex_);
@@ -1088,7 +1412,14 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   if (result.grasp && *result.grasp < result.grasps.grasps.size())
     truth_.set_plan(request.stone_id,
                     result.grasps.grasps[*result.grasp].stone_T_grapple.inverse(Eigen::Isometry),
-                    request.site_T_stone_goal);
+                    goal);
+  {
+    std::lock_guard lock(mutex_);
+    if (request.put_back)
+      put_back_.insert(request.stone_id);
+    else
+      put_back_.erase(request.stone_id);
+  }
   // The jaw opening of the approach: the gap at the start of the close_jaws segment.
   // and the release opening: where the open_jaws segment ends (the motion planner opens wider
   // than at the pick where the place pose and the retreat leave room).
@@ -1242,11 +1573,20 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
     out.detail = "no scan sweep (stone_sweep_rad 0)";
     return out;
   }
-  // Where the stone lay when the flip was asked for (the operator turns it where it lies).
+  // Where the stone lay when the flip was asked for (the operator turns it where it lies); a
+  // digitized stone: where it was set back down.
   const auto request_pose = truth_.flip_request(*index);
+  bool put_back = false;
+  {
+    std::lock_guard lock(mutex_);
+    put_back = put_back_.count(request.stone_id) > 0;
+  }
+  const auto set_down = put_back ? truth_.target(request.stone_id) : std::nullopt;
   const model::Vector3 centre =
-      request_pose ? model::Vector3(request_pose->site_T_stone.translation())
-                   : model::Vector3(truth_.believed_pose(*index, truth_.snapshot()).translation());
+      set_down ? model::Vector3(set_down->translation())
+      : request_pose
+          ? model::Vector3(request_pose->site_T_stone.translation())
+          : model::Vector3(truth_.believed_pose(*index, truth_.snapshot()).translation());
   const auto& mounts = machine_.sensor_mounts();
   const auto mount = std::find_if(mounts.begin(), mounts.end(),
                                   [](const auto& m) { return m.name == "lidar_right"; });
@@ -1382,6 +1722,130 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   return out;
 }
 
+tasks::MotionPlan PlannerGraspMotionService::spin_scan(const tasks::MotionRequest& request) const {
+  // Paper 3.2: "the end effector is spun with a continuous velocity in front of the LiDAR
+  // sensors while holding the stone". From the scan station the lift ended at: a full turn of the
+  // rotator at each roll of spin_rolls_rad (alternating directions, quarter turns as waypoints
+  // so that no interpolation takes the short way round), the rolls changed in between, then
+  // back to the station's roll. Every piece is checked densely with the stone in the jaws where
+  // the planner put it (make_segments); the streamed timing is this function's own: the rotator
+  // at spin_rate_rad_s, the roll at tilt_rate_rad_s.
+  tasks::MotionPlan out;
+  const auto index = truth_.index_of(request.stone_id);
+  if (!index) {
+    out.status = tasks::ServiceStatus::kFailed;
+    out.detail = "unknown stone " + request.stone_id;
+    return out;
+  }
+  planner::ArmQuery carry;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = plans_.find(request.stone_id);
+    const auto* lift = it == plans_.end() ? nullptr : find_segment(it->second.trajectory, "lift");
+    if (!lift) {
+      out.status = tasks::ServiceStatus::kUnreachable;
+      out.detail = "no pick-up plan for " + request.stone_id;
+      return out;
+    }
+    carry = lift->context;
+  }
+  if (const auto measured = truth_.measured_grasp(request.stone_id))
+    carry.grapple_T_carried = *measured;
+  const auto scene = make_scene(settings_.transfer_contact_tolerance_m);
+  const std::size_t yaw = model::index(model::JointId::kGrappleYaw);
+  const std::size_t roll = model::index(model::JointId::kGrappleRoll);
+  const double roll0 = request.start[roll];
+  // Pieces: a roll change or a full turn, each with a trapezoidal speed profile (ramp_s up and
+  // down: the rotator's hydraulics lag a step in speed, and the runtime's tracking check with it).
+  struct Piece {
+    model::JointVector from, to;
+    double seconds;
+    double ramp_s;
+  };
+  std::vector<Piece> pieces;
+  model::JointVector q = request.start;
+  const auto add = [&](const model::JointVector& to, double distance, double rate, double ramp) {
+    ramp = std::min(ramp, distance / rate);  // at least twice the ramp in all
+    pieces.push_back({q, to, distance / rate + ramp, ramp});
+    q = to;
+  };
+  double direction = 1.0;
+  for (const double r : settings_.spin_rolls_rad) {
+    if (std::abs(q[roll] - r) > 1e-6) {
+      model::JointVector to = q;
+      to[roll] = r;
+      add(to, std::abs(q[roll] - r), settings_.tilt_rate_rad_s, 0.5);
+    }
+    model::JointVector to = q;
+    to[yaw] += direction * 2.0 * M_PI;
+    add(to, 2.0 * M_PI, settings_.spin_rate_rad_s, 1.0);
+    direction = -direction;
+  }
+  if (std::abs(q[roll] - roll0) > 1e-6) {
+    model::JointVector to = q;
+    to[roll] = roll0;
+    add(to, std::abs(q[roll] - roll0), settings_.tilt_rate_rad_s, 0.5);
+  }
+  const model::JointLimits& limits = machine_.joint_limits();
+  for (const auto& p : pieces)
+    for (std::size_t j = 0; j < model::kJointCount; ++j)
+      if (!limits[j].within(p.to[j])) {
+        out.status = tasks::ServiceStatus::kUnreachable;
+        out.detail = fmt::format("spin scan: joint {} at {:.3f} is outside its limits", j, p.to[j]);
+        return out;
+      }
+  // Checked in quarter turns (no interpolation may take the short way round).
+  for (std::size_t k = 0; k < pieces.size(); ++k) {
+    const Piece& p = pieces[k];
+    const int parts = std::abs(p.to[yaw] - p.from[yaw]) > 1e-6 ? 4 : 1;
+    std::vector<model::JointVector> waypoints;
+    for (int i = 0; i <= parts; ++i) {
+      model::JointVector w;
+      for (std::size_t j = 0; j < model::kJointCount; ++j)
+        w[j] = p.from[j] + (p.to[j] - p.from[j]) * i / parts;
+      waypoints.push_back(w);
+    }
+    for (std::size_t i = 1; i < waypoints.size(); ++i) {
+      std::vector<planner::TrajectorySegment> checked;
+      std::string message;
+      if (!planner::make_segments(*scene, {waypoints[i - 1], waypoints[i]}, carry, "spin_scan",
+                                  settings_.motion, checked, message)) {
+        out.status = tasks::ServiceStatus::kUnreachable;
+        out.detail =
+            fmt::format("spin scan: piece {} of {} is blocked ({})", k + 1, pieces.size(), message);
+        return out;
+      }
+    }
+  }
+  // Sampled every sample_dt_s.
+  double t = 0.0;
+  out.trajectory.points.push_back({0.0, request.start});
+  for (const Piece& p : pieces) {
+    const int n = std::max(1, static_cast<int>(std::ceil(p.seconds / settings_.sample_dt_s)));
+    const double cruise = p.seconds - p.ramp_s;  // distance = top speed x cruise
+    for (int i = 1; i <= n; ++i) {
+      const double u = p.seconds * i / n;
+      double travelled;  // in units of top speed x seconds
+      if (u < p.ramp_s)
+        travelled = 0.5 * u * u / p.ramp_s;
+      else if (u <= p.seconds - p.ramp_s)
+        travelled = 0.5 * p.ramp_s + (u - p.ramp_s);
+      else
+        travelled = cruise - 0.5 * (p.seconds - u) * (p.seconds - u) / p.ramp_s;
+      const double f = std::clamp(travelled / cruise, 0.0, 1.0);
+      model::JointVector w;
+      for (std::size_t j = 0; j < model::kJointCount; ++j)
+        w[j] = p.from[j] + f * (p.to[j] - p.from[j]);
+      out.trajectory.points.push_back({t + u, w});
+    }
+    t += p.seconds;
+  }
+  out.status = tasks::ServiceStatus::kOk;
+  out.detail = fmt::format("spin scan: {} turns, {:.1f} s", settings_.spin_rolls_rad.size(), t);
+  spdlog::info("{}: {}", request.stone_id, out.detail);
+  return out;
+}
+
 tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& request,
                                                          const tasks::CancellationToken& cancel) {
   tasks::MotionPlan out;
@@ -1391,6 +1855,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   }
   if (request.goal == tasks::MotionGoal::kScanSweep) return scan_sweep(request);
   if (request.goal == tasks::MotionGoal::kSurveySweep) return survey_sweep(request);
+  if (request.goal == tasks::MotionGoal::kSpinScan) return spin_scan(request);
   std::lock_guard lock(mutex_);
   const auto it = plans_.find(request.stone_id);
   if (it == plans_.end()) {
@@ -1609,7 +2074,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       segs = cached.retreat->segments;
     else
       take("retreat");
-    if (settings_.rescan_sweep_rad > 0.0 && !segs.empty()) {
+    // No rescan sweep after a digitize put-back: no wall stone was placed.
+    if (settings_.rescan_sweep_rad > 0.0 && !segs.empty() && !put_back_.count(request.stone_id)) {
       // Then the cabin alone turns out to +-rescan_sweep_rad (the side it is on): the vertical
       // fan of lidar_right sweeps the wall in front of the machine for the rescan.
       const planner::Trajectory back = chain(segs);

@@ -67,6 +67,7 @@ struct SimulateOptions {
   std::vector<std::string> planner_set;  ///< KEY=VALUE overrides of the site's planner settings
   std::string can{"cannelloni:127.0.0.1:0:0"};  ///< the heap-sim child's link, or inproc
   std::string heap_sim_exe;                     ///< empty: this executable
+  std::string digitize{"spin-scan"};            ///< spin-scan | simulator-mesh
 };
 
 double seconds_since(std::chrono::steady_clock::time_point start) {
@@ -121,7 +122,17 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"survey_fitness_min", f.survey_fitness_min},
               {"survey_error_max_m", f.survey_error_max_m},
               {"survey_error_max_deg", f.survey_error_max_deg},
-              {"survey_icp_s_max", f.survey_icp_s_max}};
+              {"survey_icp_s_max", f.survey_icp_s_max},
+              {"digitize_spin_scans", f.digitize_scanned},
+              {"digitize_reconstructed", f.digitize_reconstructed},
+              {"digitize_not_reconstructed", f.digitize_not_reconstructed},
+              {"digitize_scan_returns_min", f.digitize_scan_points_min},
+              {"digitize_volume_error_max", f.digitize_volume_error_max},
+              {"digitize_reconstruct_s_max", f.digitize_reconstruct_s_max},
+              {"digitize_located", f.digitize_located},
+              {"digitize_not_located", f.digitize_not_located},
+              {"digitize_locate_error_max_m", f.digitize_locate_error_max_m},
+              {"digitize_locate_error_max_deg", f.digitize_locate_error_max_deg}};
 }
 
 /// The machine waits for the operator: a supervised step, an alert to answer, a latched stop.
@@ -208,6 +219,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   planner_settings.threads = std::max(1, o.threads);
   SimWorldService world(truth, site, terrain, planner_settings);
   world.use_lidar(lidar, machine, site.machine.site_T_base());
+  world.set_spin_scan_digitize(o.digitize == "spin-scan");
   GraspMotionSettings gm_settings;
   gm_settings.budget = planner::PlanningBudget::of_iterations(o.iterations);
   if (o.release_height_m >= 0.0) gm_settings.release_height_m = o.release_height_m;
@@ -239,7 +251,11 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   const auto step = [&] {
     // The retreat after a release (and the rescan sweep after it) is recorded for Relocalize.
     // So is RelocalizeFlipped's scan sweep towards a turned stone, for relocalize_stone.
-    lidar.set_recording(runtime.retreating() || runtime.scan_sweeping());
+    // Digitize's spin of the held stone is recorded near the grapple for reconstruct_held.
+    if (runtime.spin_scanning())
+      lidar.set_recording(true, kSpinKeepRadiusM);
+    else
+      lidar.set_recording(runtime.retreating() || runtime.scan_sweeping());
     for (int k = 0; k < steps_per_cycle; ++k) {
       heap.set_lidars_active(lidar.scan_wanted() || lidar.recording());
       heap.step();
@@ -333,13 +349,21 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     // scan does (the loop cycles on while a perception step waits for its scan).
     while (executor.active_runs() > 0 && !lidar.scan_wanted()) std::this_thread::yield();
     if (auto h = heap.held_stone()) touched[*h] = true;
+    // Digitize picks a stone up on the survey's one-sided view of it (paper 3.2): a jaw that
+    // brushes its unseen side while closing moves the stone it is handling, no other.
+    if (runtime.machine().in(fsm::State::kDigitize))
+      if (const auto i = truth.index_of(runtime.work_stone())) touched[*i] = true;
     if (runtime.retreating() != was_retreating) {
       was_retreating = runtime.retreating();
       if (was_retreating) {
         released_stone = truth.index_of(current_stone).value_or(n);
         if (released_stone < n) {
           at_release = heap.stone_pose(released_stone);
-          if (const auto target = truth.target(current_stone)) {
+          // The target is in the frame of the stone's model (its reconstruction).
+          if (const auto target_model = truth.target(current_stone)) {
+            const model::Transform target_true =
+                *target_model * truth.true_T_model(released_stone).inverse(Eigen::Isometry);
+            const auto target = &target_true;
             const double e = (at_release.translation() - target->translation()).norm();
             release_error_max = std::max(release_error_max, e);
             spdlog::info("{} released {:.3f} m from its target", current_stone, e);
@@ -398,7 +422,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
         // The person with another machine turns the stone over where it lies (sim-side).
         const auto id = grasp_motion.last_flip_stone();
         const auto i = id ? truth.index_of(*id) : std::nullopt;
-        if (i && heap.flip_stone(*i, grasp_motion.last_flip_face())) {
+        // The alert names the side of the stone's model (its reconstruction): the person turns
+        // the real stone, whose frame is the simulator's.
+        if (i &&
+            heap.flip_stone(*i, truth.true_T_model(*i).linear() * grasp_motion.last_flip_face())) {
           touched[*i] = true;
           ++flips[*id];
           spdlog::info("simulated operator: stone {} turned over (flip {})", *id, flips[*id]);
@@ -454,7 +481,9 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       rec.stone_id = id;
       if (const auto plan = world.last_plan(id)) {
         // The solution carried out (the operator may have picked another rank than the best).
-        rec.site_T_stone = truth.target(id).value_or(plan->placement.site_T_stone);
+        // In the frame of the simulator's stone (stones/ID.ply), not of its model.
+        rec.site_T_stone = truth.target(id).value_or(plan->placement.site_T_stone) *
+                           truth.true_T_model(*truth.index_of(id)).inverse(Eigen::Isometry);
         rec.score = plan->placement.metrics.score;
         rec.score_terms = {{"under_gap_m", plan->placement.metrics.under_gap_m},
                            {"face_gap_m", plan->placement.metrics.face_gap_m},
@@ -694,6 +723,13 @@ void add_simulate_command(CLI::App& app) {
   cmd->add_option("--heap-sim-exe", o->heap_sim_exe,
                   "The drystone executable whose heap-sim the child runs (default: this one)")
       ->check(CLI::ExistingFile);
+  cmd->add_option("--digitize", o->digitize,
+                  "spin-scan: Digitize picks every surveyed stone up, spins it in front of the "
+                  "LiDARs, reconstructs its mesh (Poisson) and sets it back down (paper 3.2); "
+                  "simulator-mesh: the simulator's meshes stand in for that (ground truth, "
+                  "quicker: no pick-up)")
+      ->check(CLI::IsMember({"spin-scan", "simulator-mesh"}))
+      ->capture_default_str();
   cmd->callback([cmd, o] { run_simulate(*cmd, *o); });
 }
 

@@ -28,8 +28,15 @@ class World final : public dt::WorldService {
   dt::SurveyResult survey(const dt::CancellationToken&) override {
     return {dt::ServiceStatus::kOk, {"s1"}, {}};
   }
-  dt::ServiceStatus digitize_next(std::size_t& remaining, const dt::CancellationToken&) override {
-    remaining = 0;
+  dt::DigitizeTarget digitize_next(const dt::CancellationToken&) override {
+    dt::DigitizeTarget t;
+    t.status = dt::ServiceStatus::kOk;
+    return t;
+  }
+  dt::ServiceStatus reconstruct_held(const std::string&, const dt::CancellationToken&) override {
+    return dt::ServiceStatus::kOk;
+  }
+  dt::ServiceStatus locate_digitized(const std::string&, const dt::CancellationToken&) override {
     return dt::ServiceStatus::kOk;
   }
   dt::PlacementResult plan_placement(std::size_t, const dt::CancellationToken&) override {

@@ -7,7 +7,7 @@ drystone_add_test(test_functional_firmware_like
 # multi-start ICP on a cabin sweep's returns (the simulator stepped and the cabin commanded over
 # CAN by the test, no runtime, no planner); ~10-20 s.
 drystone_add_test(test_functional_relocalize_flipped
-  SOURCES test_relocalize_flipped.cpp
+  SOURCES test_relocalize_flipped.cpp test_sim_ground_truth.cpp
   LIBS drystone::firmware_like drystone::sim drystone::hal
   LABELS "functional;firmware_like")
 

@@ -34,6 +34,7 @@ class FakeWorld final : public dt::WorldService {
   int retreats{0};       // retreat motions planned (one after each release)
   int survey_sweeps{0};  // survey sweeps planned (one before each survey)
   int scan_sweeps{0};    // scan sweeps planned (one before each relocalize_stone)
+  int spin_scans{0};     // spin scans planned (one per digitized stone)
   bool no_solution{false};
   std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
   std::atomic<int> granules_after_cancel{-1};
@@ -47,11 +48,29 @@ class FakeWorld final : public dt::WorldService {
     to_digitize = inventory.size();
     return {dt::ServiceStatus::kOk, inventory, {}};
   }
-  dt::ServiceStatus digitize_next(std::size_t& remaining, const dt::CancellationToken&) override {
+  dt::DigitizeTarget digitize_next(const dt::CancellationToken&) override {
     log("digitize");
-    remaining = --to_digitize;
+    dt::DigitizeTarget t;
+    t.status = dt::ServiceStatus::kOk;
+    std::lock_guard l(m);
+    if (to_digitize > 0 && spin_scan) {
+      t.stone_id = inventory[inventory.size() - to_digitize];
+      t.scan_needed = true;
+    }
+    if (to_digitize > 0) --to_digitize;
+    t.remaining = to_digitize;
+    return t;
+  }
+  dt::ServiceStatus reconstruct_held(const std::string& id, const dt::CancellationToken&) override {
+    log("reconstruct_held " + id);
+    return reconstruct_status;
+  }
+  dt::ServiceStatus locate_digitized(const std::string& id, const dt::CancellationToken&) override {
+    log("locate_digitized " + id);
     return dt::ServiceStatus::kOk;
   }
+  bool spin_scan{false};  // Digitize picks each stone up, spin-scans and puts it back
+  dt::ServiceStatus reconstruct_status{dt::ServiceStatus::kOk};
   dt::PlacementResult plan_placement(std::size_t top_k, const dt::CancellationToken& c) override {
     log("plan");
     ++plans;
@@ -143,6 +162,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs over the site
       std::lock_guard l(world_.m);
       ++world_.survey_sweeps;
+    } else if (req.goal == dt::MotionGoal::kSpinScan) {
+      p.trajectory = line(req.start, 6, 6.2832, 20.0);  // a full turn of the rotator
+      std::lock_guard l(world_.m);
+      ++world_.spin_scans;
     } else if (req.goal == dt::MotionGoal::kScanSweep) {
       p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs past the stone
       std::lock_guard l(world_.m);

@@ -37,6 +37,62 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
     EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
 }
 
+TEST(RuntimeMock, DigitizePicksEachStoneUpSpinsItInFrontOfTheLidarsAndPutsItBack) {
+  // Paper 3.2: every surveyed stone is grasped on what the survey saw of it, lifted to the scan
+  // station, spun a full turn on the rotator (the runtime reports spin_scanning() meanwhile, so
+  // that the LiDAR returns are recorded), reconstructed, set back down, released, retreated from
+  // and found again; only then does the build start.
+  Rig rig(2);
+  rig.world.spin_scan = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDigitize));
+  // Narrated: the first stone is picked up (the jaws close on it) ...
+  ASSERT_TRUE(rig.run_until([&] { return rig.machine.true_opening() < 0.7; }));
+  EXPECT_EQ(rig.state(), State::kDigitize);
+  // ... spun: the rotator turns a full turn while the runtime says it is spin-scanning ...
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->spin_scanning(); }));
+  const double yaw0 = rig.machine.true_position()[6];
+  double farthest = 0.0;  // the turn passes the opposite heading (the mock wraps the angle)
+  ASSERT_TRUE(rig.run_until([&] {
+    farthest = std::max(farthest, std::abs(dh::wrap_angle(rig.machine.true_position()[6] - yaw0)));
+    return !rig.runtime->spin_scanning();
+  }));
+  EXPECT_GT(farthest, 3.0);
+  EXPECT_NEAR(dh::wrap_angle(rig.machine.true_position()[6] - yaw0), 0.0, 0.3);
+  // ... still gripped while it is reconstructed, then set down and let go of (retreat).
+  EXPECT_LT(rig.machine.true_opening(), 0.7);
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }));
+  EXPECT_GE(rig.machine.true_opening(), 0.98);
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 300s));
+  EXPECT_EQ(rig.world.spin_scans, 2);
+  {
+    std::lock_guard l(rig.world.m);
+    const auto& c = rig.world.calls;
+    const auto at = [&](const std::string& what) {
+      return std::find(c.begin(), c.end(), what) - c.begin();
+    };
+    EXPECT_LT(at("reconstruct_held s1"), at("locate_digitized s1"));
+    EXPECT_LT(at("locate_digitized s1"), at("reconstruct_held s2"));
+    EXPECT_LT(at("locate_digitized s2"), static_cast<long>(c.size()));
+  }
+  EXPECT_EQ(rig.count_log("\"event\":\"digitize\""), 2U);
+  // Both digitize pick-ups were let go of on purpose: no slip, no safe stop.
+  EXPECT_EQ(rig.count_log("SafeStop"), 0U);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 2U);
+}
+
+TEST(RuntimeMock, AStoneWithNoClosedReconstructionIsPutBackAllTheSame) {
+  Rig rig(1);
+  rig.world.spin_scan = true;
+  rig.world.reconstruct_status = drystone::tasks::ServiceStatus::kNotFound;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 300s));
+  EXPECT_GE(rig.machine.true_opening(), 0.98);  // released, not carried on
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 300s));
+  EXPECT_EQ(rig.count_log("SafeStop"), 0U);
+}
+
 TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
   // The grasp plan opens the jaws 1.0 m for the pick and allows 1.4 m at the placement: the
   // retreat starts only once they are that wide (jaws left near the stone drag it along).

@@ -1,13 +1,14 @@
 // `drystone simulate` end to end on a small paper-wall site: the controller runtime and the
 // simulated HEAP (`drystone heap-sim`, a child process) in lockstep over cannelloni and UDP
 // VLP-16 packets on loopback, the real placement, grasp and motion
-// planners, the survey (sweep, detection, multi-start ICP of each stone where it lies),
-// in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the simulated LiDARs
-// (digitize's meshes are the simulator's). Checks that stones get placed, that no motion
-// disturbed a stone nobody handled nor shifted one in the wall, that the survey found and
-// localised every stone within 5 cm / 5 deg, that every turned stone was found again within
-// 5 cm / 5 deg, that no released stone was dragged off its seat by the retreat, and that every
-// output exists.
+// planners, the survey (sweep, detection), Digitize (each stone picked up on its survey hull,
+// spun in front of the LiDARs, Poisson-reconstructed, set back down and found again by ICP),
+// in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the simulated
+// LiDARs. Checks that stones get placed, that no motion disturbed a stone nobody handled nor
+// shifted one in the wall, that every stone was reconstructed within 5 % of its volume and found
+// again within 5 cm / 5 deg where it was set down, that every turned stone was found again
+// within 5 cm / 5 deg, that no released stone was dragged off its seat by the retreat, and that
+// every output exists.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -69,15 +70,22 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   const auto& steps = sim.at("ground_truth_steps");
   EXPECT_EQ(std::find(steps.begin(), steps.end(), "relocalize_stone"), steps.end());
   EXPECT_EQ(std::find(steps.begin(), steps.end(), "survey"), steps.end());
-  // The survey: one sweep, every stone detected and localised where it lies (the grasps are
-  // planned on those poses).
+  // The survey: one sweep, every stone detected.
   EXPECT_TRUE(perception.at("survey_from_sweep").get<bool>());
   EXPECT_EQ(perception.at("survey_stones_missed").get<int>(), 0);
-  EXPECT_EQ(perception.at("survey_stones_not_localized").get<int>(), 0);
-  EXPECT_EQ(perception.at("survey_stones_localized").get<int>(),
-            report.at("stones_available").get<int>());
-  EXPECT_LT(perception.at("survey_error_max_m").get<double>(), 0.05);
-  EXPECT_LT(perception.at("survey_error_max_deg").get<double>(), 5.0);
+  // Digitize: every stone spin-scanned and reconstructed (a closed mesh within 5 % of the true
+  // volume), set back down and found there again within 5 cm / 5 deg; the planners use those
+  // meshes and poses (no simulator mesh stands in).
+  EXPECT_EQ(
+      std::find(steps.begin(), steps.end(), "digitize (the mesh of the stone at each detection)"),
+      steps.end());
+  const int stones = report.at("stones_available").get<int>();
+  EXPECT_EQ(perception.at("digitize_spin_scans").get<int>(), stones);
+  EXPECT_EQ(perception.at("digitize_reconstructed").get<int>(), stones);
+  EXPECT_EQ(perception.at("digitize_located").get<int>(), stones);
+  EXPECT_LT(perception.at("digitize_volume_error_max").get<double>(), 0.05);
+  EXPECT_LT(perception.at("digitize_locate_error_max_m").get<double>(), 0.05);
+  EXPECT_LT(perception.at("digitize_locate_error_max_deg").get<double>(), 5.0);
   const int attempts = perception.at("flipped_relocalize_attempts").get<int>();
   if (sim.at("flips").get<int>() > 0) {
     EXPECT_GE(attempts, 1);

@@ -169,11 +169,23 @@ class Runtime {
   bool retreating() const;
   /// True while RelocalizeFlipped streams its scan sweep (MotionGoal::kScanSweep) towards the
   /// turned stone (relocalize_stone runs once it has arrived), or Survey its sweep across the
-  /// site (MotionGoal::kSurveySweep; survey runs once it has arrived).
+  /// site (MotionGoal::kSurveySweep; survey runs once it has arrived), or Digitize its sweep
+  /// towards a stone it has set back down (locate_digitized runs once it has arrived).
   bool scan_sweeping() const;
+  /// True while Digitize streams the spin of the held stone in front of the LiDARs
+  /// (MotionGoal::kSpinScan; reconstruct_held runs on its returns once it has ended).
+  bool spin_scanning() const;
+  /// The stone the current work is about (Digitize: the one it picks up, scans and puts back;
+  /// the build cycle: the selected one); empty without one.
+  std::string work_stone() const;
 
  private:
   struct Job;
+  /// Submits the planning of the job's next motion (phase kPlanning): Place's retreat, and
+  /// Digitize's lift, spin, put-back and scan sweep (see poll_work).
+  void plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name);
+  /// Digitize: reconstruct_held (true) or locate_digitized (phase kLocalizing).
+  void digitize_localize(hal::Time now, bool reconstruct);
   /// After the sweep (or without one): Survey submits survey, RelocalizeFlipped
   /// relocalize_stone.
   void start_localizing_after_sweep(hal::Time now);

@@ -33,6 +33,7 @@
 #include "drystone/hal/time.hpp"
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/point_cloud.hpp"
+#include "drystone/perception/reconstruction.hpp"
 #include "drystone/sim/vlp16.hpp"
 #include "drystone/tasks/cancellation.hpp"
 
@@ -47,6 +48,11 @@ struct LidarScan {
   std::size_t returns{0};       ///< before filtering
   std::size_t dropped_self{0};  ///< on the machine (links, grapple, jaws)
   std::size_t dropped_near{0};  ///< nearer than min_range_m
+  /// A spin recording (set_recording with a grapple radius): each step's returns within that
+  /// radius of the grapple, with the grapple's pose at the step's end (forward kinematics of
+  /// the reported joints), as perception::reconstruct_held_stone takes them; `site_points`
+  /// then holds the same returns.
+  std::vector<perception::GrappleScan> grapple_scans;
 };
 
 class SimLidarFeed {
@@ -71,7 +77,9 @@ class SimLidarFeed {
   void shutdown();
   /// Recording (loop side): while on, every step's points are appended to the sweep; switching
   /// it on starts a new sweep. The LiDARs must be active meanwhile (recording()).
-  void set_recording(bool on);
+  /// `grapple_radius_m` > 0: a spin recording; only returns within that distance of the grapple
+  /// origin are kept, step by step as LidarScan::grapple_scans.
+  void set_recording(bool on, double grapple_radius_m = 0.0);
   bool recording() const;
   /// The last sweep (worker side; a copy, possibly still growing while recording).
   LidarScan last_sweep() const;
@@ -103,6 +111,7 @@ class SimLidarFeed {
   LidarScan scan_;
   std::vector<std::pair<std::size_t, sim::Vlp16Bytes>> pending_;  ///< loop thread only
   bool recording_{false};
+  double grapple_radius_m_{0.0};
   LidarScan sweep_;
   std::optional<hal::Time> sweep_start_;
   std::size_t sweeps_{0};

@@ -38,20 +38,35 @@
 ///    recorded like the rescan sweep; its returns (2 cm voxel means) go to
 ///    perception::detect_stones (per-tile RANSAC ground, Euclidean clusters). The stones are the
 ///    detections; a stone no detection found is left out of the build (counted).
-///  - digitize_next, after the mesh (below): the stone is localised where it lies by
-///    multi-start ICP of its mesh on its detection's cluster and the ground around it (other
-///    detections' points left out; perception::refine_in_map,
-///    orientation unknown: 24 cube rotations x 3 yaws from the cluster's box centre, gated like
-///    FlippedGate around the box centre); the accepted pose is the stone's loose estimate, which
-///    grasp and motion planning use. A stone not localised is left out (counted).
+///  - digitize (paper 3.2, set_spin_scan_digitize(true), the default): digitize_next makes the
+///    stone's model the hull of its survey cluster and of the cluster's shadow on the ground (a
+///    proxy, its loose estimate where the survey saw it), on which plan_grasp (put_back) plans
+///    the pick-up; the runtime lifts it to the scan station and streams plan_motion(kSpinScan)
+///    (a full rotator turn at each of GraspMotionSettings::spin_rolls_rad), whose returns
+///    within kSpinKeepRadiusM of the grapple the feed records step by step with the grapple's
+///    pose; reconstruct_held runs perception::reconstruct_held_stone on them (Poisson, holes
+///    under the jaw pads filled, other depths retried): the closed mesh becomes the stone's
+///    model, its pose in the jaws the measured grasp, and the put-back aims the stone back
+///    where it lay (the grapple's pick pose x that grasp). After the release and retreat the
+///    runtime streams a scan sweep towards it and locate_digitized registers the new model on
+///    those returns (ICP, orientation known; multi-start if that fails; FlippedGate). A stone
+///    not reconstructed is put back and left out; one not found again is left out (counted).
+///    Its planner attributes (VSA, FPFH, ...) are computed from the reconstruction.
+///    Every pose the services keep is in the frame of the stone's model
+///    (SimGroundTruth::model).
 /// What still stands in for perception (GROUND TRUTH, read from SimGroundTruth, which the
 /// simulation loop publishes after every step):
-///  - digitize_next: the stone's mesh is the simulator's (no in-grapple spin scan /
-///    reconstruction, which would take the machine ~1.5 min per stone); its planner attributes
-///    (VSA, FPFH, ...) are computed from it here. Which simulator stone (so which mesh) a
-///    detection is, is part of that stand-in: the stone whose true centre is nearest the
-///    detection's box centre in xy (within SurveyGate::max_identity_m); the real digitize knows
-///    it by construction (it scans the cluster it picked up).
+///  - which simulator stone a detection is: the stone whose true centre is nearest the
+///    detection's box centre in xy (within SurveyGate::max_identity_m). With the spin scan
+///    this is only a label (the report's stone ids, the error figures): no planning input
+///    comes from it.
+///  - set_spin_scan_digitize(false) (`--digitize simulator-mesh`): the stone's mesh is the
+///    simulator's, and it is localised where it lies by multi-start ICP of that mesh on its
+///    detection's cluster and the ground around it (perception::refine_in_map, orientation
+///    unknown: 24 cube rotations x 3 yaws from the cluster's box centre, gated like
+///    FlippedGate); a stone not localised is left out (counted).
+///  - a stone's pose where the services hold no estimate of it (believed_pose: the held stone,
+///    a placed stone no rescan showed) is the simulator's, in the model's frame.
 /// Without use_lidar() survey, relocalize, localize_in_grapple and relocalize_stone are ground
 /// truth too (the stone list and the loose stones' poses are the simulator's).
 /// Planning is real: plan_placement runs planner::PlacementPlanner::plan on the as-built wall;
@@ -77,6 +92,7 @@
 #include "drystone/model/site.hpp"
 #include "drystone/model/stone.hpp"
 #include "drystone/perception/params.hpp"
+#include "drystone/perception/refinement.hpp"
 #include "drystone/planner/arm_kinematics.hpp"
 #include "drystone/planner/motion_planner.hpp"
 #include "drystone/planner/placement_planner.hpp"
@@ -103,8 +119,31 @@ class SimGroundTruth {
   void publish(Snapshot snapshot);
   Snapshot snapshot() const;
 
+  /// The simulator's stones (GROUND TRUTH: the report, the error figures and the no-LiDAR
+  /// stand-ins read them; the planners and perception use model()).
   const std::vector<model::Stone>& stones() const { return stones_; }
   std::optional<std::size_t> index_of(const std::string& id) const;
+
+  /// Stone `index` as the controller knows it, which the planners and perception use: its
+  /// reconstruction once digitized by an in-grapple spin scan; before that the survey's proxy
+  /// (the hull of its cluster down to the ground); without either (no LiDAR: the GROUND TRUTH
+  /// stand-in) the simulator's mesh. Every pose the services keep for the stone (estimates,
+  /// targets, grasps) maps this model's canonical frame. Never null.
+  std::shared_ptr<const model::Stone> model(std::size_t index) const;
+  /// Sets the model of stone `index` (same id as the simulator's stone). `true_T_model`: where
+  /// the model's frame lies in the simulator stone's frame, measured against the truth when the
+  /// model was made (GROUND TRUTH: used only to express the simulator's pose in the model's
+  /// frame, for the stand-ins below and the error figures). `digitized`: a reconstruction (else
+  /// a proxy). The stone's estimates (in the old model's frame) are dropped.
+  void set_model(std::size_t index, model::Stone stone, const model::Transform& true_T_model,
+                 bool digitized);
+  /// The model has been digitized (reconstructed from a spin scan), not a proxy or the truth.
+  bool is_digitized(std::size_t index) const;
+  /// The simulator's pose of stone `index` in its model's frame: snapshot pose * true_T_model
+  /// (GROUND TRUTH, for the error figures and the stand-ins).
+  model::Transform true_model_pose(std::size_t index, const Snapshot& snapshot) const;
+  /// The model's frame in the simulator stone's (see set_model; identity for the truth's mesh).
+  model::Transform true_T_model(std::size_t index) const;
 
   void mark_placed(std::size_t index);
   void exclude(std::size_t index);
@@ -137,14 +176,18 @@ class SimGroundTruth {
   };
   void set_flip_request(std::size_t index, const FlipRequest& request);
   std::optional<FlipRequest> flip_request(std::size_t index) const;
-  /// Where the services take a stone to be: the refined estimate of a placed stone if there is
-  /// one, else the loose estimate of a stone not held, else the snapshot's (truth) pose.
+  /// Where the services take a stone to be (model frame): the refined estimate of a placed stone
+  /// if there is one, else the loose estimate of a stone not held, else the snapshot's (truth)
+  /// pose in the model's frame (true_model_pose).
   model::Transform believed_pose(std::size_t index, const Snapshot& snapshot) const;
 
  private:
   std::vector<model::Stone> stones_;
   std::map<std::string, std::size_t> index_;
   mutable std::mutex mutex_;
+  std::vector<std::shared_ptr<const model::Stone>> models_;
+  std::vector<model::Transform> true_T_model_;
+  std::set<std::size_t> digitized_;
   Snapshot snapshot_;
   std::vector<std::size_t> placed_;
   std::set<std::size_t> excluded_;
@@ -197,7 +240,22 @@ struct PerceptionFigures {
   double survey_error_max_m{0.0};       ///< |found - true| of an accepted fit, largest
   double survey_error_max_deg{0.0};
   double survey_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
+  // Digitize by spin scan (reconstruct_held, locate_digitized); errors against the truth.
+  std::size_t digitize_scanned{0};            ///< spin scans reconstructed from
+  std::size_t digitize_reconstructed{0};      ///< closed meshes: the stone's model from then on
+  std::size_t digitize_not_reconstructed{0};  ///< no closed mesh: put back, left out
+  std::size_t digitize_scan_points_min{0};    ///< returns of the held stone, smallest spin scan
+  double digitize_volume_error_max{0.0};      ///< |model - true| / true volume, largest
+  double digitize_reconstruct_s_max{0.0};     ///< wall clock of one reconstruction, largest
+  std::size_t digitize_located{0};            ///< found again where it was set down
+  std::size_t digitize_not_located{0};        ///< not found: left out
+  double digitize_locate_error_max_m{0.0};    ///< |found - true| (model frame), largest
+  double digitize_locate_error_max_deg{0.0};
 };
+
+/// Returns within this distance of the grapple origin are kept in a spin scan (the largest
+/// stones reach ~0.9 m from it).
+inline constexpr double kSpinKeepRadiusM = 1.3;
 
 /// When a survey detection and its stone's fit are believed: the stone stand-in's identity
 /// gate (a detection whose box centre lies within max_identity_m, xy, of a loose stone's true
@@ -242,8 +300,11 @@ class SimWorldService final : public tasks::WorldService {
                   const model::Heightfield& terrain, planner::PlannerSettings settings = {});
 
   tasks::SurveyResult survey(const tasks::CancellationToken& cancel) override;
-  tasks::ServiceStatus digitize_next(std::size_t& remaining,
-                                     const tasks::CancellationToken& cancel) override;
+  tasks::DigitizeTarget digitize_next(const tasks::CancellationToken& cancel) override;
+  tasks::ServiceStatus reconstruct_held(const std::string& stone_id,
+                                        const tasks::CancellationToken& cancel) override;
+  tasks::ServiceStatus locate_digitized(const std::string& stone_id,
+                                        const tasks::CancellationToken& cancel) override;
   tasks::PlacementResult plan_placement(std::size_t top_k,
                                         const tasks::CancellationToken& cancel) override;
   void exclude_stone(const std::string& stone_id) override;
@@ -260,6 +321,10 @@ class SimWorldService final : public tasks::WorldService {
   /// `feed` and `machine` must outlive the service.
   void use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,
                  model::Transform site_T_base, double scan_s = 0.3);
+  /// With the LiDARs: Digitize picks each surveyed stone up, spin-scans it and reconstructs its
+  /// mesh (true, the default), or takes the simulator's mesh (false: GROUND TRUTH stand-in,
+  /// `drystone simulate --digitize simulator-mesh`, for quick runs).
+  void set_spin_scan_digitize(bool on);
   /// The steps that still read the simulator's ground truth instead of the LiDAR data.
   std::vector<std::string> ground_truth_steps() const;
   PerceptionFigures figures() const;
@@ -291,6 +356,7 @@ class SimWorldService final : public tasks::WorldService {
   /// The survey's cluster of each stone it detected (simulator index), site frame, with the
   /// points around it that lie on no detection (the ground), for the ICP's own ground fit.
   struct SurveyedStone {
+    model::PointCloud cluster;  ///< the detection's own points
     model::PointCloud points;
     model::Vector3 box_centre{model::Vector3::Zero()};
     model::Vector3 box_extents_m{model::Vector3::Zero()};
@@ -303,6 +369,21 @@ class SimWorldService final : public tasks::WorldService {
   PerceptionFigures figures_;
   /// digitize_next, on the LiDAR data: the multi-start ICP of stone `index` on its cluster.
   void localize_surveyed(std::size_t index, const tasks::CancellationToken& cancel);
+  /// The returns near a stone at `centre` that its refinement can use (within its radius plus
+  /// the refinement's margins, above the terrain model), as voxel means.
+  model::PointCloud stone_scene(const model::PointCloud& site_points, const model::Stone& stone,
+                                const model::Vector3& centre,
+                                const perception::RefinementParams& params, double voxel_m) const;
+  /// The stones within 4 m (xy) of `centre` but `index`, where the services believe them; their
+  /// models are pinned in `pinned` for as long as the result is used.
+  std::vector<perception::KnownStonePose> stones_near(
+      std::size_t index, const model::Vector3& centre, const SimGroundTruth::Snapshot& snapshot,
+      std::vector<std::shared_ptr<const model::Stone>>& pinned) const;
+  bool spin_scan_digitize_{true};
+  std::vector<std::shared_ptr<const model::Stone>>
+      attribute_models_;  ///< what attributes_ point at
+  perception::ReconstructionParams reconstruction_params_;
+  perception::RefinementParams put_back_params_;
 };
 
 /// The motion settings of the end-to-end run: the planner's, with a retreat after the release of
@@ -315,6 +396,12 @@ inline planner::MotionSettings simulate_motion_settings() {
 }
 
 struct GraspMotionSettings {
+  /// Digitize's spin scan (MotionGoal::kSpinScan) at the scan station: a full turn of the
+  /// rotator at each grapple roll, in order (alternating directions), at spin_rate_rad_s; the
+  /// roll changes at tilt_rate_rad_s; then back to roll 0.
+  std::vector<double> spin_rolls_rad{0.0, 0.5, -0.5};
+  double spin_rate_rad_s{0.45};
+  double tilt_rate_rad_s{0.25};
   planner::PlanningBudget budget{planner::PlanningBudget::of_iterations(20000)};
   planner::MotionSettings motion{simulate_motion_settings()};
   planner::GraspSettings grasp{};
@@ -412,6 +499,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t retimed_intervals() const;
 
  private:
+  tasks::MotionPlan spin_scan(const tasks::MotionRequest& request) const;
   struct Cached {
     planner::Trajectory trajectory;
     std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
@@ -437,6 +525,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   mutable std::mutex mutex_;
   std::map<std::string, Cached> plans_;
   std::map<std::string, double> planning_s_;
+  std::set<std::string> put_back_;  ///< stones picked up to be digitized and set back down
   std::optional<std::string> last_flip_;
   model::Vector3 last_flip_face_{model::Vector3::Zero()};
   std::size_t corrected_places_{0};

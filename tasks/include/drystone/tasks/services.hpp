@@ -58,6 +58,20 @@ struct PlacementResult {
   std::string detail;
 };
 
+/// The next stone Digitize works on. `scan_needed`: the runtime picks `stone_id` up
+/// (plan_grasp with put_back), brings it to the scan station (MotionGoal::kLift), spins it in
+/// front of the LiDARs (MotionGoal::kSpinScan, recorded), calls reconstruct_held, sets it back
+/// down where it lay (MotionGoal::kPlace, then kRetreat) and calls locate_digitized. Without
+/// (a model known already, or nothing left): done at once. `remaining`: the stones still to
+/// digitize after this one (0 with an empty `stone_id`: none left).
+struct DigitizeTarget {
+  ServiceStatus status{ServiceStatus::kFailed};
+  std::string stone_id;
+  bool scan_needed{false};
+  std::size_t remaining{0};
+  std::string detail;
+};
+
 struct SurveyResult {
   ServiceStatus status{ServiceStatus::kFailed};
   std::vector<std::string> stones;  ///< detected stone ids
@@ -71,9 +85,19 @@ class WorldService {
   /// Detects the stones on the site, on the returns of the survey sweep the runtime streamed
   /// just before (MotionGoal::kSurveySweep), or of a scan from where the machine stands.
   virtual SurveyResult survey(const CancellationToken& cancel) = 0;
-  /// Digitizes one stone not yet scanned (reconstruct its mesh); returns kOk and sets
-  /// `remaining` to the number still to digitize after this one.
-  virtual ServiceStatus digitize_next(std::size_t& remaining, const CancellationToken& cancel) = 0;
+  /// Chooses the next stone to digitize (see DigitizeTarget) and prepares its pick-up (the
+  /// grasp is planned on what the survey saw of it).
+  virtual DigitizeTarget digitize_next(const CancellationToken& cancel) = 0;
+  /// Reconstructs the held stone from the spin scan just recorded (the returns streamed while
+  /// the MotionGoal::kSpinScan trajectory ran): its mesh becomes the stone's model, its pose in
+  /// the jaws the measured grasp, and where it lay the goal of the put-back. kOk when
+  /// reconstructed; kNotFound when the scan shows no closed stone.
+  virtual ServiceStatus reconstruct_held(const std::string& stone_id,
+                                         const CancellationToken& cancel) = 0;
+  /// After the put-back: finds the digitized stone where it was set down (ICP of its new model
+  /// on the returns of the retreat, else a scan from here). kNotFound: left out of the build.
+  virtual ServiceStatus locate_digitized(const std::string& stone_id,
+                                         const CancellationToken& cancel) = 0;
   /// Plans the next placement (top_k best solutions), leaving out excluded stones.
   virtual PlacementResult plan_placement(std::size_t top_k, const CancellationToken& cancel) = 0;
   /// Leaves a stone out of further planning (skipped by the operator).
@@ -95,6 +119,9 @@ struct GraspRequest {
   model::Transform site_T_stone_now{model::Transform::Identity()};   ///< where it lies
   model::Transform site_T_stone_goal{model::Transform::Identity()};  ///< the chosen placement
   model::JointVector start{};                                        ///< current joints
+  /// Digitize: the stone is picked up to be scanned and set back down where it lies; the goal is
+  /// that (site_T_stone_goal is ignored).
+  bool put_back{false};
 };
 
 struct GraspPlan {
@@ -108,13 +135,24 @@ struct GraspPlan {
   double close_pressure_pa{25e6};
 };
 
-/// kScanSweep: before the turned stone is found again (RelocalizeFlipped), a motion that sweeps
-/// the LiDARs across where the stone lay (no stone held); an empty or failed plan: it is scanned
-/// from where the machine stands.
+/// kScanSweep: before the turned stone is found again (RelocalizeFlipped), or a digitized one
+/// where it was set back down (locate_digitized), a motion that sweeps the LiDARs across where
+/// the stone lies (no stone held); an empty or failed plan: it is scanned from where the machine
+/// stands.
 /// kSurveySweep: before Survey detects the stones, a motion that sweeps the LiDARs across the
 /// site (no stone held, `stone_id` empty); an empty or failed plan: the site is scanned from
 /// where the machine stands.
-enum class MotionGoal : std::uint8_t { kLift, kPlace, kRetreat, kScanSweep, kSurveySweep };
+/// kSpinScan: from the scan station Lift ended at, the held stone spun on the rotator in front
+/// of the LiDARs (full turns at a few tilts of the grapple), the returns recorded for
+/// WorldService::reconstruct_held.
+enum class MotionGoal : std::uint8_t {
+  kLift,
+  kPlace,
+  kRetreat,
+  kScanSweep,
+  kSurveySweep,
+  kSpinScan
+};
 
 struct MotionRequest {
   MotionGoal goal{MotionGoal::kLift};
