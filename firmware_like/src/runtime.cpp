@@ -697,6 +697,16 @@ void Runtime::poll_work(hal::Time now) {
           }
           e.kind = fsm::EventKind::kLiftDone;
           complete_job(now, std::move(e));
+        } else if (job_->kind == fsm::WorkKind::kDigitize && job_->stage == DigitizeStage::kSpin &&
+                   r.motion.status == tasks::ServiceStatus::kUnreachable) {
+          // No collision-free spin here: nothing to reconstruct from (reconstruct_held says so);
+          // the stone is put back and left out, the build goes on without it.
+          log_.write(now, "work",
+                     "\"event\":\"no_spin_scan\",\"stone\":" + json_string(job_->stone) +
+                         ",\"detail\":" + json_string(r.motion.detail));
+          console("digitize " + job_->stone + ": no spin scan (" + r.motion.detail + ")");
+          job_->stage = DigitizeStage::kReconstruct;
+          digitize_localize(now, true);
         } else if (r.motion.status != tasks::ServiceStatus::kOk ||
                    r.motion.trajectory.points.empty()) {
           failed(r.motion.status, r.motion.detail);

@@ -565,8 +565,11 @@ tasks::ServiceStatus SimWorldService::reconstruct_held(const std::string& stone_
   // Poisson-reconstructs and closes the surface.
   LidarScan sweep = lidar_->last_sweep();
   {
+    // A recording used before (no spin since) is no scan of this stone.
+    const std::size_t started = lidar_->sweeps_started();
     std::lock_guard lock(mutex_);
-    sweep_used_ = lidar_->sweeps_started();
+    if (started == sweep_used_) sweep = LidarScan{};
+    sweep_used_ = started;
   }
   std::vector<perception::ConvexPolytope> grapple;
   for (const auto& shape : machine_->grapple_collision(sweep.opening_m))

@@ -163,6 +163,11 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       std::lock_guard l(world_.m);
       ++world_.survey_sweeps;
     } else if (req.goal == dt::MotionGoal::kSpinScan) {
+      if (no_spin_scan) {
+        p.status = dt::ServiceStatus::kUnreachable;
+        p.detail = "spin scan: piece 2 of 4 is blocked";
+        return p;
+      }
       p.trajectory = line(req.start, 6, 6.2832, 20.0);  // a full turn of the rotator
       std::lock_guard l(world_.m);
       ++world_.spin_scans;
@@ -182,6 +187,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   double slew_step{0.3};
   double release_open_m{0.0};     ///< GraspPlan::release_open_m (0: as open_m)
   bool no_survey_sweep{false};    ///< plan_motion(kSurveySweep) fails
+  bool no_spin_scan{false};       ///< plan_motion(kSpinScan) finds no collision-free spin
   double place_slew_offset{0.0};  ///< added to the slew of every Place point (e.g. -2 pi)
 
  private:

@@ -93,6 +93,25 @@ TEST(RuntimeMock, AStoneWithNoClosedReconstructionIsPutBackAllTheSame) {
   EXPECT_EQ(rig.count_log("SafeStop"), 0U);
 }
 
+TEST(RuntimeMock, WithoutACollisionFreeSpinTheStoneIsPutBackUnscanned) {
+  // The spin cannot be planned at the scan station (e.g. a big stone would hit the arm): the
+  // reconstruction is asked for all the same (and finds nothing new), the stone is set back down
+  // and the run goes on; no safe stop.
+  Rig rig(1);
+  rig.world.spin_scan = true;
+  rig.world.reconstruct_status = drystone::tasks::ServiceStatus::kNotFound;
+  rig.gm.no_spin_scan = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 300s));
+  EXPECT_EQ(rig.world.spin_scans, 0);
+  EXPECT_EQ(rig.count_log("\"event\":\"no_spin_scan\""), 1U);
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 300s));
+  EXPECT_EQ(rig.count_log("SafeStop"), 0U);
+  std::lock_guard l(rig.world.m);
+  EXPECT_NE(std::find(rig.world.calls.begin(), rig.world.calls.end(), "reconstruct_held s1"),
+            rig.world.calls.end());
+}
+
 TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
   // The grasp plan opens the jaws 1.0 m for the pick and allows 1.4 m at the placement: the
   // retreat starts only once they are that wide (jaws left near the stone drag it along).
