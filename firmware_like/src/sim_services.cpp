@@ -1546,20 +1546,33 @@ std::optional<std::vector<planner::TrajectorySegment>> PlannerGraspMotionService
   goal.linear().col(0) = y.cross(z);
   goal.linear().col(1) = y;
   goal.linear().col(2) = z;
-  goal.translation() =
-      settings_.scan_reach_m * ahead + model::Vector3(0, 0, settings_.scan_height_m);
-  const auto q = kinematics_.solve(goal, from);
-  if (!q) {
-    why = "scan station out of reach";
-    return std::nullopt;
+  // The station, else the alternatives in turn (a big stone at the station may reach into the
+  // arm; all keep the stone in lidar_left's +-15 deg fan).
+  std::vector<std::pair<double, double>> stations{
+      {settings_.scan_reach_m, settings_.scan_height_m}};
+  for (const auto& alternative : settings_.scan_alternatives_m) stations.push_back(alternative);
+  why.clear();
+  for (const auto& [reach, height] : stations) {
+    goal.translation() = reach * ahead + model::Vector3(0, 0, height);
+    const auto q = kinematics_.solve(goal, from);
+    std::string failed;
+    if (!q) {
+      failed = "out of reach";
+    } else {
+      const auto r = planner::plan_joint_motion(
+          scene, {from, *q, carry, settings_.budget, "to_scan_station"}, settings_.motion);
+      if (r.status == planner::MotionStatus::kExact) {
+        if (!why.empty())
+          spdlog::info("scan station at {:.2f} m reach, {:.2f} m high ({})", reach, height, why);
+        return r.segments;
+      }
+      failed = std::string(planner::to_string(r.status)) + ": " + r.message;
+    }
+    why += fmt::format("{}station {:.2f} m / {:.2f} m: {}", why.empty() ? "" : "; ", reach, height,
+                       failed);
   }
-  const auto r = planner::plan_joint_motion(
-      scene, {from, *q, carry, settings_.budget, "to_scan_station"}, settings_.motion);
-  if (r.status != planner::MotionStatus::kExact) {
-    why = std::string("to the scan station: ") + planner::to_string(r.status) + ": " + r.message;
-    return std::nullopt;
-  }
-  return r.segments;
+  why = "to the scan station: " + why;
+  return std::nullopt;
 }
 
 tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionRequest& request) const {

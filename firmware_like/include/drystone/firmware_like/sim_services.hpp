@@ -420,6 +420,8 @@ struct GraspMotionSettings {
   bool scan_station{true};
   double scan_reach_m{4.0};
   double scan_height_m{3.05};
+  /// Where the scan station goes (reach, height) when its motion is blocked, tried in order.
+  std::vector<std::pair<double, double>> scan_alternatives_m{{4.0, 2.8}, {3.6, 3.05}, {4.4, 3.05}};
   /// The set-down is always re-planned here for the stone where in-grapple ICP measured it (else
   /// the planned grasp), ending release_height_m above the placement (the stone then drops that
   /// far and settles by itself; 0: forced into the planner's settled pose, which may shove a
