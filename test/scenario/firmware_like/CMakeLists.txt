@@ -20,9 +20,10 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
   DRYSTONE_SIMULATE_MIN_PLACED=7 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
 # The paper's whole site, 40 stones: issue 7's end-to-end target (at least 36 placed, no
-# collision, no wall stone shifted). It FAILS today (session 7, 80a489a, 25 min on 2 cores): 17
-# placed before the placement planner found nothing stable, a wall stone shifted 13.5 cm while
-# its neighbour was set down, 10 of 10 turned stones found again, stable; see docs/status.md.
+# collision, no wall stone shifted). It FAILS today: with the simulator's meshes (session 7,
+# 80a489a, 25 min on 2 cores) 17 placed before the placement planner found nothing stable; with
+# Digitize's spin scans and reconstructions (session 8, d6dce34, 31 min) 39 of 40 reconstructed
+# and 4 placed; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
