@@ -897,6 +897,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return refined;
   };
 
+  std::map<std::string, int> disturbed_by;  // placed stone id -> candidates that moved it
   // --- physics validation with ODE, in parallel
   // ---------------------------------------------------
   const physics::SettleScene scene(terrain_, placed, 3);
@@ -982,6 +983,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       simulated.push_back(shortlist[i]);
       if (settled[i].status != physics::SettleStatus::kStable) {
         ++result.rejections[std::string("physics_") + physics::to_string(settled[i].status)];
+        if (settled[i].status == physics::SettleStatus::kDisturbedPlaced)
+          ++disturbed_by[settled[i].most_disturbed_id];
         continue;
       }
       const auto& c = shortlist[i];
@@ -1011,8 +1014,19 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return result;
   }
   if (result.ranked.empty()) {
+    // Why, so that a run that stops here can be diagnosed from its log: the verdicts, and the
+    // placed stones the candidates disturbed (one stone that moves by itself in the validation
+    // world makes every candidate near it fail).
+    std::string why;
+    for (const auto& [name, count] : result.rejections)
+      if (name.rfind("physics_", 0) == 0)
+        why += (why.empty() ? "" : ", ") + std::to_string(count) + " " + name.substr(8);
+    std::string by;
+    for (const auto& [id, count] : disturbed_by)
+      by += (by.empty() ? "" : ", ") + id + " x" + std::to_string(count);
     result.status = PlanStatus::kAllUnstable;
-    result.reason = "every candidate failed the physics validation";
+    result.reason = "every candidate failed the physics validation (" + why + ")" +
+                    (by.empty() ? "" : "; placed stones disturbed: " + by);
     return result;
   }
   std::stable_sort(
