@@ -11,7 +11,8 @@ drystone_add_test(test_scenario_simulate
 target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STONES="6"
   DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
-# 12 stones: 8 placed when measured (then the placement planner finds nothing stable), 7 required.
+# 12 stones, 7 required: 8 placed with the simulator's meshes (session 7); with the spin-scan
+# reconstructions 6 (session 8, then the placement planner found nothing stable): FAILS today.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
