@@ -51,6 +51,34 @@ enum class Phase { kPlanning, kOpening, kFollowing, kClosing, kLocalizing, kRele
 /// kPutBack run the phases of Grasp, Lift and Place.
 enum class DigitizeStage { kChoose, kGrasp, kLift, kSpin, kReconstruct, kPutBack, kLocate };
 
+/// Adds the task that plans `request` (its result in results->motion) to a work item's graph.
+template <class Results>
+void add_motion_task(tasks::TaskGraph& g, const char* name, std::shared_ptr<Results> results,
+                     tasks::GraspMotionService& gm, const tasks::MotionRequest& request,
+                     hal::Duration budget) {
+  g.add(
+      name,
+      [results, &gm, request](tasks::TaskContext& ctx) {
+        results->motion = gm.plan_motion(request, ctx.token());
+        return tasks::TaskResult::ok();
+      },
+      {}, budget);
+}
+
+/// The same for a grasp (results->grasp).
+template <class Results>
+void add_grasp_task(tasks::TaskGraph& g, std::shared_ptr<Results> results,
+                    tasks::GraspMotionService& gm, const tasks::GraspRequest& request,
+                    hal::Duration budget) {
+  g.add(
+      "plan_grasp",
+      [results, &gm, request](tasks::TaskContext& ctx) {
+        results->grasp = gm.plan_grasp(request, ctx.token());
+        return tasks::TaskResult::ok();
+      },
+      {}, budget);
+}
+
 }  // namespace
 
 void report_internal_error(std::string_view) {
@@ -395,13 +423,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       tasks::MotionRequest req;
       req.goal = tasks::MotionGoal::kSurveySweep;
       req.start = start;
-      g.add(
-          "plan_survey_sweep",
-          [r, &gm, req](tasks::TaskContext& ctx) {
-            r->motion = gm.plan_motion(req, ctx.token());
-            return tasks::TaskResult::ok();
-          },
-          {}, config_.plan_budget);
+      add_motion_task(g, "plan_survey_sweep", r, gm, req, config_.plan_budget);
       break;
     }
     case fsm::WorkKind::kDigitize:
@@ -435,13 +457,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.stone_id = stone;
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
-      g.add(
-          "plan_grasp",
-          [r, &gm, req](tasks::TaskContext& ctx) {
-            r->grasp = gm.plan_grasp(req, ctx.token());
-            return tasks::TaskResult::ok();
-          },
-          {}, config_.plan_budget);
+      add_grasp_task(g, r, gm, req, config_.plan_budget);
       break;
     }
     case fsm::WorkKind::kLift:
@@ -452,13 +468,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.stone_id = stone;
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
-      g.add(
-          "plan_motion",
-          [r, &gm, req](tasks::TaskContext& ctx) {
-            r->motion = gm.plan_motion(req, ctx.token());
-            return tasks::TaskResult::ok();
-          },
-          {}, config_.plan_budget);
+      add_motion_task(g, "plan_motion", r, gm, req, config_.plan_budget);
       break;
     }
     case fsm::WorkKind::kRelocalize:
@@ -474,13 +484,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.goal = tasks::MotionGoal::kScanSweep;
       req.stone_id = stone;
       req.start = start;
-      g.add(
-          "plan_scan_sweep",
-          [r, &gm, req](tasks::TaskContext& ctx) {
-            r->motion = gm.plan_motion(req, ctx.token());
-            return tasks::TaskResult::ok();
-          },
-          {}, config_.plan_budget);
+      add_motion_task(g, "plan_scan_sweep", r, gm, req, config_.plan_budget);
       break;
     }
   }
@@ -600,16 +604,8 @@ void Runtime::poll_work(hal::Time now) {
             req.stone_id = job_->stone;
             req.start = joints_.position;
             req.put_back = true;
-            auto rr = job_->r;
-            tasks::GraspMotionService& gm = grasp_motion_;
             tasks::TaskGraph g("digitize_grasp");
-            g.add(
-                "plan_grasp",
-                [rr, &gm, req](tasks::TaskContext& ctx) {
-                  rr->grasp = gm.plan_grasp(req, ctx.token());
-                  return tasks::TaskResult::ok();
-                },
-                {}, config_.plan_budget);
+            add_grasp_task(g, job_->r, grasp_motion_, req, config_.plan_budget);
             job_->run = submit(std::move(g));
             break;
           }
@@ -881,16 +877,8 @@ void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char*
                   : joints_.position;
   if (j.kind != fsm::WorkKind::kDigitize && j.index < placement_.size())
     req.site_T_stone_goal = placement_[j.index].site_T_stone;
-  auto r = j.r;
-  tasks::GraspMotionService& gm = grasp_motion_;
   tasks::TaskGraph g(graph_name);
-  g.add(
-      "plan_motion",
-      [r, &gm, req](tasks::TaskContext& ctx) {
-        r->motion = gm.plan_motion(req, ctx.token());
-        return tasks::TaskResult::ok();
-      },
-      {}, config_.plan_budget);
+  add_motion_task(g, "plan_motion", j.r, grasp_motion_, req, config_.plan_budget);
   j.run = submit(std::move(g));
 }
 

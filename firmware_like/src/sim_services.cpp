@@ -501,7 +501,7 @@ tasks::DigitizeTarget SimWorldService::digitize_next(const tasks::CancellationTo
     spin = spin_scan_digitize_ && surveyed.has_value();
   }
   const std::size_t k = *next;
-  const auto truth_stone = truth_.stones()[k];
+  const model::Stone& truth_stone = truth_.stones()[k];  // its id (the simulator's label)
   if (spin) {
     // Paper 3.2: pick the stone up on what the survey saw of it; the runtime then spins it in
     // front of the LiDARs (reconstruct_held) and sets it back down (locate_digitized).
