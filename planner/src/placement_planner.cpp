@@ -517,6 +517,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   // bridged); the poses are seated on the real one.
   const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
   PlanResult last;
+  std::optional<PhysicsBaseline> baseline;  // shared by the bands, computed on first use
   double last_band = -1.0;
   for (double band_scale : {1.0, 2.0, 4.0, 1000.0}) {
     SearchSpaceSettings search = s.search;
@@ -528,7 +529,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     last_band = search.low_band_m;
     PlanResult attempt =
         plan_in_band(build_search_space(wall_, rim_surface, search, s.fpfh_radius_m), surface,
-                     attributes, available, placed);
+                     attributes, available, placed, baseline);
     attempt.stage_counts.insert(attempt.stage_counts.begin(),
                                 {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
     if (attempt.status == PlanStatus::kPlaced) return attempt;
@@ -537,10 +538,47 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   return last;
 }
 
+const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
+    std::optional<PhysicsBaseline>& cache, std::span<const physics::PlacedStone> placed) const {
+  if (cache) return *cache;
+  const auto& s = settings_;
+  PhysicsBaseline& out = cache.emplace();
+  out.placed.assign(placed.begin(), placed.end());
+  if (placed.empty()) return out;
+  double last_run_s = 0.0;
+  StabilityResult last;
+  if (s.reconcile_as_built_s > 0.0) {
+    // As long as the whole-wall check's baseline, so that one run serves both when the wall
+    // stands still (as in `drystone plan`).
+    last_run_s = std::max(s.reconcile_as_built_s, s.whole_wall_check_s);
+    last = check_stability(terrain_, placed, last_run_s, s.whole_wall_max_translation_m,
+                           s.settle.world);
+    out.placed = last.settled;
+    out.max_reconcile_m = last.max_settle_displacement_m;
+    out.most_reconciled_id = last.most_moved_id;
+    if (out.max_reconcile_m > s.settle.max_placed_translation_m)
+      spdlog::debug("as-built reconciliation moved {} by {:.3f} m", out.most_reconciled_id,
+                    out.max_reconcile_m);
+  }
+  if (s.whole_wall_check_s > 0.0) {
+    // Which stones move without any candidate, from the poses the check starts at. The
+    // reconciliation run already says so when nothing moved in it and it was as long.
+    if (last_run_s < s.whole_wall_check_s ||
+        last.max_settle_displacement_m > s.whole_wall_max_translation_m)
+      last = check_stability(terrain_, out.placed, s.whole_wall_check_s,
+                             s.whole_wall_max_translation_m, s.settle.world);
+    out.moving_anyway.resize(placed.size());
+    for (std::size_t k = 0; k < placed.size(); ++k)
+      out.moving_anyway[k] = last.stones[k].translation_m > s.whole_wall_max_translation_m;
+  }
+  return out;
+}
+
 PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
                                           const std::vector<StoneAttributes>& attributes,
                                           std::span<const std::size_t> available,
-                                          std::span<const physics::PlacedStone> placed) const {
+                                          std::span<const physics::PlacedStone> measured_placed,
+                                          std::optional<PhysicsBaseline>& baseline_cache) const {
   const auto& s = settings_;
   PlanResult result;
   auto stage = [&](const char* name, std::size_t count) {
@@ -900,6 +938,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   std::map<std::string, int> disturbed_by;  // placed stone id -> candidates that moved it
   // --- physics validation with ODE, in parallel
   // ---------------------------------------------------
+  const PhysicsBaseline& baseline = physics_baseline(baseline_cache, measured_placed);
+  const std::span<const physics::PlacedStone> placed = baseline.placed;
   const physics::SettleScene scene(terrain_, placed, 3);
   auto simulate = [&](std::vector<PoseCandidate>& shortlist, std::vector<char>& reseated) {
     std::vector<physics::SettleResult> settled(shortlist.size());
@@ -1004,6 +1044,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   stage("preranked", preranked_count);
   stage("icp", icp_count);
   stage("physics_input", physics_count);
+  if (s.reconcile_as_built_s > 0.0)
+    stage("reconcile_mm", static_cast<std::size_t>(std::lround(baseline.max_reconcile_m * 1e3)));
   stage("physics_rounds", static_cast<std::size_t>(rounds));
   stage("reseated", reseated_count);
   stage("stable", result.ranked.size());
@@ -1082,11 +1124,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // report's final stability check does; if it moves a stone (one that stands still without
   // it) more than whole_wall_max_translation_m, the next best one is checked.
   if (s.whole_wall_check_s > 0.0 && !placed.empty()) {
-    const auto baseline = check_stability(terrain_, placed, s.whole_wall_check_s,
-                                          s.whole_wall_max_translation_m, s.settle.world);
-    std::vector<char> moving_anyway(placed.size(), 0);
-    for (std::size_t k = 0; k < placed.size(); ++k)
-      moving_anyway[k] = baseline.stones[k].translation_m > s.whole_wall_max_translation_m;
+    const std::vector<char>& moving_anyway = baseline.moving_anyway;
     std::vector<physics::PlacedStone> wall(placed.begin(), placed.end());
     wall.push_back({});
     std::size_t checked = 0;

@@ -218,6 +218,36 @@ TEST(PlacementPlanner,
   EXPECT_GE(strict.rejections.count("whole_wall_moved"), 1u);
 }
 
+TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidatesAreJudged) {
+  // The controller's as-built poses are measured (ICP of a reconstructed mesh) and can float a
+  // few centimetres above what carries them. Without the reconciliation, that stone drops in
+  // every validation world near it and each such candidate "disturbs" it.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
+  PlannerSettings settings;
+  settings.threads = 2;
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  auto floating = best_as_placed(attributes, first);
+  floating.site_T_stone.translation().z() += 0.05;
+  const std::vector<physics::PlacedStone> placed = {floating};
+  const auto rest = all_but_best(3, first);
+
+  settings.reconcile_as_built_s = 0.0;
+  const auto raw = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_GE(raw.rejections.count("physics_disturbed_placed"), 1u);
+  EXPECT_EQ(stage_count(raw, "reconcile_mm"), 0u);
+
+  settings.reconcile_as_built_s = 2.0;
+  const auto reconciled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(reconciled.status, PlanStatus::kPlaced) << reconciled.reason;
+  EXPECT_EQ(reconciled.rejections.count("physics_disturbed_placed"), 0u);
+  // It dropped the 5 cm it floated, give or take its settling on the ground.
+  EXPECT_NEAR(static_cast<double>(stage_count(reconciled, "reconcile_mm")), 50.0, 10.0);
+}
+
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);

@@ -19,6 +19,7 @@
 #include "drystone/planner/wall_geometry.hpp"
 
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -122,6 +123,15 @@ struct PlannerSettings {
   /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
   double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
+  /// As-built reconciliation (not in the paper): before the physics validation the placed
+  /// stones are simulated together, every one dynamic, for this long, and the candidates are
+  /// validated against them at their rest poses; disturbance is then measured from there. A
+  /// measured as-built pose (ICP of a reconstructed mesh) sinks into or floats above its
+  /// neighbours by millimetres, and a stone that settles by itself in the validation world made
+  /// every candidate near it fail as "disturbed_placed" (12-stone simulate: "placed stones
+  /// disturbed: stone_002 x8", and the build ended at 6). The search space keeps the measured
+  /// poses. Placements from `drystone plan` are already at rest and barely move. 0 s: off.
+  double reconcile_as_built_s{2.0};
   /// Robustness check (not in the paper): the machine sets a stone down within about a
   /// centimetre and a degree of the planned pose, and a stone balanced on a ridge rolls off
   /// from there (measured in `drystone simulate`: 0.47 m right after a release 1 cm off). The
@@ -189,9 +199,10 @@ struct PlanResult {
   PlanStatus status{PlanStatus::kNoCandidate};
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
   /// Candidates left after each stage, in order (rim_points, candidates, matches,
-  /// course_poses, poses, heuristics, preranked, icp, physics_input, physics_rounds, reseated,
-  /// stable, robust_checked, whole_wall_checked; the last two only when on); preranked, icp and
-  /// physics_input are summed over the rounds.
+  /// course_poses, poses, heuristics, preranked, icp, physics_input, reconcile_mm (the largest
+  /// movement in the as-built reconciliation, mm), physics_rounds, reseated, stable,
+  /// robust_checked, whole_wall_checked; these three and reconcile_mm only when on); preranked, icp
+  /// and physics_input are summed over the rounds.
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
@@ -233,10 +244,22 @@ class PlacementPlanner {
   const PlannerSettings& settings() const { return settings_; }
 
  private:
+  /// The placed stones as the physics stages see them (computed once per plan(), on first
+  /// use): reconciled (see reconcile_as_built_s) or as given, and which of them move in the
+  /// whole-wall baseline without any candidate.
+  struct PhysicsBaseline {
+    std::vector<physics::PlacedStone> placed;
+    std::vector<char> moving_anyway;  ///< filled only with the whole-wall check on
+    double max_reconcile_m{0.0};      ///< largest movement in the reconciliation
+    std::string most_reconciled_id;
+  };
+  const PhysicsBaseline& physics_baseline(std::optional<PhysicsBaseline>& cache,
+                                          std::span<const physics::PlacedStone> placed) const;
   PlanResult plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
                           const std::vector<StoneAttributes>& attributes,
                           std::span<const std::size_t> available,
-                          std::span<const physics::PlacedStone> placed) const;
+                          std::span<const physics::PlacedStone> placed,
+                          std::optional<PhysicsBaseline>& baseline) const;
 
   const WallGeometry& wall_;
   const model::Heightfield& terrain_;
