@@ -416,6 +416,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
   const model::JointVector start = joints_.position;
   const std::size_t top_k = config_.top_k;
   tasks::TaskGraph g(std::string(to_string(a.work)));
+  bool resumed = false;  // the job's first graph is already submitted
   switch (a.work) {
     case fsm::WorkKind::kSurvey: {
       // First a sweep of the LiDARs across the site (streamed, recorded), then the detection
@@ -427,6 +428,25 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       break;
     }
     case fsm::WorkKind::kDigitize:
+      if (digitize_held_ && grapple_.valid && grapple_.holding) {
+        // Back from a safe stop with the stone still in the jaws: carry on where it stopped.
+        j.stone = digitize_held_->stone;
+        expect_holding_ = true;
+        grapple_command_ = hal::GrappleCommand{};  // hold the grip
+        const bool put_back = digitize_held_->reconstructed;
+        log_.write(now, "work",
+                   "\"event\":\"digitize_resume\",\"work_id\":" + std::to_string(a.work_id) +
+                       ",\"stone\":" + json_string(j.stone) +
+                       ",\"next\":" + json_string(put_back ? "put_back" : "spin_scan"));
+        console("digitize " + j.stone + ": carrying on with the stone in the jaws (" +
+                (put_back ? "put it back" : "to the scan station, spin scan") + ")");
+        j.stage = put_back ? DigitizeStage::kPutBack : DigitizeStage::kLift;
+        plan_job_motion(now, put_back ? tasks::MotionGoal::kPlace : tasks::MotionGoal::kLift,
+                        put_back ? "digitize_put_back" : "digitize_lift");
+        resumed = true;
+        break;
+      }
+      digitize_held_.reset();  // not in the jaws (any more): nothing to carry on with
       g.add("digitize_next", [r, &world](tasks::TaskContext& ctx) {
         r->digitize = world.digitize_next(ctx.token());
         return tasks::TaskResult::ok();
@@ -488,7 +508,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       break;
     }
   }
-  j.run = submit(std::move(g));
+  if (!resumed) j.run = submit(std::move(g));
   log_.write(now, "work",
              "\"event\":\"start\",\"work\":" + json_string(to_string(a.work)) +
                  ",\"work_id\":" + std::to_string(a.work_id) + ",\"stone\":" + json_string(stone));
@@ -593,6 +613,7 @@ void Runtime::poll_work(hal::Time now) {
             // Pick it up on what the survey saw of it, to be set back down where it lies.
             job_->stone = r.digitize.stone_id;
             job_->stage = DigitizeStage::kGrasp;
+            digitize_held_ = DigitizeHeld{job_->stone, false};
             log_.write(now, "work",
                        "\"event\":\"digitize\",\"stone\":" + json_string(job_->stone) +
                            ",\"remaining\":" + std::to_string(r.digitize.remaining));
@@ -620,6 +641,7 @@ void Runtime::poll_work(hal::Time now) {
             failed(r.status, "reconstruction of " + job_->stone);
             break;
           }
+          if (digitize_held_) digitize_held_->reconstructed = true;
           job_->stage = DigitizeStage::kPutBack;
           plan_job_motion(now, tasks::MotionGoal::kPlace, "digitize_put_back");
         } else if (job_->stage == DigitizeStage::kLocate && job_->phase == Phase::kPlanning) {
@@ -854,6 +876,7 @@ void Runtime::advance_job(hal::Time now) {
         // Released: hold the jaws open and the arm at the release pose (the last setpoint) while
         // the retreat is planned from here; PlaceDone once the jaws are off the stone.
         grapple_command_ = hal::GrappleCommand{};
+        if (j.kind == fsm::WorkKind::kDigitize) digitize_held_.reset();  // set back down
         j.retreating = true;
         plan_job_motion(now, tasks::MotionGoal::kRetreat, "retreat");
       } else if (in_phase > config_.grapple_timeout) {

@@ -162,6 +162,8 @@ std::string_view to_string(Guard guard) {
       return "pause_cleared";
     case Guard::kResetHoldingStone:
       return "reset_ok_holding_stone";
+    case Guard::kResetDigitizeHolding:
+      return "reset_ok_digitize_holding";
     case Guard::kResetInBuild:
       return "reset_ok_in_build";
     case Guard::kResetBeforeBuild:

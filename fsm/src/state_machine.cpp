@@ -97,6 +97,9 @@ bool StateMachine::guard_holds(Guard g, const Event& e) const {
     }
     case Guard::kResetHoldingStone:
       return reset_ok && inputs_.grapple_holding && build_started_ && selected_.has_value();
+    case Guard::kResetDigitizeHolding:
+      // Before the build only Digitize picks stones up: the runtime carries on with it.
+      return reset_ok && inputs_.grapple_holding && !build_started_;
     case Guard::kResetInBuild:
       return reset_ok && build_started_ && !inputs_.grapple_holding;
     case Guard::kResetBeforeBuild:

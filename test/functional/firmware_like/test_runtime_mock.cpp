@@ -112,6 +112,64 @@ TEST(RuntimeMock, WithoutACollisionFreeSpinTheStoneIsPutBackUnscanned) {
             rig.world.calls.end());
 }
 
+TEST(RuntimeMock, ASafeStopWhileDigitizeHoldsAStoneResetsIntoTheDigitizeAndPutsItBack) {
+  // The machine falls silent mid-spin with a tonne in the jaws: safe stop, the grip is kept;
+  // after the operator's reset the runtime carries on with that stone (back to the scan station,
+  // a new spin, the reconstruction) and puts it back itself: no manual set-down.
+  Rig rig(1);
+  rig.world.spin_scan = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->spin_scanning(); }, 300s));
+  rig.machine.faults().silent_from = rig.t;
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 1s));
+  for (int i = 0; i < 25; ++i) rig.cycle();
+  rig.machine.faults().silent_from.reset();
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding) << "the grapple kept its grip";
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kDigitize);
+  EXPECT_EQ(rig.count_log("\"event\":\"digitize_resume\""), 1U);
+  EXPECT_EQ(rig.count_log("\"next\":\"spin_scan\""), 1U);
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->spin_scanning(); }, 300s));
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 300s));
+  EXPECT_GE(rig.machine.true_opening(), 0.98);  // set back down and let go of
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 300s));
+  EXPECT_EQ(rig.world.spin_scans, 2);  // the interrupted spin and the new one
+  // Picked up once only: the reset did not choose a new stone to digitize.
+  EXPECT_EQ(rig.count_log("\"event\":\"digitize\","), 1U);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, ASafeStopAfterTheReconstructionResetsStraightIntoThePutBack) {
+  Rig rig(1);
+  rig.world.spin_scan = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        std::lock_guard l(rig.world.m);
+        return std::find(rig.world.calls.begin(), rig.world.calls.end(), "reconstruct_held s1") !=
+               rig.world.calls.end();
+      },
+      300s));
+  // Reconstructed; the set-down is being planned or under way.
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->following(); }, 60s));
+  rig.machine.faults().silent_from = rig.t;
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 1s));
+  rig.machine.faults().silent_from.reset();
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  rig.ack_all();
+  rig.command("reset");
+  rig.cycle();
+  EXPECT_EQ(rig.state(), State::kDigitize);
+  EXPECT_EQ(rig.count_log("\"next\":\"put_back\""), 1U);
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 300s));
+  EXPECT_EQ(rig.world.spin_scans, 1);  // no second spin
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+}
+
 TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
   // The grasp plan opens the jaws 1.0 m for the pick and allows 1.4 m at the placement: the
   // retreat starts only once they are that wide (jaws left near the stone drag it along).

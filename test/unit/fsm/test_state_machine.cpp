@@ -243,10 +243,50 @@ TEST(StateMachine, StoneSlipsDuringTransportSafeStopThenRescanAndReplan) {
   EXPECT_EQ(h.m.stones_placed(), 0U);
 }
 
-TEST(StateMachine, HoldingAStoneThatIsNotSelectedBlocksTheReset) {
+TEST(StateMachine, ResetWhileDigitizeHoldsAStoneCarriesOnWithTheDigitize) {
   Harness h;
   h.op(EventKind::kStart);
   h.done(EventKind::kSurveyDone, 1);  // Digitize: the stone is held for its spin-scan
+  ASSERT_EQ(h.m.state(), State::kDigitize);
+  h.in.grapple_holding = true;
+  h.in.flags.communication_lost = true;
+  h.tick();
+  EXPECT_EQ(h.m.state(), State::kSafeStop);
+  EXPECT_FALSE(any_grapple_release(h.recent));
+  h.in.flags.communication_lost = false;
+  h.tick();
+  h.ack_all();
+  // No manual set-down: the reset goes back to Digitize, whose work (the runtime's) finishes the
+  // held stone's scan and puts it back before the next stone.
+  EXPECT_TRUE(h.op(EventKind::kReset));
+  EXPECT_EQ(h.last_log().guard, "reset_ok_digitize_holding");
+  EXPECT_EQ(h.m.state(), State::kDigitize);
+  ASSERT_NE(h.recent_of(ActionKind::kStartWork), nullptr);
+  EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kDigitize);
+  h.in.grapple_holding = false;  // put back
+  h.done(EventKind::kDigitizeDone, 0);
+  EXPECT_EQ(h.m.state(), State::kSelect);
+}
+
+TEST(StateMachine, ResetBeforeTheBuildWithEmptyJawsWaitsForStartAgain) {
+  Harness h;
+  h.op(EventKind::kStart);
+  ASSERT_EQ(h.m.state(), State::kSurvey);
+  h.in.flags.communication_lost = true;
+  h.tick();
+  h.in.flags.communication_lost = false;
+  h.tick();
+  h.ack_all();
+  EXPECT_TRUE(h.op(EventKind::kReset));
+  EXPECT_EQ(h.last_log().guard, "reset_ok_before_build");
+  EXPECT_EQ(h.m.state(), State::kIdle);
+  h.op(EventKind::kStart);
+  EXPECT_EQ(h.m.state(), State::kSurvey);
+}
+
+TEST(StateMachine, HoldingAStoneThatIsNotSelectedBlocksTheReset) {
+  Harness h;
+  h.to(State::kSelect);  // the build has started, nothing is selected yet
   h.in.grapple_holding = true;
   h.in.flags.communication_lost = true;
   h.tick();
@@ -258,10 +298,8 @@ TEST(StateMachine, HoldingAStoneThatIsNotSelectedBlocksTheReset) {
   h.in.grapple_holding = false;  // operator set it down
   h.tick();
   EXPECT_TRUE(h.op(EventKind::kReset));
-  EXPECT_EQ(h.m.state(), State::kIdle);  // before the build: wait for start again
-  EXPECT_EQ(h.last_log().guard, "reset_ok_before_build");
-  h.op(EventKind::kStart);
-  EXPECT_EQ(h.m.state(), State::kSurvey);
+  EXPECT_EQ(h.last_log().guard, "reset_ok_in_build");
+  EXPECT_EQ(h.m.state(), State::kRelocalize);
 }
 
 TEST(StateMachine, EStopIsLatchedUntilReleasedAndResetThenStillSafeStopped) {

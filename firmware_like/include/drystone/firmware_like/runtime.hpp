@@ -231,6 +231,14 @@ class Runtime {
   bool expect_holding_{false};
   std::optional<double> grasp_open_m_;    ///< the approach opening of the current stone's grasp
   std::optional<double> release_open_m_;  ///< its release opening (GraspPlan::release_open_m)
+  /// The stone a Digitize job picks up, from its pick-up until it is let go of again: a reset
+  /// after a safe stop that left it in the jaws carries on with it (to the scan station and
+  /// spin, or straight to the put-back once reconstructed) instead of a manual set-down.
+  struct DigitizeHeld {
+    std::string stone;
+    bool reconstructed{false};
+  };
+  std::optional<DigitizeHeld> digitize_held_;
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;

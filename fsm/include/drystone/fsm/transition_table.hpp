@@ -29,6 +29,7 @@ enum class Guard : std::uint8_t {
   kNotHolding,         ///< the grapple holds no stone
   kPauseCleared,       ///< no pause-level failsafe rule active
   kResetHoldingStone,  ///< reset allowed, grapple holding the selected stone
+  kResetDigitizeHolding,  ///< reset allowed, build not started, holding (Digitize pick-up)
   kResetInBuild,       ///< reset allowed, build cycle started, not holding
   kResetBeforeBuild,   ///< reset allowed, build cycle not started, not holding
   kEStopReleased,      ///< E-stop released and its alert acknowledged
@@ -54,7 +55,7 @@ inline constexpr Gate kNow = Gate::kImmediate;
 inline constexpr Gate kStep = Gate::kStep;
 
 // clang-format off
-inline constexpr std::array<Transition, 35> kTransitions = {{
+inline constexpr std::array<Transition, 36> kTransitions = {{
 //  from                  event               guard                   to                    gate   internal reason
   {S::kIdle,              E::kStart,          G::kAlways,             S::kOperational,      kNow,  false, "operator start"},
   {S::kSurvey,            E::kSurveyDone,     G::kStonesFound,        S::kDigitize,         kStep, false, "site scanned, stones detected"},
@@ -82,6 +83,7 @@ inline constexpr std::array<Transition, 35> kTransitions = {{
   {S::kPaused,            E::kResume,         G::kPauseCleared,       S::kHistory,          kNow,  false, "operator resume"},
   {S::kPaused,            E::kAbort,          G::kAlways,             S::kDone,             kNow,  false, "operator abort"},
   {S::kSafeStop,          E::kReset,          G::kResetHoldingStone,  S::kLift,             kNow,  false, "operator reset: re-localise the held stone"},
+  {S::kSafeStop,          E::kReset,          G::kResetDigitizeHolding, S::kDigitize,       kNow,  false, "operator reset: finish the held stone's spin scan, put it back"},
   {S::kSafeStop,          E::kReset,          G::kResetInBuild,       S::kRelocalize,       kNow,  false, "operator reset: rescan, then re-plan"},
   {S::kSafeStop,          E::kReset,          G::kResetBeforeBuild,   S::kIdle,             kNow,  false, "operator reset: wait for start"},
   {S::kSafeStop,          E::kFaultSafeStop,  G::kAlways,             S::kSafeStop,         kNow,  true,  "further fault while stopped"},
