@@ -41,6 +41,7 @@ SettleScene::SettleScene(model::Heightfield terrain, std::span<const PlacedStone
     }
     out.mass = p.stone->mass_properties;
     out.site_T_stone = p.site_T_stone;
+    out.hold_fixed = p.hold_fixed;
     out.center = p.site_T_stone * out.mass.center_of_mass;
     out.radius = out.hull.radius_about(out.mass.center_of_mass);
     placed_.push_back(std::move(out));
@@ -76,7 +77,10 @@ SettleResult SettleScene::validate(const model::Stone& candidate, const ConvexHu
   std::vector<Tracked> dynamic;
   for (const Placed& p : placed_) {
     const double gap = (p.center - center).norm() - p.radius - radius;
-    if (gap <= parameters.dynamic_radius_m) {
+    if (p.hold_fixed && gap <= parameters.dynamic_radius_m + parameters.static_margin_m) {
+      world.add_convex(p.id, p.hull, p.mass, p.site_T_stone, Motion::kStatic);
+      ++result.static_neighbours;
+    } else if (gap <= parameters.dynamic_radius_m) {
       dynamic.push_back({world.add_convex(p.id, p.hull, p.mass, p.site_T_stone), &p});
     } else if (gap <= parameters.dynamic_radius_m + parameters.static_margin_m) {
       world.add_convex(p.id, p.hull, p.mass, p.site_T_stone, Motion::kStatic);

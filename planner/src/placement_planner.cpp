@@ -556,6 +556,15 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
     out.placed = last.settled;
     out.max_reconcile_m = last.max_settle_displacement_m;
     out.most_reconciled_id = last.most_moved_id;
+    // A stone the model cannot hold up where it was measured (it slides or falls off in the
+    // reconciliation: a reconstructed mesh rests differently from the real stone) is held fixed
+    // at its measured pose rather than validated against where the model lets it fall.
+    for (std::size_t k = 0; k < placed.size(); ++k) {
+      if (last.stones[k].translation_m <= s.reconcile_hold_beyond_m) continue;
+      out.placed[k] = placed[k];
+      out.placed[k].hold_fixed = true;
+      ++out.held_fixed;
+    }
     if (out.max_reconcile_m > s.settle.max_placed_translation_m)
       spdlog::debug("as-built reconciliation moved {} by {:.3f} m", out.most_reconciled_id,
                     out.max_reconcile_m);
@@ -1044,8 +1053,10 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   stage("preranked", preranked_count);
   stage("icp", icp_count);
   stage("physics_input", physics_count);
-  if (s.reconcile_as_built_s > 0.0)
+  if (s.reconcile_as_built_s > 0.0) {
     stage("reconcile_mm", static_cast<std::size_t>(std::lround(baseline.max_reconcile_m * 1e3)));
+    stage("reconcile_held", baseline.held_fixed);
+  }
   stage("physics_rounds", static_cast<std::size_t>(rounds));
   stage("reseated", reseated_count);
   stage("stable", result.ranked.size());

@@ -47,6 +47,24 @@ TEST(SettleScene, StoneStackedOnAPlacedStoneIsStableAndDisturbsNothing) {
   EXPECT_LT(r.max_placed_translation_m, 0.005);
 }
 
+TEST(SettleScene, AStoneHeldFixedStaysWhereItIsAndCarriesTheCandidate) {
+  // A base stone measured 10 cm above the ground (the model cannot hold it up there): dynamic, it
+  // falls and counts as disturbed; held fixed, it stays, carries the candidate, and is not
+  // measured.
+  const model::Stone base = box_stone("base", Vector3(1.2, 0.9, 0.5));
+  const model::Stone top = box_stone("top", Vector3(0.8, 0.6, 0.4));
+  const Transform on_top = at(0.05, 0.0, 0.1 + 0.5 + 0.2 + 0.001);
+  const std::vector<PlacedStone> loose = {{&base, at(0, 0, 0.35)}};
+  const SettleResult falls = SettleScene(flat_terrain(), loose).validate(top, on_top);
+  EXPECT_EQ(falls.status, SettleStatus::kDisturbedPlaced) << to_string(falls.status);
+  const std::vector<PlacedStone> held = {{&base, at(0, 0, 0.35), true}};
+  const SettleResult r = SettleScene(flat_terrain(), held).validate(top, on_top);
+  EXPECT_EQ(r.status, SettleStatus::kStable) << to_string(r.status);
+  EXPECT_EQ(r.dynamic_neighbours, 0u);
+  EXPECT_EQ(r.static_neighbours, 1u);
+  EXPECT_EQ(r.max_placed_translation_m, 0.0);
+}
+
 TEST(SettleScene, CandidatePushingAPlacedStoneOffItsPerchIsDisturbing) {
   // A tall slab standing on its end next to where a heavy stone is dropped edge-first onto it.
   const model::Stone slab = box_stone("slab", Vector3(0.25, 1.0, 1.4));

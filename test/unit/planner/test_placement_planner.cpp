@@ -246,6 +246,14 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   EXPECT_EQ(reconciled.rejections.count("physics_disturbed_placed"), 0u);
   // It dropped the 5 cm it floated, give or take its settling on the ground.
   EXPECT_NEAR(static_cast<double>(stage_count(reconciled, "reconcile_mm")), 50.0, 10.0);
+  // Beyond reconcile_hold_beyond_m (3 cm) it is held fixed where it was measured instead: never
+  // "disturbed" either.
+  EXPECT_EQ(stage_count(reconciled, "reconcile_held"), 1u);
+  settings.reconcile_hold_beyond_m = 0.08;
+  const auto settled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(settled.status, PlanStatus::kPlaced) << settled.reason;
+  EXPECT_EQ(stage_count(settled, "reconcile_held"), 0u);
+  EXPECT_EQ(settled.rejections.count("physics_disturbed_placed"), 0u);
 }
 
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedStart) {

@@ -28,6 +28,10 @@ namespace drystone::physics {
 struct PlacedStone {
   const model::Stone* stone{nullptr};
   Transform site_T_stone{Transform::Identity()};
+  /// Held where it is (a static body) in the settle validation, never measured for
+  /// disturbance: for a stone whose measured pose the physics model cannot hold up (the planner's
+  /// as-built reconciliation). check_stability ignores it (every stone is dynamic there).
+  bool hold_fixed{false};
 };
 
 struct SettleParameters {
@@ -108,6 +112,7 @@ class SettleScene {
     ConvexHull hull;
     model::MassProperties mass;
     Transform site_T_stone;
+    bool hold_fixed{false};
     Vector3 center;  // bounding sphere, site frame
     double radius{0.0};
   };

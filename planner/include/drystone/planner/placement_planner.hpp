@@ -132,6 +132,11 @@ struct PlannerSettings {
   /// disturbed: stone_002 x8", and the build ended at 6). The search space keeps the measured
   /// poses. Placements from `drystone plan` are already at rest and barely move. 0 s: off.
   double reconcile_as_built_s{2.0};
+  /// A stone that moves more than this in the reconciliation is held fixed at its measured pose
+  /// in the settle validation (physics::PlacedStone::hold_fixed; never "disturbed"): the model
+  /// cannot hold it up there, the rescan saw it there (12-stone simulate: the reconciliation
+  /// moved a stone by up to 8 cm).
+  double reconcile_hold_beyond_m{0.03};
   /// Robustness check (not in the paper): the machine sets a stone down within about a
   /// centimetre and a degree of the planned pose, and a stone balanced on a ridge rolls off
   /// from there (measured in `drystone simulate`: 0.47 m right after a release 1 cm off). The
@@ -200,9 +205,10 @@ struct PlanResult {
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
   /// Candidates left after each stage, in order (rim_points, candidates, matches,
   /// course_poses, poses, heuristics, preranked, icp, physics_input, reconcile_mm (the largest
-  /// movement in the as-built reconciliation, mm), physics_rounds, reseated, stable,
-  /// robust_checked, whole_wall_checked; these three and reconcile_mm only when on); preranked, icp
-  /// and physics_input are summed over the rounds.
+  /// movement in the as-built reconciliation, mm), reconcile_held (stones held at their
+  /// measured pose), physics_rounds, reseated, stable, robust_checked, whole_wall_checked; the
+  /// last two and the reconcile ones only when on); preranked, icp and physics_input are summed
+  /// over the rounds.
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
@@ -251,6 +257,7 @@ class PlacementPlanner {
     std::vector<physics::PlacedStone> placed;
     std::vector<char> moving_anyway;  ///< filled only with the whole-wall check on
     double max_reconcile_m{0.0};      ///< largest movement in the reconciliation
+    std::size_t held_fixed{0};        ///< stones held at their measured pose
     std::string most_reconciled_id;
   };
   const PhysicsBaseline& physics_baseline(std::optional<PhysicsBaseline>& cache,
