@@ -1377,9 +1377,16 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
-  const auto result = planner::plan_pick_and_place(
-      *scene, kinematics_, {request.stone_id, goal, start, settings_.budget}, settings_.grasp,
-      settings_.motion);
+  auto result = planner::plan_pick_and_place(*scene, kinematics_,
+                                             {request.stone_id, goal, start, settings_.budget},
+                                             settings_.grasp, settings_.motion);
+  if (result.status == planner::MotionStatus::kInvalidStart) {
+    // The empty jaws stand within the collision margin of a stone's hull (hulls bridge a
+    // stone's hollows; a retreat with no rescan sweep after it left them 2 cm off the stone just
+    // placed, and every grasp after it failed the same way in a 40-stone run).
+    if (auto escaped = plan_after_escape(*scene, request.stone_id, goal, start))
+      result = std::move(*escaped);
+  }
   const double seconds = seconds_since(started);
   {
     std::lock_guard lock(mutex_);
@@ -1406,7 +1413,7 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
                  planner::to_string(result.grasps.status) + "): " + result.message;
     return out;
   }
-  tasks::Trajectory approach = extract(result.trajectory, {"transit", "descend"});
+  tasks::Trajectory approach = extract(result.trajectory, {"escape", "transit", "descend"});
   if (approach.points.size() < 2) {
     out.status = tasks::ServiceStatus::kFailed;
     out.detail = "pick-and-place plan without an approach";
@@ -1528,6 +1535,65 @@ bool line_segments(const planner::PlanningScene& scene, const std::vector<model:
 }
 
 }  // namespace
+
+std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after_escape(
+    const planner::PlanningScene& scene, const std::string& stone_id, const model::Transform& goal,
+    const model::JointVector& start) {
+  if (settings_.escape_lift_m <= 0.0) return std::nullopt;
+  // Which stone refuses the start: the one that, checked as its surface points, lets it pass;
+  // with the planning margin, else with none (the jaws a centimetre off it, not in it).
+  planner::ArmQuery probe;
+  probe.q = start;
+  probe.opening = 0.0;
+  std::optional<std::size_t> offending;
+  for (const double margin : {scene.settings().margin_m, 0.0}) {
+    probe.margin = margin;
+    for (std::size_t j = 0; j < scene.state().stones.size() && !offending; ++j) {
+      probe.as_points = j;
+      if (!scene.check(probe).collision) offending = j;
+    }
+    if (offending) break;
+  }
+  if (!offending) {
+    probe.as_points.reset();
+    spdlog::warn("{}: start refused ({}) and no stone's surface explains it: no lift out", stone_id,
+                 scene.check(probe).what);
+    return std::nullopt;
+  }
+  probe.as_points = offending;
+  const model::Transform from = site_T_base_ * kinematics_.forward(start);
+  model::Transform to = from;
+  to.translation().z() += settings_.escape_lift_m;
+  std::string why;
+  const auto line = ik_line(scene, kinematics_, site_T_base_.inverse(Eigen::Isometry), probe, start,
+                            from, to, 0.5, why);
+  std::vector<planner::TrajectorySegment> escape;
+  if (line.size() < 2 ||
+      !line_segments(scene, line, probe, "escape", settings_.motion, escape, why)) {
+    spdlog::warn(
+        "{}: start refused (the jaws within the margin of {}) and no straight lift out: {}",
+        stone_id, scene.state().stones[*offending].id, why);
+    return std::nullopt;
+  }
+  auto result = planner::plan_pick_and_place(scene, kinematics_,
+                                             {stone_id, goal, line.back(), settings_.budget},
+                                             settings_.grasp, settings_.motion);
+  if (result.status == planner::MotionStatus::kInvalidStart) return std::nullopt;
+  if (result.status == planner::MotionStatus::kExact) {
+    for (auto& seg : result.trajectory.segments) escape.push_back(std::move(seg));
+    result.trajectory = chain(std::move(escape));
+    spdlog::info("{}: grasp planned after a {:.2f} m lift out of the margin of {}", stone_id,
+                 (line.size() - 1) * 0.01, scene.state().stones[*offending].id);
+    std::lock_guard lock(mutex_);
+    ++start_escapes_;
+  }
+  return result;
+}
+
+std::size_t PlannerGraspMotionService::start_escapes() const {
+  std::lock_guard lock(mutex_);
+  return start_escapes_;
+}
 
 std::optional<std::vector<planner::TrajectorySegment>> PlannerGraspMotionService::to_scan_station(
     const planner::PlanningScene& scene, const model::JointVector& from,

@@ -5,7 +5,8 @@ drystone_add_test(test_functional_firmware_like
 
 # relocalize_stone on the simulated VLP-16s: a stone turned over sim-side is found again by
 # multi-start ICP on a cabin sweep's returns (the simulator stepped and the cabin commanded over
-# CAN by the test, no runtime, no planner); ~10-20 s.
+# CAN by the test, no runtime, no planner); ~10-20 s. Also SimGroundTruth's model frames and
+# PlannerGraspMotionService's lift out of a start within a stone's collision margin.
 drystone_add_test(test_functional_relocalize_flipped
   SOURCES test_relocalize_flipped.cpp test_sim_ground_truth.cpp
   LIBS drystone::firmware_like drystone::sim drystone::hal

@@ -405,6 +405,9 @@ struct GraspMotionSettings {
   planner::PlanningBudget budget{planner::PlanningBudget::of_iterations(20000)};
   planner::MotionSettings motion{simulate_motion_settings()};
   planner::GraspSettings grasp{};
+  /// Straight lift of the empty grapple out of a start the planner refuses (see
+  /// plan_after_escape), m; 0: off.
+  double escape_lift_m{0.5};
   double sample_dt_s{0.05};      ///< setpoint spacing of the streamed trajectories
   double start_tolerance{0.15};  ///< rad|m: a cached segment must start this near the arm
   /// Streamed trajectories run this many times slower than planned: the planner's timing uses
@@ -499,6 +502,8 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t contact_transfers() const;
   /// Sample intervals of streamed trajectories slowed down to the joint velocity limits.
   std::size_t retimed_intervals() const;
+  /// Grasps planned after a straight lift out of a start within the margin of a stone's hull.
+  std::size_t start_escapes() const;
 
  private:
   tasks::MotionPlan spin_scan(const tasks::MotionRequest& request) const;
@@ -517,6 +522,14 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
       std::optional<double> carried_contact_tolerance_m = std::nullopt,
       bool with_stones = true) const;
   tasks::Trajectory extract(const planner::Trajectory& t, const std::set<std::string>& names) const;
+  /// The pick-and-place planned after a straight lift of the grapple (segment "escape", up to
+  /// escape_lift_m) out of a start the planner refused (kInvalidStart): the lift is checked
+  /// against the offending stone's surface points instead of its hull. nullopt when no stone
+  /// explains the refusal or the lift is blocked.
+  std::optional<planner::PickAndPlaceResult> plan_after_escape(const planner::PlanningScene& scene,
+                                                               const std::string& stone_id,
+                                                               const model::Transform& goal,
+                                                               const model::JointVector& start);
 
   SimGroundTruth& truth_;
   const model::MachineModel& machine_;
@@ -533,6 +546,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t corrected_places_{0};
   std::size_t rejected_places_{0};
   std::size_t contact_transfers_{0};
+  std::size_t start_escapes_{0};
   mutable std::atomic<std::size_t> retimed_intervals_{0};
 };
 
