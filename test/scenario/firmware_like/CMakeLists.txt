@@ -12,7 +12,10 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
   DRYSTONE_SIMULATE_MIN_PLACED=5 DRYSTONE_SIMULATE_CHECK_WALL_SHIFT=1)
 
 # 12 stones, 7 required: 8 placed with the simulator's meshes (session 7); with the spin-scan
-# reconstructions 6 (session 8, then the placement planner found nothing stable): FAILS today.
+# reconstructions 6 (session 8, then the placement planner found nothing stable), 9 since the
+# planner reconciles the as-built model in physics (session 9). FAILS today all the same: a stone
+# rolled 0.64 m off the second course during its retreat, one reconstruction is 6.3 % smaller
+# than its stone and one stone was found again only within 6.7 deg.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
