@@ -452,7 +452,9 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
           runtime.post_command("reset");
         }
-        execution_start = hal::Time{-1};
+        // Still holding it, the reset goes on to Lift and Place (no new Grasp): the stone's
+        // execution time runs on through the stop. Otherwise Select starts it again.
+        if (!heap.held_stone()) execution_start = hal::Time{-1};
       }
       if (state == fsm::State::kSelect) execution_start = hal::Time{-1};  // skipped: start again
       last_state = state;
