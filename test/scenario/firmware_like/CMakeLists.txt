@@ -27,7 +27,8 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # collision, no wall stone shifted). It FAILS today: with the simulator's meshes (session 7,
 # 80a489a, 25 min on 2 cores) 17 placed before the placement planner found nothing stable; with
 # Digitize's spin scans and reconstructions (session 8, d6dce34, 31 min) 39 of 40 reconstructed
-# and 4 placed; see docs/status.md.
+# and 4 placed; session 9 (as-built reconciliation) 7 placed, then every grasp was refused at its
+# start (the jaws within the margin of the 7th stone); see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
