@@ -1582,8 +1582,10 @@ std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after
   if (result.status == planner::MotionStatus::kExact) {
     for (auto& seg : result.trajectory.segments) escape.push_back(std::move(seg));
     result.trajectory = chain(std::move(escape));
+    const double lifted = (site_T_base_ * kinematics_.forward(line.back())).translation().z() -
+                          from.translation().z();
     spdlog::info("{}: grasp planned after a {:.2f} m lift out of the margin of {}", stone_id,
-                 (line.size() - 1) * 0.01, scene.state().stones[*offending].id);
+                 lifted, scene.state().stones[*offending].id);
     std::lock_guard lock(mutex_);
     ++start_escapes_;
   }

@@ -77,12 +77,11 @@ SettleResult SettleScene::validate(const model::Stone& candidate, const ConvexHu
   std::vector<Tracked> dynamic;
   for (const Placed& p : placed_) {
     const double gap = (p.center - center).norm() - p.radius - radius;
-    if (p.hold_fixed && gap <= parameters.dynamic_radius_m + parameters.static_margin_m) {
-      world.add_convex(p.id, p.hull, p.mass, p.site_T_stone, Motion::kStatic);
-      ++result.static_neighbours;
-    } else if (gap <= parameters.dynamic_radius_m) {
+    if (gap > parameters.dynamic_radius_m + parameters.static_margin_m) continue;
+    // A held-fixed stone is static wherever it lies in the neighbourhood.
+    if (gap <= parameters.dynamic_radius_m && !p.hold_fixed) {
       dynamic.push_back({world.add_convex(p.id, p.hull, p.mass, p.site_T_stone), &p});
-    } else if (gap <= parameters.dynamic_radius_m + parameters.static_margin_m) {
+    } else {
       world.add_convex(p.id, p.hull, p.mass, p.site_T_stone, Motion::kStatic);
       ++result.static_neighbours;
     }
