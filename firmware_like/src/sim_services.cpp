@@ -1597,6 +1597,65 @@ std::size_t PlannerGraspMotionService::start_escapes() const {
   return start_escapes_;
 }
 
+std::vector<planner::TrajectorySegment> PlannerGraspMotionService::rescan_sweep(
+    const planner::PlanningScene& scene, const model::JointVector& from,
+    const planner::ArmQuery& released, const std::string& stone_id) {
+  // The cabin alone, checked densely; OMPL only when that straight turn is blocked.
+  const auto sweep_from = [&](const model::JointVector& q0, std::string& message) {
+    model::JointVector to = q0;
+    const std::size_t slew = model::index(model::JointId::kCabinSlew);
+    const double wrapped = std::remainder(q0[slew], 2.0 * M_PI);
+    to[slew] = q0[slew] + ((wrapped >= 0.0 ? 1.0 : -1.0) * settings_.rescan_sweep_rad - wrapped);
+    std::vector<planner::TrajectorySegment> turn;
+    if (planner::make_segments(scene, {q0, to}, released, "rescan_sweep", settings_.motion, turn,
+                               message))
+      return turn;
+    turn.clear();
+    const auto sweep = planner::plan_joint_motion(
+        scene, {q0, to, released, settings_.budget, "rescan_sweep"}, settings_.motion);
+    if (sweep.status == planner::MotionStatus::kExact) return sweep.segments;
+    message += std::string("; ") + planner::to_string(sweep.status) + ": " + sweep.message;
+    return std::vector<planner::TrajectorySegment>{};
+  };
+  std::string message;
+  auto turn = sweep_from(from, message);
+  if (!turn.empty()) return turn;
+  if (settings_.escape_lift_m <= 0.0) {
+    spdlog::warn("{}: no rescan sweep after the retreat ({})", stone_id, message);
+    return turn;
+  }
+  // Open jaws still straddling the stone just set down (a short retreat, a tilted approach)
+  // swing into it when the cabin turns, and the next grasp starts within its margin (40-stone
+  // run: every grasp after such a retreat was refused). Straight up first, as far as
+  // escape_lift_m, then the sweep from there.
+  const model::Transform at = site_T_base_ * kinematics_.forward(from);
+  model::Transform up = at;
+  up.translation().z() += settings_.escape_lift_m;
+  std::string why;
+  const auto line = ik_line(scene, kinematics_, site_T_base_.inverse(Eigen::Isometry), released,
+                            from, at, up, 0.3, why);
+  std::vector<planner::TrajectorySegment> lift;
+  if (line.size() < 2 ||
+      !line_segments(scene, line, released, "retreat_lift", settings_.motion, lift, why)) {
+    spdlog::warn("{}: no rescan sweep after the retreat ({}), and no lift up ({})", stone_id,
+                 message, why);
+    return {};
+  }
+  const double lifted =
+      (site_T_base_ * kinematics_.forward(line.back())).translation().z() - at.translation().z();
+  std::string after;
+  turn = sweep_from(line.back(), after);
+  spdlog::info("{}: the rescan sweep was blocked ({}); the jaws lifted {:.2f} m first{}", stone_id,
+               message, lifted, turn.empty() ? ", the sweep still blocked (" + after + ")" : "");
+  ++retreat_lifts_;  // atomic: plan_motion holds mutex_ while it calls this
+  for (auto& s : turn) lift.push_back(std::move(s));
+  return lift;
+}
+
+std::size_t PlannerGraspMotionService::retreat_lifts() const {
+  return retreat_lifts_;
+}
+
 std::optional<std::vector<planner::TrajectorySegment>> PlannerGraspMotionService::to_scan_station(
     const planner::PlanningScene& scene, const model::JointVector& from,
     const planner::ArmQuery& carry, std::string& why) const {
@@ -2163,28 +2222,9 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       // Then the cabin alone turns out to +-rescan_sweep_rad (the side it is on): the vertical
       // fan of lidar_right sweeps the wall in front of the machine for the rescan.
       const planner::Trajectory back = chain(segs);
-      const model::JointVector from = back.sample(back.duration()).q;
-      model::JointVector to = from;
-      const std::size_t slew = model::index(model::JointId::kCabinSlew);
-      const double wrapped = std::remainder(from[slew], 2.0 * M_PI);
-      to[slew] =
-          from[slew] + ((wrapped >= 0.0 ? 1.0 : -1.0) * settings_.rescan_sweep_rad - wrapped);
-      // The cabin alone, checked densely; OMPL only when that straight turn is blocked.
-      std::string message;
-      std::vector<planner::TrajectorySegment> turn;
-      if (!planner::make_segments(*scene, {from, to}, segs.back().context, "rescan_sweep",
-                                  settings_.motion, turn, message)) {
-        turn.clear();
-        const auto sweep = planner::plan_joint_motion(
-            *scene, {from, to, segs.back().context, settings_.budget, "rescan_sweep"},
-            settings_.motion);
-        if (sweep.status == planner::MotionStatus::kExact)
-          turn = sweep.segments;
-        else
-          spdlog::warn("{}: no rescan sweep after the retreat ({}; {}: {})", request.stone_id,
-                       message, planner::to_string(sweep.status), sweep.message);
-      }
-      for (auto& s : turn) segs.push_back(std::move(s));
+      for (auto& s : rescan_sweep(*scene, back.sample(back.duration()).q, segs.back().context,
+                                  request.stone_id))
+        segs.push_back(std::move(s));
     }
   }
   if (segs.empty())

@@ -76,8 +76,8 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 
 Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
                      std::size_t corrected_set_downs, std::size_t refused_set_downs,
-                     std::size_t contact_transfers, std::size_t retimed,
-                     std::size_t start_escapes) {
+                     std::size_t contact_transfers, std::size_t retimed, std::size_t start_escapes,
+                     std::size_t retreat_lifts) {
   return Json{{"lidar_scans", lidar.scans_taken()},
               {"lidar_scan_simulated_s", lidar.simulated_scan_s()},
               {"in_grapple_attempts", f.in_grapple_attempts},
@@ -95,6 +95,7 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"set_downs_refused_for_measured_grasp", refused_set_downs},
               {"transfers_with_contact_allowance", contact_transfers},
               {"grasps_after_a_lift_out_of_the_margin", start_escapes},
+              {"retreats_lifted_before_the_rescan_sweep", retreat_lifts},
               {"streamed_intervals_slowed_to_limits", retimed},
               {"wall_rescans", f.wall_rescans},
               {"wall_stones_refined", f.wall_refined},
@@ -665,7 +666,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"perception",
             perception_json(world.figures(), lidar, grasp_motion.corrected_places(),
                             grasp_motion.rejected_places(), grasp_motion.contact_transfers(),
-                            grasp_motion.retimed_intervals(), grasp_motion.start_escapes())}};
+                            grasp_motion.retimed_intervals(), grasp_motion.start_escapes(),
+                            grasp_motion.retreat_lifts())}};
   model::write_file_atomically(report_path, doc.dump(2) + "\n");
 
   const auto& mt = report.metrics;

@@ -143,3 +143,109 @@ TEST(PlannerGraspMotionService, AGraspFromJawsWithinTheMarginOfAStoneStartsWithA
           .z();
   EXPECT_GT(z1, z0);
 }
+
+// PlannerGraspMotionService::rescan_sweep: open jaws left straddling the top of the stone just
+// set down swing into it when the cabin turns for the rescan, and another wall stone stands where
+// the turn ends (so OMPL cannot go around either). The service then lifts the jaws straight up
+// first (segment "retreat_lift") and turns from there; with the lift off it returns no sweep at
+// all. From jaws well above both stones it turns at once.
+TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsTheJawsFirst) {
+  const model::SiteSpec site =
+      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
+  const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
+  const model::Heightfield terrain = model::build_terrain(site.terrain);
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  // b: a 0.5 x 0.5 x 0.8 m block standing on the ground, "just set down"; c: the same block
+  // where the turn ends.
+  const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
+  const model::Stone c = model::make_stone("c", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
+  const auto standing = [&](double x, double y) {
+    return pose(x, y, terrain.height_at(x, y) + 0.4, 0.0);
+  };
+  const model::Transform site_T_b = standing(4.5, 1.5);
+  const auto scene_with = [&](const std::vector<std::pair<model::Stone, model::Transform>>& s) {
+    drystone::planner::SiteState state;
+    state.site_T_base = site_T_base;
+    state.terrain = terrain;
+    for (const auto& [stone, at] : s)
+      state.stones.push_back({stone.id, stone.mesh, at, stone.density_kg_m3, true});
+    return std::make_unique<drystone::planner::PlanningScene>(machine, state);
+  };
+  const auto scene_b = scene_with({{b, site_T_b}});
+  drystone::planner::ArmQuery released;
+  released.opening = std::min(0.8, machine.grapple().max_opening);  // 15 cm each side of b
+  released.as_points = 0;
+  released.site_T_as_points = site_T_b;
+  const auto over_b = [&](double yaw, double z) -> std::optional<model::JointVector> {
+    model::Transform grapple = model::Transform::Identity();
+    grapple.linear() = Eigen::AngleAxisd(yaw, model::Vector3::UnitZ()).toRotationMatrix() *
+                       model::Vector3(1.0, -1.0, -1.0).asDiagonal();
+    grapple.translation() = model::Vector3(4.5, 1.5, z);
+    return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, model::JointVector{});
+  };
+  const double top = site_T_b.translation().z() + 0.4;
+  const dfl::GraspMotionSettings defaults;
+  const auto turned = [&](model::JointVector q) {  // where the sweep ends (see rescan_sweep)
+    const std::size_t slew = model::index(model::JointId::kCabinSlew);
+    const double wrapped = std::remainder(q[slew], 2.0 * M_PI);
+    q[slew] += (wrapped >= 0.0 ? 1.0 : -1.0) * defaults.rescan_sweep_rad - wrapped;
+    return q;
+  };
+
+  dfl::SimGroundTruth truth({b, c});
+  dfl::GraspMotionSettings off;
+  off.escape_lift_m = 0.0;
+  dfl::PlannerGraspMotionService no_lift(truth, machine, site, terrain, off);
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  // Both jaw orientations, raised in 2 cm steps from b's top: the lowest valid pose decides.
+  bool blocked = false;
+  for (const double yaw : {0.0, M_PI / 2}) {
+    // The jaw tips 20 cm below b's top: how far the jaws reach below the grapple frame.
+    const auto high = over_b(yaw, top + 1.2);
+    ASSERT_TRUE(high.has_value());
+    double lowest = 1e9;
+    for (const auto& solid : machine.posed_collisions(*high, released.opening))
+      if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
+        for (const auto& v : solid.polytope.vertices)
+          lowest = std::min(lowest, (site_T_base * v).z());
+    const auto low = over_b(yaw, top - 0.2 + (top + 1.2 - lowest));
+    released.q = low ? *low : released.q;
+    if (!low || !scene_b->valid(released)) continue;
+    const model::Vector3 end = (site_T_base * kinematics.forward(turned(*low))).translation();
+    const auto scene = scene_with({{b, site_T_b}, {c, standing(end.x(), end.y())}});
+    released.q = *low;
+    if (!scene->valid(released)) continue;
+    if (!no_lift.rescan_sweep(*scene, *low, released, "b").empty()) continue;
+    blocked = true;
+    EXPECT_EQ(no_lift.retreat_lifts(), 0u);
+
+    const auto segs = service.rescan_sweep(*scene, *low, released, "b");
+    ASSERT_GE(segs.size(), 2u);
+    EXPECT_EQ(segs.front().name, "retreat_lift");
+    EXPECT_EQ(segs.back().name, "rescan_sweep");
+    EXPECT_EQ(service.retreat_lifts(), 1u);
+    // The lift rises, and the whole motion is collision-free with b as points.
+    drystone::planner::Trajectory t;
+    t.segments = segs;
+    double t0 = 0.0, lift_s = 0.0;
+    for (auto& seg : t.segments) {
+      seg.t0 = t0;
+      t0 += seg.duration;
+      if (seg.name == "retreat_lift") lift_s = t0;
+    }
+    const double z0 = (site_T_base * kinematics.forward(t.sample(0.0).q)).translation().z();
+    const double z1 = (site_T_base * kinematics.forward(t.sample(lift_s).q)).translation().z();
+    EXPECT_GT(z1, z0 + 0.1);
+    for (const auto& seg : segs)
+      EXPECT_FALSE(drystone::planner::first_invalid_time(*scene, seg, 0.01, released.margin))
+          << seg.name;
+    // Well above both blocks: the turn at once, no lift.
+    const auto direct = service.rescan_sweep(*scene, *high, released, "b");
+    ASSERT_FALSE(direct.empty());
+    EXPECT_EQ(direct.front().name, "rescan_sweep");
+    EXPECT_EQ(service.retreat_lifts(), 1u);
+    break;
+  }
+  EXPECT_TRUE(blocked) << "no pose over b whose rescan sweep the two blocks stop";
+}

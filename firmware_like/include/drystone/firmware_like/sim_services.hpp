@@ -406,7 +406,8 @@ struct GraspMotionSettings {
   planner::MotionSettings motion{simulate_motion_settings()};
   planner::GraspSettings grasp{};
   /// Straight lift of the empty grapple out of a start the planner refuses (see
-  /// plan_after_escape), m; 0: off.
+  /// plan_after_escape), and of the open jaws after a retreat whose rescan sweep is blocked
+  /// (before the sweep is tried again), m; 0: off.
   double escape_lift_m{0.5};
   double sample_dt_s{0.05};      ///< setpoint spacing of the streamed trajectories
   double start_tolerance{0.15};  ///< rad|m: a cached segment must start this near the arm
@@ -504,6 +505,18 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t retimed_intervals() const;
   /// Grasps planned after a straight lift out of a start within the margin of a stone's hull.
   std::size_t start_escapes() const;
+  /// Retreats whose rescan sweep was blocked and that lifted the open jaws straight up first.
+  std::size_t retreat_lifts() const;
+  /// The rescan sweep after a retreat that ended at `from` with the jaws open (`released`: the
+  /// retreat's collision context): the cabin alone turns to +-rescan_sweep_rad, straight if
+  /// that is clear, else by OMPL; when both are blocked, the jaws first rise straight up (segment
+  /// "retreat_lift", up to escape_lift_m, at least 30 % of it) and the sweep is tried from
+  /// there. Returns the segments to append (the lift alone when the sweep stays blocked; none
+  /// when the lift is blocked too). Logs what it did.
+  std::vector<planner::TrajectorySegment> rescan_sweep(const planner::PlanningScene& scene,
+                                                       const model::JointVector& from,
+                                                       const planner::ArmQuery& released,
+                                                       const std::string& stone_id);
 
  private:
   tasks::MotionPlan spin_scan(const tasks::MotionRequest& request) const;
@@ -547,6 +560,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t rejected_places_{0};
   std::size_t contact_transfers_{0};
   std::size_t start_escapes_{0};
+  std::atomic<std::size_t> retreat_lifts_{0};
   mutable std::atomic<std::size_t> retimed_intervals_{0};
 };
 
