@@ -4,6 +4,8 @@
 #include "drystone/model/pcl_bridge.hpp"
 #include "drystone/perception/mesh_repair.hpp"
 
+#include <algorithm>
+
 #include <pcl/PolygonMesh.h>
 #include <pcl/conversions.h>
 #include <pcl/features/normal_3d.h>
@@ -79,7 +81,8 @@ model::MeshReport fill_and_clean(model::TriangleMesh& mesh, const model::MeshRep
 // to the support of the points, clean and fill again.
 Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
                          const pcl::KdTreeFLANN<pcl::PointXYZ>& tree, const Eigen::Vector3d& c,
-                         const model::Aabb& bounds, int depth, const ReconstructionParams& p) {
+                         const model::Aabb& bounds, int depth, const ReconstructionParams& p,
+                         std::span<const ConvexPolytope> grapple_geometry) {
   Surface s;
   pcl::Poisson<pcl::PointNormal> poisson;
   poisson.setDepth(depth);
@@ -112,6 +115,11 @@ Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
     if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
     const double d = std::sqrt(double(d2[0]));
     if (d <= p.trim_distance_m) continue;
+    if (p.trim_keep_near_grapple_m > 0.0 &&
+        std::any_of(grapple_geometry.begin(), grapple_geometry.end(), [&](const ConvexPolytope& g) {
+          return g.contains(v, p.trim_keep_near_grapple_m);
+        }))
+      continue;
     const Eigen::Vector3d radial = v - c;
     const double length = radial.norm();
     if (length <= 0.0) continue;
@@ -216,7 +224,7 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
   bool any_surface = false;
   for (const int depth : depths) {
     auto attempt = surface_at_depth(oriented, tree, centroid.cast<double>(),
-                                    r.points_grapple.bounds(), depth, p);
+                                    r.points_grapple.bounds(), depth, p, grapple_geometry);
     if (!attempts.empty()) attempts += "; ";
     attempts += "depth " + std::to_string(depth) + ": ";
     if (attempt.mesh.empty()) {

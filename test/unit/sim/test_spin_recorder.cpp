@@ -106,6 +106,13 @@ TEST(SpinRecorder, HeldStoneIsReconstructedFromTheSimulatorsOwnScans) {
       truth.id.c_str(), truth.mass(), r.message.c_str(), distance, 100.0 * volume_error);
   EXPECT_LE(distance, 0.02);
   EXPECT_LE(volume_error, 0.05);
+  // The same scans trimmed under the jaws too (trim_keep_near_grapple_m 0), for comparison.
+  dp::ReconstructionParams trim_all;
+  trim_all.trim_keep_near_grapple_m = 0.0;
+  const auto all = dp::reconstruct_held_stone(rec.scans, rec.grapple_geometry, "held", trim_all);
+  if (all.stone)
+    std::printf("MEASURE the same trimmed under the jaws too: volume error %.2f%%\n",
+                100.0 * (all.stone->mass_properties.volume / truth.mass_properties.volume - 1.0));
 
   // A station out of reach is a clear status, and the stone stays in the grapple.
   ds::SpinRecordingPlan far;
