@@ -1054,6 +1054,10 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   // The prior is the planned grasp; the stone moves in the jaws by centimetres while they close.
   in_grapple_params_.prior_error_margin_m = 0.15;
   in_grapple_params_.max_cluster_distance_m = 0.10;
+  // The one LiDAR at the scan station sees one side of the stone: ICP drifted along what that
+  // side leaves free (40-stone run: up to 11 deg from the truth where the planned grasp was 2 deg
+  // off); those directions stay at the planned grasp.
+  in_grapple_params_.degenerate_min_eigenvalue = 0.01;
   // The turned stone: its centre stays where it lay (it drops a few cm and may roll), its
   // orientation is unknown up to the side asked for: yaws every 30 deg x the cube rotations.
   flipped_params_.prior_error_margin_m = 0.5;
@@ -1246,10 +1250,10 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
         std::max(figures_.in_grapple_error_max_deg, rotation_deg(r->pose, true_grasp));
     truth_.set_measured_grasp(stone_id, r->pose);
     spdlog::info(
-        "in-grapple ICP {}: {} ({} of {} returns kept); moved {:.3f} m / {:.1f} deg from the "
-        "planned grasp; error {:.3f} m / {:.1f} deg (planned grasp was off by {:.3f} m / {:.1f} "
-        "deg)",
-        stone_id, r->message, cloud.size(), returns, offset_m(r->pose),
+        "in-grapple ICP {}: {} ({} of {} returns kept, {} unconstrained directions left at the "
+        "planned grasp); moved {:.3f} m / {:.1f} deg from the planned grasp; error {:.3f} m / "
+        "{:.1f} deg (planned grasp was off by {:.3f} m / {:.1f} deg)",
+        stone_id, r->message, cloud.size(), returns, r->degenerate_directions, offset_m(r->pose),
         rotation_deg(r->pose, *prior), e, rotation_deg(r->pose, true_grasp),
         (prior->translation() - true_grasp.translation()).norm(), rotation_deg(*prior, true_grasp));
   } else {

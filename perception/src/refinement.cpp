@@ -9,18 +9,23 @@
 
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/registration/icp.h>
+#include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <tuple>
 
 namespace drystone::perception {
 
 const char* to_string(RefinementStatus status) {
   switch (status) {
-    case RefinementStatus::kConverged: return "converged";
-    case RefinementStatus::kAmbiguous: return "ambiguous";
-    case RefinementStatus::kNotFound: return "not_found";
+    case RefinementStatus::kConverged:
+      return "converged";
+    case RefinementStatus::kAmbiguous:
+      return "ambiguous";
+    case RefinementStatus::kNotFound:
+      return "not_found";
   }
   return "unknown";
 }
@@ -29,7 +34,8 @@ std::span<const model::Matrix3> cube_rotations() {
   static const std::vector<model::Matrix3> rotations = [] {
     std::vector<model::Matrix3> out;
     // Signed permutation matrices with determinant +1.
-    const std::array<std::array<int, 3>, 6> perms{{{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
+    const std::array<std::array<int, 3>, 6> perms{
+        {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
     for (const auto& perm : perms)
       for (int signs = 0; signs < 8; ++signs) {
         model::Matrix3 m = model::Matrix3::Zero();
@@ -66,7 +72,8 @@ Model make_model(const model::Stone& stone, const RefinementParams& p) {
   }
   m.tree.setInputCloud(m.cloud);
   m.radius = detail::mesh_radius(stone.mesh);
-  m.spacing = std::sqrt(stone.mesh.surface_area() / double(std::max<std::size_t>(1, samples.points.size())));
+  m.spacing = std::sqrt(stone.mesh.surface_area() /
+                        double(std::max<std::size_t>(1, samples.points.size())));
   return m;
 }
 
@@ -81,7 +88,8 @@ double model_distance(const Model& m, const Eigen::Vector3d& q) {
   const auto& t = (*m.cloud)[k[0]];
   const double euclid = std::sqrt(double(d2[0]));
   if (euclid > 1.5 * m.spacing) return euclid;
-  return std::abs(t.getNormalVector3fMap().cast<double>().dot(q - t.getVector3fMap().cast<double>()));
+  return std::abs(
+      t.getNormalVector3fMap().cast<double>().dot(q - t.getVector3fMap().cast<double>()));
 }
 
 struct Fit {
@@ -91,7 +99,8 @@ struct Fit {
   std::size_t start{0};
 };
 
-void score(const Model& m, const std::vector<Eigen::Vector3d>& scene, double inlier_distance, Fit& fit) {
+void score(const Model& m, const std::vector<Eigen::Vector3d>& scene, double inlier_distance,
+           Fit& fit) {
   const model::Transform stone_T_frame = fit.pose.inverse();
   std::size_t inliers = 0;
   double sq = 0.0;
@@ -107,8 +116,9 @@ void score(const Model& m, const std::vector<Eigen::Vector3d>& scene, double inl
 }
 
 // Registers the scene to the model from `initial` through the given correspondence distances.
-model::Transform run_icp(Icp& icp, const std::vector<Eigen::Vector3d>& scene, const model::Transform& initial,
-                         std::span<const double> schedule, int iterations) {
+model::Transform run_icp(Icp& icp, const std::vector<Eigen::Vector3d>& scene,
+                         const model::Transform& initial, std::span<const double> schedule,
+                         int iterations) {
   // Scene moved into the initial canonical frame; ICP then finds delta with model ~ delta * scene.
   auto source = pcl::make_shared<NormalCloud>();
   source->reserve(scene.size());
@@ -116,7 +126,8 @@ model::Transform run_icp(Icp& icp, const std::vector<Eigen::Vector3d>& scene, co
   for (const auto& q : scene) {
     pcl::PointNormal s;
     s.getVector3fMap() = (stone_T_frame * q).cast<float>();
-    s.getNormalVector3fMap() = Eigen::Vector3f::UnitZ();  // unused by point-to-plane (target normals)
+    s.getNormalVector3fMap() =
+        Eigen::Vector3f::UnitZ();  // unused by point-to-plane (target normals)
     source->push_back(s);
   }
   icp.setInputSource(source);
@@ -137,20 +148,80 @@ model::Transform run_icp(Icp& icp, const std::vector<Eigen::Vector3d>& scene, co
   return initial * d.inverse();
 }
 
+// Degeneracy-aware solution remapping (Zhang, Kaess and Singh, ICRA 2016): the point-to-plane
+// information matrix at the converged pose, H = sum J_i^T J_i with J_i = [(q_i x n_i)/L, n_i^T]
+// (rotation scaled by the stone's radius L, so both halves are in metres), has near-zero
+// eigenvalues along the directions the observed surface does not constrain (a single flat face:
+// the slide in its plane and the turn about its normal). The move from the prior is kept only
+// along the directions whose eigenvalue / N is at least `min_eigenvalue`; along the others the
+// prior stands. The matrix is taken at the prior (scene points within max_distance of the model).
+// Returns the remapped pose and how many directions were reset.
+std::pair<model::Transform, int> remap_degenerate(const Model& m,
+                                                  const std::vector<Eigen::Vector3d>& scene,
+                                                  const model::Transform& prior,
+                                                  const model::Transform& fitted,
+                                                  double max_distance, double min_eigenvalue) {
+  // At the prior: a drift along a free direction can carry the view onto an edge, where the
+  // fitted pose would look constrained.
+  const model::Transform stone_T_frame = prior.inverse();
+  const double length = std::max(m.radius, 1e-3);
+  Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
+  std::size_t used = 0;
+  pcl::Indices k(1);
+  std::vector<float> d2(1);
+  for (const auto& q : scene) {
+    const Eigen::Vector3d x = stone_T_frame * q;
+    pcl::PointNormal s;
+    s.getVector3fMap() = x.cast<float>();
+    if (m.tree.nearestKSearch(s, 1, k, d2) < 1 || std::sqrt(double(d2[0])) > max_distance) continue;
+    const Eigen::Vector3d n = (*m.cloud)[k[0]].getNormalVector3fMap().cast<double>();
+    Eigen::Matrix<double, 6, 1> j;
+    j << x.cross(n) / length, n;
+    h += j * j.transpose();
+    ++used;
+  }
+  if (used < 6) return {fitted, 0};
+  h /= double(used);
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> eig(h);
+  // The move from the prior as a twist in the stone's frame (prior^-1 * fitted), same scaling.
+  const model::Transform delta = prior.inverse() * fitted;
+  const Eigen::AngleAxisd turn(delta.linear());
+  Eigen::Matrix<double, 6, 1> xi;
+  xi << turn.angle() * turn.axis() * length, delta.translation();
+  Eigen::Matrix<double, 6, 1> kept = Eigen::Matrix<double, 6, 1>::Zero();
+  int reset = 0;
+  for (int i = 0; i < 6; ++i) {
+    const Eigen::Matrix<double, 6, 1> u = eig.eigenvectors().col(i);
+    if (eig.eigenvalues()(i) >= min_eigenvalue)
+      kept += u.dot(xi) * u;
+    else
+      ++reset;
+  }
+  if (reset == 0) return {fitted, 0};
+  model::Transform remapped_delta = model::Transform::Identity();
+  const Eigen::Vector3d w = kept.head<3>() / length;
+  if (w.norm() > 1e-12)
+    remapped_delta.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+  remapped_delta.translation() = kept.tail<3>();
+  return {prior * remapped_delta, reset};
+}
+
 bool distinct(const model::Transform& a, const model::Transform& b, const RefinementParams& p) {
   return (a.translation() - b.translation()).norm() > p.ambiguity_translation_m ||
          model::rotation_angle_between(a, b) > p.ambiguity_rotation_rad;
 }
 
-RefinementResult register_stone(const Model& m, const model::Transform& prior, std::vector<Eigen::Vector3d> scene,
-                                OrientationPrior orientation, const RefinementParams& p, std::string context) {
+RefinementResult register_stone(const Model& m, const model::Transform& prior,
+                                std::vector<Eigen::Vector3d> scene, OrientationPrior orientation,
+                                const RefinementParams& p, std::string context) {
   RefinementResult r;
   r.pose = prior;
   r.scene_points = scene.size();
   if (scene.size() < p.min_scene_points) {
     r.status = RefinementStatus::kNotFound;
-    r.message = "refinement: " + std::to_string(scene.size()) + " scene points near the prior (need " +
-                std::to_string(p.min_scene_points) + "); the stone is not in view" + context;
+    r.message = "refinement: " + std::to_string(scene.size()) +
+                " scene points near the prior (need " + std::to_string(p.min_scene_points) +
+                "); the stone is not in view" + context;
     return r;
   }
   Icp icp;
@@ -162,6 +233,14 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior, s
   if (orientation == OrientationPrior::kKnown) {
     Fit f;
     f.pose = run_icp(icp, scene, prior, p.correspondence_schedule_m, p.max_iterations_per_stage);
+    if (p.degenerate_min_eigenvalue > 0.0) {
+      const double widest = p.correspondence_schedule_m.empty()
+                                ? p.inlier_distance_m
+                                : *std::max_element(p.correspondence_schedule_m.begin(),
+                                                    p.correspondence_schedule_m.end());
+      std::tie(f.pose, r.degenerate_directions) =
+          remap_degenerate(m, scene, prior, f.pose, widest, p.degenerate_min_eigenvalue);
+    }
     score(m, scene, p.inlier_distance_m, f);
     fits.push_back(f);
     r.starts = 1;
@@ -174,8 +253,9 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior, s
     std::vector<Fit> coarse;
     const auto rotations = cube_rotations();
     for (int y = 0; y < p.multistart_yaw_steps; ++y) {
-      const model::Matrix3 yaw =
-          Eigen::AngleAxisd(2.0 * M_PI * y / (4.0 * p.multistart_yaw_steps), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+      const model::Matrix3 yaw = Eigen::AngleAxisd(2.0 * M_PI * y / (4.0 * p.multistart_yaw_steps),
+                                                   Eigen::Vector3d::UnitZ())
+                                     .toRotationMatrix();
       for (std::size_t c = 0; c < rotations.size(); ++c) {
         Fit f;
         f.start = coarse.size();
@@ -195,7 +275,9 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior, s
     // Refine the best few distinct coarse poses to the end of the schedule.
     for (const auto& c : coarse) {
       if (fits.size() >= p.multistart_keep) break;
-      if (std::any_of(fits.begin(), fits.end(), [&](const Fit& f) { return !distinct(f.pose, c.pose, p); })) continue;
+      if (std::any_of(fits.begin(), fits.end(),
+                      [&](const Fit& f) { return !distinct(f.pose, c.pose, p); }))
+        continue;
       Fit f = c;
       f.pose = run_icp(icp, scene, c.pose, p.correspondence_schedule_m, p.max_iterations_per_stage);
       score(m, scene, p.inlier_distance_m, f);
@@ -210,29 +292,34 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior, s
   r.fitness = best.fitness;
   r.rmse_m = best.rmse;
   for (std::size_t i = 1; i < fits.size(); ++i)
-    if (distinct(fits[i].pose, best.pose, p)) r.runner_up_fitness = std::max(r.runner_up_fitness, fits[i].fitness);
+    if (distinct(fits[i].pose, best.pose, p))
+      r.runner_up_fitness = std::max(r.runner_up_fitness, fits[i].fitness);
   char buf[160];
   if (best.fitness < p.min_fitness) {
     r.status = RefinementStatus::kNotFound;
     r.pose = prior;
-    std::snprintf(buf, sizeof buf, "refinement: no pose fits (best fitness %.2f < %.2f, %zu scene points)", best.fitness,
-                  p.min_fitness, scene.size());
+    std::snprintf(buf, sizeof buf,
+                  "refinement: no pose fits (best fitness %.2f < %.2f, %zu scene points)",
+                  best.fitness, p.min_fitness, scene.size());
     r.message = buf + context;
   } else if (r.runner_up_fitness > 0.0 && best.fitness - r.runner_up_fitness < p.ambiguity_margin) {
     r.status = RefinementStatus::kAmbiguous;
-    std::snprintf(buf, sizeof buf, "refinement: ambiguous (fitness %.3f vs %.3f for a distinct pose)", best.fitness,
+    std::snprintf(buf, sizeof buf,
+                  "refinement: ambiguous (fitness %.3f vs %.3f for a distinct pose)", best.fitness,
                   r.runner_up_fitness);
     r.message = buf;
   } else {
     r.status = RefinementStatus::kConverged;
-    std::snprintf(buf, sizeof buf, "refinement: converged (fitness %.3f, rmse %.4f m, %zu points, %zu starts)",
+    std::snprintf(buf, sizeof buf,
+                  "refinement: converged (fitness %.3f, rmse %.4f m, %zu points, %zu starts)",
                   best.fitness, best.rmse, scene.size(), r.starts);
     r.message = buf;
   }
   return r;
 }
 
-std::vector<Eigen::Vector3d> crop(const model::PointCloud& cloud, const Eigen::Vector3d& centre, double radius) {
+std::vector<Eigen::Vector3d> crop(const model::PointCloud& cloud, const Eigen::Vector3d& centre,
+                                  double radius) {
   std::vector<Eigen::Vector3d> out;
   const double r2 = radius * radius;
   for (const auto& q : cloud) {
@@ -245,13 +332,16 @@ std::vector<Eigen::Vector3d> crop(const model::PointCloud& cloud, const Eigen::V
 
 // Keeps the clusters that come close to where the stone is believed to be: near the prior's
 // surface when the orientation is known, near its bounding sphere otherwise.
-std::vector<Eigen::Vector3d> keep_near_clusters(const std::vector<Eigen::Vector3d>& pts, const Model& m,
-                                                const model::Transform& prior, OrientationPrior orientation,
+std::vector<Eigen::Vector3d> keep_near_clusters(const std::vector<Eigen::Vector3d>& pts,
+                                                const Model& m, const model::Transform& prior,
+                                                OrientationPrior orientation,
                                                 const RefinementParams& p) {
   if (pts.empty()) return pts;
   auto cloud = pcl::make_shared<detail::PclCloud>();
-  for (const auto& q : pts) cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
-  const auto clusters = detail::euclidean_clusters(cloud, p.cluster_tolerance_m, p.min_cluster_points, pts.size());
+  for (const auto& q : pts)
+    cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
+  const auto clusters =
+      detail::euclidean_clusters(cloud, p.cluster_tolerance_m, p.min_cluster_points, pts.size());
   std::vector<Eigen::Vector3d> out;
   const model::Transform stone_T_frame = prior.inverse();
   for (const auto& c : clusters) {
@@ -274,10 +364,12 @@ std::vector<Eigen::Vector3d> keep_near_clusters(const std::vector<Eigen::Vector3
 }  // namespace
 
 RefinementResult refine_in_map(const model::Stone& stone, const model::Transform& prior,
-                               const model::PointCloud& map_site, std::span<const KnownStonePose> refined_stones,
+                               const model::PointCloud& map_site,
+                               std::span<const KnownStonePose> refined_stones,
                                OrientationPrior orientation, const RefinementParams& p) {
   DRYSTONE_DEMAND(!stone.mesh.empty(), "refine_in_map: the stone has no mesh");
-  DRYSTONE_DEMAND(!p.correspondence_schedule_m.empty(), "refine_in_map: empty correspondence schedule");
+  DRYSTONE_DEMAND(!p.correspondence_schedule_m.empty(),
+                  "refine_in_map: empty correspondence schedule");
   const Model m = make_model(stone, p);
   const Eigen::Vector3d centre = prior.translation();
   std::vector<Eigen::Vector3d> scene = crop(map_site, centre, m.radius + p.prior_error_margin_m);
@@ -288,11 +380,15 @@ RefinementResult refine_in_map(const model::Stone& stone, const model::Transform
   const auto neighbourhood = crop(map_site, centre, m.radius + p.ground_search_margin_m);
   if (neighbourhood.size() >= 10) {
     auto cloud = pcl::make_shared<detail::PclCloud>();
-    for (const auto& q : neighbourhood) cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
-    const auto plane = detail::fit_ground_plane(cloud, {}, p.ground_distance_m, p.ground_max_tilt_rad, p.ransac_iterations);
+    for (const auto& q : neighbourhood)
+      cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
+    const auto plane = detail::fit_ground_plane(cloud, {}, p.ground_distance_m,
+                                                p.ground_max_tilt_rad, p.ransac_iterations);
     if (plane && plane->height_at(centre.x(), centre.y()) < centre.z()) {
       scene.erase(std::remove_if(scene.begin(), scene.end(),
-                                 [&](const Eigen::Vector3d& q) { return plane->signed_distance(q) < p.ground_distance_m; }),
+                                 [&](const Eigen::Vector3d& q) {
+                                   return plane->signed_distance(q) < p.ground_distance_m;
+                                 }),
                   scene.end());
     } else {
       context = " (no local ground plane found)";
@@ -305,12 +401,15 @@ RefinementResult refine_in_map(const model::Stone& stone, const model::Transform
     const double reach = detail::mesh_radius(k.stone->mesh) + m.radius + p.prior_error_margin_m;
     if ((k.frame_T_stone.translation() - centre).norm() > reach) continue;
     const double spacing = 0.6 * p.refined_stone_margin_m;
-    const auto count = static_cast<std::size_t>(k.stone->mesh.surface_area() / (spacing * spacing)) + 1;
-    for (const auto& s : detail::sample_surface(k.stone->mesh, count, p.seed).points) known.push_back(k.frame_T_stone * s);
+    const auto count =
+        static_cast<std::size_t>(k.stone->mesh.surface_area() / (spacing * spacing)) + 1;
+    for (const auto& s : detail::sample_surface(k.stone->mesh, count, p.seed).points)
+      known.push_back(k.frame_T_stone * s);
   }
   if (!known.empty() && !scene.empty()) {
     auto cloud = pcl::make_shared<detail::PclCloud>();
-    for (const auto& q : known) cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
+    for (const auto& q : known)
+      cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
     pcl::KdTreeFLANN<pcl::PointXYZ> tree;
     tree.setInputCloud(cloud);
     pcl::Indices k(1);
@@ -327,10 +426,12 @@ RefinementResult refine_in_map(const model::Stone& stone, const model::Transform
   return register_stone(m, prior, std::move(scene), orientation, p, context);
 }
 
-RefinementResult refine_in_cloud(const model::Stone& stone, const model::Transform& prior, const model::PointCloud& cloud,
-                                 OrientationPrior orientation, const RefinementParams& p) {
+RefinementResult refine_in_cloud(const model::Stone& stone, const model::Transform& prior,
+                                 const model::PointCloud& cloud, OrientationPrior orientation,
+                                 const RefinementParams& p) {
   DRYSTONE_DEMAND(!stone.mesh.empty(), "refine_in_cloud: the stone has no mesh");
-  DRYSTONE_DEMAND(!p.correspondence_schedule_m.empty(), "refine_in_cloud: empty correspondence schedule");
+  DRYSTONE_DEMAND(!p.correspondence_schedule_m.empty(),
+                  "refine_in_cloud: empty correspondence schedule");
   const Model m = make_model(stone, p);
   auto scene = crop(cloud, prior.translation(), m.radius + p.prior_error_margin_m);
   scene = keep_near_clusters(scene, m, prior, orientation, p);

@@ -34,8 +34,8 @@ TEST_F(SmallSite, MapAfterANoisySlewIsWithinOneAndAHalfRangeNoise) {
   const auto cloud = run_->map.cloud();
   const testing::SurfaceDistance truth(scene_->ground_truth_mesh());
   const double error = truth.mean_distance(cloud);
-  std::cout << "map: " << cloud.size() << " voxels, mean error " << error << " m, " << run_->registered
-            << " registered, " << run_->rejected << " rejected\n";
+  std::cout << "map: " << cloud.size() << " voxels, mean error " << error << " m, "
+            << run_->registered << " registered, " << run_->rejected << " rejected\n";
   EXPECT_EQ(run_->inserted, 24u);
   EXPECT_GE(run_->registered, 20u);
   EXPECT_LE(error, 1.5 * scene_->site.sensors.lidar_range_noise_m);
@@ -48,11 +48,12 @@ TEST_F(SmallSite, DetectsEveryStoneOnceAndAssociatesIt) {
   const auto s = score_detections(*scene_, result);
   std::cout << result.message << "\n";
   for (std::size_t i = 0; i < scene_->stones.size(); ++i)
-    std::cout << "stone " << i << " at " << scene_->poses[i].translation().transpose() << " extents "
-              << scene_->stones[i].extents().transpose() << "\n";
+    std::cout << "stone " << i << " at " << scene_->poses[i].translation().transpose()
+              << " extents " << scene_->stones[i].extents().transpose() << "\n";
   for (const auto& d : result.detections)
-    std::cout << "detection " << d.points.size() << " pts at " << d.box.pose.translation().transpose() << " size "
-              << d.box.extents().transpose() << " h " << d.height_above_ground_m << "\n";
+    std::cout << "detection " << d.points.size() << " pts at "
+              << d.box.pose.translation().transpose() << " size " << d.box.extents().transpose()
+              << " h " << d.height_above_ground_m << "\n";
   EXPECT_EQ(s.detected_once, 8);
   EXPECT_EQ(s.splits + s.merges + s.ghosts + s.missed, 0);
   EXPECT_EQ(s.associated_correctly, 8);
@@ -69,7 +70,8 @@ TEST_F(SmallSite, RefinesStonesOnTheTerrainFromPerturbedPriors) {
   int ok = 0;
   for (std::size_t i = 0; i < scene_->stones.size(); ++i) {
     const auto prior = perturb(scene_->poses[i], 0.2, 20.0 * M_PI / 180.0, rng);
-    const auto r = refine_in_map(scene_->stones[i], prior, run_->map.cloud(), others, OrientationPrior::kKnown);
+    const auto r = refine_in_map(scene_->stones[i], prior, run_->map.cloud(), others,
+                                 OrientationPrior::kKnown);
     ok += r.ok() && pose_ok(r.pose, scene_->poses[i]);
     EXPECT_TRUE(r.ok()) << r.message;
   }
@@ -86,7 +88,8 @@ TEST_F(SmallSite, MultiStartFindsAnOverturnedStone) {
     model::Transform wrong = scene_->poses[i];
     wrong.linear() = scene_->poses[i].linear() * cube[5 + 4 * i].transpose();
     const auto prior = perturb(wrong, 0.2, 20.0 * M_PI / 180.0, rng);
-    const auto r = refine_in_map(scene_->stones[i], prior, run_->map.cloud(), {}, OrientationPrior::kUnknown);
+    const auto r =
+        refine_in_map(scene_->stones[i], prior, run_->map.cloud(), {}, OrientationPrior::kUnknown);
     ok += r.ok() && pose_ok(r.pose, scene_->poses[i]);
     EXPECT_EQ(r.starts, 24u);
   }
@@ -98,20 +101,24 @@ TEST(Reconstruction, HeldStoneBecomesAClosedInventoryStone) {
   const auto held = testing::hold_stone(truth);
   testing::SpinPlan plan;
   plan.steps_per_revolution = 32;
-  const auto scans = testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, plan, 3);
+  const auto scans =
+      testing::spin_scans(held, testing::CabinRig::heap_like(), testing::LidarPattern{}, plan, 3);
   const auto r = reconstruct_held_stone(scans, held.grapple_geometry(), "held");
   ASSERT_EQ(r.status, ReconstructionStatus::kOk) << r.message;
   ASSERT_TRUE(r.stone.has_value());
   EXPECT_TRUE(model::analyze_mesh(r.stone->mesh).is_valid_solid());
-  const double volume_error = std::abs(r.stone->mass_properties.volume / truth.mass_properties.volume - 1.0);
-  const double distance =
-      testing::mean_surface_distance(r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 10000);
-  std::cout << r.message << "\nvolume error " << volume_error << ", mean surface distance " << distance << " m\n";
+  const double volume_error =
+      std::abs(r.stone->mass_properties.volume / truth.mass_properties.volume - 1.0);
+  const double distance = testing::mean_surface_distance(
+      r.mesh_grapple, truth.mesh.transformed(held.grapple_T_stone), 10000);
+  std::cout << r.message << "\nvolume error " << volume_error << ", mean surface distance "
+            << distance << " m\n";
   EXPECT_LE(volume_error, 0.05);
   EXPECT_LE(distance, 0.02);
   // No grapple points survived the self filter.
   for (const auto& q : r.points_grapple)
-    for (const auto& shape : held.grapple_geometry()) EXPECT_FALSE(shape.contains(q.as_vector(), 0.0));
+    for (const auto& shape : held.grapple_geometry())
+      EXPECT_FALSE(shape.contains(q.as_vector(), 0.0));
 
   // The held stone's pose in the grapple cloud can be refined against its (true) mesh.
   std::mt19937_64 rng(4);
@@ -119,6 +126,42 @@ TEST(Reconstruction, HeldStoneBecomesAClosedInventoryStone) {
   const auto refined = refine_in_cloud(truth, prior, r.points_grapple, OrientationPrior::kKnown);
   EXPECT_TRUE(refined.ok()) << refined.message;
   EXPECT_TRUE(pose_ok(refined.pose, held.grapple_T_stone)) << refined.message;
+}
+
+// Degeneracy-aware refinement: a one-sided view of a block's flat top constrains only its height
+// and its two tilts; the slide in the face's plane and the turn about its normal stay at the prior
+// (not wherever ICP drifted), while the height offset is corrected.
+TEST(Refinement, AOneSidedViewOfAFlatFaceLeavesItsSlideAndTurnAtThePrior) {
+  const model::Stone block =
+      model::make_stone("block", model::box_mesh(model::Vector3(0.4, 0.3, 0.2)));
+  const model::Transform truth = model::Transform::Identity();
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.002);
+  model::PointCloud top;
+  for (int i = 0; i < 1500; ++i)
+    top.push_back(model::Vector3(0.35 * u(rng), 0.25 * u(rng), 0.2 + noise(rng)));
+  model::Transform prior = model::Transform::Identity();
+  prior.linear() =
+      Eigen::AngleAxisd(4.0 * M_PI / 180.0, model::Vector3::UnitZ()).toRotationMatrix();
+  prior.translation() = model::Vector3(0.03, 0.0, 0.02);
+
+  RefinementParams params;
+  params.degenerate_min_eigenvalue = 0.01;
+  const auto r = refine_in_cloud(block, prior, top, OrientationPrior::kKnown, params);
+  ASSERT_TRUE(r.ok()) << r.message;
+  EXPECT_EQ(r.degenerate_directions, 3) << r.message;
+  EXPECT_NEAR(r.pose.translation().z(), truth.translation().z(), 0.005);  // height corrected
+  EXPECT_NEAR(r.pose.translation().x(), 0.03, 0.002);                     // slide: the prior's
+  EXPECT_NEAR(r.pose.translation().y(), 0.0, 0.002);
+  const model::Vector3 x_axis = r.pose.linear().col(0);
+  EXPECT_NEAR(std::atan2(x_axis.y(), x_axis.x()), 4.0 * M_PI / 180.0,
+              0.2 * M_PI / 180.0);                     // turn: the prior's
+  EXPECT_NEAR(r.pose.linear().col(2).z(), 1.0, 1e-4);  // level, as the face says
+
+  // Off by default: no direction is reset.
+  const auto plain = refine_in_cloud(block, prior, top, OrientationPrior::kKnown);
+  EXPECT_EQ(plain.degenerate_directions, 0);
 }
 
 }  // namespace

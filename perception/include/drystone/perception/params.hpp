@@ -115,6 +115,13 @@ struct RefinementParams {
   double ambiguity_margin{0.03};  ///< a distinct pose within this fitness of the best -> kAmbiguous
   double ambiguity_rotation_rad{10.0 * kDegToRad};  ///< poses closer than this are not distinct
   double ambiguity_translation_m{0.05};
+  /// Known orientation only: after ICP, the move from the prior is kept only along the pose
+  /// directions the observed surface constrains (eigenvalue of the mean point-to-plane
+  /// information matrix, rotations scaled by the stone's radius, at least this; see
+  /// refinement.cpp); along the others the prior stands. A one-sided view of a flat face leaves
+  /// its in-plane slide and the turn about its normal free, and ICP drifted along them (simulate,
+  /// in-grapple: up to 11 deg from the truth where the prior was 2 deg off). 0: off.
+  double degenerate_min_eigenvalue{0.0};
   int multistart_yaw_steps{1};     ///< multi-start: 24 cube rotations x this many yaws about site z
   std::size_t multistart_keep{3};  ///< starts refined to the end after the coarse stage
   std::uint64_t seed{1};

@@ -47,18 +47,23 @@ struct KnownStonePose {
 struct RefinementResult {
   RefinementStatus status{RefinementStatus::kNotFound};
   model::Transform pose{model::Transform::Identity()};  ///< frame_T_stone (the prior if not found)
-  double fitness{0.0};      ///< share of scene points within inlier_distance_m of the model, [0, 1]
-  double rmse_m{0.0};       ///< RMS point-to-model distance of those inliers
+  double fitness{0.0};  ///< share of scene points within inlier_distance_m of the model, [0, 1]
+  double rmse_m{0.0};   ///< RMS point-to-model distance of those inliers
   double runner_up_fitness{0.0};  ///< best distinct alternative (multi-start), else 0
   std::size_t scene_points{0};    ///< points left after cropping, ground and cluster filtering
   std::size_t starts{0};          ///< ICP starts tried
+  /// Known orientation with degenerate_min_eigenvalue > 0: pose directions the observed surface
+  /// did not constrain, left at the prior (0..6).
+  int degenerate_directions{0};
   std::string message;
   bool ok() const { return status != RefinementStatus::kNotFound; }
 };
 
 /// Refines a stone placed in the scene map (site frame; terrain or wall).
-RefinementResult refine_in_map(const model::Stone& stone, const model::Transform& prior_site_T_stone,
-                               const model::PointCloud& map_site, std::span<const KnownStonePose> refined_stones,
+RefinementResult refine_in_map(const model::Stone& stone,
+                               const model::Transform& prior_site_T_stone,
+                               const model::PointCloud& map_site,
+                               std::span<const KnownStonePose> refined_stones,
                                OrientationPrior orientation, const RefinementParams& params = {});
 
 /// Refines a held stone in the accumulated grapple cloud (grapple frame; no ground removal).
