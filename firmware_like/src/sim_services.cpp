@@ -1373,8 +1373,28 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     out.status = tasks::ServiceStatus::kCancelled;
     return out;
   }
-  // The runtime has retreated from the last release already (Place ends with the retreat).
-  const model::JointVector start = request.start;
+  // The runtime has retreated from the last release already (Place ends with the retreat). A
+  // joint a little beyond its limit (the free-swinging grapple pitch after a fast cabin turn;
+  // 40-stone run: every grasp refused "limits: grapple_pitch" after the 20th stone) is planned
+  // from its limit: the runtime streams the plan from there, as it does for any start within
+  // start_tolerance of the arm.
+  model::JointVector start = request.start;
+  {
+    const model::JointLimits& limits = machine_.joint_limits();
+    std::string clamped;
+    for (std::size_t j = 0; j < model::kJointCount; ++j) {
+      const auto& l = limits[j];
+      if (l.continuous || l.within(start[j])) continue;
+      const double to = std::clamp(start[j], l.lower, l.upper);
+      if (std::abs(to - start[j]) > settings_.start_tolerance) continue;  // refused below
+      clamped += fmt::format("{}{} by {:.3f}", clamped.empty() ? "" : ", ", model::kJointNames[j],
+                             std::abs(to - start[j]));
+      start[j] = to;
+    }
+    if (!clamped.empty())
+      spdlog::info("{}: the arm stands beyond its joint limits ({}); planned from the limits",
+                   request.stone_id, clamped);
+  }
   // Digitize: picked up to be scanned, then set back down where it lies (the survey's proxy).
   const model::Transform goal = request.put_back ? truth_.believed_pose(*index, truth_.snapshot())
                                                  : request.site_T_stone_goal;

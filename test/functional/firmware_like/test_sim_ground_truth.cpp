@@ -249,3 +249,44 @@ TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsThe
   }
   EXPECT_TRUE(blocked) << "no pose over b whose rescan sweep the two blocks stop";
 }
+
+// PlannerGraspMotionService: an arm standing a little beyond a joint limit (the free-swinging
+// grapple pitch after a fast turn) is planned from that limit, and the approach starts there; far
+// beyond it (more than start_tolerance) the start is refused as before.
+TEST(PlannerGraspMotionService, AStartJustBeyondAJointLimitIsPlannedFromTheLimit) {
+  const model::SiteSpec site =
+      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
+  const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
+  const model::Heightfield terrain = model::build_terrain(site.terrain);
+  model::StoneGeneratorSettings generator;
+  generator.count = 1;
+  generator.mass_min_kg = 500;
+  generator.mass_max_kg = 600;
+  generator.subdivision_level = 3;
+  const model::Stone a = model::generate_stones(generator).front();
+  dfl::SimGroundTruth truth({a});
+  double a_bottom = 1e9;
+  for (const auto& v : a.mesh.vertices) a_bottom = std::min(a_bottom, v.z());
+  dfl::SimGroundTruth::Snapshot snap;
+  snap.site_T_stone = {pose(4.5, -1.5, terrain.height_at(4.5, -1.5) - a_bottom + 0.005, 0.0)};
+  truth.publish(snap);
+
+  const std::size_t pitch = model::index(model::JointId::kGrapplePitch);
+  const auto& limit = machine.joint_limits()[pitch];
+  drystone::tasks::GraspRequest request;
+  request.stone_id = a.id;
+  request.put_back = true;
+  request.start = drystone::planner::default_start_configuration(machine);
+  request.start[pitch] = limit.upper + 0.03;
+  drystone::tasks::CancellationToken cancel;
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  const auto plan = service.plan_grasp(request, cancel);
+  ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
+  ASSERT_FALSE(plan.approach.points.empty());
+  EXPECT_NEAR(plan.approach.points.front().position[pitch], limit.upper, 1e-9);
+
+  request.start[pitch] = limit.upper + 0.5;  // beyond start_tolerance: not the arm's jitter
+  const auto refused = service.plan_grasp(request, cancel);
+  EXPECT_NE(refused.status, drystone::tasks::ServiceStatus::kOk);
+  EXPECT_NE(refused.detail.find("limits"), std::string::npos) << refused.detail;
+}
