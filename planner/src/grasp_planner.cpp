@@ -1,7 +1,5 @@
 #include "drystone/planner/grasp_planner.hpp"
 
-#include "support_polygon.hpp"
-
 #include "drystone/model/stone.hpp"
 
 #include <algorithm>
@@ -408,27 +406,8 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
   }
   std::stable_sort(faces.begin(), faces.end(),
                    [](const Face& a, const Face& b) { return a.com_height < b.com_height; });
-  const model::Heightfield& terrain = scene.state().terrain;
-  std::string unstable_faces;
   for (const auto& face : faces) {
-    const Transform resting = resting_pose(stone.mesh, pick_pose, face.dir, terrain);
-    // A face the stone cannot rest on (its centre of mass outside the polygon of the vertices
-    // touching the ground) is no advice: the stone rolls on to another face when laid there, and
-    // the next plan asks for a flip again (12-stone simulate: one stone turned three times).
-    if (settings.flip_support_margin_m > 0.0) {
-      std::vector<Eigen::Vector2d> contacts;
-      for (const auto& v : stone.mesh.vertices) {
-        const Vector3 p = resting * v;
-        if (p.z() - terrain.height_at(p.x(), p.y()) <= settings.flip_contact_band_m)
-          contacts.push_back(p.head<2>());
-      }
-      const Vector3 c = resting * com;
-      if (detail::inside_margin(detail::convex_hull_2d(std::move(contacts)), c.head<2>()) <
-          settings.flip_support_margin_m) {
-        unstable_faces += std::string(unstable_faces.empty() ? "" : ", ") + face.name;
-        continue;
-      }
-    }
+    const Transform resting = resting_pose(stone.mesh, pick_pose, face.dir, scene.state().terrain);
     for (auto g : place_ok) {
       if (eval.tilt_cos(resting * g.stone_T_grapple) < cos_tilt) continue;
       if (!eval.grapple_free(g, resting)) continue;
@@ -445,8 +424,6 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
   }
   result.status = GraspStatus::kUnreachable;
   result.message = "grasps work at the place pose, none at the pick pose, and no flip helps";
-  if (!unstable_faces.empty())
-    result.message += " (the stone cannot rest on its " + unstable_faces + " faces)";
   return result;
 }
 

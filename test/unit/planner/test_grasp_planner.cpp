@@ -137,31 +137,6 @@ TEST(GraspPlanner, AStoneLyingOnItsOnlyGraspableFacesNeedsAFlipAndTheFlipResolve
   EXPECT_EQ(after.status, GraspStatus::kOk) << after.message;
 }
 
-TEST(GraspPlanner, AFlipOntoAFaceTheStoneCannotRestOnIsNeverAdvised) {
-  // The slab of the test above: its side faces are 0.5 m wide, so its centre of mass is 0.25 m
-  // inside their support polygon. Asking for 0.3 m of support margin rules them out, and with
-  // them the only flip that helps.
-  auto state =
-      one_stone_state(box_stone("slab", 1.9, 1.7, 0.5), testing::yaw_rotation(0.4), -1.0, 5.5);
-  const model::Matrix3 on_edge =
-      testing::yaw_rotation(M_PI / 2) *
-      Eigen::AngleAxisd(M_PI / 2, model::Vector3::UnitX()).toRotationMatrix();
-  const auto place = place_on_ground(state, on_edge, 5.5, 0.0);
-  const ArmKinematics kin(machine());
-  const auto seed = default_start_configuration(machine());
-  const PlanningScene scene(machine(), state);
-  GraspSettings wide_margin;
-  wide_margin.flip_support_margin_m = 0.3;
-  const auto none = plan_grasps(scene, kin, {"slab", place, seed, true}, wide_margin);
-  EXPECT_EQ(none.status, GraspStatus::kUnreachable) << none.message;
-  EXPECT_FALSE(none.flip.has_value());
-  EXPECT_NE(none.message.find("cannot rest on"), std::string::npos) << none.message;
-  GraspSettings narrow_margin;
-  narrow_margin.flip_support_margin_m = 0.2;
-  const auto flip = plan_grasps(scene, kin, {"slab", place, seed, true}, narrow_margin);
-  EXPECT_EQ(flip.status, GraspStatus::kFlipRequired) << flip.message;
-}
-
 TEST(GraspPlanner, BadRequestsGiveClearStatuses) {
   auto state =
       one_stone_state(box_stone("s", 1.0, 0.7, 0.5), testing::yaw_rotation(0.0), -2.0, 5.0);

@@ -65,11 +65,6 @@ struct GraspSettings {
   double w_com{1.0};
   std::size_t max_grasps{8};  ///< ranked grasps to return
   double gravity{9.81};
-  /// Flip advice names only faces the stone can rest on: laid on that face on the terrain, its
-  /// centre of mass projects at least flip_support_margin_m inside the polygon of the vertices
-  /// within flip_contact_band_m of the ground (m; margin 0: any face).
-  double flip_support_margin_m{0.03};
-  double flip_contact_band_m{0.015};
 };
 
 struct Grasp {
