@@ -115,19 +115,22 @@ Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
     if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
     const double d = std::sqrt(double(d2[0]));
     if (d <= p.trim_distance_m) continue;
-    // Near the jaws, not in them: Poisson's extrapolation into the steel (up to +5.7 % of volume
-    // on a 12-stone run) is trimmed as anywhere else.
-    if (p.trim_keep_near_grapple_m > 0.0 &&
+    // Near the jaws (not in them) the surface was hidden, not absent: there the trim lets it lie
+    // trim_keep_near_grapple_m farther out (pulled in under the pads, every reconstruction came
+    // out smaller than its stone; spared entirely, Poisson's bulge made one +5.7 %).
+    const bool near_jaws =
+        p.trim_keep_near_grapple_m > 0.0 &&
         std::any_of(
             grapple_geometry.begin(), grapple_geometry.end(),
             [&](const ConvexPolytope& g) { return g.contains(v, p.trim_keep_near_grapple_m); }) &&
         std::none_of(grapple_geometry.begin(), grapple_geometry.end(),
-                     [&](const ConvexPolytope& g) { return g.contains(v, 0.0); }))
-      continue;
+                     [&](const ConvexPolytope& g) { return g.contains(v, 0.0); });
+    const double allowed = p.trim_distance_m + (near_jaws ? p.trim_keep_near_grapple_m : 0.0);
+    if (d <= allowed) continue;
     const Eigen::Vector3d radial = v - c;
     const double length = radial.norm();
     if (length <= 0.0) continue;
-    v = c + radial * (std::max(0.2 * length, length - (d - p.trim_distance_m)) / length);
+    v = c + radial * (std::max(0.2 * length, length - (d - allowed)) / length);
     ++trimmed;
   }
   s.trimmed_fraction =

@@ -79,10 +79,10 @@ struct ReconstructionParams {
   float poisson_point_weight{4.0f};  ///< screening weight (PCL setPointWeight)
   float poisson_samples_per_node{2.0f};
   double trim_distance_m{0.03};  ///< mesh vertices farther from every point are pulled back to it
-  /// Vertices within this of the grapple geometry (but not inside it) are never trimmed: the jaws
-  /// hid the stone's surface there (no evidence that it is not there), and trimming under the jaw
-  /// pads made every reconstruction smaller than its stone (12-stone simulate: -0.1 to -6.3 %, the
-  /// smallest stone the most). 0: trim everywhere.
+  /// Within this of the grapple geometry (not inside it) a vertex is trimmed only beyond
+  /// trim_distance_m + this: the jaws hid the stone's surface there. Trimmed as elsewhere, every
+  /// reconstruction came out smaller than its stone (12-stone simulate: -0.1 to -6.3 %, the
+  /// smallest stone the most); spared entirely, one came out +5.7 %. 0: the same trim everywhere.
   double trim_keep_near_grapple_m{0.05};
   /// Boundary loops of at most this many edges left in the cleaned/trimmed surface are filled
   /// (fill_small_holes); larger holes are never filled and make the result kNotClosed. 0: off.
