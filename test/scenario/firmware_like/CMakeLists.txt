@@ -13,9 +13,9 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 
 # 12 stones, 7 required: 8 placed with the simulator's meshes (session 7); with the spin-scan
 # reconstructions 6 (session 8, then the placement planner found nothing stable), 9 since the
-# planner reconciles the as-built model in physics (session 9). FAILS today all the same: a stone
-# rolled 0.64 m off the second course during its retreat, one reconstruction is 6.3 % smaller
-# than its stone and one stone was found again only within 6.7 deg.
+# planner reconciles the as-built model in physics (session 9), 10 in session 10 (reconstruction
+# volumes now within -4.6 to +0.7 %). FAILS today all the same: in session 10's run one placement
+# shifted a wall stone by 17 cm (a release 13 cm off its target after an in-grapple fit 8 deg off).
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
@@ -28,7 +28,9 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # 80a489a, 25 min on 2 cores) 17 placed before the placement planner found nothing stable; with
 # Digitize's spin scans and reconstructions (session 8, d6dce34, 31 min) 39 of 40 reconstructed
 # and 4 placed; session 9 (as-built reconciliation) 7 placed, then every grasp was refused at its
-# start (the jaws within the margin of the 7th stone); see docs/status.md.
+# start (the jaws within the margin of the 7th stone); session 10 (lift before the rescan sweep)
+# 20 placed, then "limits: grapple_pitch" refused every grasp (fixed since, not rerun); final
+# wall not stable; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
