@@ -23,6 +23,30 @@ model::Transform pose(double x, double y, double z, double yaw) {
   return t;
 }
 
+// The paper-wall site, the machine and the terrain the service tests plan on.
+struct PaperWall {
+  model::SiteSpec site =
+      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
+  model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
+  model::Heightfield terrain = model::build_terrain(site.terrain);
+};
+
+// A generated 500-600 kg stone, and where it lies on the terrain at (x, y).
+model::Stone generated_stone() {
+  model::StoneGeneratorSettings generator;
+  generator.count = 1;
+  generator.mass_min_kg = 500;
+  generator.mass_max_kg = 600;
+  generator.subdivision_level = 3;
+  return model::generate_stones(generator).front();
+}
+model::Transform lying_on(const model::Stone& stone, const model::Heightfield& terrain, double x,
+                          double y) {
+  double bottom = 1e9;
+  for (const auto& v : stone.mesh.vertices) bottom = std::min(bottom, v.z());
+  return pose(x, y, terrain.height_at(x, y) - bottom + 0.005, 0.0);
+}
+
 }  // namespace
 
 TEST(SimGroundTruth, ModelPosesAreInTheModelsFrameAndOldEstimatesAreDropped) {
@@ -61,25 +85,15 @@ TEST(SimGroundTruth, ModelPosesAreInTheModelsFrameAndOldEstimatesAreDropped) {
 // the service first lifts the grapple straight up out of there (checked against that stone's
 // surface points with no margin) and plans the grasp of the other stone from the top of the lift.
 TEST(PlannerGraspMotionService, AGraspFromJawsWithinTheMarginOfAStoneStartsWithAStraightLiftOut) {
-  const model::SiteSpec site =
-      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
-  const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
-  const model::Heightfield terrain = model::build_terrain(site.terrain);
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
   // a: a generated 500-600 kg stone lying on the ground; b: a 0.6 x 0.5 x 0.4 m block.
-  model::StoneGeneratorSettings generator;
-  generator.count = 1;
-  generator.mass_min_kg = 500;
-  generator.mass_max_kg = 600;
-  generator.subdivision_level = 3;
-  const model::Stone a = model::generate_stones(generator).front();
+  const model::Stone a = generated_stone();
   const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.3, 0.25, 0.2)));
   dfl::SimGroundTruth truth({a, b});
-  double a_bottom = 1e9;
-  for (const auto& v : a.mesh.vertices) a_bottom = std::min(a_bottom, v.z());
   const double ground = terrain.height_at(4.0, 2.0);
   dfl::SimGroundTruth::Snapshot snap;
-  snap.site_T_stone = {pose(4.5, -1.5, terrain.height_at(4.5, -1.5) - a_bottom + 0.005, 0.0),
-                       pose(4.0, 2.0, ground + 0.2, 0.0)};
+  snap.site_T_stone = {lying_on(a, terrain, 4.5, -1.5), pose(4.0, 2.0, ground + 0.2, 0.0)};
   truth.publish(snap);
 
   // The grapple straight down over b, raised from b's top in 1 cm steps: the highest start the
@@ -150,10 +164,8 @@ TEST(PlannerGraspMotionService, AGraspFromJawsWithinTheMarginOfAStoneStartsWithA
 // first (segment "retreat_lift") and turns from there; with the lift off it returns no sweep at
 // all. From jaws well above both stones it turns at once.
 TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsTheJawsFirst) {
-  const model::SiteSpec site =
-      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
-  const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
-  const model::Heightfield terrain = model::build_terrain(site.terrain);
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
   const drystone::planner::ArmKinematics kinematics(machine);
   const model::Transform site_T_base = site.machine.site_T_base();
   // b: a 0.5 x 0.5 x 0.8 m block standing on the ground, "just set down"; c: the same block
@@ -254,21 +266,12 @@ TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsThe
 // grapple pitch after a fast turn) is planned from that limit, and the approach starts there; far
 // beyond it (more than start_tolerance) the start is refused as before.
 TEST(PlannerGraspMotionService, AStartJustBeyondAJointLimitIsPlannedFromTheLimit) {
-  const model::SiteSpec site =
-      model::load_site(std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml");
-  const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
-  const model::Heightfield terrain = model::build_terrain(site.terrain);
-  model::StoneGeneratorSettings generator;
-  generator.count = 1;
-  generator.mass_min_kg = 500;
-  generator.mass_max_kg = 600;
-  generator.subdivision_level = 3;
-  const model::Stone a = model::generate_stones(generator).front();
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const model::Stone a = generated_stone();
   dfl::SimGroundTruth truth({a});
-  double a_bottom = 1e9;
-  for (const auto& v : a.mesh.vertices) a_bottom = std::min(a_bottom, v.z());
   dfl::SimGroundTruth::Snapshot snap;
-  snap.site_T_stone = {pose(4.5, -1.5, terrain.height_at(4.5, -1.5) - a_bottom + 0.005, 0.0)};
+  snap.site_T_stone = {lying_on(a, terrain, 4.5, -1.5)};
   truth.publish(snap);
 
   const std::size_t pitch = model::index(model::JointId::kGrapplePitch);
