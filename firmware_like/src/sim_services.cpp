@@ -1585,29 +1585,22 @@ std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after
     return std::nullopt;
   }
   probe.as_points = offending;
-  const model::Transform from = site_T_base_ * kinematics_.forward(start);
-  model::Transform to = from;
-  to.translation().z() += settings_.escape_lift_m;
   std::string why;
-  const auto line = ik_line(scene, kinematics_, site_T_base_.inverse(Eigen::Isometry), probe, start,
-                            from, to, 0.5, why);
-  std::vector<planner::TrajectorySegment> escape;
-  if (line.size() < 2 ||
-      !line_segments(scene, line, probe, "escape", settings_.motion, escape, why)) {
+  auto escape = lift_straight_up(scene, start, probe, "escape", 0.5, why);
+  if (!escape) {
     spdlog::warn(
         "{}: start refused (the jaws within the margin of {}) and no straight lift out: {}",
         stone_id, scene.state().stones[*offending].id, why);
     return std::nullopt;
   }
   auto result = planner::plan_pick_and_place(scene, kinematics_,
-                                             {stone_id, goal, line.back(), settings_.budget},
+                                             {stone_id, goal, escape->top, settings_.budget},
                                              settings_.grasp, settings_.motion);
   if (result.status == planner::MotionStatus::kInvalidStart) return std::nullopt;
   if (result.status == planner::MotionStatus::kExact) {
-    for (auto& seg : result.trajectory.segments) escape.push_back(std::move(seg));
-    result.trajectory = chain(std::move(escape));
-    const double lifted = (site_T_base_ * kinematics_.forward(line.back())).translation().z() -
-                          from.translation().z();
+    const double lifted = escape->lifted_m;
+    for (auto& seg : result.trajectory.segments) escape->segments.push_back(std::move(seg));
+    result.trajectory = chain(std::move(escape->segments));
     spdlog::info("{}: grasp planned after a {:.2f} m lift out of the margin of {}", stone_id,
                  lifted, scene.state().stones[*offending].id);
     std::lock_guard lock(mutex_);
@@ -1652,27 +1645,39 @@ std::vector<planner::TrajectorySegment> PlannerGraspMotionService::rescan_sweep(
   // swing into it when the cabin turns, and the next grasp starts within its margin (40-stone
   // run: every grasp after such a retreat was refused). Straight up first, as far as
   // escape_lift_m, then the sweep from there.
-  const model::Transform at = site_T_base_ * kinematics_.forward(from);
-  model::Transform up = at;
-  up.translation().z() += settings_.escape_lift_m;
   std::string why;
-  const auto line = ik_line(scene, kinematics_, site_T_base_.inverse(Eigen::Isometry), released,
-                            from, at, up, 0.3, why);
-  std::vector<planner::TrajectorySegment> lift;
-  if (line.size() < 2 ||
-      !line_segments(scene, line, released, "retreat_lift", settings_.motion, lift, why)) {
+  auto lift = lift_straight_up(scene, from, released, "retreat_lift", 0.3, why);
+  if (!lift) {
     spdlog::warn("{}: no rescan sweep after the retreat ({}), and no lift up ({})", stone_id,
                  message, why);
     return {};
   }
-  const double lifted =
-      (site_T_base_ * kinematics_.forward(line.back())).translation().z() - at.translation().z();
   std::string after;
-  turn = sweep_from(line.back(), after);
+  turn = sweep_from(lift->top, after);
   spdlog::info("{}: the rescan sweep was blocked ({}); the jaws lifted {:.2f} m first{}", stone_id,
-               message, lifted, turn.empty() ? ", the sweep still blocked (" + after + ")" : "");
+               message, lift->lifted_m,
+               turn.empty() ? ", the sweep still blocked (" + after + ")" : "");
   ++retreat_lifts_;  // atomic: plan_motion holds mutex_ while it calls this
-  for (auto& s : turn) lift.push_back(std::move(s));
+  for (auto& s : turn) lift->segments.push_back(std::move(s));
+  return std::move(lift->segments);
+}
+
+std::optional<PlannerGraspMotionService::StraightLift> PlannerGraspMotionService::lift_straight_up(
+    const planner::PlanningScene& scene, const model::JointVector& from,
+    const planner::ArmQuery& context, const std::string& name, double min_fraction,
+    std::string& why) const {
+  const model::Transform at = site_T_base_ * kinematics_.forward(from);
+  model::Transform up = at;
+  up.translation().z() += settings_.escape_lift_m;
+  const auto line = ik_line(scene, kinematics_, site_T_base_.inverse(Eigen::Isometry), context,
+                            from, at, up, min_fraction, why);
+  StraightLift lift;
+  if (line.size() < 2 ||
+      !line_segments(scene, line, context, name, settings_.motion, lift.segments, why))
+    return std::nullopt;
+  lift.top = line.back();
+  lift.lifted_m =
+      (site_T_base_ * kinematics_.forward(lift.top)).translation().z() - at.translation().z();
   return lift;
 }
 

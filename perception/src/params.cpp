@@ -136,6 +136,7 @@ Section reconstruction_section(ReconstructionParams& p) {
   f("poisson_point_weight", p.poisson_point_weight);
   f("poisson_samples_per_node", p.poisson_samples_per_node);
   d("trim_distance_m", p.trim_distance_m);
+  d("trim_keep_near_grapple_m", p.trim_keep_near_grapple_m);
   s.keys["max_hole_edges"] = [&p](const YAML::Node& n, const std::string& w) {
     p.max_hole_edges = scalar<std::size_t>(n, w);
   };
@@ -195,6 +196,7 @@ Section refinement_section(RefinementParams& p) {
     p.ambiguity_rotation_rad = scalar<double>(n, w) * kDegToRad;
   };
   d("ambiguity_translation_m", p.ambiguity_translation_m);
+  d("degenerate_min_eigenvalue", p.degenerate_min_eigenvalue);
   s.keys["multistart_yaw_steps"] = [&p](const YAML::Node& n, const std::string& w) {
     p.multistart_yaw_steps = scalar<int>(n, w);
   };
@@ -220,6 +222,9 @@ void read_section(const YAML::Node& node, Section section, const std::string& pr
 std::string validate(const PerceptionParams& p) {
   auto positive = [](const char* field, double v) -> std::string {
     return v > 0.0 ? "" : std::string(field) + ": must be > 0 (got " + fmt(v) + ")";
+  };
+  auto non_negative = [](const char* field, double v) -> std::string {
+    return v >= 0.0 ? "" : std::string(field) + ": must be >= 0 (got " + fmt(v) + ")";
   };
   auto fraction = [](const char* field, double v) -> std::string {
     return v >= 0.0 && v <= 1.0 ? ""
@@ -258,6 +263,8 @@ std::string validate(const PerceptionParams& p) {
           : "reconstruction.normal_neighbours: must be >= 3 (got " +
                 fmt(p.reconstruction.normal_neighbours) + ")",
       positive("reconstruction.trim_distance_m", p.reconstruction.trim_distance_m),
+      non_negative("reconstruction.trim_keep_near_grapple_m",
+                   p.reconstruction.trim_keep_near_grapple_m),
       [&]() -> std::string {
         for (std::size_t k = 0; k < p.reconstruction.poisson_retry_depths.size(); ++k) {
           const int depth = p.reconstruction.poisson_retry_depths[k];
@@ -276,6 +283,7 @@ std::string validate(const PerceptionParams& p) {
           : "",
       positive("refinement.inlier_distance_m", p.refinement.inlier_distance_m),
       fraction("refinement.min_fitness", p.refinement.min_fitness),
+      fraction("refinement.degenerate_min_eigenvalue", p.refinement.degenerate_min_eigenvalue),
       positive("refinement.max_iterations_per_stage", p.refinement.max_iterations_per_stage),
       p.refinement.multistart_yaw_steps >= 1
           ? ""

@@ -28,8 +28,8 @@ name: x
 perception:
   map: {voxel_size_m: 0.04, register_scans: false, max_correction_rotation_deg: 5}
   detection: {tile_size_m: 3.0, min_cluster_points: 10}
-  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6]}
-  refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9}
+  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04}
+  refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9, degenerate_min_eigenvalue: 0.02}
 )",
                                          "inline.yaml");
   EXPECT_DOUBLE_EQ(p.map.voxel_size_m, 0.04);
@@ -44,6 +44,8 @@ perception:
   EXPECT_EQ(p.refinement.correspondence_schedule_m.size(), 2u);
   EXPECT_EQ(p.refinement.multistart_yaw_steps, 2);
   EXPECT_EQ(p.refinement.seed, 9u);
+  EXPECT_DOUBLE_EQ(p.reconstruction.trim_keep_near_grapple_m, 0.04);
+  EXPECT_DOUBLE_EQ(p.refinement.degenerate_min_eigenvalue, 0.02);
 }
 
 TEST(PerceptionParams, UnknownKeyWrongTypeAndBadValueNameTheField) {
@@ -64,6 +66,14 @@ TEST(PerceptionParams, UnknownKeyWrongTypeAndBadValueNameTheField) {
     FAIL();
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), HasSubstr("perception.map.voxel_size_m: must be > 0 (got -1)"));
+  }
+  try {
+    parse_perception_params("perception:\n  reconstruction: {trim_keep_near_grapple_m: -0.1}\n",
+                            "site.yaml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("perception.reconstruction.trim_keep_near_grapple_m: must be "
+                                    ">= 0 (got -0.1)"));
   }
   try {
     parse_perception_params("perception:\n  reconstruction: {poisson_retry_depths: [8, 14]}\n",

@@ -539,6 +539,19 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   /// escape_lift_m) out of a start the planner refused (kInvalidStart): the lift is checked
   /// against the offending stone's surface points instead of its hull. nullopt when no stone
   /// explains the refusal or the lift is blocked.
+  /// A straight lift of the grapple by escape_lift_m in `context` (segments named `name`; a
+  /// shorter prefix of at least min_fraction counts), from the arm at `from`; nullopt with `why`
+  /// when blocked. Shared by plan_after_escape and rescan_sweep.
+  struct StraightLift {
+    std::vector<planner::TrajectorySegment> segments;
+    model::JointVector top{};
+    double lifted_m{0.0};
+  };
+  std::optional<StraightLift> lift_straight_up(const planner::PlanningScene& scene,
+                                               const model::JointVector& from,
+                                               const planner::ArmQuery& context,
+                                               const std::string& name, double min_fraction,
+                                               std::string& why) const;
   std::optional<planner::PickAndPlaceResult> plan_after_escape(const planner::PlanningScene& scene,
                                                                const std::string& stone_id,
                                                                const model::Transform& goal,
