@@ -305,7 +305,9 @@ struct PoseChecks {
   // surface within rim_depth_m behind the face: anything rising joint_neighbour_rise_m above
   // the stone's underside stands beside it.
   bool leaves_open_joint(const StoneAttributes& a, const Transform& pose) const {
-    if (!(s.min_joint_slot_m > s.joint_tolerance_m)) return false;  // the rule is off
+    const bool slot_rule = s.min_joint_slot_m > s.joint_tolerance_m;
+    const bool snug_rule = s.snug_joint_max_m > 0.0;
+    if (!slot_rule && !snug_rule) return false;  // both rules are off
     // The joint is measured at the face: the stone's ends there are those of its vertices
     // within covered_face_m of the face (a chamfered end leaves the joint open at the face
     // even where the stones touch further in).
@@ -325,15 +327,21 @@ struct PoseChecks {
         face_u_hi[side] = std::max(face_u_hi[side], w.u);
       }
     }
-    auto open = [&](double gap) { return gap > s.joint_tolerance_m && gap < s.min_joint_slot_m; };
+    auto open = [&](double gap) {
+      return slot_rule && gap > s.joint_tolerance_m && gap < s.min_joint_slot_m;
+    };
+    // How far the search for a neighbour goes: far enough for both rules.
+    const double reach =
+        std::max(slot_rule ? s.min_joint_slot_m : 0.0, snug_rule ? s.snug_joint_max_m + 1e-9 : 0.0);
     const double step = 0.025;
     for (int side = 0; side < 2; ++side) {
       if (face_u_lo[side] > face_u_hi[side]) continue;  // not a face stone on this side
       const double u_lo = face_u_lo[side], u_hi = face_u_hi[side];
+      bool snug = false;
       for (double direction : {-1.0, 1.0}) {
         const double from = direction > 0 ? u_hi : u_lo;
         double gap = direction > 0 ? wall.length() - u_hi : u_lo;  // to the wall end
-        for (double d = step / 2; d < std::min(gap, s.min_joint_slot_m); d += step) {
+        for (double d = step / 2; d < std::min(gap, reach); d += step) {
           const double u = from + direction * d;
           const Vector3 foot = wall.face_point(side, u, z_lo);
           const Vector3 inward = -wall.face_normal(side, u, z_lo);
@@ -349,7 +357,12 @@ struct PoseChecks {
           }
         }
         if (open(gap)) return true;
+        snug = snug || gap <= s.snug_joint_max_m;
       }
+      // The snug rule: closed against a neighbour or the wall end on one side at least, so
+      // that a course grows from its ends and leaves one opening per face to close, not
+      // several of chance widths.
+      if (snug_rule && !snug) return true;
     }
     return false;
   }
@@ -986,7 +999,62 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     checks.score(attributes[c.stone], pose, space.rim[c.rim].side, space.lowest_rim_z, metrics);
   };
 
-  // --- rounds: refine a chunk, simulate its best max_physics_candidates, until one is stable ----
+  // --- acceptance checks on the stable candidates (not in the paper) ---------------------------
+  // Robustness: a placement that is stable only where the planner put it fails on the machine,
+  // which sets stones down a centimetre off; the candidate must also come to rest from four
+  // shifted, slightly lifted starts. Whole wall: the settle validation sees the candidate's
+  // neighbours only, with the ring beyond them held fixed, so a placement can still leave a
+  // stone further away on the point of falling; the candidate, at its settled pose, is
+  // simulated with every placed stone dynamic, as the report's final stability check does, and
+  // must not move a stone (one that stands still without it) more than
+  // whole_wall_max_translation_m. Both run lazily, best score first, and inside the rounds: a
+  // round whose stable candidates all fail them lets the next round try (before, the step
+  // ended there: paper-wall seed 1 stopped at 16 stones with one stable candidate rejected).
+  std::size_t robust_checked = 0, whole_wall_checked = 0;
+  auto robust = [&](const Placement& candidate) {
+    if (s.robust_offset_m <= 0.0) return true;
+    const double d = s.robust_offset_m;
+    const std::array<Vector3, 4> shifts{{{d, 0, 0}, {-d, 0, 0}, {0, d, 0}, {0, -d, 0}}};
+    physics::SettleParameters shifted = s.settle;
+    shifted.drop_height_m = s.settle.drop_height_m + s.robust_drop_m;
+    const auto& a = attributes[candidate.stone_index];
+    std::array<char, 4> stable{};
+    detail::parallel_for(shifts.size(), s.threads, [&](std::size_t i) {
+      Transform start = candidate.settled_site_T_stone;
+      start.translation() += shifts[i];
+      stable[i] =
+          scene.validate(*a.stone, a.hull, start, shifted).status == physics::SettleStatus::kStable;
+    });
+    ++robust_checked;
+    const bool ok = std::all_of(stable.begin(), stable.end(), [](char x) { return x != 0; });
+    if (!ok) ++result.rejections["robustness_failed"];
+    return ok;
+  };
+  const bool whole_wall_on = s.whole_wall_check_s > 0.0 && !placed.empty();
+  std::vector<physics::PlacedStone> whole_wall(placed.begin(), placed.end());
+  whole_wall.emplace_back();
+  auto keeps_wall_standing = [&](const Placement& candidate) {
+    if (!whole_wall_on) return true;
+    whole_wall.back() = {attributes[candidate.stone_index].stone, candidate.settled_site_T_stone};
+    const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
+                                       s.whole_wall_max_translation_m, s.settle.world);
+    ++whole_wall_checked;
+    bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
+    for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
+      moves_wall = !baseline.moving_anyway[k] &&
+                   check.stones[k].translation_m > s.whole_wall_max_translation_m;
+    if (moves_wall) ++result.rejections["whole_wall_moved"];
+    return !moves_wall;
+  };
+  auto by_score = [](const Placement& a, const Placement& b) {
+    return a.metrics.score < b.metrics.score;
+  };
+  std::vector<Placement> alternatives;  // stable, passed or not checked, best score first
+  std::vector<Placement> fragile;       // stable only where planned
+  std::optional<Placement> accepted;
+  std::size_t stable_count = 0;
+
+  // --- rounds: refine a chunk, simulate its best max_physics_candidates, until one is accepted -
   std::size_t preranked_count = 0, icp_count = 0, physics_count = 0, reseated_count = 0;
   int rounds = 0;
   std::vector<PoseCandidate> pending;  // refined, best ICP score first, not simulated yet
@@ -1027,6 +1095,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     physics_count += shortlist.size();
     std::vector<char> reseated;
     const auto settled = simulate(shortlist, reseated);
+    std::vector<Placement> stable_now;
     for (std::size_t i = 0; i < shortlist.size(); ++i) {
       reseated_count += reseated[i];
       simulated.push_back(shortlist[i]);
@@ -1046,9 +1115,24 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       placement.metrics.icp_fitness_m2 = c.icp_fitness;
       placement.metrics.settle = settled[i].status;
       score(c, placement.settled_site_T_stone, placement.metrics);
-      result.ranked.push_back(placement);
+      stable_now.push_back(placement);
     }
-    if (!result.ranked.empty() || (!chunks_left && pending.empty())) break;
+    stable_count += stable_now.size();
+    std::stable_sort(stable_now.begin(), stable_now.end(), by_score);
+    for (std::size_t k = 0; k < stable_now.size(); ++k) {
+      Placement& candidate = stable_now[k];
+      if (!robust(candidate)) {
+        fragile.push_back(std::move(candidate));
+        continue;
+      }
+      if (!keeps_wall_standing(candidate)) continue;
+      accepted = std::move(candidate);
+      // The rest of this round's stable candidates are the alternatives (not checked).
+      for (std::size_t j = k + 1; j < stable_now.size(); ++j)
+        alternatives.push_back(std::move(stable_now[j]));
+      break;
+    }
+    if (accepted || (!chunks_left && pending.empty())) break;
   }
   stage("preranked", preranked_count);
   stage("icp", icp_count);
@@ -1059,14 +1143,15 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
   stage("physics_rounds", static_cast<std::size_t>(rounds));
   stage("reseated", reseated_count);
-  stage("stable", result.ranked.size());
+  stage("stable", stable_count);
+  if (s.robust_offset_m > 0.0) stage("robust_checked", robust_checked);
   if (icp_count == 0) {
     result.status = PlanStatus::kAllRejected;
     result.reason =
         "no pose survived ICP refinement within the penetration and protrusion tolerances";
     return result;
   }
-  if (result.ranked.empty()) {
+  if (stable_count == 0) {
     // Why, so that a run that stops here can be diagnosed from its log: the verdicts, and the
     // placed stones the candidates disturbed (one stone that moves by itself in the validation
     // world makes every candidate near it fail).
@@ -1082,84 +1167,36 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                     (by.empty() ? "" : "; placed stones disturbed: " + by);
     return result;
   }
-  std::stable_sort(
-      result.ranked.begin(), result.ranked.end(),
-      [](const Placement& a, const Placement& b) { return a.metrics.score < b.metrics.score; });
-  // --- robustness check (not in the paper) -----------------------------------------------------
-  // A placement that is stable only where the planner put it fails on the machine, which sets
-  // stones down a centimetre off; the best candidate must also come to rest from four shifted,
-  // slightly lifted starts. Only the first of the ranked list is checked (lazily, in order).
-  if (s.robust_offset_m > 0.0) {
-    const double d = s.robust_offset_m;
-    const std::array<Vector3, 4> shifts{{{d, 0, 0}, {-d, 0, 0}, {0, d, 0}, {0, -d, 0}}};
-    physics::SettleParameters shifted = s.settle;
-    shifted.drop_height_m = s.settle.drop_height_m + s.robust_drop_m;
-    std::size_t checked = 0;
-    std::vector<Placement> fragile;  // stable only where planned, best first
-    while (!result.ranked.empty()) {
-      const Placement& best = result.ranked.front();
-      const auto& a = attributes[best.stone_index];
-      std::array<char, 4> stable{};
-      detail::parallel_for(shifts.size(), s.threads, [&](std::size_t i) {
-        Transform start = best.settled_site_T_stone;
-        start.translation() += shifts[i];
-        stable[i] = scene.validate(*a.stone, a.hull, start, shifted).status ==
-                    physics::SettleStatus::kStable;
-      });
-      ++checked;
-      if (std::all_of(stable.begin(), stable.end(), [](char ok) { return ok != 0; })) break;
-      ++result.rejections["robustness_failed"];
-      fragile.push_back(std::move(result.ranked.front()));
-      result.ranked.erase(result.ranked.begin());
-    }
-    stage("robust_checked", checked);
-    stage("robust", result.ranked.empty() ? 0 : 1);
-    if (result.ranked.empty()) {
-      if (s.robust_required || fragile.empty()) {
-        result.status = PlanStatus::kAllUnstable;
-        result.reason = "every stable candidate rolled off from a start a little off its pose";
-        return result;
-      }
-      // None is robust: the best stable one all the same (the wall would end here otherwise).
-      result.ranked = std::move(fragile);
-    } else {
-      // The robust one first, the fragile (better scored) ones after it as alternatives.
-      result.ranked.insert(result.ranked.begin() + 1, std::make_move_iterator(fragile.begin()),
-                           std::make_move_iterator(fragile.end()));
-    }
-  }
-  // --- whole-wall check (not in the paper) ------------------------------------------------------
-  // The settle validation sees the candidate's neighbours only, with the ring beyond them held
-  // fixed; a placement can still leave a stone further away on the point of falling. The best
-  // candidate, at its settled pose, is simulated with every placed stone dynamic, as the
-  // report's final stability check does; if it moves a stone (one that stands still without
-  // it) more than whole_wall_max_translation_m, the next best one is checked.
-  if (s.whole_wall_check_s > 0.0 && !placed.empty()) {
-    const std::vector<char>& moving_anyway = baseline.moving_anyway;
-    std::vector<physics::PlacedStone> wall(placed.begin(), placed.end());
-    wall.push_back({});
-    std::size_t checked = 0;
-    while (!result.ranked.empty()) {
-      const Placement& best = result.ranked.front();
-      wall.back() = {attributes[best.stone_index].stone, best.settled_site_T_stone};
-      const auto check = check_stability(terrain_, wall, s.whole_wall_check_s,
-                                         s.whole_wall_max_translation_m, s.settle.world);
-      ++checked;
-      bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
-      for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
-        moves_wall =
-            !moving_anyway[k] && check.stones[k].translation_m > s.whole_wall_max_translation_m;
-      if (!moves_wall) break;
-      ++result.rejections["whole_wall_moved"];
-      result.ranked.erase(result.ranked.begin());
-    }
-    stage("whole_wall_checked", checked);
-    if (result.ranked.empty()) {
+  if (s.robust_offset_m > 0.0) stage("robust", accepted ? 1 : 0);
+  if (!accepted) {
+    // None is robust: the best stable one that keeps the wall standing all the same (the wall
+    // would end here otherwise), unless robust_required.
+    std::stable_sort(fragile.begin(), fragile.end(), by_score);
+    if (!s.robust_required)
+      for (std::size_t k = 0; k < fragile.size() && !accepted; ++k)
+        if (keeps_wall_standing(fragile[k])) {
+          accepted = std::move(fragile[k]);
+          fragile.erase(fragile.begin() + static_cast<std::ptrdiff_t>(k));
+        }
+    if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
+    if (!accepted) {
       result.status = PlanStatus::kAllUnstable;
-      result.reason = "every stable candidate moved the wall in the whole-wall check";
+      result.reason = fragile.empty() || !s.robust_required
+                          ? "every stable candidate moved the wall in the whole-wall check"
+                          : "every stable candidate rolled off from a start a little off its pose";
       return result;
     }
+  } else if (whole_wall_on) {
+    stage("whole_wall_checked", whole_wall_checked);
   }
+  // The accepted one first, then the other stable ones as alternatives (the supervised mode
+  // offers them), best score first.
+  alternatives.insert(alternatives.end(), std::make_move_iterator(fragile.begin()),
+                      std::make_move_iterator(fragile.end()));
+  std::stable_sort(alternatives.begin(), alternatives.end(), by_score);
+  result.ranked.push_back(std::move(*accepted));
+  result.ranked.insert(result.ranked.end(), std::make_move_iterator(alternatives.begin()),
+                       std::make_move_iterator(alternatives.end()));
   result.status = PlanStatus::kPlaced;
   return result;
 }

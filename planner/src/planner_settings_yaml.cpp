@@ -76,6 +76,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("min_opposite_slot_m", s.min_opposite_slot_m, kNonNegative);
   real("joint_tolerance_m", s.joint_tolerance_m, kNonNegative);
   real("min_joint_slot_m", s.min_joint_slot_m, kNonNegative);
+  real("snug_joint_max_m", s.snug_joint_max_m, kNonNegative);
   real("covered_face_m", s.covered_face_m, kNonNegative);
   real("joint_neighbour_rise_m", s.joint_neighbour_rise_m, kNonNegative);
   real("face_inset_m", s.face_inset_m, kAny);  // < 0: proud of the face, checked below

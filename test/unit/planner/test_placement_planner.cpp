@@ -216,6 +216,9 @@ TEST(PlacementPlanner,
   EXPECT_EQ(strict.status, PlanStatus::kAllUnstable);
   EXPECT_NE(strict.reason.find("whole-wall"), std::string::npos) << strict.reason;
   EXPECT_GE(strict.rejections.count("whole_wall_moved"), 1u);
+  // A round whose stable candidates all move the wall is not the end: the next rounds try.
+  EXPECT_GE(stage_count(strict, "physics_rounds"), 2u);
+  EXPECT_GT(stage_count(strict, "whole_wall_checked"), stage_count(second, "whole_wall_checked"));
 }
 
 TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidatesAreJudged) {
@@ -426,6 +429,31 @@ TEST_F(PoseChecks, AJointTooNarrowForAnotherStoneFailsAndASnugOrWideOnePasses) {
   // With the rule off (the default) the narrow joint passes.
   EXPECT_EQ(
       planner.check_pose(attributes_, candidate, pose(candidate, at(1.5, 0.265, 0.15)), wall_so_far)
+          .verdict,
+      "pass");
+}
+
+TEST_F(PoseChecks, TheSnugRuleWantsAFaceStoneClosedAgainstANeighbourOrTheWallEnd) {
+  PlannerSettings settings;
+  settings.snug_joint_max_m = 0.15;
+  const PlacementPlanner snug{wall, terrain, settings};
+  const auto neighbour = add("neighbour", testing::centred_box(0.6, 0.45, 0.3));
+  const auto candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
+  // The neighbour on the ground at x 0.4-1.0 against the left face.
+  const std::vector<physics::PlacedStone> wall_so_far = {placed(neighbour, at(0.7, 0.265, 0.15))};
+  auto verdict = [&](double x, double y) {
+    return snug.check_pose(attributes_, candidate, pose(candidate, at(x, y, 0.15)), wall_so_far)
+        .verdict;
+  };
+  EXPECT_EQ(verdict(1.35, 0.265), "pass");       // 5 cm to the neighbour
+  EXPECT_EQ(verdict(1.90, 0.265), "joint_gap");  // 0.6 m from it, 1.8 m from the wall end
+  EXPECT_EQ(verdict(3.60, 0.265), "pass");       // 10 cm from the wall end
+  // On the other face nothing stands yet: only the wall end counts there.
+  EXPECT_EQ(verdict(1.35, -0.265), "joint_gap");
+  EXPECT_EQ(verdict(0.35, -0.265), "pass");
+  // Off (the default), the open place passes.
+  EXPECT_EQ(
+      planner.check_pose(attributes_, candidate, pose(candidate, at(1.9, 0.265, 0.15)), wall_so_far)
           .verdict,
       "pass");
 }

@@ -53,6 +53,12 @@ struct PlannerSettings {
   /// neighbour is what rises joint_neighbour_rise_m above the stone's underside.
   double joint_tolerance_m{0.08};
   double min_joint_slot_m{0.0};
+  /// Snug joints (not in the paper): a face stone must close against the stone beside it on
+  /// that face, or the wall end, on at least one side: the opening there is at most
+  /// snug_joint_max_m (verdict joint_gap). A course then grows from its ends and leaves one
+  /// opening per face to close, not several of chance widths (paper-wall seed 1's first course
+  /// had joints of 20, 25 and 55 cm on one face). 0: off.
+  double snug_joint_max_m{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
   /// Stones are posed with their most outward point this far inside the face; negative: proud of
