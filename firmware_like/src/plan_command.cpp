@@ -72,14 +72,20 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
   // Planner settings: the virtual build's defaults, then the site's `planner:` section, then
   // --planner-set; all checked before any work starts. The virtual build sets its stones 2 cm
-  // proud of the face (more of each rounded face within the report's 10 cm "covered" band) and
-  // checks the whole wall for every placement (3 s): paper-wall seeds 1-3 placed 23 / 25 / 22,
-  // all stable, wall height 0 / 0.5 / 0.5 m, against 23 / 24 / 25, all stable, 0 / 0 / 0 m
-  // with the library defaults (docs/status.md, session 7). The controller keeps the library
-  // defaults (its 6-stone run placed 5 of 6 with these, 6 of 6 without).
+  // proud of the face (more of each rounded face within the report's 10 cm "covered" band),
+  // checks the whole wall for every placement (3 s; session 7), lays its face stones snug
+  // against a neighbour or the wall end on one side (within 15 cm) leaving the other side
+  // closed or at least 45 cm open, and favours stones that cover new target face (0.5 per
+  // m^2; session 11): paper-wall seeds 1-3 then place 26 / 21 / 21, all stable, wall height
+  // 0.75 / 0.75 / 0.5 m, face deviation p95 0.13 / 0.14 / 0.08 m below it; seed 1 without the
+  // joint rules and the cover term: 20 placed, 0 m (docs/status.md). The controller keeps the
+  // library defaults (its 6-stone run placed 5 of 6 with the first two, 6 of 6 without).
   planner::PlannerSettings settings;
   settings.face_inset_m = -0.02;
   settings.whole_wall_check_s = 3.0;
+  settings.snug_joint_max_m = 0.15;
+  settings.min_joint_slot_m = 0.45;
+  settings.weight_face_cover = 0.5;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -220,7 +226,8 @@ void add_plan_command(CLI::App& app) {
   plan->add_option("--planner-set", options->planner_set,
                    "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
                    "planner: section; plan's defaults differ from the library's in "
-                   "face_inset_m=-0.02 and whole_wall_check_s=3). Keys: " +
+                   "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
+                   "min_joint_slot_m=0.45 and weight_face_cover=0.5). Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }
