@@ -1052,6 +1052,22 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   std::vector<Placement> alternatives;  // stable, passed or not checked, best score first
   std::vector<Placement> fragile;       // stable only where planned
   std::optional<Placement> accepted;
+  bool accepted_robust = false;
+  // None of a round's stable candidates is robust: the best fragile one that keeps the wall
+  // standing is placed all the same (the wall would end here otherwise), unless
+  // robust_required. Those that move the wall are dropped.
+  auto fall_back_to_fragile = [&]() {
+    if (s.robust_required) return;
+    std::stable_sort(fragile.begin(), fragile.end(), by_score);
+    std::vector<Placement> kept;
+    for (auto& candidate : fragile) {
+      if (!accepted && keeps_wall_standing(candidate))
+        accepted = std::move(candidate);
+      else if (accepted)
+        kept.push_back(std::move(candidate));
+    }
+    fragile = std::move(kept);
+  };
   std::size_t stable_count = 0;
 
   // --- rounds: refine a chunk, simulate its best max_physics_candidates, until one is accepted -
@@ -1127,11 +1143,13 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       }
       if (!keeps_wall_standing(candidate)) continue;
       accepted = std::move(candidate);
+      accepted_robust = true;
       // The rest of this round's stable candidates are the alternatives (not checked).
       for (std::size_t j = k + 1; j < stable_now.size(); ++j)
         alternatives.push_back(std::move(stable_now[j]));
       break;
     }
+    if (!accepted && !fragile.empty()) fall_back_to_fragile();
     if (accepted || (!chunks_left && pending.empty())) break;
   }
   stage("preranked", preranked_count);
@@ -1167,27 +1185,14 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                     (by.empty() ? "" : "; placed stones disturbed: " + by);
     return result;
   }
-  if (s.robust_offset_m > 0.0) stage("robust", accepted ? 1 : 0);
+  if (s.robust_offset_m > 0.0) stage("robust", accepted_robust ? 1 : 0);
+  if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
   if (!accepted) {
-    // None is robust: the best stable one that keeps the wall standing all the same (the wall
-    // would end here otherwise), unless robust_required.
-    std::stable_sort(fragile.begin(), fragile.end(), by_score);
-    if (!s.robust_required)
-      for (std::size_t k = 0; k < fragile.size() && !accepted; ++k)
-        if (keeps_wall_standing(fragile[k])) {
-          accepted = std::move(fragile[k]);
-          fragile.erase(fragile.begin() + static_cast<std::ptrdiff_t>(k));
-        }
-    if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
-    if (!accepted) {
-      result.status = PlanStatus::kAllUnstable;
-      result.reason = fragile.empty() || !s.robust_required
-                          ? "every stable candidate moved the wall in the whole-wall check"
-                          : "every stable candidate rolled off from a start a little off its pose";
-      return result;
-    }
-  } else if (whole_wall_on) {
-    stage("whole_wall_checked", whole_wall_checked);
+    result.status = PlanStatus::kAllUnstable;
+    result.reason = fragile.empty()
+                        ? "every stable candidate moved the wall in the whole-wall check"
+                        : "every stable candidate rolled off from a start a little off its pose";
+    return result;
   }
   // The accepted one first, then the other stable ones as alternatives (the supervised mode
   // offers them), best score first.
