@@ -1031,8 +1031,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     return ok;
   };
   const bool whole_wall_on = s.whole_wall_check_s > 0.0 && !placed.empty();
-  std::vector<physics::PlacedStone> whole_wall(placed.begin(), placed.end());
-  whole_wall.emplace_back();
+  std::vector<physics::PlacedStone> whole_wall;  // the placed stones and the candidate
+  if (whole_wall_on) {
+    whole_wall.assign(placed.begin(), placed.end());
+    whole_wall.emplace_back();
+  }
   auto keeps_wall_standing = [&](const Placement& candidate) {
     if (!whole_wall_on) return true;
     whole_wall.back() = {attributes[candidate.stone_index].stone, candidate.settled_site_T_stone};

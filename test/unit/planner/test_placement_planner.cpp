@@ -409,53 +409,44 @@ TEST_F(PoseChecks, ATopSlopingAt50DegreesFailsTheTopNormal) {
   EXPECT_EQ(result.verdict, "top_normal");
 }
 
-TEST_F(PoseChecks, AJointTooNarrowForAnotherStoneFailsAndASnugOrWideOnePasses) {
+// The joint rules' rig: a 0.6 x 0.45 x 0.3 m block on the ground at x 0.4-1.0 against the left
+// face, and a candidate block of the same size; verdict(planner, x, y) checks the candidate
+// centred at (x, y) on the ground with `planner`'s settings.
+class JointChecks : public PoseChecks {
+ protected:
+  std::size_t neighbour = add("neighbour", testing::centred_box(0.6, 0.45, 0.3));
+  std::size_t candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
+  std::vector<physics::PlacedStone> wall_so_far = {placed(neighbour, at(0.7, 0.265, 0.15))};
+  std::string verdict(const PlacementPlanner& with, double x, double y = 0.265) const {
+    return with.check_pose(attributes_, candidate, pose(candidate, at(x, y, 0.15)), wall_so_far)
+        .verdict;
+  }
+};
+
+TEST_F(JointChecks, AJointTooNarrowForAnotherStoneFailsAndASnugOrWideOnePasses) {
   PlannerSettings settings;
   settings.min_joint_slot_m = 0.45;
   const PlacementPlanner joints{wall, terrain, settings};
-  const auto neighbour = add("neighbour", testing::centred_box(0.6, 0.45, 0.3));
-  const auto candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
-  // The neighbour on the ground at x 0.4-1.0 against the left face.
-  const std::vector<physics::PlacedStone> wall_so_far = {placed(neighbour, at(0.7, 0.265, 0.15))};
-  auto verdict = [&](double x) {
-    return joints
-        .check_pose(attributes_, candidate, pose(candidate, at(x, 0.265, 0.15)), wall_so_far)
-        .verdict;
-  };
-  EXPECT_EQ(verdict(1.35), "pass");       // 5 cm joint: snug
-  EXPECT_EQ(verdict(1.50), "joint_gap");  // 0.2 m: no stone fits there
-  EXPECT_EQ(verdict(1.90), "pass");       // 0.6 m: room for another stone
-  EXPECT_EQ(verdict(3.55), "joint_gap");  // 0.15 m short of the wall end
+  EXPECT_EQ(verdict(joints, 1.35), "pass");       // 5 cm joint: snug
+  EXPECT_EQ(verdict(joints, 1.50), "joint_gap");  // 0.2 m: no stone fits there
+  EXPECT_EQ(verdict(joints, 1.90), "pass");       // 0.6 m: room for another stone
+  EXPECT_EQ(verdict(joints, 3.55), "joint_gap");  // 0.15 m short of the wall end
   // With the rule off (the default) the narrow joint passes.
-  EXPECT_EQ(
-      planner.check_pose(attributes_, candidate, pose(candidate, at(1.5, 0.265, 0.15)), wall_so_far)
-          .verdict,
-      "pass");
+  EXPECT_EQ(verdict(planner, 1.50), "pass");
 }
 
-TEST_F(PoseChecks, TheSnugRuleWantsAFaceStoneClosedAgainstANeighbourOrTheWallEnd) {
+TEST_F(JointChecks, TheSnugRuleWantsAFaceStoneClosedAgainstANeighbourOrTheWallEnd) {
   PlannerSettings settings;
   settings.snug_joint_max_m = 0.15;
   const PlacementPlanner snug{wall, terrain, settings};
-  const auto neighbour = add("neighbour", testing::centred_box(0.6, 0.45, 0.3));
-  const auto candidate = add("candidate", testing::centred_box(0.6, 0.45, 0.3));
-  // The neighbour on the ground at x 0.4-1.0 against the left face.
-  const std::vector<physics::PlacedStone> wall_so_far = {placed(neighbour, at(0.7, 0.265, 0.15))};
-  auto verdict = [&](double x, double y) {
-    return snug.check_pose(attributes_, candidate, pose(candidate, at(x, y, 0.15)), wall_so_far)
-        .verdict;
-  };
-  EXPECT_EQ(verdict(1.35, 0.265), "pass");       // 5 cm to the neighbour
-  EXPECT_EQ(verdict(1.90, 0.265), "joint_gap");  // 0.6 m from it, 1.8 m from the wall end
-  EXPECT_EQ(verdict(3.60, 0.265), "pass");       // 10 cm from the wall end
+  EXPECT_EQ(verdict(snug, 1.35), "pass");       // 5 cm to the neighbour
+  EXPECT_EQ(verdict(snug, 1.90), "joint_gap");  // 0.6 m from it, 1.8 m from the wall end
+  EXPECT_EQ(verdict(snug, 3.60), "pass");       // 10 cm from the wall end
   // On the other face nothing stands yet: only the wall end counts there.
-  EXPECT_EQ(verdict(1.35, -0.265), "joint_gap");
-  EXPECT_EQ(verdict(0.35, -0.265), "pass");
+  EXPECT_EQ(verdict(snug, 1.35, -0.265), "joint_gap");
+  EXPECT_EQ(verdict(snug, 0.35, -0.265), "pass");
   // Off (the default), the open place passes.
-  EXPECT_EQ(
-      planner.check_pose(attributes_, candidate, pose(candidate, at(1.9, 0.265, 0.15)), wall_so_far)
-          .verdict,
-      "pass");
+  EXPECT_EQ(verdict(planner, 1.90), "pass");
 }
 
 TEST_F(PoseChecks, ScoringRanksASnugPlacementAboveABridgingOne) {
