@@ -460,11 +460,13 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
             return tasks::TaskResult::ok();
           },
           {}, config_.plan_budget);
+      // The planner's order is kept, not re-sorted by score: its first solution is the one that
+      // passed the acceptance checks (robust to the set-down's error), and a fragile one can
+      // score better. Sorted by score, the 6-stone run placed a fragile stone_000 before the
+      // robust stone_003 the planner chose, and it rolled 0.35 m off after its release.
       g.add("rank",
             [r, top_k](tasks::TaskContext&) {
               auto& ranked = r->placement.ranked;
-              std::stable_sort(ranked.begin(), ranked.end(),
-                               [](const auto& x, const auto& y) { return x.score < y.score; });
               if (ranked.size() > top_k) ranked.resize(top_k);
               return tasks::TaskResult::ok();
             },

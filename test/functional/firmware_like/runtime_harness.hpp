@@ -70,6 +70,7 @@ class FakeWorld final : public dt::WorldService {
     return dt::ServiceStatus::kOk;
   }
   bool spin_scan{false};  // Digitize picks each stone up, spin-scans and puts it back
+  bool first_scores_worst{false};
   dt::ServiceStatus reconstruct_status{dt::ServiceStatus::kOk};
   dt::PlacementResult plan_placement(std::size_t top_k, const dt::CancellationToken& c) override {
     log("plan");
@@ -88,6 +89,11 @@ class FakeWorld final : public dt::WorldService {
       if (!excluded.count(s))
         r.ranked.push_back(
             {s, model::Transform::Identity(), 0.1 * static_cast<double>(s.back() - '0'), ""});
+    // The planner's first choice need not score best (it passed the robustness check, a
+    // better-scoring one did not): here the first scores worst.
+    if (first_scores_worst)
+      for (std::size_t k = 0; k < r.ranked.size(); ++k)
+        r.ranked[k].score = 0.1 * static_cast<double>(r.ranked.size() - k);
     if (r.ranked.empty()) return {dt::ServiceStatus::kEmpty, {}, {}};
     r.status = dt::ServiceStatus::kOk;
     if (r.ranked.size() > top_k) r.ranked.resize(top_k);

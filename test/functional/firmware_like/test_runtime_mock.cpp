@@ -37,6 +37,21 @@ TEST(RuntimeMock, AutonomousRunPlacesEveryStoneAndEndsWithInventoryUsed) {
     EXPECT_GE(rig.count_log(std::string("\"to\":\"") + s + "\""), 1U) << s;
 }
 
+TEST(RuntimeMock, SelectTakesThePlannersFirstSolutionEvenWhenAnotherScoresBetter) {
+  // The planner puts first the solution that passed its acceptance checks; a fragile one may
+  // score better (session 12: re-sorted by score, the controller placed a fragile stone that
+  // rolled off).
+  Rig rig(2);
+  rig.world.first_scores_worst = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kGrasp, 60s));
+  const auto& m = rig.runtime->machine();
+  ASSERT_EQ(m.solutions().size(), 2U);
+  EXPECT_EQ(m.solutions()[0].stone_id, "s1");
+  EXPECT_GT(m.solutions()[0].score, m.solutions()[1].score);
+  EXPECT_EQ(m.solutions()[*m.selected()].stone_id, "s1");
+}
+
 TEST(RuntimeMock, DigitizePicksEachStoneUpSpinsItInFrontOfTheLidarsAndPutsItBack) {
   // Paper 3.2: every surveyed stone is grasped on what the survey saw of it, lifted to the scan
   // station, spun a full turn on the rotator (the runtime reports spin_scanning() meanwhile, so
