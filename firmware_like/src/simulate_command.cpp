@@ -33,6 +33,7 @@
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/mesh_io.hpp"
 #include "drystone/model/site.hpp"
+#include "drystone/physics/settle.hpp"
 #include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_metrics.hpp"
@@ -50,6 +51,49 @@
 
 namespace drystone::firmware_like {
 namespace {
+
+/// Debug (-v): where the jaws held the stone just before they opened, and whether the true stone
+/// (the simulator's mesh) and the controller's model of it (its reconstruction) stand at the
+/// target by the physics, among the true stones and among the modelled ones at their estimates.
+/// A release that goes wrong is either the model (stands in the model, falls in the truth) or
+/// the set-down (falls from where it was held). Costs a few settle simulations per release.
+void explain_release(const model::Heightfield& terrain, const std::vector<model::Stone>& stones,
+                     const SimulatedHeap& heap, const SimGroundTruth& truth,
+                     const std::vector<bool>& touched, std::size_t released,
+                     const model::Transform& last_held, const model::Transform& target_true,
+                     const model::Transform& target_model) {
+  const std::string& id = stones[released].id;
+  const Eigen::Vector3d held = last_held.translation();
+  const Eigen::Vector3d d = held - target_true.translation();
+  spdlog::debug(
+      "{} last held at ({:.3f}, {:.3f}, {:.3f}), {:.3f} m from its target (dx {:.3f} dy {:.3f} "
+      "dz {:.3f}); moved {:.3f} m while the jaws opened",
+      id, held.x(), held.y(), held.z(), d.norm(), d.x(), d.y(), d.z(),
+      (heap.stone_pose(released).translation() - held).norm());
+  std::vector<physics::PlacedStone> true_others;  // every stone the machine handled
+  for (std::size_t k = 0; k < stones.size(); ++k)
+    if (k != released && touched[k]) true_others.push_back({&stones[k], heap.stone_pose(k)});
+  const physics::SettleScene true_scene(terrain, true_others);
+  std::vector<std::shared_ptr<const model::Stone>> models;
+  std::vector<physics::PlacedStone> modelled_others;  // the placed ones, as the planner sees them
+  for (std::size_t k : truth.placed()) {
+    if (k == released) continue;
+    models.push_back(truth.model(k));
+    const auto estimate = truth.estimate(k);
+    modelled_others.push_back(
+        {models.back().get(), estimate ? *estimate : truth.true_model_pose(k, truth.snapshot())});
+  }
+  const physics::SettleScene model_scene(terrain, modelled_others);
+  const auto model = truth.model(released);
+  const auto say = [&](const char* what, const physics::SettleResult& r) {
+    spdlog::debug("{} {}: {} (moves {:.3f} m / {:.1f} deg)", id, what, physics::to_string(r.status),
+                  r.candidate_translation_m, r.candidate_rotation_rad * 180.0 / M_PI);
+  };
+  say("true stone where held", true_scene.validate(stones[released], last_held));
+  say("true stone at its target", true_scene.validate(stones[released], target_true));
+  say("model at its target among the true stones", true_scene.validate(*model, target_model));
+  say("model at its target among the modelled stones", model_scene.validate(*model, target_model));
+}
 
 using Json = nlohmann::ordered_json;
 
@@ -150,9 +194,13 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // section, then --planner-set. The controller's planner demands robust placements (the
   // robustness check at 1.5 cm, the machine's set-down accuracy: releases land 0.7-1.7 cm off
   // their targets): without it a stone balanced on a ridge rolled 0.47 m off right after its
-  // release. `drystone plan` places exactly and keeps the check off.
+  // release. It also tilts the stone by 2 deg: the planner sees the stone's reconstruction and
+  // the machine holds it to a degree or two; a stone whose model tipped from every 2 deg tilt
+  // tipped 28 deg and slid 0.35 m as the real stone. `drystone plan` places exactly and keeps
+  // both off.
   planner::PlannerSettings planner_settings;
   planner_settings.robust_offset_m = 0.015;
+  planner_settings.robust_tilt_deg = 2.0;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
   const bool supervised = o.mode == "supervised";
@@ -318,7 +366,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // The stone just released, from the release to the end of the retreat (and sweep): how far
   // the set-down put it from its target, and whether the jaws moved it on their way out.
   bool was_retreating = false;
-  std::size_t released_stone = n;  // n: none
+  std::optional<std::pair<std::size_t, model::Transform>> last_held;  // stone index, its pose
+  std::size_t released_stone = n;                                     // n: none
   model::Transform at_release = model::Transform::Identity();
   double release_error_max = 0.0, retreat_shift_max = 0.0, retreat_logged = 0.0;
   std::string stop_reason;
@@ -351,7 +400,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     // Planning takes no simulated time: the machine holds still until the workers are done; a
     // scan does (the loop cycles on while a perception step waits for its scan).
     while (executor.active_runs() > 0 && !lidar.scan_wanted()) std::this_thread::yield();
-    if (auto h = heap.held_stone()) touched[*h] = true;
+    if (auto h = heap.held_stone()) {
+      touched[*h] = true;
+      last_held = {*h, heap.stone_pose(*h)};
+    }
     // Digitize picks a stone up on the survey's one-sided view of it (paper 3.2): a jaw that
     // brushes its unseen side while closing moves the stone it is handling, no other.
     if (runtime.machine().in(fsm::State::kDigitize))
@@ -370,6 +422,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
             const double e = (at_release.translation() - target->translation()).norm();
             release_error_max = std::max(release_error_max, e);
             spdlog::info("{} released {:.3f} m from its target", current_stone, e);
+            if (last_held && last_held->first == released_stone &&
+                spdlog::should_log(spdlog::level::debug))
+              explain_release(terrain, stones, heap, truth, touched, released_stone,
+                              last_held->second, target_true, *target_model);
           }
         }
       } else if (released_stone < n) {
@@ -387,10 +443,12 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       if (d > retreat_logged + 0.01) {
         retreat_logged = d;
         const auto g = heap.site_T_grapple().translation();
+        const auto p = heap.stone_pose(released_stone).translation();
         spdlog::debug(
-            "{} moved {:.3f} m since its release; grapple at ({:.2f}, {:.2f}, {:.2f}) "
-            "opening {:.2f}",
-            stones[released_stone].id, d, g.x(), g.y(), g.z(), heap.grapple_opening());
+            "{} moved {:.3f} m since its release, now at ({:.3f}, {:.3f}, {:.3f}); grapple at "
+            "({:.2f}, {:.2f}, {:.2f}) opening {:.2f}",
+            stones[released_stone].id, d, p.x(), p.y(), p.z(), g.x(), g.y(), g.z(),
+            heap.grapple_opening());
       }
     } else {
       retreat_logged = 0.0;
@@ -718,7 +776,7 @@ void add_simulate_command(CLI::App& app) {
   cmd->add_option("--planner-set", o->planner_set,
                   "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
                   "planner: section; the controller's default differs from `plan` in "
-                  "robust_offset_m=0.015). Keys: " +
+                  "robust_offset_m=0.015 and robust_tilt_deg=2). Keys: " +
                       keys);
   cmd->add_option("--can", o->can,
                   "The simulated HEAP's CAN link, the controller's end: "

@@ -1014,20 +1014,53 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   auto robust = [&](const Placement& candidate) {
     if (s.robust_offset_m <= 0.0) return true;
     const double d = s.robust_offset_m;
-    const std::array<Vector3, 4> shifts{{{d, 0, 0}, {-d, 0, 0}, {0, d, 0}, {0, -d, 0}}};
+    const auto& a = attributes[candidate.stone_index];
+    std::vector<Transform> starts;
+    // Around the pose the machine lets the stone go at (the planned one, which the settle
+    // validation dropped the stone from), not the settled one: the 6-stone simulate's stone_000
+    // settled 3.4 deg from its planned pose in the model, and from every start around the planned
+    // pose it tipped 27-30 deg, as the real stone released there did.
+    const Transform& release = candidate.site_T_stone;
+    for (const Vector3& shift :
+         {Vector3{d, 0, 0}, Vector3{-d, 0, 0}, Vector3{0, d, 0}, Vector3{0, -d, 0}}) {
+      starts.push_back(release);
+      starts.back().translation() += shift;
+    }
+    if (s.robust_tilt_deg > 0.0) {
+      // Tilted about the centre of mass, so that the stone turns in place.
+      const Vector3 centre = release * a.stone->mass_properties.center_of_mass;
+      const double angle = s.robust_tilt_deg * M_PI / 180.0;
+      for (const Vector3& axis : {Vector3(Vector3::UnitX()), Vector3(Vector3::UnitY())})
+        for (const double sign : {1.0, -1.0}) {
+          const Eigen::Matrix3d turn = Eigen::AngleAxisd(sign * angle, axis).toRotationMatrix();
+          Transform start = release;
+          start.linear() = turn * start.linear();
+          start.translation() = centre + turn * (start.translation() - centre);
+          starts.push_back(start);
+        }
+    }
     physics::SettleParameters shifted = s.settle;
     shifted.drop_height_m = s.settle.drop_height_m + s.robust_drop_m;
-    const auto& a = attributes[candidate.stone_index];
-    std::array<char, 4> stable{};
-    detail::parallel_for(shifts.size(), s.threads, [&](std::size_t i) {
-      Transform start = candidate.settled_site_T_stone;
-      start.translation() += shifts[i];
-      stable[i] =
-          scene.validate(*a.stone, a.hull, start, shifted).status == physics::SettleStatus::kStable;
+    std::vector<char> stable(starts.size(), 0);
+    std::vector<physics::SettleResult> outcomes(starts.size());
+    detail::parallel_for(starts.size(), s.threads, [&](std::size_t i) {
+      outcomes[i] = scene.validate(*a.stone, a.hull, starts[i], shifted);
+      stable[i] = outcomes[i].status == physics::SettleStatus::kStable;
     });
+    if (spdlog::should_log(spdlog::level::debug)) {
+      std::string verdicts;
+      for (const auto& o : outcomes)
+        verdicts += fmt::format(" {} ({:.3f} m / {:.1f} deg)", physics::to_string(o.status),
+                                o.candidate_translation_m, o.candidate_rotation_rad * 180.0 / M_PI);
+      spdlog::debug("robustness of {} at ({:.2f}, {:.2f}, {:.2f}):{}", a.stone->id,
+                    release.translation().x(), release.translation().y(), release.translation().z(),
+                    verdicts);
+    }
     ++robust_checked;
     const bool ok = std::all_of(stable.begin(), stable.end(), [](char x) { return x != 0; });
-    if (!ok) ++result.rejections["robustness_failed"];
+    const bool shifts_ok =
+        std::all_of(stable.begin(), stable.begin() + 4, [](char x) { return x != 0; });
+    if (!ok) ++result.rejections[shifts_ok ? "robustness_failed_tilted" : "robustness_failed"];
     return ok;
   };
   const bool whole_wall_on = s.whole_wall_check_s > 0.0 && !placed.empty();

@@ -259,7 +259,7 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   EXPECT_EQ(settled.rejections.count("physics_disturbed_placed"), 0u);
 }
 
-TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedStart) {
+TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedOrTiltedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
   const SmallInventory inventory(3);
@@ -272,6 +272,21 @@ TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedS
   ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
   EXPECT_EQ(stage_count(first, "robust_checked"), 1u);
   EXPECT_EQ(first.rejections.count("robustness_failed"), 0u);
+  // Tilted by 2 deg about the site's x and y axes, it settles back onto its face; tipped over by
+  // 60 deg it falls over, from every tilted start: the one candidate is fragile, placed all the
+  // same (nothing robust turned up), and the rejection names the tilt.
+  settings.robust_tilt_deg = 2.0;
+  const auto tilted = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(tilted.status, PlanStatus::kPlaced) << tilted.reason;
+  EXPECT_EQ(stage_count(tilted, "robust"), 1u);
+  EXPECT_EQ(tilted.rejections.count("robustness_failed_tilted"), 0u);
+  settings.robust_tilt_deg = 60.0;
+  const auto tipped = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(tipped.status, PlanStatus::kPlaced) << tipped.reason;
+  EXPECT_EQ(stage_count(tipped, "robust"), 0u);
+  EXPECT_GE(tipped.rejections.at("robustness_failed_tilted"), 1u);
+  EXPECT_EQ(tipped.rejections.count("robustness_failed"), 0u);
+  settings.robust_tilt_deg = 0.0;
   // Shifted by 0.6 m, a start beside the first stone lies inside it: the stones fly apart, so
   // the candidate next to it fails and a later one is taken (or none).
   const std::vector<physics::PlacedStone> placed = {best_as_placed(attributes, first)};
