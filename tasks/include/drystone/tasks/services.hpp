@@ -54,7 +54,9 @@ struct CandidatePlacement {
 
 struct PlacementResult {
   ServiceStatus status{ServiceStatus::kFailed};
-  std::vector<CandidatePlacement> ranked;  ///< best first (top-k)
+  /// Best first (top-k), in the planner's order: the first passed its acceptance checks (e.g.
+  /// robust to the set-down's error) and need not have the lowest score. Never re-sort it.
+  std::vector<CandidatePlacement> ranked;
   std::string detail;
 };
 
