@@ -200,7 +200,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // both off.
   planner::PlannerSettings planner_settings;
   planner_settings.robust_offset_m = 0.015;
-  planner_settings.robust_tilt_deg = 2.0;
+  planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
   const bool supervised = o.mode == "supervised";

@@ -1026,13 +1026,13 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       starts.push_back(release);
       starts.back().translation() += shift;
     }
-    if (s.robust_tilt_deg > 0.0) {
+    if (s.robust_tilt_rad > 0.0) {
       // Tilted about the centre of mass, so that the stone turns in place.
       const Vector3 centre = release * a.stone->mass_properties.center_of_mass;
-      const double angle = s.robust_tilt_deg * M_PI / 180.0;
       for (const Vector3& axis : {Vector3(Vector3::UnitX()), Vector3(Vector3::UnitY())})
         for (const double sign : {1.0, -1.0}) {
-          const Eigen::Matrix3d turn = Eigen::AngleAxisd(sign * angle, axis).toRotationMatrix();
+          const Eigen::Matrix3d turn =
+              Eigen::AngleAxisd(sign * s.robust_tilt_rad, axis).toRotationMatrix();
           Transform start = release;
           start.linear() = turn * start.linear();
           start.translation() = centre + turn * (start.translation() - centre);
@@ -1041,11 +1041,9 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     }
     physics::SettleParameters shifted = s.settle;
     shifted.drop_height_m = s.settle.drop_height_m + s.robust_drop_m;
-    std::vector<char> stable(starts.size(), 0);
     std::vector<physics::SettleResult> outcomes(starts.size());
     detail::parallel_for(starts.size(), s.threads, [&](std::size_t i) {
       outcomes[i] = scene.validate(*a.stone, a.hull, starts[i], shifted);
-      stable[i] = outcomes[i].status == physics::SettleStatus::kStable;
     });
     if (spdlog::should_log(spdlog::level::debug)) {
       std::string verdicts;
@@ -1057,9 +1055,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                     verdicts);
     }
     ++robust_checked;
-    const bool ok = std::all_of(stable.begin(), stable.end(), [](char x) { return x != 0; });
-    const bool shifts_ok =
-        std::all_of(stable.begin(), stable.begin() + 4, [](char x) { return x != 0; });
+    const auto is_stable = [](const physics::SettleResult& o) {
+      return o.status == physics::SettleStatus::kStable;
+    };
+    const bool ok = std::all_of(outcomes.begin(), outcomes.end(), is_stable);
+    const bool shifts_ok = std::all_of(outcomes.begin(), outcomes.begin() + 4, is_stable);
     if (!ok) ++result.rejections[shifts_ok ? "robustness_failed_tilted" : "robustness_failed"];
     return ok;
   };

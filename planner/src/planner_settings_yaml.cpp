@@ -110,7 +110,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
   real("robust_offset_m", s.robust_offset_m, kNonNegative);
   real("robust_drop_m", s.robust_drop_m, kNonNegative);
-  real("robust_tilt_deg", s.robust_tilt_deg, kNonNegative);
+  degrees("robust_tilt_deg", s.robust_tilt_rad, kNonNegative);
   flag("robust_required", s.robust_required);
   real("max_reseat_translation_m", s.max_reseat_translation_m, kNonNegative);
   degrees("max_reseat_rotation_deg", s.max_reseat_rotation_rad, kNonNegative);

@@ -275,18 +275,18 @@ TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedO
   // Tilted by 2 deg about the site's x and y axes, it settles back onto its face; tipped over by
   // 60 deg it falls over, from every tilted start: the one candidate is fragile, placed all the
   // same (nothing robust turned up), and the rejection names the tilt.
-  settings.robust_tilt_deg = 2.0;
+  settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
   const auto tilted = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
   ASSERT_EQ(tilted.status, PlanStatus::kPlaced) << tilted.reason;
   EXPECT_EQ(stage_count(tilted, "robust"), 1u);
   EXPECT_EQ(tilted.rejections.count("robustness_failed_tilted"), 0u);
-  settings.robust_tilt_deg = 60.0;
+  settings.robust_tilt_rad = 60.0 * M_PI / 180.0;
   const auto tipped = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
   ASSERT_EQ(tipped.status, PlanStatus::kPlaced) << tipped.reason;
   EXPECT_EQ(stage_count(tipped, "robust"), 0u);
   EXPECT_GE(tipped.rejections.at("robustness_failed_tilted"), 1u);
   EXPECT_EQ(tipped.rejections.count("robustness_failed"), 0u);
-  settings.robust_tilt_deg = 0.0;
+  settings.robust_tilt_rad = 0.0;
   // Shifted by 0.6 m, a start beside the first stone lies inside it: the stones fly apart, so
   // the candidate next to it fails and a later one is taken (or none).
   const std::vector<physics::PlacedStone> placed = {best_as_placed(attributes, first)};

@@ -149,7 +149,7 @@ struct PlannerSettings {
   /// best stable candidate is validated again from its planned pose (site_T_stone, where the
   /// machine lets it go; not the settled one) shifted by robust_offset_m along +-x and +-y of the
   /// site and lifted by robust_drop_m (so that the shift does not push it into a neighbour); unless
-  /// all four come to rest within the settle limits (and the tilted starts of robust_tilt_deg), the
+  /// all four come to rest within the settle limits (and the tilted starts of robust_tilt_rad), the
   /// next best is checked. When none passes, the best stable one is placed all the same (stage
   /// `robust` 0), unless robust_required (then kAllUnstable). 0 m: off (default).
   double robust_offset_m{0.0};
@@ -160,7 +160,7 @@ struct PlannerSettings {
   /// holds it to a degree or two (in-grapple ICP). 6-stone simulate: stone_000's model settled
   /// from its planned pose, every 2 deg tilt of it tipped 27-30 deg, and the real stone released
   /// there tipped 28 deg and slid 0.35 m (its shifted starts failed too). 0: off.
-  double robust_tilt_deg{0.0};
+  double robust_tilt_rad{0.0};  ///< site-file key robust_tilt_deg
   bool robust_required{false};
   bool reseat_in_physics{true};
   double max_reseat_translation_m{0.25};
