@@ -28,6 +28,13 @@ std::string num(double v) {
   return buf;
 }
 
+/// Fixed decimals, for the console.
+std::string fixed(double v, int decimals) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
 bool continuous_joint(std::size_t j) {
   return j == model::index(model::JointId::kCabinSlew) ||
          j == model::index(model::JointId::kGrappleYaw);
@@ -572,7 +579,7 @@ void Runtime::poll_work(hal::Time now) {
       complete_job(now, std::move(f));
     };
     const auto start_follow = [&](const tasks::Trajectory& t) {
-      follow_ = Follow{t, now};
+      follow_ = Follow{t, now, std::nullopt, 0};
       begin_at_current_setpoint();
       stopping_ = false;
       job_->phase = Phase::kFollowing;
@@ -774,7 +781,7 @@ void Runtime::advance_job(hal::Time now) {
       return;
     case Phase::kOpening:
       if (grapple_.valid && grapple_.opening >= j.r->grasp.open_m - 0.02) {
-        follow_ = Follow{j.r->grasp.approach, now};
+        follow_ = Follow{j.r->grasp.approach, now, std::nullopt, 0};
         begin_at_current_setpoint();
         stopping_ = false;
         j.phase = Phase::kFollowing;
@@ -786,14 +793,42 @@ void Runtime::advance_job(hal::Time now) {
     case Phase::kFollowing: {
       const tasks::Trajectory& t = follow_->trajectory;
       const double ts = secs(now - follow_->start);
-      if (ts < t.duration_s()) return;
-      const model::JointVector& goal = t.points.back().position;
-      bool arrived = joints_.valid;
-      for (std::size_t k = 0; k < model::kJointCount && arrived; ++k)
-        arrived = joint_error(k, goal[k], joints_.position[k]) <= config_.arrival_tolerance;
-      if (!arrived) {
-        if (ts - t.duration_s() > secs(config_.arrival_timeout)) fail("did not arrive");
-        return;
+      if (j.acts_as() == fsm::WorkKind::kPlace && !j.retreating && set_down_contact(now)) {
+        // Descend until contact: the stone has met its support. Stop the arm where it is and
+        // let go there, rather than force the held stone on to the planned pose (a kinematically
+        // held stone pushed a wall stone 4.4 cm aside that way in the simulated 12-stone run).
+        const double from = *t.guarded_from_s;
+        const double progress = t.duration_s() > from
+                                    ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0)
+                                    : 1.0;
+        const double remaining_m = (1.0 - progress) * t.guarded_length_m;
+        const double change_N = (grapple_.load_N - *follow_->guarded_tare_N).norm();
+        log_.write(now, "runtime",
+                   "\"event\":\"set_down_contact\",\"stone\":" + json_string(j.stone) +
+                       ",\"force_change_N\":" + num(change_N) +
+                       ",\"free_load_N\":" + num(follow_->guarded_tare_N->norm()) +
+                       ",\"above_release_m\":" + num(remaining_m));
+        if (remaining_m > config_.set_down_contact_early_m) {
+          fail("set-down met an obstacle " + fixed(remaining_m, 3) +
+               " m above the release pose (wrist force changed by " + fixed(change_N, 0) + " N)");
+          return;
+        }
+        ++stats_.set_down_contacts;
+        console("set-down of " + j.stone + ": contact " + fixed(remaining_m, 3) +
+                " m above the release pose (wrist force changed by " + fixed(change_N, 0) +
+                " N); releasing there");
+        follow_.reset();
+        stopping_ = true;  // ramp to a stop and hold: no further push on the support
+      } else {
+        if (ts < t.duration_s()) return;
+        const model::JointVector& goal = t.points.back().position;
+        bool arrived = joints_.valid;
+        for (std::size_t k = 0; k < model::kJointCount && arrived; ++k)
+          arrived = joint_error(k, goal[k], joints_.position[k]) <= config_.arrival_tolerance;
+        if (!arrived) {
+          if (ts - t.duration_s() > secs(config_.arrival_timeout)) fail("did not arrive");
+          return;
+        }
       }
       // Arrived: hold the final setpoint (position mode) while the grapple works.
       j.phase_start = now;
@@ -887,6 +922,27 @@ void Runtime::advance_job(hal::Time now) {
       return;
     }
   }
+}
+
+bool Runtime::set_down_contact(hal::Time now) {
+  Follow& f = *follow_;
+  const tasks::Trajectory& t = f.trajectory;
+  if (!t.guarded_from_s || secs(now - f.start) < *t.guarded_from_s) return false;
+  if (!grapple_.valid || !grapple_.load_valid) {
+    f.contact_cycles = 0;  // no reading: the descent runs to its planned end
+    return false;
+  }
+  // The reference is taken as the guarded part begins: the stone hangs in free air there, so
+  // the reading is its weight as the sensor sees it (no stone mass from the model needed).
+  if (!f.guarded_tare_N) {
+    f.guarded_tare_N = grapple_.load_N;
+    return false;
+  }
+  const double change = (grapple_.load_N - *f.guarded_tare_N).norm();
+  const double limit = std::max(config_.set_down_contact_min_N,
+                                config_.set_down_contact_fraction * f.guarded_tare_N->norm());
+  f.contact_cycles = change > limit ? f.contact_cycles + 1 : 0;
+  return f.contact_cycles >= config_.set_down_contact_cycles;
 }
 
 void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name) {

@@ -1305,6 +1305,14 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
   std::string worst_segment;
   for (const auto& seg : t.segments) {
     if (!names.count(seg.name) || seg.duration <= 0.0) continue;
+    if (seg.name == "set_down") {
+      // The set-down is a guarded move: the runtime ends it at the first contact.
+      if (!out.guarded_from_s) out.guarded_from_s = out.points.empty() ? 0.0 : t_out;
+      out.guarded_length_m +=
+          (kinematics_.forward(t.sample(seg.t0 + seg.duration).q).translation() -
+           kinematics_.forward(t.sample(seg.t0).q).translation())
+              .norm();
+    }
     const int n = std::max(1, static_cast<int>(std::ceil(seg.duration / settings_.sample_dt_s)));
     // A left-out segment in between (jaws) does not move the arm: the next one starts where
     // the last kept sample is, so its first sample is dropped.
@@ -2246,6 +2254,28 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       segs = cached.retreat->segments;
     else
       take("retreat");
+    // A set-down that met its support early (the runtime's guarded descent) stopped above the
+    // planned release pose: the straight retreat starts from where the arm is, rather than going
+    // back down to the release pose with the jaws open first.
+    if (cached.retreat && !segs.empty() &&
+        max_joint_difference(chain(segs).sample(0.0).q, request.start) > 1e-3) {
+      const model::Transform from = site_T_base_ * kinematics_.forward(request.start);
+      model::Transform away = from;
+      away.translation() -= settings_.motion.retreat_m * from.linear().col(2);
+      std::string why, message;
+      const planner::ArmQuery released = segs.front().context;
+      const auto line =
+          ik_line(*scene, kinematics_, base_T_site, released, request.start, from, away, 0.4, why);
+      std::vector<planner::TrajectorySegment> from_here;
+      if (!line.empty() &&
+          line_segments(*scene, line, released, "retreat", settings_.motion, from_here, message)) {
+        segs = std::move(from_here);
+        spdlog::debug("{}: retreat straight up from where the set-down stopped", request.stone_id);
+      } else {
+        spdlog::warn("{}: no retreat from where the set-down stopped ({}); the cached one",
+                     request.stone_id, line.empty() ? why : message);
+      }
+    }
     // No rescan sweep after a digitize put-back: no wall stone was placed.
     if (settings_.rescan_sweep_rad > 0.0 && !segs.empty() && !put_back_.count(request.stone_id)) {
       // Then the cabin alone turns out to +-rescan_sweep_rad (the side it is on): the vertical

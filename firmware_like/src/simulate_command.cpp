@@ -699,6 +699,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"wall_clock_s", seconds_since(wall_start)},
            {"cycles", runtime.stats().cycles},
            {"alerts_total", runtime.stats().alerts},
+           {"set_downs_ended_by_contact", runtime.stats().set_down_contacts},
            {"mode", o.mode},
            {"machine", in_process ? "in-process simulator" : "heap-sim child process"},
            {"machine_link", in_process ? "inproc" : o.can},

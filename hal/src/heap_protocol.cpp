@@ -129,6 +129,7 @@ HeapMessages::HeapMessages(const Dbc& dbc) {
                             "MachineMode", "FaultCode", "SystemPressure"});
   grapple_state = require(dbc, heap_dbc::kGrappleState,
                           {"Opening", "MeasuredPressure", "Holding", "ActiveMode"});
+  grapple_load = require(dbc, heap_dbc::kGrappleLoad, {"ForceX", "ForceY", "ForceZ"});
   pose_position = require(dbc, heap_dbc::kPosePosition, {"East", "North", "Up"});
   pose_orientation =
       require(dbc, heap_dbc::kPoseOrientation, {"Roll", "Pitch", "Yaw", "PoseValid", "GnssFix"});
@@ -140,8 +141,8 @@ ControllerSideProtocol::ControllerSideProtocol(const Dbc& dbc, ProtocolConfig co
       e2e_(dbc, heap_dbc::kControllerNode, config),
       joints_(resolve_joints(dbc)),
       m_(dbc) {
-  supervised_ = {m_.machine_heartbeat, m_.machine_status, m_.grapple_state, m_.pose_position,
-                 m_.pose_orientation};
+  supervised_ = {m_.machine_heartbeat, m_.machine_status, m_.grapple_state,
+                 m_.grapple_load,      m_.pose_position,  m_.pose_orientation};
   supervised_.insert(supervised_.end(), m_.joint_state.begin(), m_.joint_state.end());
 }
 
@@ -228,6 +229,10 @@ FrameVerdict ControllerSideProtocol::handle(const CanFrame& frame, Time now) {
     grapple_decoded_.holding = get(*m_.grapple_state, "Holding", frame) != 0.0;
     grapple_decoded_.active_mode =
         static_cast<GrappleMode>(get(*m_.grapple_state, "ActiveMode", frame));
+  } else if (same_message(m_.grapple_load, frame)) {
+    grapple_decoded_.load_N = {get(*m_.grapple_load, "ForceX", frame),
+                               get(*m_.grapple_load, "ForceY", frame),
+                               get(*m_.grapple_load, "ForceZ", frame)};
   } else if (same_message(m_.pose_position, frame)) {
     position_decoded_ = {get(*m_.pose_position, "East", frame),
                          get(*m_.pose_position, "North", frame),
@@ -264,6 +269,8 @@ GrappleState ControllerSideProtocol::grapple_state(Time now) const {
   GrappleState state = grapple_decoded_;
   state.valid = e2e_.fresh(*m_.grapple_state, now);
   state.stamp = e2e_.last_accepted(*m_.grapple_state).value_or(Time{0});
+  state.load_valid = e2e_.fresh(*m_.grapple_load, now);
+  if (!state.load_valid) state.load_N.setZero();
   return state;
 }
 
@@ -347,6 +354,18 @@ CodecStatus MachineSideProtocol::encode_grapple_state(const GrappleState& state,
   put(*m_.grapple_state, "ActiveMode", static_cast<double>(state.active_mode), out, status);
   if (status != CodecStatus::kOk) return status;
   e2e_.protect(*m_.grapple_state, out);
+  frame = out;
+  return status;
+}
+
+CodecStatus MachineSideProtocol::encode_grapple_load(const GrappleState& state, CanFrame& frame) {
+  CanFrame out = E2eEndpoint::blank_frame(*m_.grapple_load);
+  CodecStatus status = CodecStatus::kOk;
+  put(*m_.grapple_load, "ForceX", std::round(state.load_N.x()), out, status);
+  put(*m_.grapple_load, "ForceY", std::round(state.load_N.y()), out, status);
+  put(*m_.grapple_load, "ForceZ", std::round(state.load_N.z()), out, status);
+  if (status != CodecStatus::kOk) return status;
+  e2e_.protect(*m_.grapple_load, out);
   frame = out;
   return status;
 }
@@ -441,9 +460,13 @@ bool MachineSideProtocol::append_due_frames(Time now, const MachineSnapshot& sna
       status = encode_joint_state(snapshot.joints, f);
       if (status == CodecStatus::kOk) out.insert(out.end(), f.begin(), f.end());
     } else if (message == m_.grapple_state) {
-      CanFrame f;
+      // GRAPPLE_LOAD travels with GRAPPLE_STATE (same cycle).
+      CanFrame f, load;
       status = encode_grapple_state(snapshot.grapple, f);
       if (status == CodecStatus::kOk) out.push_back(f);
+      const CodecStatus load_status = encode_grapple_load(snapshot.grapple, load);
+      if (load_status == CodecStatus::kOk) out.push_back(load);
+      if (status == CodecStatus::kOk) status = load_status;
     } else {
       std::array<CanFrame, 2> f;
       status = encode_machine_pose(snapshot.pose, f);

@@ -205,6 +205,11 @@ void HeapSimulator::step() {
   const double h = config_.world.time_step_s;
   const auto substeps = static_cast<int>(std::lround(hal::to_seconds(config_.control_period) / h));
   for (int k = 0; k < substeps; ++k) physics_substep(h);
+  // The sensor reports the cycle's mean: a single 2 ms contact solve jitters.
+  load_site_N_ = load_substeps_ > 0 ? model::Vector3(load_sum_site_N_ / load_substeps_)
+                                    : model::Vector3::Zero();
+  load_sum_site_N_.setZero();
+  load_substeps_ = 0;
   now_ += config_.control_period;
   update_scene();
   fire_lidars(from, now_);
@@ -263,7 +268,36 @@ void HeapSimulator::physics_substep(double h) {
         site_T_base_ * lp[model::index(MachineLink::kGrapple)] * grapple_T_held_);
   }
   world_.step();
+  load_sum_site_N_ += grapple_load_site();
+  ++load_substeps_;
   update_grip();
+}
+
+model::Vector3 HeapSimulator::grapple_load_site() const {
+  // Quasi-static (no inertial term): what the jaws hold pulls with its weight, and every contact
+  // force on it or on the grapple's own bodies passes through the wrist. The force on the
+  // grapple from a contact is minus the force on the dynamic body (ContactPoint::a).
+  model::Vector3 load = model::Vector3::Zero();
+  std::optional<physics::BodyId> held_body;
+  if (held_) {
+    const SimStone& s = stones_[*held_];
+    held_body = s.body;
+    load.z() -= s.stone.mass() * kGravity;
+    const Transform pose = world_.pose(s.body);
+    double deepest = 0.0;
+    for (const Vector3& v : s.hull.vertices) {
+      const Vector3 p = pose * v;
+      deepest = std::max(deepest, terrain_.height_at(p.x(), p.y()) - p.z());
+    }
+    load.z() += config_.held_terrain_stiffness_N_m * deepest;
+  }
+  for (const physics::ContactPoint& c : world_.contacts()) {
+    const bool on_held = held_body && c.b == *held_body;
+    const bool on_grapple = std::any_of(grapple_bodies_.begin(), grapple_bodies_.end(),
+                                        [&](const GrappleBody& g) { return g.body == c.b; });
+    if (on_held || on_grapple) load -= c.force_on_a_N;
+  }
+  return load;
 }
 
 void HeapSimulator::update_grip() {
@@ -399,6 +433,11 @@ hal::MachineSnapshot HeapSimulator::snapshot() const {
                                        ? config_.closing_flow_pressure_pa
                                        : 0.0);
   snap.grapple.valid = true;
+  // In the grapple frame, clipped to the sensor's range (GRAPPLE_LOAD's +-32767 N) as a real
+  // load cell saturates.
+  snap.grapple.load_N =
+      (site_T_grapple().linear().transpose() * load_site_N_).cwiseMax(-32767.0).cwiseMin(32767.0);
+  snap.grapple.load_valid = true;
   snap.pose.stamp = now_;
   snap.pose.cabin_in_site =
       site_T_base_ *

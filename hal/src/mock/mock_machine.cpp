@@ -162,7 +162,8 @@ void MockMachine::publish_samples() {
   }
   s.valid = true;
   published_ = s;
-  grapple_published_ = {now_, opening_, pressure_, holding_, grapple_command_.mode, true};
+  grapple_published_ = {now_, opening_, pressure_, holding_, grapple_command_.mode,
+                        true, load_N_,  true};
   pose_published_.stamp = now_;
   pose_published_.cabin_in_site = cabin_in_site();
   pose_published_.fix = GnssFix::kRtkFixed;
@@ -253,6 +254,8 @@ GrappleState MockGrapple::grapple_state() const {
   const Duration stale_after = std::chrono::duration_cast<Duration>(
       machine_.config_.state_period * machine_.config_.stale_after_cycles);
   s.valid = s.valid && machine_.now_ - s.stamp <= stale_after;
+  s.load_valid = s.load_valid && s.valid;
+  if (!s.load_valid) s.load_N.setZero();
   return s;
 }
 

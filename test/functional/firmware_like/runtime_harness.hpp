@@ -185,6 +185,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
       // The same angles written a turn away (a planner's wrapped output).
       for (auto& pt : p.trajectory.points) pt.position[0] += place_slew_offset;
+      if (place_guarded_from_s) {
+        p.trajectory.guarded_from_s = place_guarded_from_s;
+        p.trajectory.guarded_length_m = place_guarded_length_m;
+      }
       std::lock_guard l(world_.m);
       world_.placed_last = req.stone_id;
     }
@@ -195,6 +199,9 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   bool no_survey_sweep{false};    ///< plan_motion(kSurveySweep) fails
   bool no_spin_scan{false};       ///< plan_motion(kSpinScan) finds no collision-free spin
   double place_slew_offset{0.0};  ///< added to the slew of every Place point (e.g. -2 pi)
+  /// The Place motion's guarded set-down (tasks::Trajectory::guarded_from_s; unset: none).
+  std::optional<double> place_guarded_from_s;
+  double place_guarded_length_m{0.3};
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

@@ -203,6 +203,49 @@ TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
   EXPECT_GE(plain.machine.true_opening(), 0.98);
 }
 
+TEST(RuntimeMock, TheSetDownEndsWhereTheStoneMeetsItsSupportAndReleasesThere) {
+  // Place streams a 3 s motion whose last 1.5 s are the guarded set-down (0.3 m of descent).
+  // The wrist force sensor reads the 1 t stone in free air; 2.8 s in, the support takes its
+  // weight: the arm stops there, 4 cm above the release pose, and the jaws open.
+  Rig rig(1);
+  rig.gm.place_guarded_from_s = 1.5;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
+  const dh::Time started = rig.t;
+  const double slew_start = rig.machine.true_position()[0];
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 2800ms; }));
+  EXPECT_EQ(rig.count_log("set_down_contact"), 0U);  // the carry and the descent so far: no load
+  rig.machine.set_grapple_load({0.0, 0.0, -300.0});  // resting on its support
+  ASSERT_TRUE(rig.run_until([&] { return rig.count_log("set_down_contact") > 0; }, 200ms));
+  EXPECT_FALSE(rig.runtime->following());  // stopped, not streamed on to the planned end
+  EXPECT_EQ(rig.runtime->stats().set_down_contacts, 1U);
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 30s));
+  EXPECT_LT(rig.machine.true_position()[0] - slew_start, 0.3 - 0.005);  // short of the end
+  EXPECT_GE(rig.machine.true_opening(), 0.98);                          // released there
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, AContactFarAboveTheReleasePoseIsAnObstacleAndSafeStopsWithTheStoneHeld) {
+  // 1.8 s in, 0.24 m above the release pose (over set_down_contact_early_m): not the support.
+  Rig rig(1);
+  rig.gm.place_guarded_from_s = 1.5;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 1800ms; }));
+  rig.machine.set_grapple_load({2500.0, 0.0, -9810.0});  // pushed sideways by a wall stone
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("obstacle"), std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding) << "the grapple kept its grip";
+  EXPECT_EQ(rig.runtime->stats().set_down_contacts, 0U);
+}
+
 TEST(RuntimeMock, SurveyStreamsItsSweepAcrossTheSiteBeforeTheStonesAreDetected) {
   Rig rig(1);
   rig.command("start");

@@ -39,7 +39,7 @@ TEST(Crc8, EverySingleBitFlipChangesTheFrameCrc) {
 
 TEST(DbcParser, HeapDbcDefinesEveryProtocolMessageWithCycleTimes) {
   const Dbc& dbc = heap_dbc_for_tests();
-  EXPECT_EQ(dbc.messages().size(), 17U);
+  EXPECT_EQ(dbc.messages().size(), 18U);
   EXPECT_EQ(dbc.integer_attribute("DrystoneDeadmanTimeMs"), 100);
   for (const auto& m : dbc.messages()) {
     EXPECT_EQ(m.dlc, 8U) << m.name;

@@ -70,6 +70,7 @@ class DriverRig : public ::testing::Test {
 
 TEST_F(DriverRig, ReadsStatesPoseAndStatusSentByTheMachine) {
   machine->snapshot.joints.velocity = {0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7};
+  machine->snapshot.grapple.load_N = {120.4, -35.0, -9810.0};  // a 1 t stone, a little side load
   machine->snapshot.pose.cabin_in_site.linear() =
       Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()).toRotationMatrix() *
       Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitY()).toRotationMatrix() *
@@ -88,6 +89,10 @@ TEST_F(DriverRig, ReadsStatesPoseAndStatusSentByTheMachine) {
   ASSERT_TRUE(g.valid);
   EXPECT_NEAR(g.opening, 0.8, 1e-4);
   EXPECT_NEAR(g.pressure, 2.0e6, 1e3);
+  ASSERT_TRUE(g.load_valid);  // GRAPPLE_LOAD, 1 N resolution
+  EXPECT_NEAR(g.load_N.x(), 120.0, 0.5);
+  EXPECT_NEAR(g.load_N.y(), -35.0, 0.5);
+  EXPECT_NEAR(g.load_N.z(), -9810.0, 0.5);
   const MachineStatus status = driver->machine_status();
   ASSERT_TRUE(status.valid);
   EXPECT_EQ(status.mode, MachineMode::kRemoteReady);

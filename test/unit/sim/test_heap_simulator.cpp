@@ -129,6 +129,39 @@ TEST(HeapSimulator, GripsLiftsAndReleasesAStone) {
   EXPECT_EQ(rig.sim->counters().releases, 1u);
 }
 
+TEST(HeapSimulator, TheWristForceSensorReadsTheHeldStonesWeightAndItsSupport) {
+  // GRAPPLE_LOAD: empty jaws in free air read nothing; the lifted stone reads its weight; set
+  // back down 1 cm lower than where it was picked, the ground takes the weight and pushes back.
+  Rig rig(6);
+  const auto plan = rig.plan();
+  const dm::Transform base_T_stone =
+      rig.sim->site_T_base().inverse() * rig.sim->stone_pose(plan.stone);
+  const double weight = rig.sim->stone(plan.stone).mass() * 9.81;
+  ASSERT_TRUE(ds::testing::drive_to(*rig.sim, *rig.controller, plan.above, 20.0));
+  ds::testing::hold_for(*rig.sim, *rig.controller, 0.1);
+  dh::GrappleState g = rig.controller->grapple(rig.sim->now());
+  ASSERT_TRUE(g.load_valid);
+  EXPECT_LT(g.load_N.norm(), 1.0);
+  ASSERT_TRUE(rig.grasp(plan));
+  ASSERT_TRUE(ds::testing::drive_to(*rig.sim, *rig.controller, plan.lifted, 10.0));
+  ds::testing::hold_for(*rig.sim, *rig.controller, 0.2);
+  g = rig.controller->grapple(rig.sim->now());
+  ASSERT_TRUE(g.load_valid);
+  EXPECT_NEAR(g.load_N.norm(), weight, 0.02 * weight);
+  const dh::Time stamp = g.stamp;
+  const Eigen::Vector3d free_load = g.load_N;
+  const auto pressed =
+      ds::testing::grapple_ik(machine(), base_T_stone.translation() + dm::Vector3(0, 0, 0.04),
+                              base_T_stone.linear().col(1), plan.at);
+  ASSERT_TRUE(pressed.has_value());
+  ds::testing::drive_to(*rig.sim, *rig.controller, *pressed, 10.0);
+  ds::testing::hold_for(*rig.sim, *rig.controller, 0.2);
+  g = rig.controller->grapple(rig.sim->now());
+  ASSERT_TRUE(g.load_valid);
+  EXPECT_GT(g.stamp, stamp);
+  EXPECT_GT((g.load_N - free_load).norm(), 0.9 * weight) << g.load_N.transpose();
+}
+
 TEST(HeapSimulator, SlipFaultDropsTheHeldStone) {
   Rig rig(6);
   const auto plan = rig.plan();

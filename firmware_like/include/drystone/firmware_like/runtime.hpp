@@ -118,6 +118,16 @@ struct RuntimeConfig {
   /// it reports PlaceDone.
   double release_target_m{1.0};
   hal::Duration plan_budget{std::chrono::seconds(60)};  ///< budget of planning tasks (reported)
+  /// Place's guarded set-down (tasks::Trajectory::guarded_from_s): contact is a change of the
+  /// wrist force sensor's reading from what it read when the set-down began (the held stone in
+  /// free air) of more than set_down_contact_fraction of that reading, and at least
+  /// set_down_contact_min_N, for set_down_contact_cycles consecutive cycles. The arm stops and
+  /// the stone is released there; a contact met more than set_down_contact_early_m above the
+  /// release pose is an obstacle, not the support: the work fails (SafeStop, stone held).
+  double set_down_contact_fraction{0.2};
+  double set_down_contact_min_N{500.0};
+  int set_down_contact_cycles{2};
+  double set_down_contact_early_m{0.12};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
@@ -129,6 +139,7 @@ struct RuntimeStats {
   std::uint64_t commands_refused{0};
   std::uint64_t alerts{0};
   std::optional<hal::Time> first_stop_command;  ///< first cycle a stop ramp was commanded
+  std::uint64_t set_down_contacts{0};  ///< guarded set-downs ended by contact before their end
   hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
 };
 
@@ -192,7 +203,13 @@ class Runtime {
   struct Follow {
     tasks::Trajectory trajectory;
     hal::Time start{0};
+    /// The wrist force reading when the guarded part began (set once it has), and the cycles
+    /// in a row a contact has been seen since.
+    std::optional<Eigen::Vector3d> guarded_tare_N;
+    int contact_cycles{0};
   };
+  /// Place's guarded set-down: true once a contact ends it (see RuntimeConfig).
+  bool set_down_contact(hal::Time now);
   void detect_faults(hal::Time now);
   void take_operator_input(hal::Time now);
   void execute_command(hal::Time now, const std::string& line);

@@ -6,6 +6,8 @@
 
 #include <string_view>
 
+#include <Eigen/Core>
+
 #include "drystone/hal/arm.hpp"
 #include "drystone/hal/time.hpp"
 
@@ -28,6 +30,12 @@ struct GrappleState {
   bool holding{false};   ///< both jaws in contact with an object under closing pressure
   GrappleMode active_mode{GrappleMode::kHold};
   bool valid{false};
+  /// Wrist force sensor (GRAPPLE_LOAD): the force that what the jaws hold, and whatever that
+  /// touches, exerts on the grapple, N, in the grapple frame, the grapple's own weight
+  /// compensated. A held stone in free air reads its weight; a support it reaches unloads it.
+  /// Resolution 1 N. Zero with empty jaws in free air.
+  Eigen::Vector3d load_N{Eigen::Vector3d::Zero()};
+  bool load_valid{false};  ///< GRAPPLE_LOAD fresh
 };
 
 struct GrappleLimits {

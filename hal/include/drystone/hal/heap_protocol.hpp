@@ -40,6 +40,7 @@ inline constexpr std::string_view kGrappleCommand = "GRAPPLE_CMD";
 inline constexpr std::array<std::string_view, 5> kJointState = {
     "JOINT_POS_1", "JOINT_POS_2", "JOINT_VEL_1", "JOINT_VEL_2", "JOINT_YAW"};
 inline constexpr std::string_view kGrappleState = "GRAPPLE_STATE";
+inline constexpr std::string_view kGrappleLoad = "GRAPPLE_LOAD";
 inline constexpr std::string_view kPosePosition = "CABIN_POSE_POSITION";
 inline constexpr std::string_view kPoseOrientation = "CABIN_POSE_ORIENTATION";
 inline constexpr std::string_view kOperatorAlert = "OPERATOR_ALERT";
@@ -72,6 +73,7 @@ struct HeapMessages {
   const MessageDef* machine_heartbeat{nullptr};
   const MessageDef* machine_status{nullptr};
   const MessageDef* grapple_state{nullptr};
+  const MessageDef* grapple_load{nullptr};
   const MessageDef* pose_position{nullptr};
   const MessageDef* pose_orientation{nullptr};
   const MessageDef* operator_ack{nullptr};
@@ -157,6 +159,8 @@ class MachineSideProtocol {
   [[nodiscard]] CodecStatus encode_joint_state(const JointState& state,
                                                std::array<CanFrame, 5>& frames);
   [[nodiscard]] CodecStatus encode_grapple_state(const GrappleState& state, CanFrame& frame);
+  /// GRAPPLE_LOAD from state.load_N (each component within +-32767 N, else kOutOfRange).
+  [[nodiscard]] CodecStatus encode_grapple_load(const GrappleState& state, CanFrame& frame);
   /// CABIN_POSE_POSITION and CABIN_POSE_ORIENTATION (intrinsic Z-Y-X angles).
   [[nodiscard]] CodecStatus encode_machine_pose(const MachinePose& pose,
                                                 std::array<CanFrame, 2>& frames);

@@ -63,6 +63,11 @@ struct HeapSimConfig {
   double settle_time_s{15.0};  ///< start-up settling budget (simulated; 40 staged stones were still
                                ///< creeping after 4 s and then counted as disturbed by the arm)
   bool pose_noise{true};       ///< add the site's pose noise to the reported cabin pose
+  /// The wrist force sensor (GRAPPLE_LOAD): a held stone is driven kinematically and ODE makes
+  /// no contacts between it and the (static) terrain, so its pressing into the ground is
+  /// modelled as a spring on its deepest hull vertex below the terrain, N/m (compacted gravel
+  /// under a tonne-class stone). Contacts with other stones come from the physics.
+  double held_terrain_stiffness_N_m{5.0e6};
 };
 
 /// Fault knobs and counters.
@@ -156,6 +161,8 @@ class HeapSimulator {
   void apply_commands();
   void physics_substep(double h);
   void update_grip();
+  /// This sub-step's force on the grapple, site frame, N (see HeapSimConfig and GRAPPLE_LOAD).
+  model::Vector3 grapple_load_site() const;
   void grip(std::size_t stone);
   void release(bool slipped);
   void update_scene();
@@ -198,6 +205,11 @@ class HeapSimulator {
   std::optional<std::size_t> held_;
   bool regrip_blocked_{false};
   model::Transform grapple_T_held_{model::Transform::Identity()};
+  // The wrist force sensor: the force on the grapple (site frame), summed over the sub-steps of
+  // the current cycle, and the last full cycle's mean (what GRAPPLE_LOAD reports).
+  model::Vector3 load_sum_site_N_{model::Vector3::Zero()};
+  int load_substeps_{0};
+  model::Vector3 load_site_N_{model::Vector3::Zero()};
   HeapSimFaults faults_;
   HeapSimCounters counters_;
   struct PoseNoise;

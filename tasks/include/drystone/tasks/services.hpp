@@ -12,6 +12,7 @@
 /// exception is caught at the task boundary and reported as a failed task).
 /// Frames: site (ENU); units SI; joint vectors in model::JointId order.
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -28,6 +29,12 @@ struct TrajectoryPoint {
 };
 struct Trajectory {
   std::vector<TrajectoryPoint> points;
+  /// A place's set-down is a guarded move ("descend until contact"): from guarded_from_s to the
+  /// end the grapple descends guarded_length_m (straight-line distance of the grapple, m), and a
+  /// contact on the wrist force sensor ends the motion where it is met (the runtime stops the
+  /// arm and releases there). Unset: no guarded part, the motion runs to its end.
+  std::optional<double> guarded_from_s;
+  double guarded_length_m{0.0};
   double duration_s() const { return points.empty() ? 0.0 : points.back().t_s; }
   /// Linear interpolation at t (clamped to the ends). Empty trajectory: precondition violation.
   model::JointVector sample(double t_s) const;

@@ -148,6 +148,9 @@ class MockMachine {
   /// Places an object of this width (m) between the jaws (nullopt: nothing there).
   void set_object_between_jaws(std::optional<double> width) { object_width_ = width; }
   bool stone_slipped() const { return stone_slipped_; }
+  /// What the wrist force sensor reads from the next published sample on (grapple frame, N; see
+  /// GrappleState::load_N): the test plays the load of a held stone and of its support.
+  void set_grapple_load(const Eigen::Vector3d& load_N) { load_N_ = load_N; }
   /// Ground truth, unaffected by sensor faults.
   const model::JointVector& true_position() const { return position_; }
   const model::JointVector& true_velocity() const { return velocity_; }
@@ -189,6 +192,7 @@ class MockMachine {
   bool holding_{false};
   std::optional<double> object_width_;
   bool stone_slipped_{false};
+  Eigen::Vector3d load_N_{Eigen::Vector3d::Zero()};
   GrappleState grapple_published_;
   MachinePose pose_published_;
 
