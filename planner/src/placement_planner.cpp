@@ -724,6 +724,16 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     const double protrusion = protrusion_of(a, pose) + s.face_inset_m;
     if (protrusion > s.max_inward_shift_m) return Adjust::kTooFarOut;
     if (protrusion > 0.0) pose.translation() += protrusion * inward;
+    if (s.centre_through_stones) {
+      // The room left before the other face (side 0 is s > 0): a through stone is centred.
+      double room = 1e300;
+      for (const auto& v : a.hull.vertices) {
+        const WallCoordinates w = wall_.to_wall(pose * v);
+        room = std::min(room, wall_.half_width(w.z) + (rim.side == 0 ? w.s : -w.s));
+      }
+      if (room > s.through_stone_tolerance_m && room <= 2.0 * s.through_stone_tolerance_m)
+        pose.translation() += 0.5 * room * inward;
+    }
     Vector3 along = rim.tangent;
     along.z() = 0.0;
     along.normalize();

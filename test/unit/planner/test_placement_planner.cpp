@@ -132,6 +132,36 @@ TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
   EXPECT_LT(std::abs(pose.linear().col(0).z()), 0.1);
 }
 
+TEST(PlacementPlanner, AStoneALittleNarrowerThanTheWallIsCentredAsAThroughStone) {
+  // A 0.87 m cube on the 1 m wall: whichever way it lies, against a face it leaves 12-13 cm
+  // before the other one, too narrow for a face stone, too wide for a through stone (8 cm).
+  // Centred, it is within 7 cm of both faces.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("cube", testing::subdivide(testing::centred_box(0.87, 0.87, 0.87), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;  // course poses: square to the wall
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_NE(refused.status, PlanStatus::kPlaced);
+  EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
+  settings.centre_through_stones = true;
+  const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(centred.status, PlanStatus::kPlaced) << centred.reason;
+  double y_min = 1e300, y_max = -1e300;
+  for (const auto& v : attributes[0].hull.vertices) {
+    const Vector3 p = centred.ranked.front().site_T_stone * v;
+    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
+  }
+  EXPECT_LE(0.5 - y_max, settings.through_stone_tolerance_m + 0.01);  // left face
+  EXPECT_LE(y_min + 0.5, settings.through_stone_tolerance_m + 0.01);  // right face
+  EXPECT_GE(0.5 - y_max, -0.01);
+  EXPECT_GE(y_min + 0.5, -0.01);
+}
+
 TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
   // 1.6 x 1.4 x 1.2 m on the 1 m wall: no orientation fits between the faces.
   const auto terrain = testing::flat_terrain();

@@ -43,6 +43,12 @@ struct PlannerSettings {
   /// face stone fits there); anything between is a slot no stone fills.
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
+  /// Centred through stones (not in the paper): a stone that, set against its face, leaves up to
+  /// twice through_stone_tolerance_m before the other face is moved across by half that room,
+  /// so that it reaches within through_stone_tolerance_m of both faces and binds them. Without
+  /// it a stone 8-16 cm narrower than the wall is a "slot no stone fills" and is refused (the
+  /// big stones of paper-wall, 0.9-1.03 m across in a 1.0-1.2 m wall). Off by default.
+  bool centre_through_stones{false};
   /// A slot the other face's stones already fill (the upper surface in its middle at least at
   /// the stone's mid-height) does not count: the stone closes against them. Off: not yet measured
   /// on its own (the one 3-seed run had a scoring bug, since fixed).
