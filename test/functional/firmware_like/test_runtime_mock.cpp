@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 
 #include "drystone/firmware_like/runtime_loop.hpp"
@@ -203,17 +204,27 @@ TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
   EXPECT_GE(plain.machine.true_opening(), 0.98);
 }
 
-TEST(RuntimeMock, TheSetDownEndsWhereTheStoneMeetsItsSupportAndReleasesThere) {
-  // Place streams a 3 s motion whose last 1.5 s are the guarded set-down (0.3 m of descent).
-  // The wrist force sensor reads the 1 t stone in free air; 2.8 s in, the support takes its
-  // weight: the arm stops there, 4 cm above the release pose, and the jaws open.
-  Rig rig(1);
+// Starts a one-stone run whose Place streams a 3 s motion with its last 1.5 s the guarded
+// set-down (0.3 m of descent), and cycles until Place streams it, the wrist force sensor reading
+// the 1 t stone in free air. Returns when the motion started (nullopt: it never did).
+namespace {
+std::optional<dh::Time> start_guarded_place(Rig& rig) {
   rig.gm.place_guarded_from_s = 1.5;
   rig.command("start");
-  ASSERT_TRUE(
-      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
+  if (!rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }))
+    return std::nullopt;
   rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
-  const dh::Time started = rig.t;
+  return rig.t;
+}
+}  // namespace
+
+TEST(RuntimeMock, TheSetDownEndsWhereTheStoneMeetsItsSupportAndReleasesThere) {
+  // 2.8 s in, the support takes the stone's weight: the arm stops there, 4 cm above the release
+  // pose, and the jaws open.
+  Rig rig(1);
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  const dh::Time started = *begun;
   const double slew_start = rig.machine.true_position()[0];
   ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 2800ms; }));
   EXPECT_EQ(rig.count_log("set_down_contact"), 0U);  // the carry and the descent so far: no load
@@ -231,12 +242,9 @@ TEST(RuntimeMock, TheSetDownEndsWhereTheStoneMeetsItsSupportAndReleasesThere) {
 TEST(RuntimeMock, AContactFarAboveTheReleasePoseIsAnObstacleAndSafeStopsWithTheStoneHeld) {
   // 1.8 s in, 0.24 m above the release pose (over set_down_contact_early_m): not the support.
   Rig rig(1);
-  rig.gm.place_guarded_from_s = 1.5;
-  rig.command("start");
-  ASSERT_TRUE(
-      rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }));
-  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
-  const dh::Time started = rig.t;
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  const dh::Time started = *begun;
   ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 1800ms; }));
   rig.machine.set_grapple_load({2500.0, 0.0, -9810.0});  // pushed sideways by a wall stone
   ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
