@@ -2256,9 +2256,9 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       take("retreat");
     // A set-down that met its support early (the runtime's guarded descent) stopped above the
     // planned release pose: the straight retreat starts from where the arm is, rather than going
-    // back down to the release pose with the jaws open first.
-    if (cached.retreat && !segs.empty() &&
-        max_joint_difference(chain(segs).sample(0.0).q, request.start) > 1e-3) {
+    // back down to the release pose with the jaws open first (in the 40-stone run that rejoin
+    // drove the open jaws into the stone just let go, after the planner's own set-down).
+    if (!segs.empty() && max_joint_difference(chain(segs).sample(0.0).q, request.start) > 1e-3) {
       const model::Transform from = site_T_base_ * kinematics_.forward(request.start);
       model::Transform away = from;
       away.translation() -= settings_.motion.retreat_m * from.linear().col(2);
