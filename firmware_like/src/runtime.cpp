@@ -149,6 +149,7 @@ struct Runtime::Job {
   std::size_t index{0};
   Phase phase{Phase::kPlanning};
   bool retreating{false};  ///< Place: released, now moving the jaws off the stone
+  bool replanning{false};  ///< Place: its graph re-plans the held stone's placement first
   DigitizeStage stage{DigitizeStage::kChoose};
   std::uint64_t run{0};
   hal::Time phase_start{0};
@@ -497,6 +498,36 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.stone_id = stone;
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
+      if (a.work == fsm::WorkKind::kPlace && replan_held_ == stone) {
+        // The held stone's last place met an obstacle: plan it a new placement (not within the
+        // planner's avoid radius of the targets that failed), then the motion there.
+        j.replanning = true;
+        replan_held_.reset();
+        const std::vector<model::Vector3> avoid = failed_targets_[stone];
+        log_.write(now, "work",
+                   "\"event\":\"replan_held\",\"stone\":" + json_string(stone) +
+                       ",\"avoid\":" + std::to_string(avoid.size()));
+        console("place " + stone + ": planning a new placement for the held stone (" +
+                std::to_string(avoid.size()) + " failed target(s) avoided)");
+        g.add(
+            "replan_placement",
+            [r, &world, stone, avoid, top_k](tasks::TaskContext& ctx) {
+              r->placement = world.plan_placement_for(stone, avoid, top_k, ctx.token());
+              return tasks::TaskResult::ok();
+            },
+            {}, config_.plan_budget);
+        g.add(
+            "plan_motion",
+            [r, &gm, req](tasks::TaskContext& ctx) mutable {
+              if (r->placement.status != tasks::ServiceStatus::kOk || r->placement.ranked.empty())
+                return tasks::TaskResult::ok();  // reported from r->placement
+              req.site_T_stone_goal = r->placement.ranked.front().site_T_stone;
+              r->motion = gm.plan_motion(req, ctx.token());
+              return tasks::TaskResult::ok();
+            },
+            {"replan_placement"}, config_.plan_budget);
+        break;
+      }
       add_motion_task(g, "plan_motion", r, gm, req, config_.plan_budget);
       break;
     }
@@ -579,7 +610,9 @@ void Runtime::poll_work(hal::Time now) {
       complete_job(now, std::move(f));
     };
     const auto start_follow = [&](const tasks::Trajectory& t) {
-      follow_ = Follow{t, now, std::nullopt, 0};
+      follow_.emplace();
+      follow_->trajectory = t;
+      follow_->start = now;
       begin_at_current_setpoint();
       stopping_ = false;
       job_->phase = Phase::kFollowing;
@@ -734,10 +767,31 @@ void Runtime::poll_work(hal::Time now) {
           console("digitize " + job_->stone + ": no spin scan (" + r.motion.detail + ")");
           job_->stage = DigitizeStage::kReconstruct;
           digitize_localize(now, true);
+        } else if (job_->replanning && (r.placement.status != tasks::ServiceStatus::kOk ||
+                                        r.placement.ranked.empty())) {
+          failed(r.placement.status, "no other placement for the held " + job_->stone +
+                                         (r.placement.detail.empty() ? "" : ": ") +
+                                         r.placement.detail);
         } else if (r.motion.status != tasks::ServiceStatus::kOk ||
                    r.motion.trajectory.points.empty()) {
           failed(r.motion.status, r.motion.detail);
         } else {
+          if (job_->replanning) {
+            // From here on the held stone's placement is the new one (the retreat, the
+            // rescan and the report refer to it).
+            job_->replanning = false;
+            const tasks::CandidatePlacement& chosen = r.placement.ranked.front();
+            if (job_->index < placement_.size()) placement_[job_->index] = chosen;
+            ++stats_.placements_replanned;
+            const model::Vector3 p = chosen.site_T_stone.translation();
+            log_.write(now, "work",
+                       "\"event\":\"replanned\",\"stone\":" + json_string(job_->stone) +
+                           ",\"score\":" + num(chosen.score) + ",\"target_m\":[" + num(p.x()) +
+                           "," + num(p.y()) + "," + num(p.z()) + "]");
+            console("place " + job_->stone + ": new placement at (" + fixed(p.x(), 2) + ", " +
+                    fixed(p.y(), 2) + ", " + fixed(p.z(), 2) + ") m, score " +
+                    fixed(chosen.score, 3));
+          }
           start_follow(r.motion.trajectory);
         }
         break;
@@ -781,7 +835,9 @@ void Runtime::advance_job(hal::Time now) {
       return;
     case Phase::kOpening:
       if (grapple_.valid && grapple_.opening >= j.r->grasp.open_m - 0.02) {
-        follow_ = Follow{j.r->grasp.approach, now, std::nullopt, 0};
+        follow_.emplace();
+        follow_->trajectory = j.r->grasp.approach;
+        follow_->start = now;
         begin_at_current_setpoint();
         stopping_ = false;
         j.phase = Phase::kFollowing;
@@ -793,22 +849,45 @@ void Runtime::advance_job(hal::Time now) {
     case Phase::kFollowing: {
       const tasks::Trajectory& t = follow_->trajectory;
       const double ts = secs(now - follow_->start);
+      if (j.acts_as() == fsm::WorkKind::kPlace && !j.retreating && carry_contact(now)) {
+        // The held stone (or the grapple) met something on the way: stop at once, keep the
+        // grip. Streamed on, the motion would push a wall stone aside (the simulated 12-stone
+        // run's carry after a reset pushed one 7.6 cm).
+        const Eigen::Vector3d change = grapple_.load_N - *follow_->carry_tare_N;
+        log_.write(now, "runtime",
+                   "\"event\":\"carry_contact\",\"stone\":" + json_string(j.stone) +
+                       ",\"force_change_N\":" + num(change.norm()) + ",\"free_load_N\":" +
+                       num(follow_->carry_tare_N->norm()) + ",\"t_s\":" + num(ts));
+        ++stats_.obstacle_contacts;
+        remember_failed_target();
+        fail("carry met an obstacle " + fixed(ts, 1) +
+             " s into the motion (wrist force changed by " + fixed(change.norm(), 0) + " N)");
+        return;
+      }
       if (j.acts_as() == fsm::WorkKind::kPlace && !j.retreating && set_down_contact(now)) {
         // Descend until contact: the stone has met its support. Stop the arm where it is and
         // let go there, rather than force the held stone on to the planned pose (a kinematically
         // held stone pushed a wall stone 4.4 cm aside that way in the simulated 12-stone run).
+        // The height above the release pose where the arm is (the measured joints on the
+        // planned path); without the motion service's distances, from the time into the guarded
+        // part (overstated early in a trapezoidal descent).
         const double from = *t.guarded_from_s;
         const double progress = t.duration_s() > from
                                     ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0)
                                     : 1.0;
-        const double remaining_m = (1.0 - progress) * t.guarded_length_m;
+        const std::optional<double> measured =
+            joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
+        const double remaining_m = measured ? *measured : (1.0 - progress) * t.guarded_length_m;
         const double change_N = (grapple_.load_N - *follow_->guarded_tare_N).norm();
         log_.write(now, "runtime",
                    "\"event\":\"set_down_contact\",\"stone\":" + json_string(j.stone) +
                        ",\"force_change_N\":" + num(change_N) +
                        ",\"free_load_N\":" + num(follow_->guarded_tare_N->norm()) +
-                       ",\"above_release_m\":" + num(remaining_m));
+                       ",\"above_release_m\":" + num(remaining_m) +
+                       ",\"height_from\":" + json_string(measured ? "joints" : "time"));
         if (remaining_m > config_.set_down_contact_early_m) {
+          ++stats_.obstacle_contacts;
+          remember_failed_target();
           fail("set-down met an obstacle " + fixed(remaining_m, 3) +
                " m above the release pose (wrist force changed by " + fixed(change_N, 0) + " N)");
           return;
@@ -943,6 +1022,35 @@ bool Runtime::set_down_contact(hal::Time now) {
                                 config_.set_down_contact_fraction * f.guarded_tare_N->norm());
   f.contact_cycles = change > limit ? f.contact_cycles + 1 : 0;
   return f.contact_cycles >= config_.set_down_contact_cycles;
+}
+
+bool Runtime::carry_contact(hal::Time now) {
+  Follow& f = *follow_;
+  const tasks::Trajectory& t = f.trajectory;
+  // Only a place with a guarded set-down carries a stone to it; the set-down has its own guard.
+  if (!t.guarded_from_s || secs(now - f.start) >= *t.guarded_from_s) return false;
+  if (!grapple_.valid || !grapple_.load_valid) {
+    f.carry_contact_cycles = 0;
+    return false;
+  }
+  // The reference is the first reading of the motion: the stone hangs still after the lift.
+  if (!f.carry_tare_N) {
+    f.carry_tare_N = grapple_.load_N;
+    return false;
+  }
+  const double change = (grapple_.load_N - *f.carry_tare_N).norm();
+  const double limit = std::max(config_.carry_contact_min_N,
+                                config_.carry_contact_fraction * f.carry_tare_N->norm());
+  f.carry_contact_cycles = change > limit ? f.carry_contact_cycles + 1 : 0;
+  return f.carry_contact_cycles >= config_.carry_contact_cycles;
+}
+
+void Runtime::remember_failed_target() {
+  const Job& j = *job_;
+  // Digitize's put-back has only the one goal (where the stone lay); nothing to re-plan.
+  if (j.kind != fsm::WorkKind::kPlace || j.index >= placement_.size()) return;
+  failed_targets_[j.stone].push_back(placement_[j.index].site_T_stone.translation());
+  replan_held_ = j.stone;
 }
 
 void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name) {

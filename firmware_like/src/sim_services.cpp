@@ -760,6 +760,19 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
 
 tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
                                                        const tasks::CancellationToken& cancel) {
+  return plan_among({}, {}, top_k, cancel);
+}
+
+tasks::PlacementResult SimWorldService::plan_placement_for(
+    const std::string& stone_id, const std::vector<model::Vector3>& avoid_m, std::size_t top_k,
+    const tasks::CancellationToken& cancel) {
+  return plan_among(stone_id, avoid_m, top_k, cancel);
+}
+
+tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
+                                                   const std::vector<model::Vector3>& avoid_m,
+                                                   std::size_t top_k,
+                                                   const tasks::CancellationToken& cancel) {
   if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
   const auto& stones = truth_.stones();
   // plan() takes one attributes list; stones not digitized yet are simply not available.
@@ -772,11 +785,16 @@ tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
       if (!attributes_[i]) continue;
       attributes[i] = *attributes_[i];
       pinned.push_back(attribute_models_[i]);
-      if (!truth_.is_placed(i) && !truth_.is_excluded(i)) available.push_back(i);
+      if (truth_.is_placed(i)) continue;
+      // The held stone is planned for even if excluded meanwhile: it is in the jaws.
+      if (only.empty() ? !truth_.is_excluded(i) : stones[i].id == only) available.push_back(i);
     }
   }
   if (available.empty())
-    return {tasks::ServiceStatus::kEmpty, {}, "no stone left (placed or excluded)"};
+    return {tasks::ServiceStatus::kEmpty,
+            {},
+            only.empty() ? "no stone left (placed or excluded)"
+                         : "stone " + only + " has no model to plan with"};
   // The as-built wall: the placed stones' models where the services believe them (the wall
   // rescan's estimates; GROUND TRUTH poses without LiDARs).
   const auto snap = truth_.snapshot();
@@ -788,7 +806,7 @@ tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
   }
 
   const auto started = std::chrono::steady_clock::now();
-  const planner::PlanResult result = planner_.plan(attributes, available, placed);
+  const planner::PlanResult result = planner_.plan(attributes, available, placed, avoid_m);
   const double planning_s = seconds_since(started);
   if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
 
@@ -1303,6 +1321,7 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
   tasks::Trajectory out;
   double t_out = 0.0, worst = 0.0;
   std::string worst_segment;
+  std::optional<std::size_t> guarded_end;  // the last point of the (last) set-down
   for (const auto& seg : t.segments) {
     if (!names.count(seg.name) || seg.duration <= 0.0) continue;
     if (seg.name == "set_down") {
@@ -1340,6 +1359,18 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
       t_out += dt;
       out.points.push_back({t_out, q});
     }
+    if (seg.name == "set_down") guarded_end = out.points.size() - 1;
+  }
+  if (out.guarded_from_s && guarded_end) {
+    // How far each point of the guarded part is from the release pose (the set-down's end):
+    // the runtime reads it at the measured joints where a contact stops the descent.
+    const model::Vector3 release =
+        kinematics_.forward(out.points[*guarded_end].position).translation();
+    out.guarded_remaining_m.assign(out.points.size(), 0.0);
+    for (std::size_t k = 0; k <= *guarded_end; ++k)
+      if (out.points[k].t_s >= *out.guarded_from_s - 1e-9)
+        out.guarded_remaining_m[k] =
+            (kinematics_.forward(out.points[k].position).translation() - release).norm();
   }
   if (worst > 0.0)
     spdlog::warn(

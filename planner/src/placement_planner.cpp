@@ -513,7 +513,8 @@ struct PoseChecks {
 
 PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes,
                                   std::span<const std::size_t> available,
-                                  std::span<const physics::PlacedStone> placed) const {
+                                  std::span<const physics::PlacedStone> placed,
+                                  std::span<const Vector3> avoid_positions) const {
   const auto& s = settings_;
   PlanResult result;
   if (available.empty()) {
@@ -542,7 +543,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     last_band = search.low_band_m;
     PlanResult attempt =
         plan_in_band(build_search_space(wall_, rim_surface, search, s.fpfh_radius_m), surface,
-                     attributes, available, placed, baseline);
+                     attributes, available, placed, avoid_positions, baseline);
     attempt.stage_counts.insert(attempt.stage_counts.begin(),
                                 {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
     if (attempt.status == PlanStatus::kPlaced) return attempt;
@@ -600,6 +601,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                                           const std::vector<StoneAttributes>& attributes,
                                           std::span<const std::size_t> available,
                                           std::span<const physics::PlacedStone> measured_placed,
+                                          std::span<const Vector3> avoid_positions,
                                           std::optional<PhysicsBaseline>& baseline_cache) const {
   const auto& s = settings_;
   PlanResult result;
@@ -850,12 +852,23 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   detail::parallel_for(poses.size(), s.threads,
                        [&](std::size_t i) { verdicts[i] = heuristics_verdict(poses[i]); });
   std::vector<PoseCandidate> survivors;
+  // A place that failed on the machine (the held stone met an obstacle there) is not proposed
+  // again: the same plan would only repeat the contact.
+  const auto avoided = [&](const Transform& pose) {
+    return std::any_of(avoid_positions.begin(), avoid_positions.end(), [&](const Vector3& p) {
+      return (pose.translation() - p).norm() < s.avoid_radius_m;
+    });
+  };
+  std::size_t avoided_count = 0;
   for (std::size_t i = 0; i < poses.size(); ++i) {
-    if (verdicts[i] == kPass)
-      survivors.push_back(poses[i]);
-    else
+    if (verdicts[i] != kPass)
       ++result.rejections[kVerdictNames[int(verdicts[i])]];
+    else if (avoided(poses[i].pose))
+      ++avoided_count;
+    else
+      survivors.push_back(poses[i]);
   }
+  if (avoided_count > 0) result.rejections["avoided"] += avoided_count;
   stage("heuristics", survivors.size());
   if (survivors.empty()) {
     result.status = PlanStatus::kAllRejected;

@@ -93,6 +93,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("max_rise_m", s.max_rise_m, kNonNegative);
   integer("seat_tries", s.seat_tries, kAtLeastOne);
   real("seat_separation_m", s.seat_separation_m, kNonNegative);
+  real("avoid_radius_m", s.avoid_radius_m, kNonNegative);
   flag("snug_seats", s.snug_seats);
   flag("fill_filled_slots", s.fill_filled_slots);
   flag("centre_through_stones", s.centre_through_stones);

@@ -1,6 +1,8 @@
 #include "drystone/tasks/services.hpp"
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 
 #include "drystone/model/assert.hpp"
 
@@ -19,6 +21,45 @@ model::JointVector Trajectory::sample(double t_s) const {
   for (std::size_t j = 0; j < q.size(); ++j)
     q[j] = lo->position[j] + a * (hi->position[j] - lo->position[j]);
   return q;
+}
+
+std::optional<double> Trajectory::guarded_remaining_at(const model::JointVector& q) const {
+  if (!guarded_from_s || guarded_remaining_m.size() != points.size() || points.empty())
+    return std::nullopt;
+  // Slew (0) and rotator (6) are angles that may be written a turn away.
+  const auto difference = [](const model::JointVector& a, const model::JointVector& b) {
+    Eigen::Matrix<double, model::kJointCount, 1> d;
+    for (std::size_t j = 0; j < model::kJointCount; ++j) {
+      d[static_cast<Eigen::Index>(j)] = a[j] - b[j];
+      if (j == 0 || j == 6)
+        d[static_cast<Eigen::Index>(j)] = std::remainder(a[j] - b[j], 2.0 * M_PI);
+    }
+    return d;
+  };
+  std::optional<double> best_remaining;
+  double best_distance = std::numeric_limits<double>::infinity();
+  std::size_t first = 0;
+  while (first < points.size() && points[first].t_s < *guarded_from_s - 1e-9) ++first;
+  for (std::size_t k = first; k < points.size(); ++k) {
+    // The segment from point k to k+1 (or point k alone at the end): the nearest point on it.
+    const auto to_q = difference(q, points[k].position);
+    double a = 0.0;
+    if (k + 1 < points.size()) {
+      const auto along = difference(points[k + 1].position, points[k].position);
+      const double length2 = along.squaredNorm();
+      if (length2 > 0.0) a = std::clamp(to_q.dot(along) / length2, 0.0, 1.0);
+      const double distance = (to_q - a * along).norm();
+      if (distance < best_distance) {
+        best_distance = distance;
+        best_remaining =
+            guarded_remaining_m[k] + a * (guarded_remaining_m[k + 1] - guarded_remaining_m[k]);
+      }
+    } else if (to_q.norm() < best_distance) {
+      best_distance = to_q.norm();
+      best_remaining = guarded_remaining_m[k];
+    }
+  }
+  return best_remaining;
 }
 
 std::string_view to_string(ServiceStatus status) {

@@ -45,6 +45,14 @@ class World final : public dt::WorldService {
     r.ranked.push_back({"s1", drystone::model::Transform::Identity(), 0.1, ""});
     return r;
   }
+  dt::PlacementResult plan_placement_for(const std::string& id,
+                                         const std::vector<drystone::model::Vector3>&, std::size_t,
+                                         const dt::CancellationToken&) override {
+    dt::PlacementResult r;
+    r.status = dt::ServiceStatus::kOk;
+    r.ranked.push_back({id, drystone::model::Transform::Identity(), 0.1, ""});
+    return r;
+  }
   void exclude_stone(const std::string&) override {}
   dt::ServiceStatus relocalize(const std::string&, const dt::CancellationToken&) override {
     return dt::ServiceStatus::kOk;

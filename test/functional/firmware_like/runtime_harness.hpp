@@ -99,6 +99,21 @@ class FakeWorld final : public dt::WorldService {
     if (r.ranked.size() > top_k) r.ranked.resize(top_k);
     return r;
   }
+  bool no_replacement{false};  ///< plan_placement_for finds no other placement
+  dt::PlacementResult plan_placement_for(const std::string& id,
+                                         const std::vector<model::Vector3>& avoid, std::size_t,
+                                         const dt::CancellationToken&) override {
+    log("plan_for " + id + " avoid " + std::to_string(avoid.size()));
+    if (no_replacement)
+      return {dt::ServiceStatus::kNoSolution, {}, "all_rejected: every pose avoided"};
+    // Half a metre further along x for every target that failed.
+    model::Transform target = model::Transform::Identity();
+    target.translation() = model::Vector3(0.5 * static_cast<double>(avoid.size()), 0.0, 0.0);
+    dt::PlacementResult r;
+    r.status = dt::ServiceStatus::kOk;
+    r.ranked.push_back({id, target, 0.2, "replanned"});
+    return r;
+  }
   void exclude_stone(const std::string& id) override {
     std::lock_guard l(m);
     excluded.insert(id);
@@ -188,6 +203,15 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       if (place_guarded_from_s) {
         p.trajectory.guarded_from_s = place_guarded_from_s;
         p.trajectory.guarded_length_m = place_guarded_length_m;
+        if (place_guarded_m_per_rad > 0.0) {
+          // The motion service's distances to the release pose, from the slew still to go.
+          const double end = p.trajectory.points.back().position[0];
+          for (const auto& pt : p.trajectory.points)
+            p.trajectory.guarded_remaining_m.push_back(pt.t_s >= *place_guarded_from_s - 1e-9
+                                                           ? place_guarded_m_per_rad *
+                                                                 (end - pt.position[0])
+                                                           : 0.0);
+        }
       }
       std::lock_guard l(world_.m);
       world_.placed_last = req.stone_id;
@@ -202,6 +226,9 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// The Place motion's guarded set-down (tasks::Trajectory::guarded_from_s; unset: none).
   std::optional<double> place_guarded_from_s;
   double place_guarded_length_m{0.3};
+  /// > 0: the place's guarded points carry guarded_remaining_m, this many m per rad of slew
+  /// still to go (else the runtime estimates the height from the time).
+  double place_guarded_m_per_rad{0.0};
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

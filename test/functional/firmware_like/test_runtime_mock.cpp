@@ -210,11 +210,16 @@ TEST(RuntimeMock, TheJawsOpenToTheReleaseOpeningBeforeTheArmRetreats) {
 namespace {
 std::optional<dh::Time> start_guarded_place(Rig& rig) {
   rig.gm.place_guarded_from_s = 1.5;
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
   rig.command("start");
   if (!rig.run_until([&] { return rig.state() == State::kPlace && rig.runtime->following(); }))
     return std::nullopt;
-  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
   return rig.t;
+}
+
+bool called(Rig& rig, const std::string& call) {
+  std::lock_guard l(rig.world.m);
+  return std::find(rig.world.calls.begin(), rig.world.calls.end(), call) != rig.world.calls.end();
 }
 }  // namespace
 
@@ -252,6 +257,87 @@ TEST(RuntimeMock, AContactFarAboveTheReleasePoseIsAnObstacleAndSafeStopsWithTheS
       << rig.runtime->machine().stop_reason();
   EXPECT_TRUE(rig.machine.grapple().grapple_state().holding) << "the grapple kept its grip";
   EXPECT_EQ(rig.runtime->stats().set_down_contacts, 0U);
+  EXPECT_EQ(rig.runtime->stats().obstacle_contacts, 1U);
+  EXPECT_EQ(rig.count_log("\"height_from\":\"time\""), 1U);  // no distances given
+}
+
+TEST(RuntimeMock, TheHeightAboveTheReleasePoseIsReadAtTheMeasuredJoints) {
+  // The same contact as the obstacle's above, 1.8 s in: by the time into the set-down 0.24 m
+  // above the release pose, but the motion service's distances at the measured joints say
+  // about 1 cm (a descent that covers most of its height early): the support, released there.
+  Rig rig(1);
+  rig.gm.place_guarded_m_per_rad = 0.1;
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  const dh::Time started = *begun;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 1800ms; }));
+  rig.machine.set_grapple_load({0.0, 0.0, -300.0});
+  ASSERT_TRUE(rig.run_until([&] { return rig.count_log("set_down_contact") > 0; }, 200ms));
+  EXPECT_EQ(rig.count_log("\"height_from\":\"joints\""), 1U);
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 30s));
+  EXPECT_EQ(rig.runtime->stats().set_down_contacts, 1U);
+  EXPECT_EQ(rig.runtime->stats().obstacle_contacts, 0U);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+}
+
+TEST(RuntimeMock, ACarryThatMeetsAnObstacleStopsAndTheResetPlacesTheHeldStoneElsewhere) {
+  // 0.6 s into the carry (before the set-down), a wall stone pushes the held 1 t stone: the arm
+  // stops at once with the stone held. After the operator's reset the stone is re-localised in
+  // the grapple and planned a new placement that avoids the target that failed.
+  Rig rig(1);
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  const dh::Time started = *begun;
+  const double slew_start = rig.machine.true_position()[0];
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 600ms; }));
+  EXPECT_EQ(rig.count_log("carry_contact"), 0U);  // a stone hanging still: no contact
+  rig.machine.set_grapple_load({3000.0, 0.0, -9810.0});
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("carry met an obstacle"), std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_EQ(rig.count_log("carry_contact"), 1U);
+  EXPECT_EQ(rig.runtime->stats().obstacle_contacts, 1U);
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding) << "the grapple kept its grip";
+  EXPECT_FALSE(rig.runtime->following());
+  for (int i = 0; i < 25; ++i) rig.cycle();
+  EXPECT_LT(rig.machine.true_position()[0] - slew_start, 0.15);  // early in the 0.3 rad slew
+
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});  // free again (the stone was backed off)
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until_state(State::kLift, 1s));
+  ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->following(); }, 60s));
+  EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
+  EXPECT_EQ(rig.count_log("\"event\":\"replanned\""), 1U);
+  EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementSafeStopsAgainWithTheStoneHeld) {
+  // The set-down meets an obstacle 0.24 m above the release pose; after the reset the planner
+  // finds no other placement for the held stone: a safe stop that says so, the grip kept.
+  Rig rig(1);
+  rig.world.no_replacement = true;
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  const dh::Time started = *begun;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 1800ms; }));
+  rig.machine.set_grapple_load({2500.0, 0.0, -9810.0});
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 60s));
+  EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("no other placement for the held s1"),
+            std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  EXPECT_EQ(rig.runtime->stats().placements_replanned, 0U);
 }
 
 TEST(RuntimeMock, SurveyStreamsItsSweepAcrossTheSiteBeforeTheStonesAreDetected) {

@@ -95,6 +95,30 @@ TEST(PlacementPlanner, FirstStoneGoesToAWallEndInsideTheFacesAndIsStable) {
   EXPECT_TRUE(again.ranked.front().settled_site_T_stone.isApprox(best.settled_site_T_stone, 1e-9));
 }
 
+TEST(PlacementPlanner, APlaceThatFailedOnTheMachineIsNotProposedAgain) {
+  // The held stone met an obstacle at its first placement: planned again for that stone alone,
+  // avoiding where it failed, it goes at least avoid_radius_m away (or the status says none).
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(1);
+  PlannerSettings settings;
+  settings.threads = 2;
+  const PlacementPlanner planner(wall, terrain, settings);
+  const std::vector<std::size_t> held = {0};
+  const auto first = planner.plan(inventory.attributes, held, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  const Vector3 failed = first.ranked.front().site_T_stone.translation();
+  const std::vector<Vector3> avoid = {failed};
+  const auto again = planner.plan(inventory.attributes, held, {}, avoid);
+  EXPECT_GT(again.rejections.count("avoided") ? again.rejections.at("avoided") : 0U, 0U);
+  ASSERT_EQ(again.status, PlanStatus::kPlaced) << again.reason;  // the wall has other places
+  for (const auto& p : again.ranked)
+    EXPECT_GE((p.site_T_stone.translation() - failed).norm(), settings.avoid_radius_m - 0.1)
+        << "ICP may move a pose a little after the check";
+  EXPECT_GE((again.ranked.front().site_T_stone.translation() - failed).norm(),
+            settings.avoid_radius_m);
+}
+
 TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
   // Course poses only (no descriptor matches): a 0.8 x 0.45 x 0.3 block on empty ground.
   const auto terrain = testing::flat_terrain();

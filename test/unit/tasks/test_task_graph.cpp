@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <condition_variable>
 #include <mutex>
 #include <set>
@@ -14,6 +15,7 @@
 #include "drystone/tasks/task_graph.hpp"
 
 using namespace drystone::tasks;
+namespace model = drystone::model;
 using namespace std::chrono_literals;
 
 namespace {
@@ -315,4 +317,32 @@ TEST(Trajectory, SamplesLinearlyAndClampsAtTheEnds) {
   EXPECT_DOUBLE_EQ(t.sample(-1.0)[1], 0.0);
   EXPECT_DOUBLE_EQ(t.sample(5.0)[1], 1.0);
   EXPECT_DOUBLE_EQ(t.duration_s(), 2.0);
+}
+
+TEST(Trajectory, TheHeightAboveTheReleasePoseIsReadAtTheMeasuredJoints) {
+  // A 1 s carry (slew 0 -> 1 rad), then a 2 s guarded set-down (boom 0 -> 0.4 rad) over 0.3 m.
+  Trajectory t;
+  const auto point = [](double t_s, double slew, double boom) {
+    TrajectoryPoint p{t_s, {}};
+    p.position[0] = slew;
+    p.position[1] = boom;
+    return p;
+  };
+  t.points = {point(0.0, 0.0, 0.0), point(1.0, 1.0, 0.0), point(2.0, 1.0, 0.2),
+              point(3.0, 1.0, 0.4)};
+  EXPECT_FALSE(t.guarded_remaining_at(t.points[2].position).has_value());  // no distances
+  t.guarded_from_s = 1.0;
+  t.guarded_length_m = 0.3;
+  t.guarded_remaining_m = {0.0, 0.3, 0.12, 0.0};  // not linear in time: the profile's shape
+  model::JointVector q{};
+  q[0] = 1.0;
+  q[1] = 0.1;  // halfway between the set-down's first two points
+  ASSERT_TRUE(t.guarded_remaining_at(q).has_value());
+  EXPECT_NEAR(*t.guarded_remaining_at(q), 0.21, 1e-9);
+  q[0] = 1.0 + 2.0 * M_PI;  // the slew written a turn away: the same pose
+  q[1] = 0.4;
+  EXPECT_NEAR(*t.guarded_remaining_at(q), 0.0, 1e-9);
+  q[1] = 0.3;
+  q[2] = 0.01;  // a little off the path (tracking error): the nearest point of it
+  EXPECT_NEAR(*t.guarded_remaining_at(q), 0.06, 1e-9);
 }

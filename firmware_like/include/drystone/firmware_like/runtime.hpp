@@ -21,6 +21,7 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -128,6 +129,14 @@ struct RuntimeConfig {
   double set_down_contact_min_N{500.0};
   int set_down_contact_cycles{2};
   double set_down_contact_early_m{0.12};
+  /// Place's guarded carry: before its set-down, a change of the wrist force reading from what
+  /// it read as the carry began of more than carry_contact_fraction of that reading, and at
+  /// least carry_contact_min_N, for carry_contact_cycles consecutive cycles, is an obstacle:
+  /// the arm stops and the work fails (SafeStop, stone held). Looser than the set-down's: the
+  /// carry swings the stone (a real arm's inertial load).
+  double carry_contact_fraction{0.3};
+  double carry_contact_min_N{1000.0};
+  int carry_contact_cycles{3};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
@@ -139,7 +148,9 @@ struct RuntimeStats {
   std::uint64_t commands_refused{0};
   std::uint64_t alerts{0};
   std::optional<hal::Time> first_stop_command;  ///< first cycle a stop ramp was commanded
-  std::uint64_t set_down_contacts{0};  ///< guarded set-downs ended by contact before their end
+  std::uint64_t set_down_contacts{0};     ///< guarded set-downs ended by contact before their end
+  std::uint64_t obstacle_contacts{0};     ///< carries and set-downs stopped on an obstacle
+  std::uint64_t placements_replanned{0};  ///< held stones given a new placement after one failed
   hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
 };
 
@@ -207,9 +218,17 @@ class Runtime {
     /// in a row a contact has been seen since.
     std::optional<Eigen::Vector3d> guarded_tare_N;
     int contact_cycles{0};
+    /// The same for the carry before the set-down (from the motion's first reading).
+    std::optional<Eigen::Vector3d> carry_tare_N;
+    int carry_contact_cycles{0};
   };
   /// Place's guarded set-down: true once a contact ends it (see RuntimeConfig).
   bool set_down_contact(hal::Time now);
+  /// Place's guarded carry: true once an obstacle contact stops it (see RuntimeConfig).
+  bool carry_contact(hal::Time now);
+  /// A build Place that met an obstacle with the stone held: its target is not tried again for
+  /// that stone, and the next Place of the held stone re-plans its placement first.
+  void remember_failed_target();
   void detect_faults(hal::Time now);
   void take_operator_input(hal::Time now);
   void execute_command(hal::Time now, const std::string& line);
@@ -256,6 +275,10 @@ class Runtime {
     bool reconstructed{false};
   };
   std::optional<DigitizeHeld> digitize_held_;
+  /// Per stone, the targets (site frame, m) where its place met an obstacle; and the held stone
+  /// whose next Place re-plans its placement (plan_placement_for, avoiding those).
+  std::map<std::string, std::vector<model::Vector3>> failed_targets_;
+  std::optional<std::string> replan_held_;
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;

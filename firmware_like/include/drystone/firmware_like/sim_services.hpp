@@ -307,6 +307,10 @@ class SimWorldService final : public tasks::WorldService {
                                         const tasks::CancellationToken& cancel) override;
   tasks::PlacementResult plan_placement(std::size_t top_k,
                                         const tasks::CancellationToken& cancel) override;
+  tasks::PlacementResult plan_placement_for(const std::string& stone_id,
+                                            const std::vector<model::Vector3>& avoid_m,
+                                            std::size_t top_k,
+                                            const tasks::CancellationToken& cancel) override;
   void exclude_stone(const std::string& stone_id) override;
   tasks::ServiceStatus relocalize(const std::string& placed_stone,
                                   const tasks::CancellationToken& cancel) override;
@@ -355,6 +359,11 @@ class SimWorldService final : public tasks::WorldService {
   std::size_t sweep_used_{0};  ///< the last SimLidarFeed sweep a perception step consumed
   /// The survey's cluster of each stone it detected (simulator index), site frame, with the
   /// points around it that lie on no detection (the ground), for the ICP's own ground fit.
+  /// plan_placement and plan_placement_for: `only` empty plans among every stone not placed or
+  /// excluded, else that stone alone.
+  tasks::PlacementResult plan_among(const std::string& only,
+                                    const std::vector<model::Vector3>& avoid_m, std::size_t top_k,
+                                    const tasks::CancellationToken& cancel);
   struct SurveyedStone {
     model::PointCloud cluster;  ///< the detection's own points
     model::PointCloud points;

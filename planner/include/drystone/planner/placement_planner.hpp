@@ -101,6 +101,9 @@ struct PlannerSettings {
   /// slide, then on the next best ones (at least seat_separation_m apart) until one passes.
   int seat_tries{4};
   double seat_separation_m{0.10};
+  /// plan()'s avoid_positions: a pose whose stone origin lies within this distance of one of
+  /// them is rejected (stage "avoided"), m.
+  double avoid_radius_m{0.3};
   /// Snug seats (not in the paper): the first seats tried are the two ends of the run of slide
   /// positions at the lowest seat height (within snug_tolerance_m), i.e. tight against the
   /// neighbour on either side, nearer end first; then the rest by least lift.
@@ -255,9 +258,12 @@ class PlacementPlanner {
                    PlannerSettings settings = {});
 
   /// Plans the next stone among `available` (indices into `attributes`) given the as-built wall.
+  /// `avoid_positions` (site frame, m): places already tried that failed on the machine (a held
+  /// stone met an obstacle there); no pose within avoid_radius_m of one is proposed again.
   PlanResult plan(const std::vector<StoneAttributes>& attributes,
                   std::span<const std::size_t> available,
-                  std::span<const physics::PlacedStone> placed) const;
+                  std::span<const physics::PlacedStone> placed,
+                  std::span<const model::Vector3> avoid_positions = {}) const;
 
   /// Runs the stability and fit heuristics and the scoring on a pose exactly as given (no
   /// adjustment, ICP or physics), against the rim point on the nearer face at the stone's
@@ -286,6 +292,7 @@ class PlacementPlanner {
                           const std::vector<StoneAttributes>& attributes,
                           std::span<const std::size_t> available,
                           std::span<const physics::PlacedStone> placed,
+                          std::span<const model::Vector3> avoid_positions,
                           std::optional<PhysicsBaseline>& baseline) const;
 
   const WallGeometry& wall_;

@@ -35,6 +35,15 @@ struct Trajectory {
   /// arm and releases there). Unset: no guarded part, the motion runs to its end.
   std::optional<double> guarded_from_s;
   double guarded_length_m{0.0};
+  /// Empty, or one value per point: for the points of the guarded part, the grapple's
+  /// straight-line distance from that point's pose to the release pose (the guarded part's
+  /// end), m; 0 elsewhere. The runtime reads it at the measured joints where a contact stops
+  /// the descent (without it, it estimates the height from the time into the guarded part).
+  std::vector<double> guarded_remaining_m;
+  /// The height above the release pose at measured joints `q`: guarded_remaining_m
+  /// interpolated at the point of the guarded part's joint path nearest to q (joint-space
+  /// distance, slew and rotator wrapped). nullopt without guarded_remaining_m.
+  std::optional<double> guarded_remaining_at(const model::JointVector& q) const;
   double duration_s() const { return points.empty() ? 0.0 : points.back().t_s; }
   /// Linear interpolation at t (clamped to the ends). Empty trajectory: precondition violation.
   model::JointVector sample(double t_s) const;
@@ -109,6 +118,13 @@ class WorldService {
                                          const CancellationToken& cancel) = 0;
   /// Plans the next placement (top_k best solutions), leaving out excluded stones.
   virtual PlacementResult plan_placement(std::size_t top_k, const CancellationToken& cancel) = 0;
+  /// Plans a new placement for one stone only, the one in the grapple, after its place failed
+  /// on the machine: no solution within the planner's avoid radius of any of `avoid_m` (site
+  /// frame, m; the targets that failed) is proposed. Same statuses as plan_placement.
+  virtual PlacementResult plan_placement_for(const std::string& stone_id,
+                                             const std::vector<model::Vector3>& avoid_m,
+                                             std::size_t top_k,
+                                             const CancellationToken& cancel) = 0;
   /// Leaves a stone out of further planning (skipped by the operator).
   virtual void exclude_stone(const std::string& stone_id) = 0;
   /// Rescans the wall, refines the pose of `placed_stone` (may be empty) and updates the
