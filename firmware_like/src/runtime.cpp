@@ -853,7 +853,7 @@ void Runtime::advance_job(hal::Time now) {
         // The held stone (or the grapple) met something on the way: stop at once, keep the
         // grip. Streamed on, the motion would push a wall stone aside (the simulated 12-stone
         // run's carry after a reset pushed one 7.6 cm).
-        const Eigen::Vector3d change = grapple_.load_N - *follow_->carry_tare_N;
+        const Eigen::Vector3d change = guard_load(now) - *follow_->carry_tare_N;
         log_.write(now, "runtime",
                    "\"event\":\"carry_contact\",\"stone\":" + json_string(j.stone) +
                        ",\"force_change_N\":" + num(change.norm()) + ",\"free_load_N\":" +
@@ -878,7 +878,7 @@ void Runtime::advance_job(hal::Time now) {
         const std::optional<double> measured =
             joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
         const double remaining_m = measured ? *measured : (1.0 - progress) * t.guarded_length_m;
-        const double change_N = (grapple_.load_N - *follow_->guarded_tare_N).norm();
+        const double change_N = (guard_load(now) - *follow_->guarded_tare_N).norm();
         log_.write(now, "runtime",
                    "\"event\":\"set_down_contact\",\"stone\":" + json_string(j.stone) +
                        ",\"force_change_N\":" + num(change_N) +
@@ -1013,15 +1013,28 @@ bool Runtime::set_down_contact(hal::Time now) {
   }
   // The reference is taken as the guarded part begins: the stone hangs in free air there, so
   // the reading is its weight as the sensor sees it (no stone mass from the model needed).
+  const Eigen::Vector3d load = guard_load(now);
   if (!f.guarded_tare_N) {
-    f.guarded_tare_N = grapple_.load_N;
+    f.guarded_tare_N = load;
     return false;
   }
-  const double change = (grapple_.load_N - *f.guarded_tare_N).norm();
+  const double change = (load - *f.guarded_tare_N).norm();
   const double limit = std::max(config_.set_down_contact_min_N,
                                 config_.set_down_contact_fraction * f.guarded_tare_N->norm());
   f.contact_cycles = change > limit ? f.contact_cycles + 1 : 0;
   return f.contact_cycles >= config_.set_down_contact_cycles;
+}
+
+Eigen::Vector3d Runtime::guard_load(hal::Time now) const {
+  // In the site frame when the motion gives the grapple's orientation along it (the nearest
+  // point of the path to the measured joints, a few seconds around the streamed time: the
+  // measured pose lags the setpoints); else as measured, in the grapple frame.
+  const tasks::Trajectory& t = follow_->trajectory;
+  const double ts = secs(now - follow_->start);
+  if (joints_.valid)
+    if (const auto site_R_grapple = t.site_R_grapple_at(joints_.position, ts - 3.0, ts + 1.0))
+      return *site_R_grapple * grapple_.load_N;
+  return grapple_.load_N;
 }
 
 bool Runtime::carry_contact(hal::Time now) {
@@ -1034,11 +1047,12 @@ bool Runtime::carry_contact(hal::Time now) {
     return false;
   }
   // The reference is the first reading of the motion: the stone hangs still after the lift.
+  const Eigen::Vector3d load = guard_load(now);
   if (!f.carry_tare_N) {
-    f.carry_tare_N = grapple_.load_N;
+    f.carry_tare_N = load;
     return false;
   }
-  const double change = (grapple_.load_N - *f.carry_tare_N).norm();
+  const double change = (load - *f.carry_tare_N).norm();
   const double limit = std::max(config_.carry_contact_min_N,
                                 config_.carry_contact_fraction * f.carry_tare_N->norm());
   f.carry_contact_cycles = change > limit ? f.carry_contact_cycles + 1 : 0;

@@ -1361,6 +1361,11 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
     }
     if (seg.name == "set_down") guarded_end = out.points.size() - 1;
   }
+  // The grapple's orientation along the path: the runtime reads the wrist force in the site
+  // frame with it (the carry tilts and turns the grapple; the stone's weight does not change).
+  out.site_R_grapple.reserve(out.points.size());
+  for (const auto& p : out.points)
+    out.site_R_grapple.emplace_back((site_T_base_ * kinematics_.forward(p.position)).linear());
   if (out.guarded_from_s && guarded_end) {
     // How far each point of the guarded part is from the release pose (the set-down's end):
     // the runtime reads it at the measured joints where a contact stops the descent.

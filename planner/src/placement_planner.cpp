@@ -270,6 +270,10 @@ struct PoseChecks {
   // fill_filled_slots: the upper surface in its middle stands at least at the stone's
   // mid-height at two of three places along the stone) is no slot: the stone closes against
   // the stone on the other face.
+  // How far a centred through stone may stand back from each face.
+  double centred_gap() const {
+    return std::max(s.through_stone_tolerance_m, s.centred_through_max_gap_m);
+  }
   bool blocks_opposite_face(const StoneAttributes& a, const Transform& pose) const {
     double gap[2] = {1e300, 1e300};  // to side 0 (s > 0) and side 1 faces
     double u_lo = 1e300, u_hi = -1e300, z_lo = 1e300, z_hi = -1e300;
@@ -285,6 +289,9 @@ struct PoseChecks {
     }
     const int far = gap[0] > gap[1] ? 0 : 1;
     const double other = gap[far];
+    // A centred through stone binds both faces, standing back at most the centred gap from
+    // each.
+    if (s.centre_through_stones && std::max(gap[0], gap[1]) <= centred_gap() + 1e-6) return false;
     if (!(other > s.through_stone_tolerance_m && other < s.min_opposite_slot_m)) return false;
     if (!s.fill_filled_slots) return true;
     const double mid_z = 0.5 * (z_lo + z_hi);
@@ -733,7 +740,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
         const WallCoordinates w = wall_.to_wall(pose * v);
         room = std::min(room, wall_.half_width(w.z) + (rim.side == 0 ? w.s : -w.s));
       }
-      if (room > s.through_stone_tolerance_m && room <= 2.0 * s.through_stone_tolerance_m)
+      if (room > s.through_stone_tolerance_m && room <= 2.0 * checks.centred_gap())
         pose.translation() += 0.5 * room * inward;
     }
     Vector3 along = rim.tangent;

@@ -23,43 +23,55 @@ model::JointVector Trajectory::sample(double t_s) const {
   return q;
 }
 
-std::optional<double> Trajectory::guarded_remaining_at(const model::JointVector& q) const {
-  if (!guarded_from_s || guarded_remaining_m.size() != points.size() || points.empty())
-    return std::nullopt;
+std::optional<Trajectory::PathPosition> Trajectory::nearest(const model::JointVector& q,
+                                                            double from_s, double to_s) const {
   // Slew (0) and rotator (6) are angles that may be written a turn away.
   const auto difference = [](const model::JointVector& a, const model::JointVector& b) {
     Eigen::Matrix<double, model::kJointCount, 1> d;
     for (std::size_t j = 0; j < model::kJointCount; ++j) {
-      d[static_cast<Eigen::Index>(j)] = a[j] - b[j];
-      if (j == 0 || j == 6)
-        d[static_cast<Eigen::Index>(j)] = std::remainder(a[j] - b[j], 2.0 * M_PI);
+      const double dq = a[j] - b[j];
+      d[static_cast<Eigen::Index>(j)] = (j == 0 || j == 6) ? std::remainder(dq, 2.0 * M_PI) : dq;
     }
     return d;
   };
-  std::optional<double> best_remaining;
+  std::optional<PathPosition> best;
   double best_distance = std::numeric_limits<double>::infinity();
-  std::size_t first = 0;
-  while (first < points.size() && points[first].t_s < *guarded_from_s - 1e-9) ++first;
-  for (std::size_t k = first; k < points.size(); ++k) {
+  for (std::size_t k = 0; k < points.size(); ++k) {
+    if (points[k].t_s < from_s - 1e-9) continue;
+    if (points[k].t_s > to_s + 1e-9) break;
     // The segment from point k to k+1 (or point k alone at the end): the nearest point on it.
     const auto to_q = difference(q, points[k].position);
-    double a = 0.0;
-    if (k + 1 < points.size()) {
+    double a = 0.0, distance = to_q.norm();
+    if (k + 1 < points.size() && points[k + 1].t_s <= to_s + 1e-9) {
       const auto along = difference(points[k + 1].position, points[k].position);
       const double length2 = along.squaredNorm();
       if (length2 > 0.0) a = std::clamp(to_q.dot(along) / length2, 0.0, 1.0);
-      const double distance = (to_q - a * along).norm();
-      if (distance < best_distance) {
-        best_distance = distance;
-        best_remaining =
-            guarded_remaining_m[k] + a * (guarded_remaining_m[k + 1] - guarded_remaining_m[k]);
-      }
-    } else if (to_q.norm() < best_distance) {
-      best_distance = to_q.norm();
-      best_remaining = guarded_remaining_m[k];
+      distance = (to_q - a * along).norm();
     }
+    if (distance < best_distance) best_distance = distance, best = PathPosition{k, a};
   }
-  return best_remaining;
+  return best;
+}
+
+std::optional<double> Trajectory::guarded_remaining_at(const model::JointVector& q) const {
+  if (!guarded_from_s || guarded_remaining_m.size() != points.size() || points.empty())
+    return std::nullopt;
+  const auto at = nearest(q, *guarded_from_s, std::numeric_limits<double>::infinity());
+  if (!at) return std::nullopt;
+  const std::size_t k = at->index;
+  if (k + 1 >= points.size()) return guarded_remaining_m[k];
+  return guarded_remaining_m[k] +
+         at->fraction * (guarded_remaining_m[k + 1] - guarded_remaining_m[k]);
+}
+
+std::optional<Eigen::Quaterniond> Trajectory::site_R_grapple_at(const model::JointVector& q,
+                                                                double from_s, double to_s) const {
+  if (site_R_grapple.size() != points.size() || points.empty()) return std::nullopt;
+  const auto at = nearest(q, from_s, to_s);
+  if (!at) return std::nullopt;
+  const std::size_t k = at->index;
+  if (k + 1 >= points.size()) return site_R_grapple[k];
+  return site_R_grapple[k].slerp(at->fraction, site_R_grapple[k + 1]);
 }
 
 std::string_view to_string(ServiceStatus status) {

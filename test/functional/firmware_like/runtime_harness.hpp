@@ -203,6 +203,13 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       if (place_guarded_from_s) {
         p.trajectory.guarded_from_s = place_guarded_from_s;
         p.trajectory.guarded_length_m = place_guarded_length_m;
+        if (place_tilt_per_rad > 0.0) {
+          // The grapple tilts about the site x axis as the cabin slews.
+          const double slew0 = p.trajectory.points.front().position[0];
+          for (const auto& pt : p.trajectory.points)
+            p.trajectory.site_R_grapple.emplace_back(Eigen::AngleAxisd(
+                place_tilt_per_rad * (pt.position[0] - slew0), Eigen::Vector3d::UnitX()));
+        }
         if (place_guarded_m_per_rad > 0.0) {
           // The motion service's distances to the release pose, from the slew still to go.
           const double end = p.trajectory.points.back().position[0];
@@ -229,6 +236,9 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// > 0: the place's guarded points carry guarded_remaining_m, this many m per rad of slew
   /// still to go (else the runtime estimates the height from the time).
   double place_guarded_m_per_rad{0.0};
+  /// > 0: the place's points carry site_R_grapple, the grapple tilted this many rad about the
+  /// site x axis per rad of slew from the start.
+  double place_tilt_per_rad{0.0};
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

@@ -280,6 +280,40 @@ TEST(RuntimeMock, TheHeightAboveTheReleasePoseIsReadAtTheMeasuredJoints) {
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
 }
 
+// The carry tilts the grapple 4 rad per rad of slew (0.6 rad by the set-down): the wrist force
+// sensor, in the grapple frame, sees the 1 t stone's weight turn by 34 deg (5.7 kN of change)
+// although nothing touches it. Returns whether the place got to its retreat without a stop.
+namespace {
+bool carry_with_tilting_grapple(Rig& rig, bool orientations_given) {
+  constexpr double kTiltPerRad = 4.0;
+  rig.gm.place_tilt_per_rad = orientations_given ? kTiltPerRad : 0.0;
+  if (!start_guarded_place(rig)) return false;
+  const double slew_start = rig.machine.true_position()[0];
+  return rig.run_until(
+             [&] {
+               const double tilt = kTiltPerRad * (rig.machine.true_position()[0] - slew_start);
+               const Eigen::Matrix3d site_R_grapple =
+                   Eigen::AngleAxisd(tilt, Eigen::Vector3d::UnitX()).toRotationMatrix();
+               rig.machine.set_grapple_load(site_R_grapple.transpose() *
+                                            Eigen::Vector3d(0.0, 0.0, -9810.0));
+               return rig.runtime->retreating() || rig.state() == State::kSafeStop;
+             },
+             60s) &&
+         rig.state() != State::kSafeStop;
+}
+}  // namespace
+
+TEST(RuntimeMock, TheCarryGuardReadsTheWristForceInTheSiteFrameAsTheGrappleTilts) {
+  Rig rig(1);
+  EXPECT_TRUE(carry_with_tilting_grapple(rig, true)) << rig.runtime->machine().stop_reason();
+  EXPECT_EQ(rig.count_log("carry_contact"), 0U);
+  EXPECT_EQ(rig.count_log("set_down_contact"), 0U);  // nor the set-down (still tilting)
+  // Without the orientations the turning weight reads as an obstacle.
+  Rig blind(1);
+  EXPECT_FALSE(carry_with_tilting_grapple(blind, false));
+  EXPECT_EQ(blind.count_log("carry_contact"), 1U);
+}
+
 TEST(RuntimeMock, ACarryThatMeetsAnObstacleStopsAndTheResetPlacesTheHeldStoneElsewhere) {
   // 0.6 s into the carry (before the set-down), a wall stone pushes the held 1 t stone: the arm
   // stops at once with the stone held. After the operator's reset the stone is re-localised in

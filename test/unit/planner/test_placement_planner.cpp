@@ -186,6 +186,40 @@ TEST(PlacementPlanner, AStoneALittleNarrowerThanTheWallIsCentredAsAThroughStone)
   EXPECT_GE(y_min + 0.5, -0.01);
 }
 
+TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFace) {
+  // A 0.78 m cube on the 1 m wall leaves 22 cm before the other face: refused centred within
+  // the 8 cm tolerance, placed as a through stone within 12 cm of both faces with
+  // centred_through_max_gap_m 0.12.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("cube", testing::subdivide(testing::centred_box(0.78, 0.78, 0.78), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;
+  settings.centre_through_stones = true;
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_NE(refused.status, PlanStatus::kPlaced);
+  settings.centred_through_max_gap_m = 0.12;
+  const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(centred.status, PlanStatus::kPlaced) << centred.reason << " " << [&] {
+    std::string r;
+    for (const auto& [k, v] : centred.rejections) r += k + "=" + std::to_string(v) + " ";
+    return r;
+  }();
+  double y_min = 1e300, y_max = -1e300;
+  for (const auto& v : attributes[0].hull.vertices) {
+    const Vector3 p = centred.ranked.front().site_T_stone * v;
+    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
+  }
+  EXPECT_LE(0.5 - y_max, 0.12 + 0.01);
+  EXPECT_LE(y_min + 0.5, 0.12 + 0.01);
+  EXPECT_GE(0.5 - y_max, 0.05);  // centred, not against one face
+  EXPECT_GE(y_min + 0.5, 0.05);
+}
+
 TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
   // 1.6 x 1.4 x 1.2 m on the 1 m wall: no orientation fits between the faces.
   const auto terrain = testing::flat_terrain();

@@ -226,6 +226,8 @@ class Runtime {
   bool set_down_contact(hal::Time now);
   /// Place's guarded carry: true once an obstacle contact stops it (see RuntimeConfig).
   bool carry_contact(hal::Time now);
+  /// The wrist force reading the guards compare (see carry_contact).
+  Eigen::Vector3d guard_load(hal::Time now) const;
   /// A build Place that met an obstacle with the stone held: its target is not tried again for
   /// that stone, and the next Place of the held stone re-plans its placement first.
   void remember_failed_target();

@@ -49,6 +49,12 @@ struct PlannerSettings {
   /// it a stone 8-16 cm narrower than the wall is a "slot no stone fills" and is refused (the
   /// big stones of paper-wall, 0.9-1.03 m across in a 1.0-1.2 m wall). Off by default.
   bool centre_through_stones{false};
+  /// With centre_through_stones: a centred through stone may stand back up to this far from
+  /// each face (m); it is then moved across when it leaves up to twice this before the other
+  /// face, and counts as a through stone. At most through_stone_tolerance_m (the default, 0):
+  /// only stones 8-16 cm narrower than the wall. 0.12 takes the big paper-wall stones that
+  /// leave 17-30 cm in the 1.2 m base.
+  double centred_through_max_gap_m{0.0};
   /// A slot the other face's stones already fill (the upper surface in its middle at least at
   /// the stone's mid-height) does not count: the stone closes against them. Off: not yet measured
   /// on its own (the one 3-seed run had a scoring bug, since fixed).

@@ -44,6 +44,23 @@ struct Trajectory {
   /// interpolated at the point of the guarded part's joint path nearest to q (joint-space
   /// distance, slew and rotator wrapped). nullopt without guarded_remaining_m.
   std::optional<double> guarded_remaining_at(const model::JointVector& q) const;
+  /// Empty, or one per point: the grapple's orientation in the site frame there (forward
+  /// kinematics). The runtime turns the wrist force reading (grapple frame) into the site frame
+  /// with it, so that the held stone's weight does not seem to change as the grapple tilts and
+  /// turns on the carry.
+  std::vector<Eigen::Quaterniond> site_R_grapple;
+  /// site_R_grapple interpolated (slerp) at the point of the path nearest to `q` among the
+  /// points between times `from_s` and `to_s`. nullopt without site_R_grapple.
+  std::optional<Eigen::Quaterniond> site_R_grapple_at(const model::JointVector& q, double from_s,
+                                                      double to_s) const;
+  /// The point of the path between times from_s and to_s nearest to q (joint-space distance,
+  /// slew and rotator wrapped): segment `index` (from point index to index + 1) at `fraction`.
+  struct PathPosition {
+    std::size_t index{0};
+    double fraction{0.0};
+  };
+  std::optional<PathPosition> nearest(const model::JointVector& q, double from_s,
+                                      double to_s) const;
   double duration_s() const { return points.empty() ? 0.0 : points.back().t_s; }
   /// Linear interpolation at t (clamped to the ends). Empty trajectory: precondition violation.
   model::JointVector sample(double t_s) const;
