@@ -556,6 +556,21 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     if (attempt.status == PlanStatus::kPlaced) return attempt;
     last = std::move(attempt);
   }
+  const bool joint_rules = s.min_joint_slot_m > s.joint_tolerance_m || s.snug_joint_max_m > 0.0;
+  if (s.relax_joint_rules_when_stuck && joint_rules) {
+    // A mason short of the ideal stone takes one that leaves a joint open rather than stop.
+    PlannerSettings relaxed = s;
+    relaxed.min_joint_slot_m = 0.0;
+    relaxed.snug_joint_max_m = 0.0;
+    relaxed.relax_joint_rules_when_stuck = false;
+    PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
+                           .plan(attributes, available, placed, avoid_positions);
+    if (again.status == PlanStatus::kPlaced) {
+      again.stage_counts.insert(again.stage_counts.begin(), {"relaxed_joint_rules", 1});
+      return again;
+    }
+    last.reason += "; without the joint rules: " + again.reason;
+  }
   return last;
 }
 

@@ -220,6 +220,29 @@ TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFa
   EXPECT_GE(y_min + 0.5, 0.05);
 }
 
+TEST(PlacementPlanner, AStepStuckOnTheJointRulesIsPlannedAgainWithoutThem) {
+  // Joints must be closed or 10 m wide: no stone on the 4 m wall leaves both of its openings
+  // so, every pose fails the joint rule. With relax_joint_rules_when_stuck the step is planned
+  // again without the rule and places the stone, and says so.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(1);
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.min_joint_slot_m = 10.0;
+  const auto stuck =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, available, {});
+  EXPECT_NE(stuck.status, PlanStatus::kPlaced);
+  EXPECT_GT(stuck.rejections.count("joint_gap"), 0U);
+  settings.relax_joint_rules_when_stuck = true;
+  const auto relaxed =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, available, {});
+  ASSERT_EQ(relaxed.status, PlanStatus::kPlaced) << relaxed.reason;
+  EXPECT_EQ(stage_count(relaxed, "relaxed_joint_rules"), 1U);
+  EXPECT_EQ(relaxed.rejections.count("joint_gap"), 0U);
+}
+
 TEST(PlacementPlanner, AStoneThickerThanTheWallIsRejectedWithAStatus) {
   // 1.6 x 1.4 x 1.2 m on the 1 m wall: no orientation fits between the faces.
   const auto terrain = testing::flat_terrain();

@@ -71,6 +71,10 @@ struct PlannerSettings {
   /// opening per face to close, not several of chance widths (paper-wall seed 1's first course
   /// had joints of 20, 25 and 55 cm on one face). 0: off.
   double snug_joint_max_m{0.0};
+  /// When a step finds nothing with the joint rules above (min_joint_slot_m, snug_joint_max_m),
+  /// it is planned again without them (stage count relaxed_joint_rules 1): late in a wall the
+  /// rules keep out stones that would still stand and cover the face. Off by default.
+  bool relax_joint_rules_when_stuck{false};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
   /// Stones are posed with their most outward point this far inside the face; negative: proud of
