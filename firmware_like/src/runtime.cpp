@@ -774,6 +774,11 @@ void Runtime::poll_work(hal::Time now) {
                                          r.placement.detail);
         } else if (r.motion.status != tasks::ServiceStatus::kOk ||
                    r.motion.trajectory.points.empty()) {
+          // No way to set the held stone down there (e.g. the carry for the measured grasp is
+          // blocked): after the reset it is planned a placement elsewhere, not sent back.
+          if (job_->acts_as() == fsm::WorkKind::kPlace && !job_->retreating &&
+              r.motion.status == tasks::ServiceStatus::kUnreachable)
+            remember_failed_target();
           failed(r.motion.status, r.motion.detail);
         } else {
           if (job_->replanning) {
@@ -1056,14 +1061,23 @@ bool Runtime::carry_contact(hal::Time now) {
   const double limit = std::max(config_.carry_contact_min_N,
                                 config_.carry_contact_fraction * f.carry_tare_N->norm());
   f.carry_contact_cycles = change > limit ? f.carry_contact_cycles + 1 : 0;
-  return f.carry_contact_cycles >= config_.carry_contact_cycles;
+  return f.carry_contact_cycles >= config_.carry_contact_cycles ||
+         change > std::max(limit, config_.carry_contact_hard_N);
 }
 
 void Runtime::remember_failed_target() {
   const Job& j = *job_;
   // Digitize's put-back has only the one goal (where the stone lay); nothing to re-plan.
   if (j.kind != fsm::WorkKind::kPlace || j.index >= placement_.size()) return;
-  failed_targets_[j.stone].push_back(placement_[j.index].site_T_stone.translation());
+  // A re-planned place that fails before it is streamed (no motion there) failed at its new
+  // target, not yet in placement_.
+  const tasks::PlacementResult& replanned = j.r->placement;
+  const bool new_target =
+      j.replanning && replanned.status == tasks::ServiceStatus::kOk && !replanned.ranked.empty();
+  const model::Vector3 target =
+      new_target ? model::Vector3(replanned.ranked.front().site_T_stone.translation())
+                 : model::Vector3(placement_[j.index].site_T_stone.translation());
+  failed_targets_[j.stone].push_back(target);
   replan_held_ = j.stone;
 }
 

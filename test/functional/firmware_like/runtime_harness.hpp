@@ -196,6 +196,11 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs past the stone
       std::lock_guard l(world_.m);
       ++world_.scan_sweeps;
+    } else if (place_unreachable > 0) {
+      --place_unreachable;
+      p.status = dt::ServiceStatus::kUnreachable;
+      p.detail = "no collision-free set-down for the measured grasp";
+      return p;
     } else {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
       // The same angles written a turn away (a planner's wrapped output).
@@ -239,6 +244,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// > 0: the place's points carry site_R_grapple, the grapple tilted this many rad about the
   /// site x axis per rad of slew from the start.
   double place_tilt_per_rad{0.0};
+  int place_unreachable{0};  ///< the next this many plan_motion(kPlace) find no motion
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

@@ -326,7 +326,9 @@ TEST(RuntimeMock, ACarryThatMeetsAnObstacleStopsAndTheResetPlacesTheHeldStoneEls
   ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 600ms; }));
   EXPECT_EQ(rig.count_log("carry_contact"), 0U);  // a stone hanging still: no contact
   rig.machine.set_grapple_load({3000.0, 0.0, -9810.0});
+  const dh::Time touched = rig.t;
   ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_GE(rig.t - touched, 60ms);  // 3 cycles over the limit (3 kN: not a hard hit)
   EXPECT_NE(rig.runtime->machine().stop_reason().find("carry met an obstacle"), std::string::npos)
       << rig.runtime->machine().stop_reason();
   EXPECT_EQ(rig.count_log("carry_contact"), 1U);
@@ -347,6 +349,39 @@ TEST(RuntimeMock, ACarryThatMeetsAnObstacleStopsAndTheResetPlacesTheHeldStoneEls
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, AHardHitOnTheCarryStopsItAtTheFirstCycle) {
+  Rig rig(1);
+  const auto begun = start_guarded_place(rig);
+  ASSERT_TRUE(begun.has_value());
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - *begun >= 600ms; }));
+  rig.machine.set_grapple_load({20000.0, 0.0, -9810.0});  // 20 kN sideways: over the 5 kN
+  const dh::Time hit = rig.t;
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_LE(rig.t - hit, 40ms);  // the first cycle that reads it
+  EXPECT_EQ(rig.count_log("carry_contact"), 1U);
+}
+
+TEST(RuntimeMock, AHeldStoneThatCannotBeSetDownAtItsTargetIsPlannedElsewhereAfterEachReset) {
+  // No set-down motion to the first target, nor to the first re-planned one: after each reset
+  // the held stone is planned a new placement avoiding every target that failed.
+  Rig rig(1);
+  rig.gm.place_unreachable = 2;
+  rig.command("start");
+  for (std::size_t failed = 1; failed <= 2; ++failed) {
+    ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s)) << "failure " << failed;
+    EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+    for (int i = 0; i < 10; ++i) rig.cycle();
+    rig.ack_all();
+    rig.command("reset");
+    ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
+    ASSERT_TRUE(rig.run_until(
+        [&] { return called(rig, "plan_for s1 avoid " + std::to_string(failed)); }, 60s));
+  }
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);  // the second re-plan was placed
 }
 
 TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementSafeStopsAgainWithTheStoneHeld) {

@@ -137,6 +137,9 @@ struct RuntimeConfig {
   double carry_contact_fraction{0.3};
   double carry_contact_min_N{1000.0};
   int carry_contact_cycles{3};
+  /// A change this large stops the carry at its first cycle (a hard hit: the 12-stone run's
+  /// carry read 60 kN and had pushed a wall stone 8.7 cm by the third cycle).
+  double carry_contact_hard_N{5000.0};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
