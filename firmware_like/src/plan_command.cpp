@@ -86,6 +86,9 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   settings.snug_joint_max_m = 0.15;
   settings.min_joint_slot_m = 0.45;
   settings.weight_face_cover = 0.5;
+  // Session 14: a step stuck on the joint rules is planned again without them: 29 / 23 / 29
+  // placed on seeds 1-3 (26 / 21 / 21 without), all stable, 0.75 m on all three.
+  settings.relax_joint_rules_when_stuck = true;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -227,7 +230,8 @@ void add_plan_command(CLI::App& app) {
                    "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
                    "planner: section; plan's defaults differ from the library's in "
                    "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
-                   "min_joint_slot_m=0.45 and weight_face_cover=0.5). Keys: " +
+                   "min_joint_slot_m=0.45, weight_face_cover=0.5 and "
+                   "relax_joint_rules_when_stuck=true). Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }

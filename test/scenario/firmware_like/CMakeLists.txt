@@ -14,8 +14,10 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # 12 stones, 7 required: 8 placed with the simulator's meshes (session 7); with the spin-scan
 # reconstructions 6 (session 8, then the placement planner found nothing stable), 9 since the
 # planner reconciles the as-built model in physics (session 9), 10 in session 10 (reconstruction
-# volumes now within -4.6 to +0.7 %). FAILS today all the same: in session 10's run one placement
-# shifted a wall stone by 17 cm (a release 13 cm off its target after an in-grapple fit 8 deg off).
+# volumes now within -4.6 to +0.7 %), 11 in session 12, 10 in session 13, 9 in session 14. FAILS
+# today all the same: session 14's run shifted two wall stones by 8.7 and 10 cm (a carry that hit
+# one before its guard stopped it, and a grasp approach), dragged a released stone 26 cm on the
+# retreat and reconstructed one stone 13 % short (see docs/status.md).
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
