@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <sstream>
 #include <utility>
 
@@ -1008,6 +1009,28 @@ void Runtime::advance_job(hal::Time now) {
   }
 }
 
+namespace {
+// One guard's contact test on a wrist force reading: the first reading is the reference; a
+// change of more than `fraction` of it (and at least `min_N`) for `cycles` readings in a row,
+// or of more than `hard_N` at once, is contact.
+struct ContactRule {
+  double fraction, min_N;
+  int cycles;
+  double hard_N;
+};
+bool contact_seen(const Eigen::Vector3d& load, std::optional<Eigen::Vector3d>& tare, int& seen,
+                  const ContactRule& rule) {
+  if (!tare) {
+    tare = load;
+    return false;
+  }
+  const double change = (load - *tare).norm();
+  const double limit = std::max(rule.min_N, rule.fraction * tare->norm());
+  seen = change > limit ? seen + 1 : 0;
+  return seen >= rule.cycles || change > std::max(limit, rule.hard_N);
+}
+}  // namespace
+
 bool Runtime::set_down_contact(hal::Time now) {
   Follow& f = *follow_;
   const tasks::Trajectory& t = f.trajectory;
@@ -1018,16 +1041,9 @@ bool Runtime::set_down_contact(hal::Time now) {
   }
   // The reference is taken as the guarded part begins: the stone hangs in free air there, so
   // the reading is its weight as the sensor sees it (no stone mass from the model needed).
-  const Eigen::Vector3d load = guard_load(now);
-  if (!f.guarded_tare_N) {
-    f.guarded_tare_N = load;
-    return false;
-  }
-  const double change = (load - *f.guarded_tare_N).norm();
-  const double limit = std::max(config_.set_down_contact_min_N,
-                                config_.set_down_contact_fraction * f.guarded_tare_N->norm());
-  f.contact_cycles = change > limit ? f.contact_cycles + 1 : 0;
-  return f.contact_cycles >= config_.set_down_contact_cycles;
+  return contact_seen(guard_load(now), f.guarded_tare_N, f.contact_cycles,
+                      {config_.set_down_contact_fraction, config_.set_down_contact_min_N,
+                       config_.set_down_contact_cycles, std::numeric_limits<double>::infinity()});
 }
 
 Eigen::Vector3d Runtime::guard_load(hal::Time now) const {
@@ -1052,17 +1068,9 @@ bool Runtime::carry_contact(hal::Time now) {
     return false;
   }
   // The reference is the first reading of the motion: the stone hangs still after the lift.
-  const Eigen::Vector3d load = guard_load(now);
-  if (!f.carry_tare_N) {
-    f.carry_tare_N = load;
-    return false;
-  }
-  const double change = (load - *f.carry_tare_N).norm();
-  const double limit = std::max(config_.carry_contact_min_N,
-                                config_.carry_contact_fraction * f.carry_tare_N->norm());
-  f.carry_contact_cycles = change > limit ? f.carry_contact_cycles + 1 : 0;
-  return f.carry_contact_cycles >= config_.carry_contact_cycles ||
-         change > std::max(limit, config_.carry_contact_hard_N);
+  return contact_seen(guard_load(now), f.carry_tare_N, f.carry_contact_cycles,
+                      {config_.carry_contact_fraction, config_.carry_contact_min_N,
+                       config_.carry_contact_cycles, config_.carry_contact_hard_N});
 }
 
 void Runtime::remember_failed_target() {
