@@ -500,8 +500,9 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
       if (a.work == fsm::WorkKind::kPlace && replan_held_ == stone) {
-        // The held stone's last place met an obstacle: plan it a new placement (not within the
-        // planner's avoid radius of the targets that failed), then the motion there.
+        // The held stone's last place failed at its target (an obstacle, or no motion there):
+        // plan it a new placement (not within the planner's avoid radius of the targets that
+        // failed), then the motion there.
         j.replanning = true;
         replan_held_.reset();
         const std::vector<model::Vector3> avoid = failed_targets_[stone];
