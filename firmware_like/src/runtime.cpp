@@ -500,9 +500,9 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
       if (a.work == fsm::WorkKind::kPlace && replan_held_ == stone) {
-        // The held stone's last place failed at its target (an obstacle, or no motion there):
-        // plan it a new placement (not within the planner's avoid radius of the targets that
-        // failed), then the motion there.
+        // The held stone's last place met an obstacle at its target: plan it a new placement
+        // (not within the planner's avoid radius of the targets that failed), then the motion
+        // there.
         j.replanning = true;
         replan_held_.reset();
         const std::vector<model::Vector3> avoid = failed_targets_[stone];
@@ -776,11 +776,10 @@ void Runtime::poll_work(hal::Time now) {
                                          r.placement.detail);
         } else if (r.motion.status != tasks::ServiceStatus::kOk ||
                    r.motion.trajectory.points.empty()) {
-          // No way to set the held stone down there (e.g. the carry for the measured grasp is
-          // blocked): after the reset it is planned a placement elsewhere, not sent back.
-          if (job_->acts_as() == fsm::WorkKind::kPlace && !job_->retreating &&
-              r.motion.status == tasks::ServiceStatus::kUnreachable)
-            remember_failed_target();
+          // No motion there is not a reason to plan elsewhere: in the 12-stone run the carry
+          // from where the arm had stopped was blocked (the held stone against a wall stone)
+          // for seven re-planned targets in a row, while the first target's motion was found on
+          // a later try.
           failed(r.motion.status, r.motion.detail);
         } else {
           if (job_->replanning) {
@@ -1078,8 +1077,8 @@ void Runtime::remember_failed_target() {
   const Job& j = *job_;
   // Digitize's put-back has only the one goal (where the stone lay); nothing to re-plan.
   if (j.kind != fsm::WorkKind::kPlace || j.index >= placement_.size()) return;
-  // A re-planned place that fails before it is streamed (no motion there) failed at its new
-  // target, not yet in placement_.
+  // A re-planned place that fails before its placement is taken over failed at its new target,
+  // not yet in placement_.
   const tasks::PlacementResult& replanned = j.r->placement;
   const bool new_target =
       j.replanning && replanned.status == tasks::ServiceStatus::kOk && !replanned.ranked.empty();

@@ -363,25 +363,21 @@ TEST(RuntimeMock, AHardHitOnTheCarryStopsItAtTheFirstCycle) {
   EXPECT_EQ(rig.count_log("carry_contact"), 1U);
 }
 
-TEST(RuntimeMock, AHeldStoneThatCannotBeSetDownAtItsTargetIsPlannedElsewhereAfterEachReset) {
-  // No set-down motion to the first target, nor to the first re-planned one: after each reset
-  // the held stone is planned a new placement avoiding every target that failed.
+TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) {
+  // No set-down motion the first time (a blocked carry from where the arm stands): not an
+  // obstacle at the target, so the reset plans the motion there again instead of a new place.
   Rig rig(1);
-  rig.gm.place_unreachable = 2;
+  rig.gm.place_unreachable = 1;
   rig.command("start");
-  for (std::size_t failed = 1; failed <= 2; ++failed) {
-    ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s)) << "failure " << failed;
-    EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
-    for (int i = 0; i < 10; ++i) rig.cycle();
-    rig.ack_all();
-    rig.command("reset");
-    ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
-    ASSERT_TRUE(rig.run_until(
-        [&] { return called(rig, "plan_for s1 avoid " + std::to_string(failed)); }, 60s));
-  }
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s));
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  rig.ack_all();
+  rig.command("reset");
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
-  EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);  // the second re-plan was placed
+  EXPECT_FALSE(called(rig, "plan_for s1 avoid 1"));
+  EXPECT_EQ(rig.runtime->stats().placements_replanned, 0U);
 }
 
 TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementSafeStopsAgainWithTheStoneHeld) {

@@ -231,9 +231,9 @@ class Runtime {
   bool carry_contact(hal::Time now);
   /// The wrist force reading the guards compare (see carry_contact).
   Eigen::Vector3d guard_load(hal::Time now) const;
-  /// A build Place that failed at its target with the stone held (an obstacle on the carry or
-  /// the set-down, or no motion there): that target is not tried again for that stone, and the
-  /// next Place of the held stone re-plans its placement first.
+  /// A build Place that met an obstacle with the stone held (on the carry, or the set-down far
+  /// above the release pose): that target is not tried again for that stone, and the next
+  /// Place of the held stone re-plans its placement first.
   void remember_failed_target();
   void detect_faults(hal::Time now);
   void take_operator_input(hal::Time now);
