@@ -25,12 +25,14 @@ model::JointVector Trajectory::sample(double t_s) const {
 
 std::optional<Trajectory::PathPosition> Trajectory::nearest(const model::JointVector& q,
                                                             double from_s, double to_s) const {
-  // Slew (0) and rotator (6) are angles that may be written a turn away.
+  // The continuous joints (cabin slew, rotator) may be written a turn away.
   const auto difference = [](const model::JointVector& a, const model::JointVector& b) {
     Eigen::Matrix<double, model::kJointCount, 1> d;
     for (std::size_t j = 0; j < model::kJointCount; ++j) {
       const double dq = a[j] - b[j];
-      d[static_cast<Eigen::Index>(j)] = (j == 0 || j == 6) ? std::remainder(dq, 2.0 * M_PI) : dq;
+      const bool continuous = j == model::index(model::JointId::kCabinSlew) ||
+                              j == model::index(model::JointId::kGrappleYaw);
+      d[static_cast<Eigen::Index>(j)] = continuous ? std::remainder(dq, 2.0 * M_PI) : dq;
     }
     return d;
   };
