@@ -299,6 +299,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
 
   const auto period = heap.control_period();
   const int steps_per_cycle = std::max<int>(1, static_cast<int>(config.cycle / period));
+  // The stones the machine touched during the last control cycle (its simulator steps merged).
+  std::vector<sim::MachineContact> cycle_contacts;
   const auto step = [&] {
     // The retreat after a release (and the rescan sweep after it) is recorded for Relocalize.
     // So is RelocalizeFlipped's scan sweep towards a turned stone, for relocalize_stone.
@@ -307,10 +309,20 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       lidar.set_recording(true, kSpinKeepRadiusM);
     else
       lidar.set_recording(runtime.retreating() || runtime.scan_sweeping());
+    cycle_contacts.clear();
     for (int k = 0; k < steps_per_cycle; ++k) {
       heap.set_lidars_active(lidar.scan_wanted() || lidar.recording());
       heap.step();
       lidar.end_step(heap.now(), heap.joint_positions(), heap.grapple_opening());
+      for (const sim::MachineContact& c : heap.machine_contacts()) {
+        auto it = std::find_if(cycle_contacts.begin(), cycle_contacts.end(), [&](const auto& m) {
+          return m.stone == c.stone && m.by_held_stone == c.by_held_stone;
+        });
+        if (it == cycle_contacts.end())
+          cycle_contacts.push_back(c);
+        else
+          it->max_normal_force_N = std::max(it->max_normal_force_N, c.max_normal_force_N);
+      }
     }
     publish();
     time.set(heap.now());
@@ -353,6 +365,50 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     std::string during;
   };
   std::map<std::size_t, WallWatch> wall_watch;
+  // Every contact of the machine (the grapple, or the stone it holds) with a stone, from the
+  // simulator's ground truth: an episode lasts from the first cycle with the contact to the
+  // first without it. One that moved the touched stone 2 cm or more is a push, unless it ended
+  // with that stone in the jaws (a grasp). What "no collision during any motion" is measured on.
+  struct ContactEpisode {
+    bool active{false};
+    double start_s{0.0};
+    std::string during;
+    model::Transform start_pose;
+    double max_force_N{0.0};
+    double moved_m{0.0};
+    std::uint64_t last_cycle{0};
+  };
+  std::map<std::pair<std::size_t, bool>, ContactEpisode> contact_episodes;
+  std::uint64_t contact_episode_count = 0, loop_cycle = 0;
+  Json pushes = Json::array();
+  double max_push_m = 0.0;
+  std::vector<double> pushed_m(n, 0.0);  // per stone, the sum of its pushes
+  // Ends the episodes without contact in this cycle (all of them after the run).
+  const auto close_contact_episodes = [&](double now_s) {
+    for (auto& [key, e] : contact_episodes) {
+      if (!e.active || e.last_cycle == loop_cycle) continue;
+      e.active = false;
+      const auto [i, by_held] = key;
+      if (e.moved_m < 0.02 || heap.held_stone() == i) continue;
+      pushed_m[i] += e.moved_m;
+      max_push_m = std::max(max_push_m, e.moved_m);
+      const bool in_wall = truth.is_placed(i);
+      spdlog::warn(
+          "stone {}{} pushed {:.3f} m by {} (contact {:.1f}-{:.1f} s, up to {:.1f} kN), "
+          "from {}",
+          stones[i].id, in_wall ? " (in the wall)" : "", e.moved_m,
+          by_held ? "the held stone" : "the grapple", e.start_s, now_s, e.max_force_N / 1000.0,
+          e.during);
+      pushes.push_back({{"stone", stones[i].id},
+                        {"in_wall", in_wall},
+                        {"by", by_held ? "held stone" : "grapple"},
+                        {"moved_m", e.moved_m},
+                        {"max_force_N", e.max_force_N},
+                        {"from_s", e.start_s},
+                        {"to_s", now_s},
+                        {"during", e.during}});
+    }
+  };
   fsm::State last_state = runtime.machine().state();
   std::size_t placed_count = 0;
   // From the first grasp move to the release; negative: not started (a plain value: an optional
@@ -605,6 +661,23 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
             heap.held_stone() ? stones[*heap.held_stone()].id : "nothing");
       }
     }
+    ++loop_cycle;
+    for (const sim::MachineContact& c : cycle_contacts) {
+      ContactEpisode& e = contact_episodes[{c.stone, c.by_held_stone}];
+      if (!e.active) {
+        e = ContactEpisode{};
+        e.active = true;
+        e.start_s = now_s;
+        e.during = runtime.status_line();
+        e.start_pose = heap.stone_pose(c.stone);
+        ++contact_episode_count;
+      }
+      e.last_cycle = loop_cycle;
+      e.max_force_N = std::max(e.max_force_N, c.max_normal_force_N);
+      e.moved_m = std::max(
+          e.moved_m, (heap.stone_pose(c.stone).translation() - e.start_pose.translation()).norm());
+    }
+    close_contact_episodes(now_s);
     for (std::size_t i : truth.placed()) {
       const auto [it, fresh] = wall_watch.try_emplace(i);
       if (fresh) {
@@ -627,6 +700,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           heap.held_stone() ? stones[*heap.held_stone()].id : "nothing");
     }
   }
+  ++loop_cycle;
+  close_contact_episodes(hal::to_seconds(heap.now()));
   // Let the arm come to rest and the last stone settle.
   runtime.begin_shutdown(heap.now());
   lidar.shutdown();
@@ -667,7 +742,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"final_shift_m",
             (heap.stone_pose(i).translation() - w.at_placement.translation()).norm()},
            {"grew_last_at_s", w.t_s},
-           {"during", w.during}});
+           {"during", w.during},
+           {"pushed_by_the_machine_m", pushed_m[i]}});
   }
   spdlog::info("measuring the wall and simulating it for 5 s");
   report.stability = planner::check_stability(terrain, placed, report.stability_seconds,
@@ -723,6 +799,9 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"max_placement_error_m", placement_error},
            {"max_release_error_m", release_error_max},
            {"max_shift_during_retreat_m", retreat_shift_max},
+           {"machine_contact_episodes", contact_episode_count},
+           {"machine_pushes", pushes},
+           {"max_push_m", max_push_m},
            {"ground_truth_steps", world.ground_truth_steps()},
            {"perception",
             perception_json(world.figures(), lidar, grasp_motion.corrected_places(),

@@ -55,6 +55,9 @@ class InProcessHeap final : public SimulatedHeap {
   std::optional<std::size_t> held_stone() const override { return heap_.held_stone(); }
   model::Transform site_T_grapple() const override { return heap_.site_T_grapple(); }
   double grapple_opening() const override { return heap_.grapple_opening(); }
+  std::vector<sim::MachineContact> machine_contacts() const override {
+    return heap_.machine_contacts();
+  }
   model::JointVector joint_positions() const override { return heap_.joint_positions(); }
   bool flip_stone(std::size_t i, const model::Vector3& face_down) override {
     return heap_.flip_stone(i, face_down);
@@ -227,6 +230,7 @@ class ChildProcessHeap final : public SimulatedHeap {
   std::optional<std::size_t> held_stone() const override { return held_; }
   model::Transform site_T_grapple() const override { return grapple_; }
   double grapple_opening() const override { return opening_; }
+  std::vector<sim::MachineContact> machine_contacts() const override { return contacts_; }
   model::JointVector joint_positions() const override { return joints_; }
   bool flip_stone(std::size_t i, const model::Vector3& face_down) override {
     std::ostringstream line;
@@ -372,6 +376,14 @@ class ChildProcessHeap final : public SimulatedHeap {
                                " stones, expected " + std::to_string(stones_.size()));
     poses_.resize(stones_.size());
     for (std::size_t i = 0; i < poses_.size(); ++i) poses_[i] = pose_from12(stones[i]);
+    contacts_.clear();
+    for (const auto& c : r.at("machine_contacts")) {
+      const auto i = c.at(0).get<std::size_t>();
+      if (i >= stones_.size())
+        throw std::runtime_error("simulate: heap-sim reported a contact with stone " +
+                                 std::to_string(i) + " of " + std::to_string(stones_.size()));
+      contacts_.push_back({i, c.at(1).get<int>() != 0, c.at(2).get<double>()});
+    }
   }
 
   void connect_debug() {
@@ -462,6 +474,7 @@ class ChildProcessHeap final : public SimulatedHeap {
   LidarSink sink_;
   std::vector<model::Stone> stones_;
   std::vector<model::Transform> poses_;
+  std::vector<sim::MachineContact> contacts_;
   std::optional<std::size_t> held_;
   model::Transform grapple_{model::Transform::Identity()};
   double opening_{0.0};

@@ -101,7 +101,7 @@ struct Lockstep {
 // The ground truth a lockstep controller reads after each step: time, the totals of frames and
 // LiDAR packets sent so far, the joints, the grip, and every pose as position + row-major
 // rotation matrix (12 numbers; JSON doubles round-trip, so the controller sees the simulator's
-// poses bit for bit).
+// poses bit for bit), and the stones the machine touched during the step.
 nlohmann::json truth_json(const HeapSimulator& sim, const Lockstep& lockstep) {
   nlohmann::json r{{"ok", true},
                    {"command", "truth"},
@@ -122,6 +122,10 @@ nlohmann::json truth_json(const HeapSimulator& sim, const Lockstep& lockstep) {
   nlohmann::json stones = nlohmann::json::array();
   for (std::size_t i = 0; i < sim.stone_count(); ++i) stones.push_back(pose12(sim.stone_pose(i)));
   r["stones"] = std::move(stones);
+  nlohmann::json contacts = nlohmann::json::array();  // [stone, by_held_stone 0|1, force N]
+  for (const MachineContact& c : sim.machine_contacts())
+    contacts.push_back({c.stone, c.by_held_stone ? 1 : 0, c.max_normal_force_N});
+  r["machine_contacts"] = std::move(contacts);
   return r;
 }
 

@@ -202,6 +202,7 @@ void HeapSimulator::step() {
   const hal::Time from = now_;
   receive_frames();
   apply_commands();
+  machine_contacts_.clear();
   const double h = config_.world.time_step_s;
   const auto substeps = static_cast<int>(std::lround(hal::to_seconds(config_.control_period) / h));
   for (int k = 0; k < substeps; ++k) physics_substep(h);
@@ -270,7 +271,30 @@ void HeapSimulator::physics_substep(double h) {
   world_.step();
   load_sum_site_N_ += grapple_load_site();
   ++load_substeps_;
+  record_machine_contacts();
   update_grip();
+}
+
+void HeapSimulator::record_machine_contacts() {
+  const std::optional<physics::BodyId> held_body =
+      held_ ? std::optional<physics::BodyId>(stones_[*held_].body) : std::nullopt;
+  for (const physics::ContactPoint& c : world_.contacts()) {
+    // A contact with a kinematic body has the dynamic one as `a` (PhysicsWorld's order).
+    const bool by_held = held_body && c.b == *held_body;
+    const bool by_grapple = std::any_of(grapple_bodies_.begin(), grapple_bodies_.end(),
+                                        [&](const GrappleBody& g) { return g.body == c.b; });
+    if (!by_held && !by_grapple) continue;
+    for (std::size_t i = 0; i < stones_.size(); ++i) {
+      if (stones_[i].body != c.a || held_ == i) continue;
+      auto it = std::find_if(
+          machine_contacts_.begin(), machine_contacts_.end(),
+          [&](const MachineContact& m) { return m.stone == i && m.by_held_stone == by_held; });
+      if (it == machine_contacts_.end())
+        it = machine_contacts_.insert(machine_contacts_.end(), MachineContact{i, by_held, 0.0});
+      it->max_normal_force_N = std::max(it->max_normal_force_N, c.normal_force_N);
+      break;
+    }
+  }
 }
 
 model::Vector3 HeapSimulator::grapple_load_site() const {

@@ -162,6 +162,37 @@ TEST(HeapSimulator, TheWristForceSensorReadsTheHeldStonesWeightAndItsSupport) {
   EXPECT_GT((g.load_N - free_load).norm(), 0.9 * weight) << g.load_N.transpose();
 }
 
+TEST(HeapSimulator, ReportsTheStonesTheGrappleTouchesAndNeverTheHeldOne) {
+  // The ground truth behind `drystone simulate`'s collision figures: nothing while the open
+  // jaws hang above the stone; the stone being gripped while the jaws close on it; nothing once
+  // it is held and lifted clear (the held stone itself is never a contact).
+  Rig rig(6);
+  const auto plan = rig.plan();
+  ASSERT_TRUE(ds::testing::drive_to(*rig.sim, *rig.controller, plan.above, 20.0));
+  ds::testing::hold_for(*rig.sim, *rig.controller, 0.1);
+  EXPECT_TRUE(rig.sim->machine_contacts().empty());
+  rig.controller->grapple_command = {dh::GrappleMode::kOpen, plan.open_m, 0.0};
+  ds::testing::hold_for(*rig.sim, *rig.controller, 1.0);
+  ASSERT_TRUE(ds::testing::drive_to(*rig.sim, *rig.controller, plan.at, 10.0));
+  rig.controller->grapple_command = {dh::GrappleMode::kClose, 0.0, 30e6};
+  double force_on_target_N = 0.0;
+  const dh::Time end = rig.sim->now() + dh::from_seconds(6.0);
+  while (rig.sim->now() < end && !rig.sim->grapple_holding()) {
+    rig.controller->cycle(rig.sim->now());
+    rig.sim->step();
+    for (const auto& c : rig.sim->machine_contacts()) {
+      EXPECT_FALSE(c.by_held_stone);
+      if (c.stone == plan.stone)
+        force_on_target_N = std::max(force_on_target_N, c.max_normal_force_N);
+    }
+  }
+  ASSERT_EQ(rig.sim->held_stone(), plan.stone);
+  EXPECT_GT(force_on_target_N, 1000.0);  // the grip force squeezes it
+  ASSERT_TRUE(ds::testing::drive_to(*rig.sim, *rig.controller, plan.lifted, 10.0));
+  ds::testing::hold_for(*rig.sim, *rig.controller, 0.2);
+  EXPECT_TRUE(rig.sim->machine_contacts().empty());
+}
+
 TEST(HeapSimulator, SlipFaultDropsTheHeldStone) {
   Rig rig(6);
   const auto plan = rig.plan();

@@ -34,6 +34,7 @@
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/site.hpp"
 #include "drystone/model/stone.hpp"
+#include "drystone/sim/heap_simulator.hpp"
 #include "drystone/sim/vlp16.hpp"
 
 namespace drystone::firmware_like {
@@ -58,6 +59,9 @@ class SimulatedHeap {
   virtual std::optional<std::size_t> held_stone() const = 0;
   virtual model::Transform site_T_grapple() const = 0;
   virtual double grapple_opening() const = 0;
+  /// The stones the grapple or the held stone touched during the last step (the simulator's
+  /// ground truth, sim::HeapSimulator::machine_contacts).
+  virtual std::vector<sim::MachineContact> machine_contacts() const = 0;
   virtual model::JointVector joint_positions() const = 0;
   /// Turns stone i over where it lies with `face_down` (stone frame) down (the operator's flip
   /// on another machine); false when the stone is held.

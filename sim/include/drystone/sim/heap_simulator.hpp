@@ -87,6 +87,15 @@ struct HeapSimCounters {
   std::uint64_t lidar_packets{0};
 };
 
+/// The machine touched a stone during the last step: the grapple (housing or jaws) or the stone
+/// it holds pressed on it. Ground truth for the collision figures of `drystone simulate`; the
+/// controller never sees it (its wrist force sensor is all it has).
+struct MachineContact {
+  std::size_t stone{0};            ///< the touched stone (never the held one)
+  bool by_held_stone{false};       ///< pressed by the held stone, else by the grapple itself
+  double max_normal_force_N{0.0};  ///< the largest contact normal force of the step's sub-steps
+};
+
 /// Receives every emitted VLP-16 packet: sensor index (0 = lidar_left, 1 = lidar_right), bytes.
 using LidarPacketSink = std::function<void(std::size_t sensor, const Vlp16Bytes& packet)>;
 
@@ -134,6 +143,8 @@ class HeapSimulator {
   /// The ray-cast scene the LiDARs see (terrain, stones, arm links), poses as of the last step.
   const model::RayCaster& scene() const { return scene_; }
   const HeapSimCounters& counters() const { return counters_; }
+  /// The stones the machine touched during the last step (see MachineContact), by stone index.
+  const std::vector<MachineContact>& machine_contacts() const { return machine_contacts_; }
   const hal::MachineSideProtocol& protocol() const { return protocol_; }
 
   // ---- sim-side commands ----
@@ -163,6 +174,8 @@ class HeapSimulator {
   void update_grip();
   /// This sub-step's force on the grapple, site frame, N (see HeapSimConfig and GRAPPLE_LOAD).
   model::Vector3 grapple_load_site() const;
+  /// Adds this sub-step's machine contacts to machine_contacts_.
+  void record_machine_contacts();
   void grip(std::size_t stone);
   void release(bool slipped);
   void update_scene();
@@ -212,6 +225,7 @@ class HeapSimulator {
   model::Vector3 load_site_N_{model::Vector3::Zero()};
   HeapSimFaults faults_;
   HeapSimCounters counters_;
+  std::vector<MachineContact> machine_contacts_;
   struct PoseNoise;
   std::unique_ptr<PoseNoise> pose_noise_;
 };
