@@ -499,6 +499,8 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.stone_id = stone;
       req.start = start;
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
+      // Back from a contact stop with this stone held: out along the way the arm came first.
+      if (way_back_ && way_back_->stone == stone) req.back_out = way_back_->path;
       if (a.work == fsm::WorkKind::kPlace && replan_held_ == stone) {
         // The held stone's last place met an obstacle at its target: plan it a new placement
         // (not within the planner's avoid radius of the targets that failed), then the motion
@@ -866,6 +868,7 @@ void Runtime::advance_job(hal::Time now) {
                        num(follow_->carry_tare_N->norm()) + ",\"t_s\":" + num(ts));
         ++stats_.obstacle_contacts;
         remember_failed_target();
+        remember_way_back(now);
         fail("carry met an obstacle " + fixed(ts, 1) +
              " s into the motion (wrist force changed by " + fixed(change.norm(), 0) + " N)");
         return;
@@ -894,6 +897,7 @@ void Runtime::advance_job(hal::Time now) {
         if (remaining_m > config_.set_down_contact_early_m) {
           ++stats_.obstacle_contacts;
           remember_failed_target();
+          remember_way_back(now);
           fail("set-down met an obstacle " + fixed(remaining_m, 3) +
                " m above the release pose (wrist force changed by " + fixed(change_N, 0) + " N)");
           return;
@@ -917,6 +921,7 @@ void Runtime::advance_job(hal::Time now) {
       }
       // Arrived: hold the final setpoint (position mode) while the grapple works.
       j.phase_start = now;
+      way_back_.reset();  // the arm stands where a planned motion put it, not at a contact
       const fsm::WorkKind as = j.acts_as();
       if (as == fsm::WorkKind::kGrasp) {
         j.phase = Phase::kClosing;
@@ -1089,6 +1094,16 @@ void Runtime::remember_failed_target() {
   replan_held_ = j.stone;
 }
 
+void Runtime::remember_way_back(hal::Time now) {
+  const Job& j = *job_;
+  if (!follow_ || !joints_.valid) return;
+  const double ts = secs(now - follow_->start);
+  // Searched near the streamed time: the measured pose lags the setpoints (as guard_load).
+  auto path = follow_->trajectory.path_back_from(joints_.position, ts - 3.0, ts + 1.0);
+  if (path.size() < 2) return;
+  way_back_ = WayBack{j.stone, std::move(path)};
+}
+
 void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name) {
   Job& j = *job_;
   j.phase = Phase::kPlanning;
@@ -1102,6 +1117,8 @@ void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char*
                   : joints_.position;
   if (j.kind != fsm::WorkKind::kDigitize && j.index < placement_.size())
     req.site_T_stone_goal = placement_[j.index].site_T_stone;
+  if (way_back_ && way_back_->stone == j.stone && goal != tasks::MotionGoal::kRetreat)
+    req.back_out = way_back_->path;
   tasks::TaskGraph g(graph_name);
   add_motion_task(g, "plan_motion", j.r, grasp_motion_, req, config_.plan_budget);
   j.run = submit(std::move(g));

@@ -2062,16 +2062,17 @@ tasks::MotionPlan PlannerGraspMotionService::spin_scan(const tasks::MotionReques
   return out;
 }
 
-tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& request,
+tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& asked,
                                                          const tasks::CancellationToken& cancel) {
   tasks::MotionPlan out;
   if (cancel.cancelled()) {
     out.status = tasks::ServiceStatus::kCancelled;
     return out;
   }
-  if (request.goal == tasks::MotionGoal::kScanSweep) return scan_sweep(request);
-  if (request.goal == tasks::MotionGoal::kSurveySweep) return survey_sweep(request);
-  if (request.goal == tasks::MotionGoal::kSpinScan) return spin_scan(request);
+  if (asked.goal == tasks::MotionGoal::kScanSweep) return scan_sweep(asked);
+  if (asked.goal == tasks::MotionGoal::kSurveySweep) return survey_sweep(asked);
+  if (asked.goal == tasks::MotionGoal::kSpinScan) return spin_scan(asked);
+  tasks::MotionRequest request = asked;  // its start moves to the end of a back-out
   std::lock_guard lock(mutex_);
   const auto it = plans_.find(request.stone_id);
   if (it == plans_.end()) {
@@ -2106,6 +2107,57 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     return planner::plan_joint_motion(*scene, {from, to, context, settings_.budget, name},
                                       settings_.motion);
   };
+  // A contact stopped the arm here with the stone held (the carry met a stone that the model
+  // has elsewhere): the held stone may still touch it, and a motion planned from here with the
+  // contact allowance drags it along (12-stone run: a wall stone pushed 7.6 cm by the held stone
+  // on the way to the scan station after the reset). Back along the way the arm came first, to
+  // the first point where the held stone clears everything by 5 cm, checked against the terrain
+  // only on the way (the path was free until the contact); the rest is planned from there.
+  std::vector<planner::TrajectorySegment> backed_out;
+  if (!request.back_out.empty()) {
+    const auto* lift = find_segment(t, "lift");
+    if (lift && lift->context.carried) {
+      planner::ArmQuery held = lift->context;
+      if (const auto measured = truth_.measured_grasp(request.stone_id))
+        held.grapple_T_carried = *measured;
+      planner::ArmQuery clear = held;
+      clear.margin = std::max(held.margin, 0.05);
+      clear.q = request.start;
+      if (transfer->check(clear).collision) {
+        std::vector<model::JointVector> way{request.start};
+        std::optional<std::size_t> free;
+        for (const model::JointVector& q : request.back_out) {
+          if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
+          clear.q = q;
+          if (!transfer->check(clear).collision) {
+            free = way.size() - 1;
+            break;
+          }
+        }
+        std::string message;
+        // The terrain-only scene has no stones to carry: the arm alone is checked on the way.
+        const auto terrain_only = make_scene(settings_.transfer_contact_tolerance_m, false);
+        planner::ArmQuery arm = held;
+        arm.carried.reset();
+        arm.as_points.reset();
+        if (free && *free > 0 &&
+            planner::make_segments(*terrain_only, way, arm, "back_out", settings_.motion,
+                                   backed_out, message)) {
+          spdlog::info(
+              "{}: the held stone touches something here; backing out {} points along "
+              "the way the arm came first",
+              request.stone_id, way.size() - 1);
+          request.start = way.back();
+          ++back_outs_;
+        } else {
+          backed_out.clear();
+          spdlog::warn("{}: the held stone touches something here and the way back {}",
+                       request.stone_id,
+                       free ? "cannot be timed (" + message + ")" : "does not clear it");
+        }
+      }
+    }
+  }
   const model::Transform base_T_site = site_T_base_.inverse(Eigen::Isometry);
   std::vector<planner::TrajectorySegment> segs;
   const auto take = [&](const char* name) {
@@ -2340,6 +2392,10 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     for (auto& s : segs) joined.push_back(std::move(s));
     plan = chain(std::move(joined));
   }
+  if (!backed_out.empty()) {
+    for (auto& s : plan.segments) backed_out.push_back(std::move(s));
+    plan = chain(std::move(backed_out));
+  }
   std::set<std::string> names;
   for (const auto& s : plan.segments) {
     names.insert(s.name);
@@ -2384,6 +2440,11 @@ std::size_t PlannerGraspMotionService::rejected_places() const {
 std::size_t PlannerGraspMotionService::contact_transfers() const {
   std::lock_guard lock(mutex_);
   return contact_transfers_;
+}
+
+std::size_t PlannerGraspMotionService::back_outs() const {
+  std::lock_guard lock(mutex_);
+  return back_outs_;
 }
 
 }  // namespace drystone::firmware_like

@@ -799,6 +799,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"max_placement_error_m", placement_error},
            {"max_release_error_m", release_error_max},
            {"max_shift_during_retreat_m", retreat_shift_max},
+           {"held_stone_back_outs", grasp_motion.back_outs()},
            {"machine_contact_episodes", contact_episode_count},
            {"machine_pushes", pushes},
            {"max_push_m", max_push_m},

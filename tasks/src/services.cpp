@@ -55,6 +55,16 @@ std::optional<Trajectory::PathPosition> Trajectory::nearest(const model::JointVe
   return best;
 }
 
+std::vector<model::JointVector> Trajectory::path_back_from(const model::JointVector& q,
+                                                           double from_s, double to_s) const {
+  const auto at = nearest(q, from_s, to_s);
+  if (!at) return {};
+  std::vector<model::JointVector> back{q};
+  // Point `index` lies behind q (q is on the segment after it); any point after it does not.
+  for (std::size_t k = at->index + 1; k-- > 0;) back.push_back(points[k].position);
+  return back;
+}
+
 std::optional<double> Trajectory::guarded_remaining_at(const model::JointVector& q) const {
   if (!guarded_from_s || guarded_remaining_m.size() != points.size() || points.empty())
     return std::nullopt;

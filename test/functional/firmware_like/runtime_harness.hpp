@@ -166,6 +166,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     return p;
   }
   dt::MotionPlan plan_motion(const dt::MotionRequest& req, const dt::CancellationToken&) override {
+    {
+      std::lock_guard l(world_.m);
+      motion_requests.push_back(req);
+    }
     dt::MotionPlan p;
     p.status = dt::ServiceStatus::kOk;
     if (req.goal == dt::MotionGoal::kLift) {
@@ -245,6 +249,8 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// site x axis per rad of slew from the start.
   double place_tilt_per_rad{0.0};
   int place_unreachable{0};  ///< the next this many plan_motion(kPlace) find no motion
+  /// Every plan_motion request, in order (guarded by the world's mutex).
+  std::vector<dt::MotionRequest> motion_requests;
 
  private:
   static dt::Trajectory line(const model::JointVector& start, std::size_t joint, double delta,

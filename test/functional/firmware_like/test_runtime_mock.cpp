@@ -339,11 +339,29 @@ TEST(RuntimeMock, ACarryThatMeetsAnObstacleStopsAndTheResetPlacesTheHeldStoneEls
   EXPECT_LT(rig.machine.true_position()[0] - slew_start, 0.15);  // early in the 0.3 rad slew
 
   rig.machine.set_grapple_load({0.0, 0.0, -9810.0});  // free again (the stone was backed off)
+  const std::size_t requests_before = rig.gm.motion_requests.size();
   rig.ack_all();
   rig.command("reset");
   ASSERT_TRUE(rig.run_until_state(State::kLift, 1s));
   ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
   ASSERT_TRUE(rig.run_until([&] { return rig.runtime->following(); }, 60s));
+  {
+    // The reset's Lift backs out along the way the carry came (from where it stopped, back to
+    // where the carry began); once the arm has followed that motion to its end, the Place
+    // after it starts clear and has no way back.
+    std::lock_guard l(rig.world.m);
+    const auto& requests = rig.gm.motion_requests;
+    ASSERT_GE(requests.size(), requests_before + 2);
+    const auto& lift = requests[requests_before];
+    EXPECT_EQ(lift.goal, dt::MotionGoal::kLift);
+    ASSERT_GE(lift.back_out.size(), 2U);
+    EXPECT_GT(lift.back_out.front()[0] - slew_start, 0.01);
+    EXPECT_NEAR(lift.back_out.back()[0], slew_start, 1e-3);
+    for (std::size_t k = 1; k < lift.back_out.size(); ++k)
+      EXPECT_LE(lift.back_out[k][0], lift.back_out[k - 1][0] + 1e-9) << "backwards, point " << k;
+    EXPECT_EQ(requests.back().goal, dt::MotionGoal::kPlace);
+    EXPECT_TRUE(requests.back().back_out.empty());
+  }
   EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
   EXPECT_EQ(rig.count_log("\"event\":\"replanned\""), 1U);
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);

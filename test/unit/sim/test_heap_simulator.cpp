@@ -193,6 +193,29 @@ TEST(HeapSimulator, ReportsTheStonesTheGrappleTouchesAndNeverTheHeldOne) {
   EXPECT_TRUE(rig.sim->machine_contacts().empty());
 }
 
+TEST(HeapSimulator, OpeningTheJawsLetsTheStoneGoWithoutThrowingIt) {
+  // Gripped where it lies and let go again without moving the arm: the jaws open off it and the
+  // stone stays where it is (the squeeze of the grip is not a spring that throws it).
+  Rig rig(6);
+  const auto plan = rig.plan();
+  ASSERT_TRUE(rig.grasp(plan));
+  const dm::Transform gripped = rig.sim->stone_pose(plan.stone);
+  rig.controller->grapple_command = {dh::GrappleMode::kOpen, plan.open_m, 0.0};
+  double max_force_N = 0.0;
+  const dh::Time end = rig.sim->now() + dh::from_seconds(3.0);
+  while (rig.sim->now() < end) {
+    rig.controller->cycle(rig.sim->now());
+    rig.sim->step();
+    for (const auto& c : rig.sim->machine_contacts())
+      if (c.stone == plan.stone) max_force_N = std::max(max_force_N, c.max_normal_force_N);
+  }
+  ASSERT_FALSE(rig.sim->grapple_holding());
+  const dm::Transform after = rig.sim->stone_pose(plan.stone);
+  EXPECT_LT((after.translation() - gripped.translation()).norm(), 0.01);
+  EXPECT_LT(Eigen::AngleAxisd(after.linear() * gripped.linear().transpose()).angle(), 0.02);
+  EXPECT_LT(max_force_N, 5000.0);  // the jaws come off it, they do not shove it
+}
+
 TEST(HeapSimulator, SlipFaultDropsTheHeldStone) {
   Rig rig(6);
   const auto plan = rig.plan();

@@ -346,3 +346,21 @@ TEST(Trajectory, TheHeightAboveTheReleasePoseIsReadAtTheMeasuredJoints) {
   q[2] = 0.01;  // a little off the path (tracking error): the nearest point of it
   EXPECT_NEAR(*t.guarded_remaining_at(q), 0.06, 1e-9);
 }
+
+TEST(Trajectory, TheWayBackFromWhereTheArmStoppedRunsBackToTheStart) {
+  // A 3 s slew 0 -> 3 rad, stopped at 1.6 rad: back through the points at 1 and 0 rad.
+  Trajectory t;
+  for (int k = 0; k <= 3; ++k) {
+    TrajectoryPoint p{double(k), {}};
+    p.position[0] = double(k);
+    t.points.push_back(p);
+  }
+  model::JointVector stopped{};
+  stopped[0] = 1.6;
+  const auto back = t.path_back_from(stopped, 0.0, 3.0);
+  ASSERT_EQ(back.size(), 3U);
+  EXPECT_DOUBLE_EQ(back[0][0], 1.6);
+  EXPECT_DOUBLE_EQ(back[1][0], 1.0);
+  EXPECT_DOUBLE_EQ(back[2][0], 0.0);
+  EXPECT_TRUE(Trajectory{}.path_back_from(stopped, 0.0, 1.0).empty());
+}

@@ -235,6 +235,9 @@ class Runtime {
   /// above the release pose): that target is not tried again for that stone, and the next
   /// Place of the held stone re-plans its placement first.
   void remember_failed_target();
+  /// Where a contact stopped the held stone's motion: the way the arm came there (the followed
+  /// path back from the measured joints), which the next motion of that stone backs out along.
+  void remember_way_back(hal::Time now);
   void detect_faults(hal::Time now);
   void take_operator_input(hal::Time now);
   void execute_command(hal::Time now, const std::string& line);
@@ -285,6 +288,13 @@ class Runtime {
   /// whose next Place re-plans its placement (plan_placement_for, avoiding those).
   std::map<std::string, std::vector<model::Vector3>> failed_targets_;
   std::optional<std::string> replan_held_;
+  /// The way back from a contact stop with the stone held (MotionRequest::back_out), until the
+  /// arm has followed a motion to its end again.
+  struct WayBack {
+    std::string stone;
+    std::vector<model::JointVector> path;
+  };
+  std::optional<WayBack> way_back_;
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;

@@ -510,6 +510,9 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   /// Transfers (scan station, carry, rejoin) that found no contact-free path and were planned
   /// with the planner's contact allowance.
   std::size_t contact_transfers() const;
+  /// Motions that first backed the held stone out along the way the arm came
+  /// (MotionRequest::back_out).
+  std::size_t back_outs() const;
   /// Sample intervals of streamed trajectories slowed down to the joint velocity limits.
   std::size_t retimed_intervals() const;
   /// Grasps planned after a straight lift out of a start within the margin of a stone's hull.
@@ -581,6 +584,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t corrected_places_{0};
   std::size_t rejected_places_{0};
   std::size_t contact_transfers_{0};
+  std::size_t back_outs_{0};
   std::size_t start_escapes_{0};
   std::atomic<std::size_t> retreat_lifts_{0};
   mutable std::atomic<std::size_t> retimed_intervals_{0};

@@ -61,6 +61,11 @@ struct Trajectory {
   };
   std::optional<PathPosition> nearest(const model::JointVector& q, double from_s,
                                       double to_s) const;
+  /// The way the arm came to `q` along this path: q, then the path's points before the point
+  /// nearest to q (searched between from_s and to_s), most recent first, back to the start.
+  /// Empty when the path is empty.
+  std::vector<model::JointVector> path_back_from(const model::JointVector& q, double from_s,
+                                                 double to_s) const;
   double duration_s() const { return points.empty() ? 0.0 : points.back().t_s; }
   /// Linear interpolation at t (clamped to the ends). Empty trajectory: precondition violation.
   model::JointVector sample(double t_s) const;
@@ -201,6 +206,10 @@ struct MotionRequest {
   std::string stone_id;
   model::Transform site_T_stone_goal{model::Transform::Identity()};
   model::JointVector start{};
+  /// The way the arm came to `start`, most recent first (Trajectory::path_back_from), when a
+  /// contact stopped it there with the stone held: the held stone may still touch what it met,
+  /// so the motion first goes back along this path to where the stone is clear. Empty: none.
+  std::vector<model::JointVector> back_out;
 };
 
 struct MotionPlan {
