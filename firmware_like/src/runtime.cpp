@@ -873,6 +873,18 @@ void Runtime::advance_job(hal::Time now) {
              " s into the motion (wrist force changed by " + fixed(change.norm(), 0) + " N)");
         return;
       }
+      if (free_contact(now)) {
+        // The empty grapple met something where its motion expects nothing (a stone the model
+        // has elsewhere, an unseen obstacle): stop before the jaws shove it along.
+        const Eigen::Vector3d change = guard_load(now) - *follow_->free_tare_N;
+        log_.write(now, "runtime",
+                   "\"event\":\"transit_contact\",\"stone\":" + json_string(j.stone) +
+                       ",\"force_change_N\":" + num(change.norm()) + ",\"t_s\":" + num(ts));
+        ++stats_.transit_contacts;
+        fail("the empty grapple met an obstacle " + fixed(ts, 1) +
+             " s into the motion (wrist force changed by " + fixed(change.norm(), 0) + " N)");
+        return;
+      }
       if (j.acts_as() == fsm::WorkKind::kPlace && !j.retreating && set_down_contact(now)) {
         // Descend until contact: the stone has met its support. Stop the arm where it is and
         // let go there, rather than force the held stone on to the planned pose (a kinematically
@@ -1076,6 +1088,21 @@ bool Runtime::carry_contact(hal::Time now) {
   return contact_seen(guard_load(now), f.carry_tare_N, f.carry_contact_cycles,
                       {config_.carry_contact_fraction, config_.carry_contact_min_N,
                        config_.carry_contact_cycles, config_.carry_contact_hard_N});
+}
+
+bool Runtime::free_contact(hal::Time now) {
+  Follow& f = *follow_;
+  const tasks::Trajectory& t = f.trajectory;
+  if (!t.contact_free_until_s || secs(now - f.start) >= *t.contact_free_until_s) return false;
+  if (expect_holding_ || !grapple_.valid || !grapple_.load_valid) {
+    f.free_contact_cycles = 0;
+    return false;
+  }
+  // The reference is the first reading of the motion (the grapple's own weight, in the site
+  // frame where the motion gives the orientations); the limit is absolute (fraction 0).
+  return contact_seen(
+      guard_load(now), f.free_tare_N, f.free_contact_cycles,
+      {0.0, config_.free_contact_min_N, config_.free_contact_cycles, config_.free_contact_hard_N});
 }
 
 void Runtime::remember_failed_target() {

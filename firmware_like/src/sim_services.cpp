@@ -1322,8 +1322,15 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
   double t_out = 0.0, worst = 0.0;
   std::string worst_segment;
   std::optional<std::size_t> guarded_end;  // the last point of the (last) set-down
+  bool escaped = false;
   for (const auto& seg : t.segments) {
     if (!names.count(seg.name) || seg.duration <= 0.0) continue;
+    // The grasp approach is the empty grapple's transit until its descent around the stone
+    // (where the jaws may brush it or the ground); an approach that first lifts the jaws out of
+    // a stone's margin (escape) starts touching it, and is not guarded.
+    if (seg.name == "escape") escaped = true;
+    if (seg.name == "descend" && !escaped && !out.contact_free_until_s)
+      out.contact_free_until_s = out.points.empty() ? 0.0 : t_out;
     if (seg.name == "set_down") {
       // The set-down is a guarded move: the runtime ends it at the first contact.
       if (!out.guarded_from_s) out.guarded_from_s = out.points.empty() ? 0.0 : t_out;
@@ -1863,6 +1870,7 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
     out.detail = "empty scan sweep";
     return out;
   }
+  out.trajectory.contact_free_until_s = out.trajectory.duration_s();  // the empty grapple's turn
   spdlog::info("{}: scan sweep, cabin {:.2f} -> {:.2f} rad (the fan passes the stone at {:.2f})",
                request.stone_id, s0, to[slew], *target);
   out.status = tasks::ServiceStatus::kOk;
@@ -1932,6 +1940,7 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
     out.detail = "empty survey sweep";
     return out;
   }
+  out.trajectory.contact_free_until_s = out.trajectory.duration_s();  // nothing in the jaws
   spdlog::info("survey sweep: the arm rises, then the cabin turns {:.2f} -> {:.2f} rad; {:.1f} s",
                s0, to[slew], out.trajectory.duration_s());
   out.status = tasks::ServiceStatus::kOk;

@@ -777,6 +777,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"alerts_total", runtime.stats().alerts},
            {"set_downs_ended_by_contact", runtime.stats().set_down_contacts},
            {"obstacle_contacts", runtime.stats().obstacle_contacts},
+           {"transit_contacts", runtime.stats().transit_contacts},
            {"placements_replanned", runtime.stats().placements_replanned},
            {"mode", o.mode},
            {"machine", in_process ? "in-process simulator" : "heap-sim child process"},

@@ -403,12 +403,20 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
     const auto& hull = hulls_[c];
     for (const auto& v : hull.vertices) {
       const Vector3 p = site_T_carried * v;
-      if (p.z() < terrain.height_at(p.x(), p.y()) - tol)
+      if (p.z() < terrain.height_at(p.x(), p.y()) - std::max(tol, 0.0))
         return {true, "carried stone " + state_.stones[c].id + " vs terrain"};
     }
     for (std::size_t j = 0; j < n_stones; ++j) {
       if (j == c) continue;
       const auto& other_pose = state_.stones[j].site_T_stone;
+      // A negative tolerance is a clearance the carried stone keeps from the other stones.
+      if (tol < 0.0) {
+        if (convex_intersect(hull, site_T_carried, hulls_[j], other_pose, -tol))
+          return {true, "carried stone " + state_.stones[c].id + " within " +
+                            std::to_string(static_cast<int>(std::lround(-tol * 100.0))) +
+                            " cm of stone " + state_.stones[j].id};
+        continue;
+      }
       if (!convex_intersect(hull, site_T_carried, hulls_[j], other_pose, 0.0)) continue;
       if (convex_penetration(hull, site_T_carried, hulls_[j], other_pose) > tol)
         return {true, "carried stone " + state_.stones[c].id + " vs stone " + state_.stones[j].id};

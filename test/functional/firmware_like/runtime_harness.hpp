@@ -163,6 +163,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     p.open_m = 1.0;
     p.release_open_m = release_open_m;
     p.approach = line(req.start, 1, -0.05, 1.0);
+    p.approach.contact_free_until_s = approach_contact_free_until_s;
     return p;
   }
   dt::MotionPlan plan_motion(const dt::MotionRequest& req, const dt::CancellationToken&) override {
@@ -249,6 +250,8 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// site x axis per rad of slew from the start.
   double place_tilt_per_rad{0.0};
   int place_unreachable{0};  ///< the next this many plan_motion(kPlace) find no motion
+  /// The grasp approach's transit (tasks::Trajectory::contact_free_until_s; unset: none).
+  std::optional<double> approach_contact_free_until_s;
   /// Every plan_motion request, in order (guarded by the world's mutex).
   std::vector<dt::MotionRequest> motion_requests;
 

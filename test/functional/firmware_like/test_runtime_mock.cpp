@@ -381,6 +381,53 @@ TEST(RuntimeMock, AHardHitOnTheCarryStopsItAtTheFirstCycle) {
   EXPECT_EQ(rig.count_log("carry_contact"), 1U);
 }
 
+TEST(RuntimeMock, TheEmptyGrappleMeetingAStoneOnItsWayToTheGraspSafeStopsAndTheResetGraspsAgain) {
+  // The 1 s approach is a transit for its first 0.8 s. 0.3 s in, the empty grapple runs into
+  // something (2 kN on the wrist): the arm stops at once rather than shove it along. After the
+  // operator's reset the grasp is planned again from where the arm stopped, and the run ends.
+  Rig rig(1);
+  rig.gm.approach_contact_free_until_s = 0.8;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 300ms; }));
+  rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
+  const dh::Time touched = rig.t;
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_GE(rig.t - touched, 60ms);  // 3 cycles over the 1 kN (2 kN: not a hard hit)
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("the empty grapple met an obstacle"),
+            std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_EQ(rig.count_log("transit_contact"), 1U);
+  EXPECT_EQ(rig.runtime->stats().transit_contacts, 1U);
+  EXPECT_FALSE(rig.runtime->following());
+  rig.machine.set_grapple_load({0.0, 0.0, 0.0});
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_EQ(rig.runtime->stats().transit_contacts, 1U);
+}
+
+TEST(RuntimeMock, TheJawsMeetingTheStoneOnTheDescentAroundItDoNotStopTheGrasp) {
+  // Past the transit (0.5 s of the 1 s approach), the jaws brush the stone as they come down
+  // around it: no stop, the grasp goes on.
+  Rig rig(1);
+  rig.gm.approach_contact_free_until_s = 0.5;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 600ms; }));
+  rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
+  ASSERT_TRUE(rig.run_until([&] { return rig.state() == State::kLift; }, 30s));
+  EXPECT_EQ(rig.count_log("transit_contact"), 0U);
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
 TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) {
   // No set-down motion the first time (a blocked carry from where the arm stands): not an
   // obstacle at the target, so the reset plans the motion there again instead of a new place.

@@ -5,7 +5,7 @@
 // spun in front of the LiDARs, Poisson-reconstructed, set back down and found again by ICP),
 // in-grapple ICP, the wall rescan and the turned stones' multi-start ICP on the simulated
 // LiDARs. Checks that stones get placed, that no motion disturbed a stone nobody handled nor
-// shifted one in the wall, that every stone was reconstructed within 5 % of its volume and found
+// pushed any stone (the simulator's machine contacts) nor shifted one in the wall, that every stone was reconstructed within 5 % of its volume and found
 // again within 5 cm / 5 deg where it was set down, that every turned stone was found again
 // within 5 cm / 5 deg, that no released stone was dragged off its seat by the retreat, and that
 // every output exists.
@@ -51,6 +51,10 @@ TEST(Simulate, SmallSitePlacesStonesWithoutCollisionAndWritesTheOutputs) {
   EXPECT_GE(report.at("stones_placed").get<int>(), DRYSTONE_SIMULATE_MIN_PLACED);
   // No motion moved a stone nobody handled.
   EXPECT_EQ(sim.at("disturbed_stones").get<int>(), 0);
+  // Nor did the grapple or the held stone push any stone 2 cm or more while touching it (the
+  // simulator's contacts, report.json's machine_pushes): the collision figure itself, which
+  // tells a push from a wall stone settling by itself.
+  EXPECT_TRUE(sim.at("machine_pushes").empty()) << sim.at("machine_pushes").dump(1);
   if (DRYSTONE_SIMULATE_CHECK_WALL_SHIFT) {  // nor a stone already in the wall
     EXPECT_LT(sim.at("wall_max_shift_after_placement_m").get<double>(), 0.05);
   }

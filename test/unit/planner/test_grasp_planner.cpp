@@ -164,6 +164,45 @@ TEST(PlanningScene, RejectsBadStones) {
   EXPECT_THROW(PlanningScene(machine(), state), InputError);
 }
 
+TEST(PlanningScene, ANegativeCarriedToleranceIsAClearanceFromTheOtherStones) {
+  // A carried 1 m box 2.5 m out beyond the grapple (no arm link near it, the machine raised
+  // clear of the ground), another box 2 cm
+  // beside it: touching nothing, it passes with no tolerance and with a 1 cm clearance, and is
+  // refused with a 3 cm one.
+  SiteState state;
+  state.terrain = testing::flat_terrain();
+  state.site_T_base.translation().z() = 6.0;  // the machine high above the ground: no link on it
+  ArmQuery q;
+  q.carried = 0;
+  for (std::size_t j = 0; j < model::kJointCount; ++j) {  // mid-range: within every limit
+    const auto& l = machine().joint_limits()[j];
+    q.q[j] = l.continuous ? 0.0 : 0.5 * (l.lower + l.upper);
+  }
+  const model::Transform site_T_grapple = state.site_T_base * machine().base_T_grapple(q.q);
+  model::Vector3 out = site_T_grapple.translation();
+  out.z() = 0.0;
+  out.normalize();
+  model::Transform carried = model::Transform::Identity();
+  carried.translation() = site_T_grapple.translation() + 2.5 * out;
+  carried.translation().z() = site_T_grapple.translation().z();
+  q.grapple_T_carried = site_T_grapple.inverse(Eigen::Isometry) * carried;
+  state.stones.push_back(box_stone("carried", 1, 1, 1));
+  state.stones.push_back(box_stone("wall", 1, 1, 1));
+  state.stones[0].site_T_stone = carried;
+  state.stones[1].site_T_stone = carried;
+  state.stones[1].site_T_stone.translation() += 1.02 * out;
+  for (const double tolerance : {0.0, -0.01, -0.03}) {
+    SceneSettings settings;
+    settings.carried_contact_tolerance_m = tolerance;
+    const PlanningScene scene(machine(), state, settings);
+    const auto r = scene.check(q);
+    EXPECT_EQ(r.collision, tolerance < -0.02) << tolerance << ": " << r.what;
+    if (r.collision) {
+      EXPECT_NE(r.what.find("carried stone carried within 3 cm"), std::string::npos) << r.what;
+    }
+  }
+}
+
 TEST(PlanningScene, ConvexQueriesAgreeWithBoxes) {
   const auto box =
       ConvexShape::from_points(testing::subdivided_box(1.0, 1.0, 1.0, 0).vertices, true);

@@ -140,6 +140,14 @@ struct RuntimeConfig {
   /// A change this large stops the carry at its first cycle (a hard hit: the 12-stone run's
   /// carry read 60 kN and had pushed a wall stone 8.7 cm by the third cycle).
   double carry_contact_hard_N{5000.0};
+  /// The empty grapple's transit (tasks::Trajectory::contact_free_until_s: the grasp approach
+  /// before its descent, the scan sweeps): a change of the wrist force reading from the
+  /// motion's first reading of at least free_contact_min_N for free_contact_cycles cycles, or
+  /// of more than free_contact_hard_N at once, is an obstacle: the arm stops and the work fails
+  /// (SafeStop). An empty grapple reads only its own weight, so the limit is absolute.
+  double free_contact_min_N{1000.0};
+  int free_contact_cycles{3};
+  double free_contact_hard_N{5000.0};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
@@ -153,6 +161,7 @@ struct RuntimeStats {
   std::optional<hal::Time> first_stop_command;  ///< first cycle a stop ramp was commanded
   std::uint64_t set_down_contacts{0};     ///< guarded set-downs ended by contact before their end
   std::uint64_t obstacle_contacts{0};     ///< carries and set-downs stopped on an obstacle
+  std::uint64_t transit_contacts{0};      ///< empty-grapple motions stopped on an obstacle
   std::uint64_t placements_replanned{0};  ///< held stones given a new placement after one failed
   hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
 };
@@ -224,11 +233,16 @@ class Runtime {
     /// The same for the carry before the set-down (from the motion's first reading).
     std::optional<Eigen::Vector3d> carry_tare_N;
     int carry_contact_cycles{0};
+    /// The same for the empty grapple's transit.
+    std::optional<Eigen::Vector3d> free_tare_N;
+    int free_contact_cycles{0};
   };
   /// Place's guarded set-down: true once a contact ends it (see RuntimeConfig).
   bool set_down_contact(hal::Time now);
   /// Place's guarded carry: true once an obstacle contact stops it (see RuntimeConfig).
   bool carry_contact(hal::Time now);
+  /// The empty grapple's transit: true once an obstacle contact stops it (see RuntimeConfig).
+  bool free_contact(hal::Time now);
   /// The wrist force reading the guards compare (see carry_contact).
   Eigen::Vector3d guard_load(hal::Time now) const;
   /// A build Place that met an obstacle with the stone held (on the carry, or the set-down far

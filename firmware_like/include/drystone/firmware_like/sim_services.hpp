@@ -448,8 +448,13 @@ struct GraspMotionSettings {
   /// ends there, clear of the neighbours; the planner's approach ends 0.1 m above).
   double set_down_from_m{0.3};
   /// How deep a held stone may touch another stone or the ground during a transfer (scan
-  /// station, carry, rejoin), m; the planner's 3 cm stays for the lift and the set-down lines.
-  double transfer_contact_tolerance_m{0.0};
+  /// station, carry, rejoin), m; negative: the clearance it keeps from every other stone
+  /// (SceneSettings::carried_contact_tolerance_m). The held stone sits in the jaws within about
+  /// 2 cm / 2 deg of where in-grapple ICP puts it, and the wall stones are known to about 1 cm:
+  /// a carry planned to graze a wall stone hit it (12-stone run: 60 kN on the wrist, the wall
+  /// stone pushed 7 cm while the arm stopped). The planner's 3 cm contact allowance stays for the
+  /// lift and the set-down lines.
+  double transfer_contact_tolerance_m{-0.03};
   /// After the retreat the cabin turns to +-rescan_sweep_rad (rad, the side it is on; 0: no
   /// sweep) so that lidar_right's vertical fan sweeps the wall in front of the machine; the
   /// returns recorded meanwhile are the rescan of Relocalize.

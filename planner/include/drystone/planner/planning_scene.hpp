@@ -92,6 +92,8 @@ bool convex_contains(const ConvexShape& shape, const model::Transform& pose,
 struct SceneSettings {
   double cloud_sample_spacing_m{0.04};  ///< spacing of points sampled on stone meshes
   double margin_m{0.02};                ///< growth of machine polytopes in planning checks
+  /// How deep the carried stone may sink into the terrain or another stone (m); negative: a
+  /// clearance it must keep from the other stones (the terrain then allows no contact).
   double carried_contact_tolerance_m{0.03};
   std::uint64_t seed{1};  ///< surface sampling
 };

@@ -35,6 +35,10 @@ struct Trajectory {
   /// arm and releases there). Unset: no guarded part, the motion runs to its end.
   std::optional<double> guarded_from_s;
   double guarded_length_m{0.0};
+  /// The empty grapple's transit (the grasp approach before its descent, a scan sweep): from
+  /// the start to this time the grapple holds nothing and should touch nothing; a contact on
+  /// the wrist force sensor stops the arm and fails the work. Unset: not guarded.
+  std::optional<double> contact_free_until_s;
   /// Empty, or one value per point: for the points of the guarded part, the grapple's
   /// straight-line distance from that point's pose to the release pose (the guarded part's
   /// end), m; 0 elsewhere. The runtime reads it at the measured joints where a contact stops
