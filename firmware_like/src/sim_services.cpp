@@ -2103,11 +2103,18 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   // stone down on (and lifting it off) its support; a kinematically held stone carried 3 cm into
   // a wall stone shoves it along (a wall stone pushed 8.7 cm during a carry into the hover pose).
   const auto transfer = make_scene(settings_.transfer_contact_tolerance_m);
-  // A joint motion in the transfer scene, else (logged) in the planner's scene.
+  // Where the transfer's clearance cannot be kept (its goal near a wall stone), one that at
+  // least touches nothing comes before the contact allowance.
+  const auto touch_free = settings_.transfer_contact_tolerance_m < 0.0 ? make_scene(0.0) : nullptr;
+  // A joint motion in the transfer scene, else in the touch-free one, else (logged) in the
+  // planner's scene.
   const auto transfer_motion = [&](const model::JointVector& from, const model::JointVector& to,
                                    const planner::ArmQuery& context, const std::string& name) {
     auto r = planner::plan_joint_motion(*transfer, {from, to, context, settings_.budget, name},
                                         settings_.motion);
+    if (r.status != planner::MotionStatus::kExact && touch_free && context.carried)
+      r = planner::plan_joint_motion(*touch_free, {from, to, context, settings_.budget, name},
+                                     settings_.motion);
     if (r.status == planner::MotionStatus::kExact || !context.carried) return r;
     spdlog::warn("{}: no {} without contact ({}: {}); planned with the {:.0f} cm contact allowance",
                  request.stone_id, name, planner::to_string(r.status), r.message,
@@ -2185,6 +2192,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         carry.grapple_T_carried = *measured;
       std::string why;
       auto to_scan = to_scan_station(*transfer, request.start, carry, why);
+      if (!to_scan && touch_free) to_scan = to_scan_station(*touch_free, request.start, carry, why);
       if (!to_scan) {
         spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
         ++contact_transfers_;
@@ -2199,6 +2207,9 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       std::string why;
       auto to_scan =
           to_scan_station(*transfer, segment_end(t, segs.front()), segs.front().context, why);
+      if (!to_scan && touch_free)
+        to_scan =
+            to_scan_station(*touch_free, segment_end(t, segs.front()), segs.front().context, why);
       if (!to_scan) {
         spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
         ++contact_transfers_;
@@ -2332,7 +2343,9 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
           if (!seg.context.carried) continue;
           seg.context.grapple_T_carried = *measured;
           std::string what;
-          const planner::PlanningScene& check = seg.name == "carry" ? *transfer : *scene;
+          // The carry must touch nothing (its clearance is a planning goal, not a limit).
+          const planner::PlanningScene& check =
+              seg.name == "carry" ? (touch_free ? *touch_free : *transfer) : *scene;
           if (const auto bad = planner::first_invalid_time(
                   check, seg, settings_.motion.verify_step_m, seg.context.margin, &what)) {
             ++rejected_places_;
