@@ -2142,7 +2142,16 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       if (transfer->check(clear).collision) {
         std::vector<model::JointVector> way{request.start};
         std::optional<std::size_t> free;
-        for (const model::JointVector& q : request.back_out) {
+        for (model::JointVector q : request.back_out) {
+          // The path may be written a turn away on the continuous joints (the planner's
+          // wrapped output): unwrapped point to point, or the way back is a full cabin turn
+          // through the stones around the machine (the first 12-stone run with the back-out
+          // shoved three stones up to 1 m that way).
+          for (const model::JointId id :
+               {model::JointId::kCabinSlew, model::JointId::kGrappleYaw}) {
+            const std::size_t k = model::index(id);
+            q[k] = way.back()[k] + std::remainder(q[k] - way.back()[k], 2.0 * M_PI);
+          }
           if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
           clear.q = q;
           if (!transfer->check(clear).collision) {
