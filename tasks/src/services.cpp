@@ -61,7 +61,16 @@ std::vector<model::JointVector> Trajectory::path_back_from(const model::JointVec
   if (!at) return {};
   std::vector<model::JointVector> back{q};
   // Point `index` lies behind q (q is on the segment after it); any point after it does not.
-  for (std::size_t k = at->index + 1; k-- > 0;) back.push_back(points[k].position);
+  // Each point is unwrapped on the continuous joints next to the one before: a path written a
+  // turn away from q is the same way back, not a full turn of the cabin.
+  for (std::size_t k = at->index + 1; k-- > 0;) {
+    model::JointVector p = points[k].position;
+    for (const model::JointId id : {model::JointId::kCabinSlew, model::JointId::kGrappleYaw}) {
+      const std::size_t j = model::index(id);
+      p[j] = back.back()[j] + std::remainder(p[j] - back.back()[j], 2.0 * M_PI);
+    }
+    back.push_back(p);
+  }
   return back;
 }
 

@@ -363,4 +363,12 @@ TEST(Trajectory, TheWayBackFromWhereTheArmStoppedRunsBackToTheStart) {
   EXPECT_DOUBLE_EQ(back[1][0], 1.0);
   EXPECT_DOUBLE_EQ(back[2][0], 0.0);
   EXPECT_TRUE(Trajectory{}.path_back_from(stopped, 0.0, 1.0).empty());
+  // The path written a turn away on the slew (a planner's wrapped output): the same way back,
+  // next to where the arm stands, not a full turn of the cabin.
+  Trajectory wrapped = t;
+  for (auto& p : wrapped.points) p.position[0] += 2.0 * M_PI;
+  const auto unwrapped = wrapped.path_back_from(stopped, 0.0, 3.0);
+  ASSERT_EQ(unwrapped.size(), 3U);
+  EXPECT_NEAR(unwrapped[1][0], 1.0, 1e-9);
+  EXPECT_NEAR(unwrapped[2][0], 0.0, 1e-9);
 }

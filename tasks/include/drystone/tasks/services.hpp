@@ -66,8 +66,8 @@ struct Trajectory {
   std::optional<PathPosition> nearest(const model::JointVector& q, double from_s,
                                       double to_s) const;
   /// The way the arm came to `q` along this path: q, then the path's points before the point
-  /// nearest to q (searched between from_s and to_s), most recent first, back to the start.
-  /// Empty when the path is empty.
+  /// nearest to q (searched between from_s and to_s), most recent first, back to the start;
+  /// unwrapped on the slew and the rotator point to point from q. Empty when the path is empty.
   std::vector<model::JointVector> path_back_from(const model::JointVector& q, double from_s,
                                                  double to_s) const;
   double duration_s() const { return points.empty() ? 0.0 : points.back().t_s; }
