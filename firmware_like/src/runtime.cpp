@@ -37,8 +37,7 @@ std::string fixed(double v, int decimals) {
 }
 
 bool continuous_joint(std::size_t j) {
-  return j == model::index(model::JointId::kCabinSlew) ||
-         j == model::index(model::JointId::kGrappleYaw);
+  return model::is_continuous(static_cast<model::JointId>(j));
 }
 
 double joint_error(std::size_t j, double a, double b) {
@@ -1063,6 +1062,13 @@ bool Runtime::set_down_contact(hal::Time now) {
                        config_.set_down_contact_cycles, std::numeric_limits<double>::infinity()});
 }
 
+namespace {
+// Where on the followed path the measured joints are looked up: from this long before the
+// streamed time to this long after (the measured pose lags the setpoints).
+constexpr double kMeasuredLagBefore_s = 3.0;
+constexpr double kMeasuredLagAfter_s = 1.0;
+}  // namespace
+
 Eigen::Vector3d Runtime::guard_load(hal::Time now) const {
   // In the site frame when the motion gives the grapple's orientation along it (the nearest
   // point of the path to the measured joints, a few seconds around the streamed time: the
@@ -1070,7 +1076,8 @@ Eigen::Vector3d Runtime::guard_load(hal::Time now) const {
   const tasks::Trajectory& t = follow_->trajectory;
   const double ts = secs(now - follow_->start);
   if (joints_.valid)
-    if (const auto site_R_grapple = t.site_R_grapple_at(joints_.position, ts - 3.0, ts + 1.0))
+    if (const auto site_R_grapple = t.site_R_grapple_at(joints_.position, ts - kMeasuredLagBefore_s,
+                                                        ts + kMeasuredLagAfter_s))
       return *site_R_grapple * grapple_.load_N;
   return grapple_.load_N;
 }
@@ -1126,7 +1133,8 @@ void Runtime::remember_way_back(hal::Time now) {
   if (!follow_ || !joints_.valid) return;
   const double ts = secs(now - follow_->start);
   // Searched near the streamed time: the measured pose lags the setpoints (as guard_load).
-  auto path = follow_->trajectory.path_back_from(joints_.position, ts - 3.0, ts + 1.0);
+  auto path = follow_->trajectory.path_back_from(joints_.position, ts - kMeasuredLagBefore_s,
+                                                 ts + kMeasuredLagAfter_s);
   if (path.size() < 2) return;
   way_back_ = WayBack{j.stone, std::move(path)};
 }

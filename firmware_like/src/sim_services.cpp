@@ -2071,6 +2071,61 @@ tasks::MotionPlan PlannerGraspMotionService::spin_scan(const tasks::MotionReques
   return out;
 }
 
+std::vector<planner::TrajectorySegment> PlannerGraspMotionService::back_out(
+    const planner::PlanningScene& transfer, const planner::Trajectory& cached,
+    tasks::MotionRequest& request) {
+  // A contact stopped the arm here with the stone held (the carry met a stone that the model
+  // has elsewhere): the held stone may still touch it, and a motion planned from here with the
+  // contact allowance drags it along (12-stone run: a wall stone pushed 7.6 cm by the held stone
+  // on the way to the scan station after the reset). Back along the way the arm came first, to
+  // the first point where the held stone clears everything by 5 cm, checked against the terrain
+  // only on the way (the path was free until the contact); the rest is planned from there.
+  std::vector<planner::TrajectorySegment> segments;
+  const auto* lift = find_segment(cached, "lift");
+  if (request.back_out.empty() || !lift || !lift->context.carried) return segments;
+  planner::ArmQuery held = lift->context;
+  if (const auto measured = truth_.measured_grasp(request.stone_id))
+    held.grapple_T_carried = *measured;
+  planner::ArmQuery clear = held;
+  clear.margin = std::max(held.margin, 0.05);
+  clear.q = request.start;
+  if (!transfer.check(clear).collision) return segments;
+  std::vector<model::JointVector> way{request.start};
+  std::optional<std::size_t> free;
+  for (const model::JointVector& point : request.back_out) {
+    // Unwrapped next to the point before (the path may be written a turn away from the held
+    // setpoint: the first 12-stone run with the back-out turned the cabin a full circle and
+    // shoved three stones up to 1 m).
+    const model::JointVector q = model::unwrapped_near(way.back(), point);
+    if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
+    clear.q = q;
+    if (!transfer.check(clear).collision) {
+      free = way.size() - 1;
+      break;
+    }
+  }
+  std::string message;
+  // The terrain-only scene has no stones to carry: the arm alone is checked on the way.
+  const auto terrain_only = make_scene(std::nullopt, false);
+  planner::ArmQuery arm = held;
+  arm.carried.reset();
+  arm.as_points.reset();
+  if (free && *free > 0 &&
+      planner::make_segments(*terrain_only, way, arm, "back_out", settings_.motion, segments,
+                             message)) {
+    spdlog::info(
+        "{}: the held stone touches something here; backing out {} points along the way "
+        "the arm came first",
+        request.stone_id, way.size() - 1);
+    request.start = way.back();
+    ++back_outs_;
+    return segments;
+  }
+  spdlog::warn("{}: the held stone touches something here and the way back {}", request.stone_id,
+               free ? "cannot be timed (" + message + ")" : "does not clear it");
+  return {};
+}
+
 tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequest& asked,
                                                          const tasks::CancellationToken& cancel) {
   tasks::MotionPlan out;
@@ -2105,15 +2160,21 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   const auto transfer = make_scene(settings_.transfer_contact_tolerance_m);
   // Where the transfer's clearance cannot be kept (its goal near a wall stone), one that at
   // least touches nothing comes before the contact allowance.
-  const auto touch_free = settings_.transfer_contact_tolerance_m < 0.0 ? make_scene(0.0) : nullptr;
+  // Built the first time it is needed (most motions keep their clearance).
+  std::unique_ptr<planner::PlanningScene> touch_free_scene;
+  const auto touch_free = [&]() -> const planner::PlanningScene* {
+    if (settings_.transfer_contact_tolerance_m >= 0.0) return nullptr;
+    if (!touch_free_scene) touch_free_scene = make_scene(0.0);
+    return touch_free_scene.get();
+  };
   // A joint motion in the transfer scene, else in the touch-free one, else (logged) in the
   // planner's scene.
   const auto transfer_motion = [&](const model::JointVector& from, const model::JointVector& to,
                                    const planner::ArmQuery& context, const std::string& name) {
     auto r = planner::plan_joint_motion(*transfer, {from, to, context, settings_.budget, name},
                                         settings_.motion);
-    if (r.status != planner::MotionStatus::kExact && touch_free && context.carried)
-      r = planner::plan_joint_motion(*touch_free, {from, to, context, settings_.budget, name},
+    if (r.status != planner::MotionStatus::kExact && context.carried && touch_free())
+      r = planner::plan_joint_motion(*touch_free(), {from, to, context, settings_.budget, name},
                                      settings_.motion);
     if (r.status == planner::MotionStatus::kExact || !context.carried) return r;
     spdlog::warn("{}: no {} without contact ({}: {}); planned with the {:.0f} cm contact allowance",
@@ -2123,66 +2184,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     return planner::plan_joint_motion(*scene, {from, to, context, settings_.budget, name},
                                       settings_.motion);
   };
-  // A contact stopped the arm here with the stone held (the carry met a stone that the model
-  // has elsewhere): the held stone may still touch it, and a motion planned from here with the
-  // contact allowance drags it along (12-stone run: a wall stone pushed 7.6 cm by the held stone
-  // on the way to the scan station after the reset). Back along the way the arm came first, to
-  // the first point where the held stone clears everything by 5 cm, checked against the terrain
-  // only on the way (the path was free until the contact); the rest is planned from there.
-  std::vector<planner::TrajectorySegment> backed_out;
-  if (!request.back_out.empty()) {
-    const auto* lift = find_segment(t, "lift");
-    if (lift && lift->context.carried) {
-      planner::ArmQuery held = lift->context;
-      if (const auto measured = truth_.measured_grasp(request.stone_id))
-        held.grapple_T_carried = *measured;
-      planner::ArmQuery clear = held;
-      clear.margin = std::max(held.margin, 0.05);
-      clear.q = request.start;
-      if (transfer->check(clear).collision) {
-        std::vector<model::JointVector> way{request.start};
-        std::optional<std::size_t> free;
-        for (model::JointVector q : request.back_out) {
-          // The path may be written a turn away on the continuous joints (the planner's
-          // wrapped output): unwrapped point to point, or the way back is a full cabin turn
-          // through the stones around the machine (the first 12-stone run with the back-out
-          // shoved three stones up to 1 m that way).
-          for (const model::JointId id :
-               {model::JointId::kCabinSlew, model::JointId::kGrappleYaw}) {
-            const std::size_t k = model::index(id);
-            q[k] = way.back()[k] + std::remainder(q[k] - way.back()[k], 2.0 * M_PI);
-          }
-          if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
-          clear.q = q;
-          if (!transfer->check(clear).collision) {
-            free = way.size() - 1;
-            break;
-          }
-        }
-        std::string message;
-        // The terrain-only scene has no stones to carry: the arm alone is checked on the way.
-        const auto terrain_only = make_scene(settings_.transfer_contact_tolerance_m, false);
-        planner::ArmQuery arm = held;
-        arm.carried.reset();
-        arm.as_points.reset();
-        if (free && *free > 0 &&
-            planner::make_segments(*terrain_only, way, arm, "back_out", settings_.motion,
-                                   backed_out, message)) {
-          spdlog::info(
-              "{}: the held stone touches something here; backing out {} points along "
-              "the way the arm came first",
-              request.stone_id, way.size() - 1);
-          request.start = way.back();
-          ++back_outs_;
-        } else {
-          backed_out.clear();
-          spdlog::warn("{}: the held stone touches something here and the way back {}",
-                       request.stone_id,
-                       free ? "cannot be timed (" + message + ")" : "does not clear it");
-        }
-      }
-    }
-  }
+  std::vector<planner::TrajectorySegment> backed_out = back_out(*transfer, t, request);
   const model::Transform base_T_site = site_T_base_.inverse(Eigen::Isometry);
   std::vector<planner::TrajectorySegment> segs;
   const auto take = [&](const char* name) {
@@ -2201,7 +2203,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         carry.grapple_T_carried = *measured;
       std::string why;
       auto to_scan = to_scan_station(*transfer, request.start, carry, why);
-      if (!to_scan && touch_free) to_scan = to_scan_station(*touch_free, request.start, carry, why);
+      if (!to_scan && touch_free())
+        to_scan = to_scan_station(*touch_free(), request.start, carry, why);
       if (!to_scan) {
         spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
         ++contact_transfers_;
@@ -2216,9 +2219,9 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       std::string why;
       auto to_scan =
           to_scan_station(*transfer, segment_end(t, segs.front()), segs.front().context, why);
-      if (!to_scan && touch_free)
+      if (!to_scan && touch_free())
         to_scan =
-            to_scan_station(*touch_free, segment_end(t, segs.front()), segs.front().context, why);
+            to_scan_station(*touch_free(), segment_end(t, segs.front()), segs.front().context, why);
       if (!to_scan) {
         spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
         ++contact_transfers_;
@@ -2354,7 +2357,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
           std::string what;
           // The carry must touch nothing (its clearance is a planning goal, not a limit).
           const planner::PlanningScene& check =
-              seg.name == "carry" ? (touch_free ? *touch_free : *transfer) : *scene;
+              seg.name == "carry" ? (touch_free() ? *touch_free() : *transfer) : *scene;
           if (const auto bad = planner::first_invalid_time(
                   check, seg, settings_.motion.verify_step_m, seg.context.margin, &what)) {
             ++rejected_places_;

@@ -314,15 +314,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       heap.set_lidars_active(lidar.scan_wanted() || lidar.recording());
       heap.step();
       lidar.end_step(heap.now(), heap.joint_positions(), heap.grapple_opening());
-      for (const sim::MachineContact& c : heap.machine_contacts()) {
-        auto it = std::find_if(cycle_contacts.begin(), cycle_contacts.end(), [&](const auto& m) {
-          return m.stone == c.stone && m.by_held_stone == c.by_held_stone;
-        });
-        if (it == cycle_contacts.end())
-          cycle_contacts.push_back(c);
-        else
-          it->max_normal_force_N = std::max(it->max_normal_force_N, c.max_normal_force_N);
-      }
+      for (const sim::MachineContact& c : heap.machine_contacts())
+        sim::add_machine_contact(cycle_contacts, c);
     }
     publish();
     time.set(heap.now());

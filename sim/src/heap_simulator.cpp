@@ -275,6 +275,16 @@ void HeapSimulator::physics_substep(double h) {
   update_grip();
 }
 
+void add_machine_contact(std::vector<MachineContact>& contacts, const MachineContact& contact) {
+  const auto same = std::find_if(contacts.begin(), contacts.end(), [&](const MachineContact& m) {
+    return m.stone == contact.stone && m.by_held_stone == contact.by_held_stone;
+  });
+  if (same == contacts.end())
+    contacts.push_back(contact);
+  else
+    same->max_normal_force_N = std::max(same->max_normal_force_N, contact.max_normal_force_N);
+}
+
 void HeapSimulator::record_machine_contacts() {
   const std::optional<physics::BodyId> held_body =
       held_ ? std::optional<physics::BodyId>(stones_[*held_].body) : std::nullopt;
@@ -286,12 +296,7 @@ void HeapSimulator::record_machine_contacts() {
     if (!by_held && !by_grapple) continue;
     for (std::size_t i = 0; i < stones_.size(); ++i) {
       if (stones_[i].body != c.a || held_ == i) continue;
-      auto it = std::find_if(
-          machine_contacts_.begin(), machine_contacts_.end(),
-          [&](const MachineContact& m) { return m.stone == i && m.by_held_stone == by_held; });
-      if (it == machine_contacts_.end())
-        it = machine_contacts_.insert(machine_contacts_.end(), MachineContact{i, by_held, 0.0});
-      it->max_normal_force_N = std::max(it->max_normal_force_N, c.normal_force_N);
+      add_machine_contact(machine_contacts_, {i, by_held, std::max(0.0, c.normal_force_N)});
       break;
     }
   }

@@ -30,9 +30,9 @@ std::optional<Trajectory::PathPosition> Trajectory::nearest(const model::JointVe
     Eigen::Matrix<double, model::kJointCount, 1> d;
     for (std::size_t j = 0; j < model::kJointCount; ++j) {
       const double dq = a[j] - b[j];
-      const bool continuous = j == model::index(model::JointId::kCabinSlew) ||
-                              j == model::index(model::JointId::kGrappleYaw);
-      d[static_cast<Eigen::Index>(j)] = continuous ? std::remainder(dq, 2.0 * M_PI) : dq;
+      d[static_cast<Eigen::Index>(j)] = model::is_continuous(static_cast<model::JointId>(j))
+                                            ? std::remainder(dq, 2.0 * M_PI)
+                                            : dq;
     }
     return d;
   };
@@ -63,14 +63,8 @@ std::vector<model::JointVector> Trajectory::path_back_from(const model::JointVec
   // Point `index` lies behind q (q is on the segment after it); any point after it does not.
   // Each point is unwrapped on the continuous joints next to the one before: a path written a
   // turn away from q is the same way back, not a full turn of the cabin.
-  for (std::size_t k = at->index + 1; k-- > 0;) {
-    model::JointVector p = points[k].position;
-    for (const model::JointId id : {model::JointId::kCabinSlew, model::JointId::kGrappleYaw}) {
-      const std::size_t j = model::index(id);
-      p[j] = back.back()[j] + std::remainder(p[j] - back.back()[j], 2.0 * M_PI);
-    }
-    back.push_back(p);
-  }
+  for (std::size_t k = at->index + 1; k-- > 0;)
+    back.push_back(model::unwrapped_near(back.back(), points[k].position));
   return back;
 }
 

@@ -552,6 +552,13 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
       std::optional<double> carried_contact_tolerance_m = std::nullopt,
       bool with_stones = true) const;
   tasks::Trajectory extract(const planner::Trajectory& t, const std::set<std::string>& names) const;
+  /// plan_motion's back-out (MotionRequest::back_out): when the held stone touches something
+  /// at request.start, the segments back along the way the arm came to where it clears
+  /// everything by 5 cm in `transfer`, and request.start moved there; else none. Called with
+  /// mutex_ held.
+  std::vector<planner::TrajectorySegment> back_out(const planner::PlanningScene& transfer,
+                                                   const planner::Trajectory& cached,
+                                                   tasks::MotionRequest& request);
   /// The pick-and-place planned after a straight lift of the grapple (segment "escape", up to
   /// escape_lift_m) out of a start the planner refused (kInvalidStart): the lift is checked
   /// against the offending stone's surface points instead of its hull. nullopt when no stone

@@ -6,6 +6,7 @@
 /// Units: revolute joints in rad, rad/s, rad/s^2; the telescope (prismatic) in m, m/s, m/s^2.
 
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <optional>
 #include <string_view>
@@ -41,6 +42,11 @@ constexpr std::optional<JointId> joint_from_name(std::string_view joint_name) {
 }
 
 constexpr bool is_prismatic(JointId id) { return id == JointId::kTelescope; }
+/// The joints that turn without end (cabin slew, rotator): their angles a turn apart are the
+/// same pose.
+constexpr bool is_continuous(JointId id) {
+  return id == JointId::kCabinSlew || id == JointId::kGrappleYaw;
+}
 
 /// Motion limits of one joint. For a continuous joint lower/upper are ignored.
 struct JointLimit {
@@ -57,5 +63,15 @@ struct JointLimit {
 
 using JointLimits = std::array<JointLimit, kJointCount>;
 using JointVector = std::array<double, kJointCount>;
+
+/// `q` with each continuous joint moved by whole turns to within half a turn of `reference`:
+/// the same pose, written next to it (a path unwrapped point by point does not turn the cabin
+/// round where its angles were written a turn apart).
+inline JointVector unwrapped_near(const JointVector& reference, JointVector q) {
+  for (std::size_t j = 0; j < kJointCount; ++j)
+    if (is_continuous(static_cast<JointId>(j)))
+      q[j] = reference[j] + std::remainder(q[j] - reference[j], 2.0 * M_PI);
+  return q;
+}
 
 }  // namespace drystone::model

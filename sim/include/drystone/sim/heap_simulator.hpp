@@ -96,6 +96,10 @@ struct MachineContact {
   double max_normal_force_N{0.0};  ///< the largest contact normal force of the step's sub-steps
 };
 
+/// Adds `contact` to `contacts`: a new entry, or the larger force on the entry for the same
+/// stone touched the same way.
+void add_machine_contact(std::vector<MachineContact>& contacts, const MachineContact& contact);
+
 /// Receives every emitted VLP-16 packet: sensor index (0 = lidar_left, 1 = lidar_right), bytes.
 using LidarPacketSink = std::function<void(std::size_t sensor, const Vlp16Bytes& packet)>;
 
