@@ -97,7 +97,7 @@ std::optional<Transform> edge_to_rim_pose(const StoneEdge& edge, bool use_face_a
 // face and yawed so that its most outward VSA face lies on the target face; the seat search in
 // adjust() then slides and sets it down exactly like an edge pose.
 std::vector<Transform> course_poses(const StoneAttributes& a, const RimPoint& rim,
-                                    const WallGeometry& wall, double inset) {
+                                    const WallGeometry& wall, double inset, double max_overlength) {
   Vector3 along = rim.tangent;
   along.z() = 0.0;
   Vector3 inward = -rim.face_normal;
@@ -158,8 +158,9 @@ std::vector<Transform> course_poses(const StoneAttributes& a, const RimPoint& ri
           lo_in = std::min(lo_in, q.dot(inward)), hi_in = std::max(hi_in, q.dot(inward));
           lo_z = std::min(lo_z, q.z());
         }
-        // A stone thicker than the wall at this height cannot be a course stone here.
-        if (hi_in - lo_in > 2.0 * wall.half_width(rim.position.z()) + 0.05) continue;
+        // A stone thicker than the wall at this height (beyond what the faces' protrusion
+        // tolerance takes) cannot be a course stone here.
+        if (hi_in - lo_in > 2.0 * wall.half_width(rim.position.z()) + max_overlength) continue;
         Transform pose = Transform::Identity();
         pose.linear() = rotation;
         pose.translation() = rim.position - 0.5 * (lo_along + hi_along) * along +
@@ -571,6 +572,20 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     }
     last.reason += "; without the joint rules: " + again.reason;
   }
+  if (s.relax_slot_rule_when_stuck && s.min_opposite_slot_m > s.through_stone_tolerance_m) {
+    // The last resort before the wall stops: a stone that covers its own face and leaves a
+    // slot behind it on the other.
+    PlannerSettings relaxed = s;
+    relaxed.min_opposite_slot_m = 0.0;
+    relaxed.relax_slot_rule_when_stuck = false;
+    PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
+                           .plan(attributes, available, placed, avoid_positions);
+    if (again.status == PlanStatus::kPlaced) {
+      again.stage_counts.insert(again.stage_counts.begin(), {"relaxed_slot_rule", 1});
+      return again;
+    }
+    last.reason += "; without the slot rule: " + again.reason;
+  }
   return last;
 }
 
@@ -689,6 +704,9 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // Course poses at candidates thinned to course_candidate_spacing_m per face (the seat search
   // slides each one further along the rim), for every available stone.
   std::size_t course = 0;
+  // Balanced long through stones stand proud of both faces by up to max_protrusion_m.
+  const double max_overlength =
+      s.balance_long_through_stones ? std::max(0.05, 2.0 * s.max_protrusion_m) : 0.05;
   if (s.course_poses) {
     double last_u[2] = {-1e300, -1e300};
     for (auto c : space.candidates) {
@@ -696,7 +714,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       if (rim.u - last_u[rim.side] < s.course_candidate_spacing_m - 1e-9) continue;
       last_u[rim.side] = rim.u;
       for (auto stone : available)
-        for (const auto& pose : course_poses(attributes[stone], rim, wall_, s.face_inset_m)) {
+        for (const auto& pose :
+             course_poses(attributes[stone], rim, wall_, s.face_inset_m, max_overlength)) {
           poses.push_back({stone, kCourseEdge, c, pose});
           ++course;
         }
@@ -757,6 +776,20 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       }
       if (room > s.through_stone_tolerance_m && room <= 2.0 * checks.centred_gap())
         pose.translation() += 0.5 * room * inward;
+    }
+    if (s.balance_long_through_stones) {
+      // A stone a little longer than the wall is thick, pushed onto its face, sticks out of the
+      // other face by more than the protrusion tolerance; a mason centres such a through stone
+      // so that it stands proud of both faces by the same amount.
+      double near_out = -1e300, far_out = -1e300;
+      for (const auto& v : a.hull.vertices) {
+        const WallCoordinates w = wall_.to_wall(pose * v);
+        const double toward_near = rim.side == 0 ? w.s : -w.s;
+        near_out = std::max(near_out, toward_near - wall_.half_width(w.z));
+        far_out = std::max(far_out, -toward_near - wall_.half_width(w.z));
+      }
+      if (far_out > s.max_protrusion_m && 0.5 * (near_out + far_out) <= s.max_protrusion_m)
+        pose.translation() -= 0.5 * (far_out - near_out) * inward;
     }
     Vector3 along = rim.tangent;
     along.z() = 0.0;
@@ -891,6 +924,17 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       survivors.push_back(poses[i]);
   }
   if (avoided_count > 0) result.rejections["avoided"] += avoided_count;
+  if (spdlog::should_log(spdlog::level::debug)) {
+    // Why a stone is never placed: its poses' verdicts, stone by stone.
+    std::map<std::size_t, std::map<std::string, std::size_t>> per_stone;
+    for (std::size_t i = 0; i < poses.size(); ++i)
+      ++per_stone[poses[i].stone][kVerdictNames[int(verdicts[i])]];
+    for (const auto& [stone, counts] : per_stone) {
+      std::string text;
+      for (const auto& [name, count] : counts) text += fmt::format(" {}={}", name, count);
+      spdlog::debug("heuristics: {}:{}", attributes[stone].stone->id, text);
+    }
+  }
   stage("heuristics", survivors.size());
   if (survivors.empty()) {
     result.status = PlanStatus::kAllRejected;

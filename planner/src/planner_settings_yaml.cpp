@@ -97,7 +97,9 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("snug_seats", s.snug_seats);
   flag("fill_filled_slots", s.fill_filled_slots);
   flag("centre_through_stones", s.centre_through_stones);
+  flag("balance_long_through_stones", s.balance_long_through_stones);
   flag("relax_joint_rules_when_stuck", s.relax_joint_rules_when_stuck);
+  flag("relax_slot_rule_when_stuck", s.relax_slot_rule_when_stuck);
   real("centred_through_max_gap_m", s.centred_through_max_gap_m, kNonNegative);
   real("snug_tolerance_m", s.snug_tolerance_m, kNonNegative);
   real("contact_band_m", s.contact_band_m, kNonNegative);

@@ -220,6 +220,67 @@ TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFa
   EXPECT_GE(y_min + 0.5, 0.05);
 }
 
+TEST(PlacementPlanner, AThroughStoneLongerThanTheWallIsThickStandsEquallyProudOfBothFaces) {
+  // A 1.06 x 0.8 x 0.8 m block on the 1 m wall: along the wall it leaves 20 cm before the other
+  // face (a slot no stone fills); across it, pushed onto one face, it would stick out of the
+  // other by 5 cm, beyond the 4 cm tolerance. Balanced, it stands 3 cm proud of both faces.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("block", testing::subdivide(testing::centred_box(1.06, 0.8, 0.8), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;  // course poses: square to the wall
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_NE(refused.status, PlanStatus::kPlaced);
+  EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
+  settings.balance_long_through_stones = true;
+  const auto balanced = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(balanced.status, PlanStatus::kPlaced) << balanced.reason << [&] {
+    std::string r;
+    for (const auto& [k, v] : balanced.rejections) r += k + "=" + std::to_string(v) + " ";
+    return r;
+  }();
+  double y_min = 1e300, y_max = -1e300;
+  for (const auto& v : attributes[0].hull.vertices) {
+    const Vector3 p = balanced.ranked.front().site_T_stone * v;
+    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
+  }
+  EXPECT_NEAR(y_max - 0.5, 0.03, 0.015);   // proud of the left face
+  EXPECT_NEAR(-0.5 - y_min, 0.03, 0.015);  // and of the right one
+}
+
+TEST(PlacementPlanner, AStepStuckOnTheSlotRuleIsPlannedAgainWithoutIt) {
+  // The 0.87 m cube leaves 12-13 cm before the other face whichever way it lies: refused by
+  // the slot rule, and placed against one face when the stuck step is planned without it.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("cube", testing::subdivide(testing::centred_box(0.87, 0.87, 0.87), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_NE(refused.status, PlanStatus::kPlaced);
+  EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
+  settings.relax_slot_rule_when_stuck = true;
+  const auto relaxed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(relaxed.status, PlanStatus::kPlaced) << relaxed.reason;
+  EXPECT_EQ(stage_count(relaxed, "relaxed_slot_rule"), 1u);
+  double y_min = 1e300, y_max = -1e300;
+  for (const auto& v : attributes[0].hull.vertices) {
+    const Vector3 p = relaxed.ranked.front().site_T_stone * v;
+    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
+  }
+  // Against one face, the slot on the other.
+  EXPECT_LE(std::min(0.5 - y_max, y_min + 0.5), 0.03);
+  EXPECT_GE(std::max(0.5 - y_max, y_min + 0.5), 0.10);
+}
+
 TEST(PlacementPlanner, AStepStuckOnTheJointRulesIsPlannedAgainWithoutThem) {
   // Joints must be closed or 10 m wide: no stone on the 4 m wall leaves both of its openings
   // so, every pose fails the joint rule. With relax_joint_rules_when_stuck the step is planned

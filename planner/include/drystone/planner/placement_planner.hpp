@@ -55,6 +55,10 @@ struct PlannerSettings {
   /// only stones 8-16 cm narrower than the wall. 0.12 takes the big paper-wall stones that
   /// leave 17-30 cm in the 1.2 m base.
   double centred_through_max_gap_m{0.0};
+  /// Long through stones (not in the paper): a stone up to 2 max_protrusion_m longer than the
+  /// wall is thick, which pushed onto its face would stick out of the other face beyond the
+  /// tolerance, is moved back so that it stands equally proud of both faces. Off by default.
+  bool balance_long_through_stones{false};
   /// A slot the other face's stones already fill (the upper surface in its middle at least at
   /// the stone's mid-height) does not count: the stone closes against them. Off: not yet measured
   /// on its own (the one 3-seed run had a scoring bug, since fixed).
@@ -75,6 +79,11 @@ struct PlannerSettings {
   /// it is planned again without them (stage count relaxed_joint_rules 1): late in a wall the
   /// rules keep out stones that would still stand and cover the face. Off by default.
   bool relax_joint_rules_when_stuck{false};
+  /// When a step finds nothing even so, it is planned again without the opposite-face slot
+  /// rule (min_opposite_slot_m; stage count relaxed_slot_rule 1): a face stone that leaves a
+  /// slot no stone fills still covers its own face, where the alternative is to stop the
+  /// wall with stones left. Off by default.
+  bool relax_slot_rule_when_stuck{false};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
   /// Stones are posed with their most outward point this far inside the face; negative: proud of
