@@ -89,6 +89,9 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   // Session 14: a step stuck on the joint rules is planned again without them: 29 / 23 / 29
   // placed on seeds 1-3 (26 / 21 / 21 without), all stable, 0.75 m on all three.
   settings.relax_joint_rules_when_stuck = true;
+  // Session 16: and then without the opposite-face slot rule: 28 / 25 / 31 placed (28 / 24 /
+  // 31 without), the walls otherwise the same.
+  settings.relax_slot_rule_when_stuck = true;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -230,8 +233,9 @@ void add_plan_command(CLI::App& app) {
                    "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
                    "planner: section; plan's defaults differ from the library's in "
                    "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
-                   "min_joint_slot_m=0.45, weight_face_cover=0.5 and "
-                   "relax_joint_rules_when_stuck=true). Keys: " +
+                   "min_joint_slot_m=0.45, weight_face_cover=0.5, "
+                   "relax_joint_rules_when_stuck=true and relax_slot_rule_when_stuck=true). "
+                   "Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });
 }
