@@ -557,6 +557,18 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     if (attempt.status == PlanStatus::kPlaced) return attempt;
     last = std::move(attempt);
   }
+  // A stuck step planned again with a rule relaxed; the stage count `stage` says so.
+  auto relaxed_plan = [&](const PlannerSettings& relaxed, const char* stage,
+                          const char* without) -> std::optional<PlanResult> {
+    PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
+                           .plan(attributes, available, placed, avoid_positions);
+    if (again.status == PlanStatus::kPlaced) {
+      again.stage_counts.insert(again.stage_counts.begin(), {stage, 1});
+      return again;
+    }
+    last.reason += fmt::format("; without {}: {}", without, again.reason);
+    return std::nullopt;
+  };
   const bool joint_rules = s.min_joint_slot_m > s.joint_tolerance_m || s.snug_joint_max_m > 0.0;
   if (s.relax_joint_rules_when_stuck && joint_rules) {
     // A mason short of the ideal stone takes one that leaves a joint open rather than stop.
@@ -564,13 +576,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     relaxed.min_joint_slot_m = 0.0;
     relaxed.snug_joint_max_m = 0.0;
     relaxed.relax_joint_rules_when_stuck = false;
-    PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
-                           .plan(attributes, available, placed, avoid_positions);
-    if (again.status == PlanStatus::kPlaced) {
-      again.stage_counts.insert(again.stage_counts.begin(), {"relaxed_joint_rules", 1});
-      return again;
-    }
-    last.reason += "; without the joint rules: " + again.reason;
+    if (auto again = relaxed_plan(relaxed, "relaxed_joint_rules", "the joint rules")) return *again;
   }
   if (s.relax_slot_rule_when_stuck && s.min_opposite_slot_m > s.through_stone_tolerance_m) {
     // The last resort before the wall stops: a stone that covers its own face and leaves a
@@ -578,13 +584,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     PlannerSettings relaxed = s;
     relaxed.min_opposite_slot_m = 0.0;
     relaxed.relax_slot_rule_when_stuck = false;
-    PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
-                           .plan(attributes, available, placed, avoid_positions);
-    if (again.status == PlanStatus::kPlaced) {
-      again.stage_counts.insert(again.stage_counts.begin(), {"relaxed_slot_rule", 1});
-      return again;
-    }
-    last.reason += "; without the slot rule: " + again.reason;
+    if (auto again = relaxed_plan(relaxed, "relaxed_slot_rule", "the slot rule")) return *again;
   }
   return last;
 }

@@ -32,6 +32,16 @@ std::size_t stage_count(const PlanResult& result, const std::string& stage) {
   return 0;
 }
 
+// The stone's extent across the test wall (site y) at `pose`: (lowest, highest), m.
+std::pair<double, double> y_extent(const StoneAttributes& a, const model::Transform& pose) {
+  double y_min = 1e300, y_max = -1e300;
+  for (const auto& v : a.hull.vertices) {
+    const Vector3 p = pose * v;
+    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
+  }
+  return {y_min, y_max};
+}
+
 // The best placement of `result` as a stone of the wall (settled pose).
 physics::PlacedStone best_as_placed(const std::vector<StoneAttributes>& attributes,
                                     const PlanResult& result) {
@@ -175,11 +185,7 @@ TEST(PlacementPlanner, AStoneALittleNarrowerThanTheWallIsCentredAsAThroughStone)
   settings.centre_through_stones = true;
   const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
   ASSERT_EQ(centred.status, PlanStatus::kPlaced) << centred.reason;
-  double y_min = 1e300, y_max = -1e300;
-  for (const auto& v : attributes[0].hull.vertices) {
-    const Vector3 p = centred.ranked.front().site_T_stone * v;
-    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
-  }
+  const auto [y_min, y_max] = y_extent(attributes[0], centred.ranked.front().site_T_stone);
   EXPECT_LE(0.5 - y_max, settings.through_stone_tolerance_m + 0.01);  // left face
   EXPECT_LE(y_min + 0.5, settings.through_stone_tolerance_m + 0.01);  // right face
   EXPECT_GE(0.5 - y_max, -0.01);
@@ -209,11 +215,7 @@ TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFa
     for (const auto& [k, v] : centred.rejections) r += k + "=" + std::to_string(v) + " ";
     return r;
   }();
-  double y_min = 1e300, y_max = -1e300;
-  for (const auto& v : attributes[0].hull.vertices) {
-    const Vector3 p = centred.ranked.front().site_T_stone * v;
-    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
-  }
+  const auto [y_min, y_max] = y_extent(attributes[0], centred.ranked.front().site_T_stone);
   EXPECT_LE(0.5 - y_max, 0.12 + 0.01);
   EXPECT_LE(y_min + 0.5, 0.12 + 0.01);
   EXPECT_GE(0.5 - y_max, 0.05);  // centred, not against one face
@@ -243,11 +245,7 @@ TEST(PlacementPlanner, AThroughStoneLongerThanTheWallIsThickStandsEquallyProudOf
     for (const auto& [k, v] : balanced.rejections) r += k + "=" + std::to_string(v) + " ";
     return r;
   }();
-  double y_min = 1e300, y_max = -1e300;
-  for (const auto& v : attributes[0].hull.vertices) {
-    const Vector3 p = balanced.ranked.front().site_T_stone * v;
-    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
-  }
+  const auto [y_min, y_max] = y_extent(attributes[0], balanced.ranked.front().site_T_stone);
   EXPECT_NEAR(y_max - 0.5, 0.03, 0.015);   // proud of the left face
   EXPECT_NEAR(-0.5 - y_min, 0.03, 0.015);  // and of the right one
 }
@@ -271,11 +269,7 @@ TEST(PlacementPlanner, AStepStuckOnTheSlotRuleIsPlannedAgainWithoutIt) {
   const auto relaxed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
   ASSERT_EQ(relaxed.status, PlanStatus::kPlaced) << relaxed.reason;
   EXPECT_EQ(stage_count(relaxed, "relaxed_slot_rule"), 1u);
-  double y_min = 1e300, y_max = -1e300;
-  for (const auto& v : attributes[0].hull.vertices) {
-    const Vector3 p = relaxed.ranked.front().site_T_stone * v;
-    y_min = std::min(y_min, p.y()), y_max = std::max(y_max, p.y());
-  }
+  const auto [y_min, y_max] = y_extent(attributes[0], relaxed.ranked.front().site_T_stone);
   // Against one face, the slot on the other.
   EXPECT_LE(std::min(0.5 - y_max, y_min + 0.5), 0.03);
   EXPECT_GE(std::max(0.5 - y_max, y_min + 0.5), 0.10);
