@@ -42,6 +42,14 @@ std::pair<double, double> y_extent(const StoneAttributes& a, const model::Transf
   return {y_min, y_max};
 }
 
+// "name=count ..." of a result's rejections, for failure messages.
+std::string rejections_text(const PlanResult& result) {
+  std::string text;
+  for (const auto& [name, count] : result.rejections)
+    text += name + "=" + std::to_string(count) + " ";
+  return text;
+}
+
 // The best placement of `result` as a stone of the wall (settled pose).
 physics::PlacedStone best_as_placed(const std::vector<StoneAttributes>& attributes,
                                     const PlanResult& result) {
@@ -210,11 +218,8 @@ TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFa
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
   settings.centred_through_max_gap_m = 0.12;
   const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
-  ASSERT_EQ(centred.status, PlanStatus::kPlaced) << centred.reason << " " << [&] {
-    std::string r;
-    for (const auto& [k, v] : centred.rejections) r += k + "=" + std::to_string(v) + " ";
-    return r;
-  }();
+  ASSERT_EQ(centred.status, PlanStatus::kPlaced)
+      << centred.reason << "; rejected: " << rejections_text(centred);
   const auto [y_min, y_max] = y_extent(attributes[0], centred.ranked.front().site_T_stone);
   EXPECT_LE(0.5 - y_max, 0.12 + 0.01);
   EXPECT_LE(y_min + 0.5, 0.12 + 0.01);
@@ -240,11 +245,8 @@ TEST(PlacementPlanner, AThroughStoneLongerThanTheWallIsThickStandsEquallyProudOf
   EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
   settings.balance_long_through_stones = true;
   const auto balanced = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
-  ASSERT_EQ(balanced.status, PlanStatus::kPlaced) << balanced.reason << [&] {
-    std::string r;
-    for (const auto& [k, v] : balanced.rejections) r += k + "=" + std::to_string(v) + " ";
-    return r;
-  }();
+  ASSERT_EQ(balanced.status, PlanStatus::kPlaced)
+      << balanced.reason << "; rejected: " << rejections_text(balanced);
   const auto [y_min, y_max] = y_extent(attributes[0], balanced.ranked.front().site_T_stone);
   EXPECT_NEAR(y_max - 0.5, 0.03, 0.015);   // proud of the left face
   EXPECT_NEAR(-0.5 - y_min, 0.03, 0.015);  // and of the right one
