@@ -92,6 +92,9 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   // Session 16: and then without the opposite-face slot rule: 28 / 25 / 31 placed (28 / 24 /
   // 31 without), the walls otherwise the same.
   settings.relax_slot_rule_when_stuck = true;
+  // Session 17: the push onto the face measures the rim's own face (a bug fix); seeds 1-3
+  // placed exactly the same walls with it.
+  settings.push_by_near_face = true;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -179,6 +182,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                           {"height_m", best.metrics.height_m},
                           {"course_step_m", best.metrics.course_step_m},
                           {"face_cover_m2", best.metrics.face_cover_m2},
+                          {"pair_depth_mismatch_m", best.metrics.pair_depth_mismatch_m},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
     for (const auto& [name, count] : result.stage_counts)
       record.candidates.push_back({name, count});
@@ -234,7 +238,8 @@ void add_plan_command(CLI::App& app) {
                    "planner: section; plan's defaults differ from the library's in "
                    "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
                    "min_joint_slot_m=0.45, weight_face_cover=0.5, "
-                   "relax_joint_rules_when_stuck=true and relax_slot_rule_when_stuck=true). "
+                   "relax_joint_rules_when_stuck=true, relax_slot_rule_when_stuck=true and "
+                   "push_by_near_face=true). "
                    "Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });

@@ -395,6 +395,15 @@ struct PoseChecks {
     }
     return worst;
   }
+  // Largest protrusion beyond one face (side 0 is s > 0), m.
+  double protrusion_beyond(int side, const StoneAttributes& a, const Transform& pose) const {
+    double worst = -1e300;
+    for (const auto& v : a.hull.vertices) {
+      const WallCoordinates w = wall.to_wall(pose * v);
+      worst = std::max(worst, (side == 0 ? w.s : -w.s) - wall.half_width(w.z));
+    }
+    return worst;
+  }
   // The heuristics in order (eq. 1, protrusion, penetration, support, eq. 2) on a pose as given.
   Verdict verdict(const StoneAttributes& a, const Transform& pose, const RimPoint& rim) const {
     const Vector3 centroid = pose.translation();
@@ -510,10 +519,28 @@ struct PoseChecks {
       ++steps;
     }
     metrics.course_step_m = steps > 0 ? step_sum / steps : 0.0;
+    // Pairs of face stones: a face stone as deep as half the wall is thick leaves the other
+    // face a slot as deep, which the inventory's stones fill; a deeper one leaves a slot only a
+    // thin stone fills, a shallower one uses a thin stone where a thick one would do.
+    metrics.pair_depth_mismatch_m = 0.0;
+    if (s.weight_pair_depth > 0.0) {
+      double depth = -1e300, z_lo = 1e300, z_hi = -1e300, least_room = 1e300;
+      for (const auto& v : a.hull.vertices) {
+        const auto w = wall.to_wall(pose * v);
+        const double toward_near = side == 0 ? w.s : -w.s;
+        depth = std::max(depth, wall.half_width(w.z) - toward_near);
+        least_room = std::min(least_room, wall.half_width(w.z) + toward_near);
+        z_lo = std::min(z_lo, w.z), z_hi = std::max(z_hi, w.z);
+      }
+      const double half = wall.half_width(0.5 * (z_lo + z_hi));
+      if (least_room > s.through_stone_tolerance_m)  // not a through stone
+        metrics.pair_depth_mismatch_m = std::abs(depth - half);
+    }
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
                     s.weight_course_step * metrics.course_step_m -
-                    s.weight_face_cover * metrics.face_cover_m2;
+                    s.weight_face_cover * metrics.face_cover_m2 +
+                    s.weight_pair_depth * metrics.pair_depth_mismatch_m;
   }
 };
 
@@ -764,7 +791,11 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     Vector3 inward = -rim.face_normal;
     inward.z() = 0.0;
     inward.normalize();
-    const double protrusion = protrusion_of(a, pose) + s.face_inset_m;
+    // The push onto the face measures the rim's own face: measured on both, a stone sticking
+    // out of the far face would be pushed further out of it.
+    const double protrusion = (s.push_by_near_face ? checks.protrusion_beyond(rim.side, a, pose)
+                                                   : protrusion_of(a, pose)) +
+                              s.face_inset_m;
     if (protrusion > s.max_inward_shift_m) return Adjust::kTooFarOut;
     if (protrusion > 0.0) pose.translation() += protrusion * inward;
     if (s.centre_through_stones) {

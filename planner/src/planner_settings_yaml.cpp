@@ -98,6 +98,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("fill_filled_slots", s.fill_filled_slots);
   flag("centre_through_stones", s.centre_through_stones);
   flag("balance_long_through_stones", s.balance_long_through_stones);
+  flag("push_by_near_face", s.push_by_near_face);
   flag("relax_joint_rules_when_stuck", s.relax_joint_rules_when_stuck);
   flag("relax_slot_rule_when_stuck", s.relax_slot_rule_when_stuck);
   real("centred_through_max_gap_m", s.centred_through_max_gap_m, kNonNegative);
@@ -125,6 +126,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_height", s.weight_height, kNonNegative);
   real("weight_course_step", s.weight_course_step, kNonNegative);
   real("weight_face_cover", s.weight_face_cover, kNonNegative);
+  real("weight_pair_depth", s.weight_pair_depth, kNonNegative);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

@@ -277,6 +277,34 @@ TEST(PlacementPlanner, AStepStuckOnTheSlotRuleIsPlannedAgainWithoutIt) {
   EXPECT_GE(std::max(0.5 - y_max, y_min + 0.5), 0.10);
 }
 
+TEST(PlacementPlanner, ThePushOntoTheFaceMeasuresTheNearFaceWithPushByNearFace) {
+  // A 1.01 m long block across the 1 m wall, set 1 cm inside its own face, sticks 2-3 cm out
+  // of the other (its collision hull is a little larger than the box). Pushed by the larger of
+  // the two protrusions it moves further out of the other face, beyond the 4 cm tolerance;
+  // pushed by its own face's, it stays.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone =
+      model::make_stone("block", testing::subdivide(testing::centred_box(1.01, 0.8, 0.8), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  EXPECT_NE(refused.status, PlanStatus::kPlaced);
+  EXPECT_GT(refused.rejections.count("protrusion"), 0u);
+  settings.push_by_near_face = true;
+  const auto placed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  ASSERT_EQ(placed.status, PlanStatus::kPlaced)
+      << placed.reason << "; rejected: " << rejections_text(placed);
+  const auto [y_min, y_max] = y_extent(attributes[0], placed.ranked.front().site_T_stone);
+  // One face 1 cm inside, the other proud within the tolerance: a through stone.
+  EXPECT_NEAR(std::min(y_max - 0.5, -0.5 - y_min), -0.01, 0.01);
+  EXPECT_GT(std::max(y_max - 0.5, -0.5 - y_min), 0.0);
+  EXPECT_LE(std::max(y_max - 0.5, -0.5 - y_min), settings.max_protrusion_m + 0.005);
+}
+
 TEST(PlacementPlanner, AStepStuckOnTheJointRulesIsPlannedAgainWithoutThem) {
   // Joints must be closed or 10 m wide: no stone on the 4 m wall leaves both of its openings
   // so, every pose fails the joint rule. With relax_joint_rules_when_stuck the step is planned
@@ -666,6 +694,30 @@ TEST_F(PoseChecks, FaceCoverCountsTheTargetFaceAStoneCoversOnBothFaces) {
   const auto plain = check(block, at(1.0, 0.265, 0.15));
   EXPECT_EQ(plain.metrics.face_cover_m2, 0.0);
   EXPECT_NEAR(flush.score, plain.metrics.score - flush.face_cover_m2, 1e-9);
+}
+
+TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeep) {
+  PlannerSettings settings;
+  settings.weight_pair_depth = 1.0;
+  const PlacementPlanner pairing(wall, terrain, settings);
+  auto metrics_of = [&](std::size_t stone, const model::Transform& site_T_source) {
+    return pairing.check_pose(attributes_, stone, pose(stone, site_T_source), {}).metrics;
+  };
+  // Against the left face of the 1 m wall, 1 cm inside it: 0.5 deep leaves the other face a
+  // slot as deep; 0.7 deep leaves it 0.3, and pays the 0.2 m by which it is deeper than half.
+  const auto half = add("half", testing::centred_box(0.6, 0.5, 0.3));
+  const auto deep = add("deep", testing::centred_box(0.6, 0.7, 0.3));
+  const auto at_half = metrics_of(half, at(1.0, 0.24, 0.15));
+  const auto at_deep = metrics_of(deep, at(1.0, 0.14, 0.15));
+  EXPECT_NEAR(at_half.pair_depth_mismatch_m, 0.01, 0.01);
+  EXPECT_NEAR(at_deep.pair_depth_mismatch_m, 0.21, 0.01);
+  // A through stone binds both faces and pays nothing.
+  const auto through = add("through", testing::centred_box(0.6, 0.95, 0.3));
+  EXPECT_NEAR(metrics_of(through, at(1.0, 0.0, 0.15)).pair_depth_mismatch_m, 0.0, 1e-9);
+  // The score pays weight_pair_depth per metre; with the weight 0 the term is not computed.
+  const auto plain = check(deep, at(1.0, 0.14, 0.15));
+  EXPECT_EQ(plain.metrics.pair_depth_mismatch_m, 0.0);
+  EXPECT_NEAR(at_deep.score, plain.metrics.score + at_deep.pair_depth_mismatch_m, 1e-9);
 }
 
 }  // namespace

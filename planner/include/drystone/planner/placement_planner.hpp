@@ -43,6 +43,11 @@ struct PlannerSettings {
   /// face stone fits there); anything between is a slot no stone fills.
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
+  /// The seat search pushes a pose in until its most outward point on the rim's own face is on
+  /// that face. Off (the library default, which the controller's runs were measured with): the
+  /// larger protrusion of both faces is used, which pushes a stone sticking out of the far face
+  /// further out of it. On in `drystone plan` (paper-wall seeds 1-3: the same walls).
+  bool push_by_near_face{false};
   /// Centred through stones (not in the paper): a stone that, set against its face, leaves up to
   /// twice through_stone_tolerance_m before the other face is moved across by half that room,
   /// so that it reaches within through_stone_tolerance_m of both faces and binds them. Without
@@ -209,6 +214,13 @@ struct PlannerSettings {
   /// 0.5 / 0.5 / 0 m (docs/status.md); the 6-stone simulate run then meets a turned stone whose
   /// multi-start ICP picks a wrong pose (0.20 m / 170 deg), so it stays off until that is solved.
   double weight_face_cover{0.0};
+  /// Paired face stones (not in the paper): per metre between a face stone's depth into the
+  /// wall and half the wall's thickness there, so that thick stones go where the wall is wide
+  /// and each leaves the other face a slot the inventory fills. Through stones pay nothing.
+  /// 0: off (default, and in `drystone plan`). 1.0 with plan's defaults, paper-wall seeds 1-3:
+  /// 32 / 28 / 28 placed (28 / 25 / 31 without), wall height 1.0 / 0.5 / 0.75 m (0.75 / 0.75
+  /// / 0.5), face deviation p95 0.142 / 0.130 / 0.150 m (0.126 / 0.140 / 0.083): mixed.
+  double weight_pair_depth{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -229,6 +241,8 @@ struct CandidateMetrics {
   double height_m{0.0};  ///< underside above the lowest rim point (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
+  /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
+  double pair_depth_mismatch_m{0.0};
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
