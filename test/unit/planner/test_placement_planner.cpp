@@ -65,6 +65,32 @@ std::vector<std::size_t> all_but_best(std::size_t count, const PlanResult& resul
   return rest;
 }
 
+// One box-shaped stone on the 1 m test wall, planned with course poses only (no descriptor
+// matches: the box lies square to the wall). The attributes point at `stone`: not copyable.
+struct OneBoxOnTheWall {
+  model::Heightfield terrain = testing::flat_terrain();
+  WallGeometry wall{testing::straight_wall(), terrain};
+  model::Stone stone;
+  std::vector<StoneAttributes> attributes;
+  PlannerSettings settings;
+  OneBoxOnTheWall(const std::string& id, double x_m, double y_m, double z_m)
+      : stone(model::make_stone(id, testing::subdivide(testing::centred_box(x_m, y_m, z_m), 3))),
+        attributes{compute_stone_attributes(stone)} {
+    settings.threads = 2;
+    settings.knn = 0;
+  }
+  OneBoxOnTheWall(const OneBoxOnTheWall&) = delete;
+  OneBoxOnTheWall& operator=(const OneBoxOnTheWall&) = delete;
+  PlanResult plan() const {
+    const std::vector<std::size_t> available = {0};
+    return PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  }
+  // The placed stone's extent across the wall (y_extent of the best placement).
+  std::pair<double, double> across(const PlanResult& result) const {
+    return y_extent(attributes[0], result.ranked.front().site_T_stone);
+  }
+};
+
 TEST(PlacementPlanner, EmptyInventoryIsAStatus) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);
@@ -139,16 +165,8 @@ TEST(PlacementPlanner, APlaceThatFailedOnTheMachineIsNotProposedAgain) {
 
 TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
   // Course poses only (no descriptor matches): a 0.8 x 0.45 x 0.3 block on empty ground.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("block", testing::subdivide(testing::centred_box(0.8, 0.45, 0.3), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;
-  const auto result = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("block", 0.8, 0.45, 0.3);
+  const auto result = box.plan();
   ASSERT_EQ(result.status, PlanStatus::kPlaced) << result.reason;
   std::size_t course = 0, matches = 1;
   for (const auto& [name, count] : result.stage_counts) {
@@ -163,7 +181,7 @@ TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
     EXPECT_GT(pose.linear().col(k).cwiseAbs().maxCoeff(), std::cos(5.0 * M_PI / 180.0)) << k;
   // On the ground, and flush with one face: its outermost point within 4 cm of it.
   double lowest = 1e300, outermost = -1e300;
-  for (const auto& v : attributes[0].hull.vertices) {
+  for (const auto& v : box.attributes[0].hull.vertices) {
     const Vector3 p = pose * v;
     lowest = std::min(lowest, p.z());
     outermost = std::max(outermost, std::abs(p.y()));
@@ -178,24 +196,16 @@ TEST(PlacementPlanner, AStoneALittleNarrowerThanTheWallIsCentredAsAThroughStone)
   // A 0.87 m cube on the 1 m wall: whichever way it lies, against a face it leaves 12-13 cm
   // before the other one, too narrow for a face stone, too wide for a through stone (8 cm).
   // Centred, it is within 7 cm of both faces.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("cube", testing::subdivide(testing::centred_box(0.87, 0.87, 0.87), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;  // course poses: square to the wall
-  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("cube", 0.87, 0.87, 0.87);
+  const auto refused = box.plan();
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
   EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
-  settings.centre_through_stones = true;
-  const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  box.settings.centre_through_stones = true;
+  const auto centred = box.plan();
   ASSERT_EQ(centred.status, PlanStatus::kPlaced) << centred.reason;
-  const auto [y_min, y_max] = y_extent(attributes[0], centred.ranked.front().site_T_stone);
-  EXPECT_LE(0.5 - y_max, settings.through_stone_tolerance_m + 0.01);  // left face
-  EXPECT_LE(y_min + 0.5, settings.through_stone_tolerance_m + 0.01);  // right face
+  const auto [y_min, y_max] = box.across(centred);
+  EXPECT_LE(0.5 - y_max, box.settings.through_stone_tolerance_m + 0.01);  // left face
+  EXPECT_LE(y_min + 0.5, box.settings.through_stone_tolerance_m + 0.01);  // right face
   EXPECT_GE(0.5 - y_max, -0.01);
   EXPECT_GE(y_min + 0.5, -0.01);
 }
@@ -204,23 +214,15 @@ TEST(PlacementPlanner, AWiderCentredGapTakesAStoneThatLeaves22CmBeforeTheOtherFa
   // A 0.78 m cube on the 1 m wall leaves 22 cm before the other face: refused centred within
   // the 8 cm tolerance, placed as a through stone within 12 cm of both faces with
   // centred_through_max_gap_m 0.12.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("cube", testing::subdivide(testing::centred_box(0.78, 0.78, 0.78), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;
-  settings.centre_through_stones = true;
-  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("cube", 0.78, 0.78, 0.78);
+  box.settings.centre_through_stones = true;
+  const auto refused = box.plan();
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
-  settings.centred_through_max_gap_m = 0.12;
-  const auto centred = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  box.settings.centred_through_max_gap_m = 0.12;
+  const auto centred = box.plan();
   ASSERT_EQ(centred.status, PlanStatus::kPlaced)
       << centred.reason << "; rejected: " << rejections_text(centred);
-  const auto [y_min, y_max] = y_extent(attributes[0], centred.ranked.front().site_T_stone);
+  const auto [y_min, y_max] = box.across(centred);
   EXPECT_LE(0.5 - y_max, 0.12 + 0.01);
   EXPECT_LE(y_min + 0.5, 0.12 + 0.01);
   EXPECT_GE(0.5 - y_max, 0.05);  // centred, not against one face
@@ -231,23 +233,15 @@ TEST(PlacementPlanner, AThroughStoneLongerThanTheWallIsThickStandsEquallyProudOf
   // A 1.06 x 0.8 x 0.8 m block on the 1 m wall: along the wall it leaves 20 cm before the other
   // face (a slot no stone fills); across it, pushed onto one face, it would stick out of the
   // other by 5 cm, beyond the 4 cm tolerance. Balanced, it stands 3 cm proud of both faces.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("block", testing::subdivide(testing::centred_box(1.06, 0.8, 0.8), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;  // course poses: square to the wall
-  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("block", 1.06, 0.8, 0.8);
+  const auto refused = box.plan();
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
   EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
-  settings.balance_long_through_stones = true;
-  const auto balanced = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  box.settings.balance_long_through_stones = true;
+  const auto balanced = box.plan();
   ASSERT_EQ(balanced.status, PlanStatus::kPlaced)
       << balanced.reason << "; rejected: " << rejections_text(balanced);
-  const auto [y_min, y_max] = y_extent(attributes[0], balanced.ranked.front().site_T_stone);
+  const auto [y_min, y_max] = box.across(balanced);
   EXPECT_NEAR(y_max - 0.5, 0.03, 0.015);   // proud of the left face
   EXPECT_NEAR(-0.5 - y_min, 0.03, 0.015);  // and of the right one
 }
@@ -255,23 +249,15 @@ TEST(PlacementPlanner, AThroughStoneLongerThanTheWallIsThickStandsEquallyProudOf
 TEST(PlacementPlanner, AStepStuckOnTheSlotRuleIsPlannedAgainWithoutIt) {
   // The 0.87 m cube leaves 12-13 cm before the other face whichever way it lies: refused by
   // the slot rule, and placed against one face when the stuck step is planned without it.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("cube", testing::subdivide(testing::centred_box(0.87, 0.87, 0.87), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;
-  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("cube", 0.87, 0.87, 0.87);
+  const auto refused = box.plan();
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
   EXPECT_GT(refused.rejections.count("blocks_opposite_face"), 0u);
-  settings.relax_slot_rule_when_stuck = true;
-  const auto relaxed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  box.settings.relax_slot_rule_when_stuck = true;
+  const auto relaxed = box.plan();
   ASSERT_EQ(relaxed.status, PlanStatus::kPlaced) << relaxed.reason;
   EXPECT_EQ(stage_count(relaxed, "relaxed_slot_rule"), 1u);
-  const auto [y_min, y_max] = y_extent(attributes[0], relaxed.ranked.front().site_T_stone);
+  const auto [y_min, y_max] = box.across(relaxed);
   // Against one face, the slot on the other.
   EXPECT_LE(std::min(0.5 - y_max, y_min + 0.5), 0.03);
   EXPECT_GE(std::max(0.5 - y_max, y_min + 0.5), 0.10);
@@ -282,27 +268,19 @@ TEST(PlacementPlanner, ThePushOntoTheFaceMeasuresTheNearFaceWithPushByNearFace) 
   // of the other (its collision hull is a little larger than the box). Pushed by the larger of
   // the two protrusions it moves further out of the other face, beyond the 4 cm tolerance;
   // pushed by its own face's, it stays.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const auto stone =
-      model::make_stone("block", testing::subdivide(testing::centred_box(1.01, 0.8, 0.8), 3));
-  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
-  const std::vector<std::size_t> available = {0};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.knn = 0;
-  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  OneBoxOnTheWall box("block", 1.01, 0.8, 0.8);
+  const auto refused = box.plan();
   EXPECT_NE(refused.status, PlanStatus::kPlaced);
   EXPECT_GT(refused.rejections.count("protrusion"), 0u);
-  settings.push_by_near_face = true;
-  const auto placed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, {});
+  box.settings.push_by_near_face = true;
+  const auto placed = box.plan();
   ASSERT_EQ(placed.status, PlanStatus::kPlaced)
       << placed.reason << "; rejected: " << rejections_text(placed);
-  const auto [y_min, y_max] = y_extent(attributes[0], placed.ranked.front().site_T_stone);
+  const auto [y_min, y_max] = box.across(placed);
   // One face 1 cm inside, the other proud within the tolerance: a through stone.
   EXPECT_NEAR(std::min(y_max - 0.5, -0.5 - y_min), -0.01, 0.01);
   EXPECT_GT(std::max(y_max - 0.5, -0.5 - y_min), 0.0);
-  EXPECT_LE(std::max(y_max - 0.5, -0.5 - y_min), settings.max_protrusion_m + 0.005);
+  EXPECT_LE(std::max(y_max - 0.5, -0.5 - y_min), box.settings.max_protrusion_m + 0.005);
 }
 
 TEST(PlacementPlanner, AStepStuckOnTheJointRulesIsPlannedAgainWithoutThem) {
