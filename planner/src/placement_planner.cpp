@@ -812,13 +812,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       // A stone a little longer than the wall is thick, pushed onto its face, sticks out of the
       // other face by more than the protrusion tolerance; a mason centres such a through stone
       // so that it stands proud of both faces by the same amount.
-      double near_out = -1e300, far_out = -1e300;
-      for (const auto& v : a.hull.vertices) {
-        const WallCoordinates w = wall_.to_wall(pose * v);
-        const double toward_near = rim.side == 0 ? w.s : -w.s;
-        near_out = std::max(near_out, toward_near - wall_.half_width(w.z));
-        far_out = std::max(far_out, -toward_near - wall_.half_width(w.z));
-      }
+      const double near_out = checks.protrusion_beyond(rim.side, a, pose);
+      const double far_out = checks.protrusion_beyond(1 - rim.side, a, pose);
       if (far_out > s.max_protrusion_m && 0.5 * (near_out + far_out) <= s.max_protrusion_m)
         pose.translation() -= 0.5 * (far_out - near_out) * inward;
     }
