@@ -234,11 +234,12 @@ enum Verdict : char {
   kNoSeat,
   kEndProtrusion,
   kBlocksOppositeFace,
-  kJointGap
+  kJointGap,
+  kAboveTop
 };
 constexpr const char* kVerdictNames[] = {
     "pass",        "ratio",   "protrusion",     "penetration",          "top_normal", "support",
-    "too_far_out", "no_seat", "end_protrusion", "blocks_opposite_face", "joint_gap"};
+    "too_far_out", "no_seat", "end_protrusion", "blocks_opposite_face", "joint_gap",  "above_top"};
 
 // The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
 // PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
@@ -407,6 +408,9 @@ struct PoseChecks {
   // The heuristics in order (eq. 1, protrusion, penetration, support, eq. 2) on a pose as given.
   Verdict verdict(const StoneAttributes& a, const Transform& pose, const RimPoint& rim) const {
     const Vector3 centroid = pose.translation();
+    // The target ends at the wall's top: a stone more than half above it is outside the wall
+    // (paper-wall: towers at the wall ends reached 3.5-4 m on a 3 m wall).
+    if (centroid.z() > wall.top_z()) return kAboveTop;
     const double d = (centroid - rim.position).head<2>().norm();
     const double h = std::abs(centroid.z() - rim.position.z());
     if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1
@@ -444,8 +448,8 @@ struct PoseChecks {
   }
   // Score terms by ray casting (paper 3.3 "Scoring"): mean gap under the stone to the surface
   // that supports it, mean gap between its exposed face and the target face `side`, and the
-  // height of its underside above the lowest rim point.
-  void score(const StoneAttributes& a, const Transform& pose, int side, double lowest_rim_z,
+  // height of its underside above the band base (the lowest rim point by default).
+  void score(const StoneAttributes& a, const Transform& pose, int side, double band_base_z,
              CandidateMetrics& metrics) const {
     const Transform stone_T_site = pose.inverse();
     model::Aabb box;
@@ -498,8 +502,8 @@ struct PoseChecks {
     metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
     metrics.face_cover_m2 = s.weight_face_cover > 0.0 ? covered_cells * cell * cell : 0.0;
     // The wall rises course by course: a stone placed high while low places are still open
-    // pays for the height of its underside above the lowest rim point.
-    metrics.height_m = std::max(0.0, box.min.z() - lowest_rim_z);
+    // pays for the height of its underside above the band base.
+    metrics.height_m = std::max(0.0, box.min.z() - band_base_z);
     // Coursing: where a neighbour stands beside the stone on this face (its rim rises at least
     // 10 cm above the stone's underside just past the stone's ends), the stone's top should come
     // level with the neighbour's, so the next course finds a level bed.
@@ -519,22 +523,49 @@ struct PoseChecks {
       ++steps;
     }
     metrics.course_step_m = steps > 0 ? step_sum / steps : 0.0;
-    // Pairs of face stones: a face stone as deep as half the wall is thick leaves the other
-    // face a slot as deep, which the inventory's stones fill; a deeper one leaves a slot only a
-    // thin stone fills, a shallower one uses a thin stone where a thick one would do.
+    // Pairs of face stones: where the other face is still open, a face stone as deep as half
+    // the wall is thick leaves the other face a slot as deep, which the inventory's stones
+    // fill; a deeper one leaves a slot only a thin stone fills, a shallower one uses a thin
+    // stone where a thick one would do. Where the other face's stones already stand behind it,
+    // the stone should fill the slot they leave: as deep as the room to them.
     metrics.pair_depth_mismatch_m = 0.0;
     if (s.weight_pair_depth > 0.0) {
       double depth = -1e300, z_lo = 1e300, z_hi = -1e300, least_room = 1e300;
+      double stone_u_lo = 1e300, stone_u_hi = -1e300;
       for (const auto& v : a.hull.vertices) {
         const auto w = wall.to_wall(pose * v);
         const double toward_near = side == 0 ? w.s : -w.s;
         depth = std::max(depth, wall.half_width(w.z) - toward_near);
         least_room = std::min(least_room, wall.half_width(w.z) + toward_near);
         z_lo = std::min(z_lo, w.z), z_hi = std::max(z_hi, w.z);
+        stone_u_lo = std::min(stone_u_lo, w.u), stone_u_hi = std::max(stone_u_hi, w.u);
       }
-      const double half = wall.half_width(0.5 * (z_lo + z_hi));
-      if (least_room > s.through_stone_tolerance_m)  // not a through stone
-        metrics.pair_depth_mismatch_m = std::abs(depth - half);
+      const double mid_z = 0.5 * (z_lo + z_hi);
+      const double half = wall.half_width(mid_z);
+      if (least_room > s.through_stone_tolerance_m) {  // not a through stone
+        // The room behind the stone: from its face inward to the first thing (a stone of the
+        // other face) that the upper surface shows reaching the stone's mid-height, at three
+        // places along it; the middle one of the three.
+        const double inward_sign = side == 0 ? -1.0 : 1.0;
+        std::array<double, 3> rooms{};
+        for (int i = 0; i < 3; ++i) {
+          const double u = std::clamp(stone_u_lo + (0.25 + 0.25 * i) * (stone_u_hi - stone_u_lo),
+                                      0.0, wall.length());
+          rooms[i] = 2.0 * half;
+          for (double d = 0.05; d < 2.0 * half; d += 0.025) {
+            const Vector3 p =
+                wall.centre(u) + (-inward_sign * half + inward_sign * d) * wall.left_normal(u);
+            if (surface.contains(p.x(), p.y()) && surface.height_at(p.x(), p.y()) >= mid_z) {
+              rooms[i] = d;
+              break;
+            }
+          }
+        }
+        std::sort(rooms.begin(), rooms.end());
+        const double room = rooms[1];
+        const double target = room < 2.0 * half - s.through_stone_tolerance_m ? room : half;
+        metrics.pair_depth_mismatch_m = std::abs(depth - target);
+      }
     }
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
@@ -576,11 +607,26 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
                                  std::max(s.search.low_band_m, s.max_candidate_band_m));
     if (search.low_band_m <= last_band + 1e-9) break;
     last_band = search.low_band_m;
+    const SearchSpace space = build_search_space(wall_, rim_surface, search, s.fpfh_radius_m);
     PlanResult attempt =
-        plan_in_band(build_search_space(wall_, rim_surface, search, s.fpfh_radius_m), surface,
-                     attributes, available, placed, avoid_positions, baseline);
-    attempt.stage_counts.insert(attempt.stage_counts.begin(),
-                                {"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))});
+        plan_in_band(space, surface, attributes, available, placed, avoid_positions, baseline);
+    // Where the band starts: the lowest rim point, its height above the wall's base and its
+    // distance along the wall (cm), so that a log shows which low place holds the band down.
+    std::size_t lowest_height_cm = 0, lowest_at_cm = 0;
+    for (const auto& r : space.rim)
+      if (r.position.z() <= space.lowest_rim_z) {
+        lowest_height_cm =
+            std::size_t(std::lround(std::max(0.0, r.position.z() - wall_.base_z()) * 100));
+        lowest_at_cm = std::size_t(std::lround(std::max(0.0, r.u) * 100));
+        break;
+      }
+    attempt.stage_counts.insert(
+        attempt.stage_counts.begin(),
+        {{"low_band_cm", std::size_t(std::lround(search.low_band_m * 100))},
+         {"lowest_rim_cm", lowest_height_cm},
+         {"lowest_rim_at_cm", lowest_at_cm},
+         {"band_base_cm",
+          std::size_t(std::lround(std::max(0.0, space.band_base_z - wall_.base_z()) * 100))}});
     if (attempt.status == PlanStatus::kPlaced) return attempt;
     last = std::move(attempt);
   }
@@ -980,7 +1026,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     detail::parallel_for(survivors.size(), s.threads, [&](std::size_t i) {
       CandidateMetrics m;
       checks.score(attributes[survivors[i].stone], survivors[i].pose,
-                   space.rim[survivors[i].rim].side, space.lowest_rim_z, m);
+                   space.rim[survivors[i].rim].side, space.band_base_z, m);
       prescore[i] = m.score;
     });
   }
@@ -1111,7 +1157,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
 
   // --- scoring ---------------------------------------------------------------------------------
   auto score = [&](const PoseCandidate& c, const Transform& pose, CandidateMetrics& metrics) {
-    checks.score(attributes[c.stone], pose, space.rim[c.rim].side, space.lowest_rim_z, metrics);
+    checks.score(attributes[c.stone], pose, space.rim[c.rim].side, space.band_base_z, metrics);
   };
 
   // --- acceptance checks on the stable candidates (not in the paper) ---------------------------
@@ -1381,7 +1427,7 @@ PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attri
   check.rim = space.rim[nearest];
   check.penetration_m = checks.penetration_of(attributes[stone], site_T_stone);
   check.protrusion_m = checks.protrusion_of(attributes[stone], site_T_stone);
-  checks.score(attributes[stone], site_T_stone, side, space.lowest_rim_z, check.metrics);
+  checks.score(attributes[stone], site_T_stone, side, space.band_base_z, check.metrics);
   return check;
 }
 

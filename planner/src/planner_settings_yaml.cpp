@@ -28,7 +28,7 @@ T scalar(const YAML::Node& node, const std::string& where) {
 }
 
 // The range a key's value must lie in (checked on the whole settings after reading).
-enum class Rule { kAny, kPositive, kNonNegative, kAtLeastOne, kCosine };
+enum class Rule { kAny, kPositive, kNonNegative, kAtLeastOne, kCosine, kFraction };
 
 // One key: how to read it into its field, and the field's value (in the key's unit) to check.
 struct Field {
@@ -132,6 +132,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("search.rim_step_m", s.search.rim_step_m, kPositive);
   real("search.keypoint_window_m", s.search.keypoint_window_m, kNonNegative);
   real("search.low_band_m", s.search.low_band_m, kPositive);
+  real("search.band_base_quantile", s.search.band_base_quantile, kFraction);
   real("search.candidate_spacing_m", s.search.candidate_spacing_m, kPositive);
   real("search.tangent_window_m", s.search.tangent_window_m, kNonNegative);
   degrees("search.max_tangent_slope_deg", s.search.max_tangent_slope_rad, kNonNegative);
@@ -191,6 +192,9 @@ void validate_planner_settings(const PlannerSettings& settings, const std::strin
         break;
       case Rule::kCosine:
         if (!(v >= -1.0 && v <= 1.0)) broken = "must be in [-1, 1]";
+        break;
+      case Rule::kFraction:
+        if (!(v >= 0.0 && v <= 1.0)) broken = "must be in [0, 1]";
         break;
     }
     if (broken)

@@ -142,6 +142,32 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
       rim.support = surface.support_at(inside.x(), inside.y());
       space.rim.push_back(rim);
     }
+    // The same at the wall ends: a stone whose rounded end stays a few centimetres inside the
+    // end plane leaves the ground exactly at the end, and that sliver, which no stone fills,
+    // would be the lowest rim point from the first course on (paper-wall: every step after the
+    // first course had its candidate band pinned to the ground at u = 0). A rim point within
+    // rim_depth_m of an end rides on the highest rim point between it and rim_depth_m from
+    // that end; an end gap wider than that stays open.
+    const std::size_t last = space.rim.size() - 1;
+    auto ride_end = [&](std::size_t i, std::size_t from, std::size_t to) {
+      std::size_t highest = i;
+      for (std::size_t j = from; j <= to; ++j)
+        if (space.rim[j].position.z() > space.rim[highest].position.z()) highest = j;
+      if (highest == i) return;
+      RimPoint& rim = space.rim[i];
+      const double z = space.rim[highest].position.z();
+      rim.position = wall.face_point(side, rim.u, z);
+      rim.face_normal = wall.face_normal(side, rim.u, z);
+      rim.support = space.rim[highest].support;
+    };
+    std::size_t end_zone = 0;  // rim points after the first within rim_depth_m of the end
+    while (first + end_zone + 1 <= last &&
+           space.rim[first + end_zone + 1].u <= settings.rim_depth_m + 1e-9)
+      ++end_zone;
+    if (end_zone > 0 && last - first > 2 * end_zone) {
+      for (std::size_t i = first; i < first + end_zone; ++i) ride_end(i, i + 1, first + end_zone);
+      for (std::size_t i = last; i > last - end_zone; --i) ride_end(i, last - end_zone, i - 1);
+    }
     // Tangents: the horizontal face direction tilted by the least-squares slope of the rim
     // heights in a window, over the rim points on the same supporting body (a step between a
     // stone and the ground is not a slope), clamped.
@@ -173,14 +199,19 @@ SearchSpace build_search_space(const WallGeometry& wall, const SurfaceMap& surfa
       }
     }
   }
-  space.lowest_rim_z = 1e300;
-  for (const auto& r : space.rim) space.lowest_rim_z = std::min(space.lowest_rim_z, r.position.z());
+  std::vector<double> rim_heights;
+  rim_heights.reserve(space.rim.size());
+  for (const auto& r : space.rim) rim_heights.push_back(r.position.z());
+  std::sort(rim_heights.begin(), rim_heights.end());
+  space.lowest_rim_z = rim_heights.front();
+  space.band_base_z = rim_heights[std::size_t(
+      std::floor(std::clamp(settings.band_base_quantile, 0.0, 1.0) * (rim_heights.size() - 1)))];
 
   // Candidates: low rim samples within the keypoint window, thinned along each face.
   double last_u[2] = {-1e300, -1e300};
   for (std::size_t i = 0; i < space.rim.size(); ++i) {
     const auto& r = space.rim[i];
-    if (r.position.z() > space.lowest_rim_z + settings.low_band_m) continue;
+    if (r.position.z() > space.band_base_z + settings.low_band_m) continue;
     bool near_keypoint = false;
     for (std::size_t j = 0; j < space.rim.size() && !near_keypoint; ++j)
       near_keypoint = space.rim[j].keypoint && space.rim[j].side == r.side &&

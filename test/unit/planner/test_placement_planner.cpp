@@ -557,6 +557,18 @@ TEST_F(PoseChecks, ASlotTheOtherFacesStoneAlreadyFillsIsNoSlot) {
   EXPECT_EQ(check(deep, at(1.0, 0.095, 0.15), elsewhere).verdict, "blocks_opposite_face");
 }
 
+TEST_F(PoseChecks, AStoneMoreThanHalfAboveTheWallsTopIsOutsideTheWall) {
+  // The test wall is 2 m high. A block on a 1.9 m pier against the left face: its centre is
+  // at 2.05 m, above the top; on a 1.8 m pier at 1.95 m, below it.
+  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
+  const auto pier = add("pier", testing::centred_box(0.6, 0.45, 1.9));
+  const auto lower = add("lower", testing::centred_box(0.6, 0.45, 1.8));
+  EXPECT_EQ(check(block, at(1.0, 0.265, 2.05), {placed(pier, at(1.0, 0.265, 0.95))}).verdict,
+            "above_top");
+  EXPECT_NE(check(block, at(1.0, 0.265, 1.95), {placed(lower, at(1.0, 0.265, 0.9))}).verdict,
+            "above_top");
+}
+
 TEST_F(PoseChecks, ASlabStandingOnEdgeFailsTheRatio) {
   // 0.2 deep and 0.8 high: the centroid is 0.1 m from the rim point and 0.4 m above it.
   const auto slab = add("slab", testing::centred_box(0.6, 0.2, 0.8));
@@ -674,7 +686,7 @@ TEST_F(PoseChecks, FaceCoverCountsTheTargetFaceAStoneCoversOnBothFaces) {
   EXPECT_NEAR(flush.score, plain.metrics.score - flush.face_cover_m2, 1e-9);
 }
 
-TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeep) {
+TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehindIt) {
   PlannerSettings settings;
   settings.weight_pair_depth = 1.0;
   const PlacementPlanner pairing(wall, terrain, settings);
@@ -696,6 +708,18 @@ TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeep) {
   const auto plain = check(deep, at(1.0, 0.14, 0.15));
   EXPECT_EQ(plain.metrics.pair_depth_mismatch_m, 0.0);
   EXPECT_NEAR(at_deep.score, plain.metrics.score + at_deep.pair_depth_mismatch_m, 1e-9);
+  // Where a stone of the right face already stands behind (0.5 deep, y -0.49 to +0.01, as high
+  // as the stone), the left face stone should fill the 0.49 m it leaves: the half-deep one
+  // fills it and pays about nothing, a 0.3 deep one leaves 0.19 m of it empty and pays that
+  // (within the 2.5 cm steps of the room and the upper surface's grid).
+  const auto right = add("right", testing::centred_box(0.6, 0.5, 0.3));
+  const std::vector<physics::PlacedStone> behind = {placed(right, at(1.0, -0.24, 0.15))};
+  auto closing = [&](std::size_t stone, const model::Transform& site_T_source) {
+    return pairing.check_pose(attributes_, stone, pose(stone, site_T_source), behind).metrics;
+  };
+  const auto shallow = add("shallow", testing::centred_box(0.6, 0.3, 0.3));
+  EXPECT_NEAR(closing(half, at(1.0, 0.24, 0.15)).pair_depth_mismatch_m, 0.0, 0.04);
+  EXPECT_NEAR(closing(shallow, at(1.0, 0.34, 0.15)).pair_depth_mismatch_m, 0.19, 0.04);
 }
 
 }  // namespace

@@ -66,6 +66,9 @@ TEST(PlannerSettingsYaml, BadValuesNameFileAndField) {
       std::string::npos);
   EXPECT_NE(error_of("planner:\n  max_penetration_m: -0.1\n").find("must be >= 0"),
             std::string::npos);
+  EXPECT_NE(error_of("planner:\n  search:\n    band_base_quantile: 1.5\n")
+                .find("planner.search.band_base_quantile: must be in [0, 1] (got 1.5)"),
+            std::string::npos);
   EXPECT_NE(error_of("planner: 3\n").find("expected a mapping"), std::string::npos);
 }
 

@@ -96,6 +96,69 @@ TEST(SearchSpace, ClosingBridgesANarrowJointAndKeepsAWideGap) {
   }
 }
 
+TEST(SearchSpace, TheRimBridgesASliverAtTheWallEndAndKeepsAWideEndGap) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto stone = model::make_stone("box", testing::centred_box(0.6, 0.4, 0.3));
+  // A 0.6 m box against the left face whose end stops `gap` short of the wall's start (x = 0).
+  auto left_rim_at_the_start = [&](double gap) {
+    model::Transform pose = model::Transform::Identity();
+    pose.linear() = stone.canonical_T_source.linear().transpose();
+    pose.translation() = Vector3(gap + 0.3, 0.3, 0.15);
+    const physics::PlacedStone placed{&stone, pose};
+    const SurfaceMap surface(wall, terrain, std::span(&placed, 1), 0.05, 0.5);
+    const auto space = build_search_space(wall, surface.closed(0.15), {}, 0.18);
+    std::vector<double> heights;  // u = 0, 0.05, 0.10
+    for (const auto& r : space.rim)
+      if (r.side == 0 && r.u < 0.11) heights.push_back(r.position.z());
+    return heights;
+  };
+  // 4 cm short: no stone fills that sliver, and the next course sits on the box; the rim rides
+  // on it up to the end, so the sliver is not the wall's lowest place.
+  for (double z : left_rim_at_the_start(0.04)) EXPECT_NEAR(z, 0.3, 0.02);
+  // 30 cm short: a stone fits in there, and the rim stays on the ground.
+  for (double z : left_rim_at_the_start(0.30)) EXPECT_NEAR(z, 0.0, 1e-6);
+}
+
+TEST(SearchSpace, ABandBaseQuantileKeepsOneHoleFromHoldingTheBandDown) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  // A first course of 0.5 m boxes, 0.3 m high, along both faces of the 4 m wall, but for one hole
+  // on the left face from x = 2.0 to 2.5.
+  const auto stone = model::make_stone("box", testing::centred_box(0.5, 0.4, 0.3));
+  std::vector<physics::PlacedStone> placed;
+  for (double y : {0.3, -0.3})
+    for (double x = 0.25; x < 4.0; x += 0.5) {
+      if (y > 0.0 && std::abs(x - 2.25) < 0.01) continue;  // the hole
+      model::Transform pose = model::Transform::Identity();
+      pose.linear() = stone.canonical_T_source.linear().transpose();
+      pose.translation() = Vector3(x, y, 0.15);
+      placed.push_back({&stone, pose});
+    }
+  const SurfaceMap surface(wall, terrain, placed, 0.05, 0.5);
+  SearchSpaceSettings settings;
+  // The paper's band (quantile 0): it starts at the hole's floor, and every candidate is in the
+  // hole, 25 cm below the course's top.
+  const auto lowest = build_search_space(wall, surface, settings, 0.18);
+  EXPECT_NEAR(lowest.band_base_z, 0.0, 1e-6);
+  ASSERT_FALSE(lowest.candidates.empty());
+  for (auto i : lowest.candidates) EXPECT_LT(lowest.rim[i].position.z(), 0.25);
+  // Quantile 0.2: the band starts on the course, so the next course's places are candidates as
+  // well as the hole.
+  settings.band_base_quantile = 0.2;
+  const auto course = build_search_space(wall, surface, settings, 0.18);
+  EXPECT_NEAR(course.band_base_z, 0.3, 0.02);
+  EXPECT_NEAR(course.lowest_rim_z, 0.0, 1e-6);
+  bool in_the_hole = false, on_the_course = false;
+  for (auto i : course.candidates) {
+    const auto& r = course.rim[i];
+    in_the_hole = in_the_hole || (r.side == 0 && r.position.z() < 0.05);
+    on_the_course = on_the_course || r.position.z() > 0.25;
+  }
+  EXPECT_TRUE(in_the_hole);
+  EXPECT_TRUE(on_the_course);
+}
+
 TEST(WallGeometry, OutsideDistanceAndBatter) {
   const auto terrain = testing::flat_terrain();
   auto spec = testing::straight_wall();

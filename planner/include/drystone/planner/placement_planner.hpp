@@ -215,11 +215,14 @@ struct PlannerSettings {
   /// multi-start ICP picks a wrong pose (0.20 m / 170 deg), so it stays off until that is solved.
   double weight_face_cover{0.0};
   /// Paired face stones (not in the paper): per metre between a face stone's depth into the
-  /// wall and half the wall's thickness there, so that thick stones go where the wall is wide
-  /// and each leaves the other face a slot the inventory fills. Through stones pay nothing.
-  /// 0: off (default, and in `drystone plan`). 1.0 with plan's defaults, paper-wall seeds 1-3:
-  /// 32 / 28 / 28 placed (28 / 25 / 31 without), wall height 1.0 / 0.5 / 0.75 m (0.75 / 0.75
-  /// / 0.5), face deviation p95 0.142 / 0.130 / 0.150 m (0.126 / 0.140 / 0.083): mixed.
+  /// wall and its target depth: half the wall's thickness there where the other face is still
+  /// open, so that thick stones go where the wall is wide and each leaves the other face a slot
+  /// the inventory fills; the room to the other face's stones where they already stand behind
+  /// it, so that the stone fills their slot. Through stones pay nothing. 0: off (default, and
+  /// in `drystone plan`). 1.0 with plan's defaults, paper-wall seeds 1-3: 31 / 21 / 33 placed
+  /// (28 / 25 / 31 without), wall height 0.5 / 0.75 / 0.75 m (0.75 / 0.75 / 0.5), face
+  /// deviation p95 0.101 / 0.150 / 0.136 m (0.126 / 0.140 / 0.083): mixed (docs/status.md,
+  /// sessions 17 and 18).
   double weight_pair_depth{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
@@ -238,7 +241,7 @@ struct CandidateMetrics {
   double icp_fitness_m2{0.0};
   double under_gap_m{0.0};
   double face_gap_m{0.0};
-  double height_m{0.0};  ///< underside above the lowest rim point (the height term of the score)
+  double height_m{0.0};  ///< underside above the band base (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)

@@ -67,7 +67,12 @@ struct SearchSpaceSettings {
   double surface_cell_m{0.05};
   double rim_step_m{0.05};           ///< even sampling of the rim path
   double keypoint_window_m{0.45};    ///< candidates lie within this arc distance of a keypoint
-  double low_band_m{0.25};           ///< and no higher than the lowest rim point plus this
+  double low_band_m{0.25};           ///< and no higher than the band base plus this
+  /// The band base: this quantile of the rim heights, both faces (0: the lowest rim point, as in
+  /// the paper). Above 0 one hole that no stone fills no longer holds the band (and the height
+  /// term of the score) down while the rest of the wall rises; the holes below the band's top
+  /// stay candidates. Not in the paper; 0 by default.
+  double band_base_quantile{0.0};
   double candidate_spacing_m{0.15};  ///< thinning of the candidates along each face
   double tangent_window_m{0.2};      ///< half window for the rim tangent's slope fit
   double max_tangent_slope_rad{30.0 * M_PI / 180.0};
@@ -76,7 +81,9 @@ struct SearchSpaceSettings {
   /// (SurfaceMap::closed): a course whose joints are too narrow for any stone counts as full, and
   /// the next course starts on top of it, over its joints. 0 disables.
   double gap_closing_radius_m{0.15};
-  /// The rim height at a face point is the highest surface within this distance behind the face.
+  /// The rim height at a face point is the highest surface within this distance behind the face;
+  /// within this distance of a wall end, also the highest rim point between it and this
+  /// distance from the end (a stone stopping a few cm short of the end leaves no low place).
   double rim_depth_m{0.15};
 };
 
@@ -90,6 +97,7 @@ struct SearchSpace {
   std::vector<model::Vector3> boundary_points;
   std::vector<model::Vector3> boundary_normals;
   double lowest_rim_z{0.0};
+  double band_base_z{0.0};  ///< SearchSpaceSettings::band_base_quantile of the rim heights
 };
 
 /// Builds rim, keypoints, candidates and their FPFH descriptors (radius from the attributes).
