@@ -110,8 +110,9 @@ struct PlannerSettings {
   /// the best max_icp_candidates are refined: first at most max_icp_per_stone of each stone,
   /// then, if that leaves room (a small inventory), the next best of any stone.
   int max_icp_candidates{48};
-  /// When no low candidate fits, the candidate band above the lowest rim point is widened step
-  /// by step (x2, x4, then unlimited), at most to this height, m.
+  /// When no low candidate fits, the candidate band above the band base (the lowest rim point
+  /// unless search.band_base_quantile) is widened step by step (x2, x4, then unlimited), at
+  /// most to this height, m.
   double max_candidate_band_m{1e9};
   int max_icp_per_stone{4};
   /// Pose adjustment before the heuristics, as a mason would: push the stone in until its most
@@ -202,7 +203,8 @@ struct PlannerSettings {
   /// stone and the target face over the stone's extent on that face.
   double weight_under_gap{1.0};
   double weight_face_gap{1.0};
-  /// Per metre of the stone's underside above the lowest rim point: keeps the courses level.
+  /// Per metre of the stone's underside above the band base (the lowest rim point unless
+  /// search.band_base_quantile): keeps the courses level.
   double weight_height{0.3};
   /// Per metre between the stone's top and the top of a neighbour standing beside it on the
   /// same face: courses come out level, so the next course finds a level bed.
