@@ -31,6 +31,9 @@ inventory:
   mass_min_kg: 230
   mass_max_kg: 1548
   density_kg_m3: 2700         # gneiss
+  # Shape: middle_axis_ratio [0.55, 0.95] and short_axis_ratio [0.38, 0.78] (the defaults, chunky
+  # blocks); [0.30, 0.95] and [0.17, 0.40] give the proportions of the 132 real stonepacking3d
+  # stones, on which plan places fewer stones (docs/status.md, session 19).
 
 staging:                      # annular sector around the machine base, away from the wall
   radius_min_m: 3.5

@@ -7,8 +7,8 @@
 #include "drystone/perception/params.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
 
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <iostream>
@@ -37,7 +37,11 @@ nlohmann::json inventory_summary(const std::vector<model::Stone>& stones) {
     longest = std::max(longest, s.extents().maxCoeff());
   }
   return {{"stones", stones.size()},
-          {"mass_kg", {{"min", lightest}, {"mean", total / double(stones.size())}, {"max", heaviest}, {"total", total}}},
+          {"mass_kg",
+           {{"min", lightest},
+            {"mean", total / double(stones.size())},
+            {"max", heaviest},
+            {"total", total}}},
           {"volume_m3_total", volume},
           {"longest_extent_m", longest}};
 }
@@ -49,11 +53,7 @@ void run_generate(CLI::App& command, const GenerateOptions& o) {
     // The site's inventory section is the default; explicit flags override it.
     const auto site = model::load_site(o.site);
     if (site.inventory.kind == model::InventorySpec::Kind::kGenerated) {
-      settings.count = site.inventory.count;
-      settings.seed = site.inventory.seed;
-      settings.mass_min_kg = site.inventory.mass_min_kg;
-      settings.mass_max_kg = site.inventory.mass_max_kg;
-      settings.density_kg_m3 = site.inventory.density_kg_m3;
+      settings = model::generator_settings(site.inventory);
     } else {
       spdlog::info("site '{}' uses a mesh directory; loading it instead of generating", site.name);
       stones = model::build_inventory(site.inventory);
@@ -66,19 +66,21 @@ void run_generate(CLI::App& command, const GenerateOptions& o) {
   if (command.count("--density")) settings.density_kg_m3 = o.density_kg_m3;
   if (stones.empty()) {
     settings.validate();
-    spdlog::info("generating {} stones (seed {}, {:.0f}-{:.0f} kg, {:.0f} kg/m3)", settings.count, settings.seed,
-                 settings.mass_min_kg, settings.mass_max_kg, settings.density_kg_m3);
+    spdlog::info("generating {} stones (seed {}, {:.0f}-{:.0f} kg, {:.0f} kg/m3)", settings.count,
+                 settings.seed, settings.mass_min_kg, settings.mass_max_kg, settings.density_kg_m3);
     for (std::size_t i = 0; i < settings.count; ++i) {
       // One at a time so that progress is visible on large inventories.
       stones.push_back(model::generate_stone_at(settings, i));
-      if ((i + 1) % 10 == 0 || i + 1 == settings.count) spdlog::info("  stone {} of {}", i + 1, settings.count);
+      if ((i + 1) % 10 == 0 || i + 1 == settings.count)
+        spdlog::info("  stone {} of {}", i + 1, settings.count);
     }
   }
   const auto entries = model::write_inventory(o.out, stones);
   auto summary = inventory_summary(stones);
   summary["directory"] = o.out;
   summary["inventory"] = (std::filesystem::path(o.out) / "inventory.json").string();
-  model::write_file_atomically(std::filesystem::path(o.out) / "summary.json", summary.dump(2) + "\n");
+  model::write_file_atomically(std::filesystem::path(o.out) / "summary.json",
+                               summary.dump(2) + "\n");
   spdlog::info("wrote {} stones to {}", entries.size(), o.out);
   std::cout << summary.dump(2) << std::endl;
 }
@@ -107,7 +109,8 @@ nlohmann::json stone_info(const std::string& file, const InfoOptions& o) {
   // Attributes come from the cleaned stone (largest component, degenerate faces removed), as
   // the planner would use it; report null where the cleaned mesh still is no solid.
   try {
-    const auto stone = model::make_stone(std::filesystem::path(file).stem().string(), std::move(mesh), o.density_kg_m3);
+    const auto stone = model::make_stone(std::filesystem::path(file).stem().string(),
+                                         std::move(mesh), o.density_kg_m3);
     const auto& p = stone.mass_properties;
     const Eigen::Vector3d e = stone.extents();
     const Eigen::Vector3d c = stone.canonical_T_source.inverse().translation();
@@ -135,24 +138,36 @@ void add_stones_commands(CLI::App& app) {
   stones->require_subcommand(1);
 
   auto generate_options = std::make_shared<GenerateOptions>();
-  auto* generate = stones->add_subcommand("generate", "Generate a deterministic inventory of quarry boulders (PLY + inventory.json)");
-  generate->add_option("--site", generate_options->site, "Take the inventory settings from this site file (flags override)")
+  auto* generate = stones->add_subcommand(
+      "generate", "Generate a deterministic inventory of quarry boulders (PLY + inventory.json)");
+  generate
+      ->add_option("--site", generate_options->site,
+                   "Take the inventory settings from this site file (flags override)")
       ->check(CLI::ExistingFile);
-  generate->add_option("--count", generate_options->count, "Number of stones")->capture_default_str();
+  generate->add_option("--count", generate_options->count, "Number of stones")
+      ->capture_default_str();
   generate->add_option("--seed", generate_options->seed, "Random seed")->capture_default_str();
-  generate->add_option("--mass-min", generate_options->mass_min_kg, "Lightest stone, kg")->capture_default_str();
-  generate->add_option("--mass-max", generate_options->mass_max_kg, "Heaviest stone, kg")->capture_default_str();
-  generate->add_option("--density", generate_options->density_kg_m3, "Density, kg/m3 (gneiss 2700)")->capture_default_str();
+  generate->add_option("--mass-min", generate_options->mass_min_kg, "Lightest stone, kg")
+      ->capture_default_str();
+  generate->add_option("--mass-max", generate_options->mass_max_kg, "Heaviest stone, kg")
+      ->capture_default_str();
+  generate->add_option("--density", generate_options->density_kg_m3, "Density, kg/m3 (gneiss 2700)")
+      ->capture_default_str();
   generate->add_option("--out", generate_options->out, "Output directory")->required();
   generate->callback([generate, generate_options] { run_generate(*generate, *generate_options); });
 
   auto info_options = std::make_shared<InfoOptions>();
   auto* info = stones->add_subcommand("info", "Print a stone mesh's attributes (PLY/OBJ) as JSON");
-  info->add_option("files", info_options->files, "Mesh files")->required()->check(CLI::ExistingFile);
-  info->add_option("--scale", info_options->scale, "Uniform scale applied before analysis (e.g. 10 for small meshes)")
+  info->add_option("files", info_options->files, "Mesh files")
+      ->required()
+      ->check(CLI::ExistingFile);
+  info->add_option("--scale", info_options->scale,
+                   "Uniform scale applied before analysis (e.g. 10 for small meshes)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  info->add_option("--density", info_options->density_kg_m3, "Density, kg/m3")->capture_default_str()->check(CLI::PositiveNumber);
+  info->add_option("--density", info_options->density_kg_m3, "Density, kg/m3")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   info->callback([info_options] {
     nlohmann::json out = nlohmann::json::array();
     for (const auto& f : info_options->files) out.push_back(stone_info(f, *info_options));
@@ -164,7 +179,8 @@ void add_site_commands(CLI::App& app) {
   auto* site = app.add_subcommand("site", "Site files: validate and summarise");
   site->require_subcommand(1);
   auto path = std::make_shared<std::string>();
-  auto* check = site->add_subcommand("check", "Load and validate a site file, print a summary as JSON");
+  auto* check =
+      site->add_subcommand("check", "Load and validate a site file, print a summary as JSON");
   check->add_option("site", *path, "Site file (YAML)")->required()->check(CLI::ExistingFile);
   check->callback([path] {
     const auto spec = model::load_site(*path);
@@ -175,15 +191,16 @@ void add_site_commands(CLI::App& app) {
       (void)perception::parse_perception_params(spec.perception_yaml, spec.source);
     const auto terrain = model::build_terrain(spec.terrain);
     const auto wall = model::build_target_wall(spec.wall, terrain);
-    nlohmann::json out = {{"name", spec.name},
-                          {"file", *path},
-                          {"terrain_samples", terrain.heights().size()},
-                          {"wall_height_m", spec.wall.height_m},
-                          {"target_face_triangles", wall.faces[0].faces.size() + wall.faces[1].faces.size()},
-                          {"inventory_count", spec.inventory.count},
-                          {"planner_section", !spec.planner_yaml.empty()},
-                          {"perception_section", !spec.perception_yaml.empty()},
-                          {"valid", true}};
+    nlohmann::json out = {
+        {"name", spec.name},
+        {"file", *path},
+        {"terrain_samples", terrain.heights().size()},
+        {"wall_height_m", spec.wall.height_m},
+        {"target_face_triangles", wall.faces[0].faces.size() + wall.faces[1].faces.size()},
+        {"inventory_count", spec.inventory.count},
+        {"planner_section", !spec.planner_yaml.empty()},
+        {"perception_section", !spec.perception_yaml.empty()},
+        {"valid", true}};
     std::cout << out.dump(2) << std::endl;
   });
 }

@@ -87,6 +87,14 @@ class StrictMap {
       fail(field(key), "must be a list of 2 numbers (got " + std::to_string(v.size()) + ")");
     return {v[0], v[1]};
   }
+  /// [min, max] with 0 < min <= max <= 1.
+  Eigen::Vector2d unit_range(const std::string& key, Eigen::Vector2d fallback) {
+    const auto range = vec2(key, fallback);
+    if (!(range[0] > 0.0 && range[0] <= range[1] && range[1] <= 1.0))
+      fail(field(key), "must be [min, max] with 0 < min <= max <= 1 (got [" + format(range[0]) +
+                           ", " + format(range[1]) + "])");
+    return range;
+  }
   Vector3 vec3(const std::string& key, Vector3 fallback) {
     if (!has(key)) {
       read_.insert(key);
@@ -417,6 +425,14 @@ SiteSpec parse_site(const std::string& yaml_text, const std::filesystem::path& n
       spec.mass_max_kg = i.positive("mass_max_kg", 1548.0);
       if (spec.mass_max_kg < spec.mass_min_kg)
         i.fail(i.field("mass_max_kg"), "must be >= mass_min_kg");
+      // The box the stones are cut from (stone_generator.hpp): half-extent ratios to the long axis.
+      auto ratio_range = [&](const char* key, double& lo, double& hi) {
+        const auto range = i.unit_range(key, Eigen::Vector2d(lo, hi));
+        lo = range[0];
+        hi = range[1];
+      };
+      ratio_range("middle_axis_ratio", spec.shape.middle_ratio_min, spec.shape.middle_ratio_max);
+      ratio_range("short_axis_ratio", spec.shape.short_ratio_min, spec.shape.short_ratio_max);
     } else if (kind == "directory") {
       spec.kind = InventorySpec::Kind::kDirectory;
       spec.directory = resolve(base_dir, i.get<std::string>("directory"));
@@ -528,16 +544,20 @@ Heightfield build_terrain(const TerrainSpec& spec) {
   return Heightfield(origin, spec.cell_size_m, columns, rows, std::move(heights));
 }
 
+StoneGeneratorSettings generator_settings(const InventorySpec& spec) {
+  StoneGeneratorSettings settings;
+  settings.count = spec.count;
+  settings.seed = spec.seed;
+  settings.mass_min_kg = spec.mass_min_kg;
+  settings.mass_max_kg = spec.mass_max_kg;
+  settings.density_kg_m3 = spec.density_kg_m3;
+  settings.shape = spec.shape;
+  return settings;
+}
+
 std::vector<Stone> build_inventory(const InventorySpec& spec) {
-  if (spec.kind == InventorySpec::Kind::kGenerated) {
-    StoneGeneratorSettings settings;
-    settings.count = spec.count;
-    settings.seed = spec.seed;
-    settings.mass_min_kg = spec.mass_min_kg;
-    settings.mass_max_kg = spec.mass_max_kg;
-    settings.density_kg_m3 = spec.density_kg_m3;
-    return generate_stones(settings);
-  }
+  if (spec.kind == InventorySpec::Kind::kGenerated)
+    return generate_stones(generator_settings(spec));
   std::vector<std::filesystem::path> files;
   for (const auto& entry : std::filesystem::directory_iterator(spec.directory)) {
     auto ext = entry.path().extension().string();

@@ -70,6 +70,26 @@ TEST(Site, UnknownKeyIsNamed) {
   expect_refused(paper_wall_text() + "extra_section: 1\n", "extra_section: unknown key");
 }
 
+TEST(Site, StoneShapeRangesAreReadAndBadOnesNamed) {
+  const auto with_ranges = replace(paper_wall_text(), "  density_kg_m3: 2700",
+                                   "  middle_axis_ratio: [0.3, 0.95]\n"
+                                   "  short_axis_ratio: [0.17, 0.4]\n  density_kg_m3: 2700");
+  const auto site = parse_site(with_ranges, "site.yaml");
+  EXPECT_DOUBLE_EQ(site.inventory.shape.middle_ratio_min, 0.3);
+  EXPECT_DOUBLE_EQ(site.inventory.shape.short_ratio_max, 0.4);
+  EXPECT_DOUBLE_EQ(generator_settings(site.inventory).shape.short_ratio_min, 0.17);
+  // Without the keys: the generator's defaults.
+  EXPECT_DOUBLE_EQ(parse_site(paper_wall_text(), "site.yaml").inventory.shape.short_ratio_min,
+                   StoneShapeRanges{}.short_ratio_min);
+  expect_refused(replace(with_ranges, "[0.17, 0.4]", "[0.5, 0.4]"),
+                 "inventory.short_axis_ratio: must be [min, max] with 0 < min <= max <= 1 (got "
+                 "[0.5, 0.4])");
+  expect_refused(replace(with_ranges, "[0.3, 0.95]", "[0.3, 1.5]"),
+                 "inventory.middle_axis_ratio: must be [min, max]");
+  expect_refused(replace(with_ranges, "[0.3, 0.95]", "[0.3]"),
+                 "inventory.middle_axis_ratio: must be a list of 2 numbers");
+}
+
 TEST(Site, WrongTypeAndBadValues) {
   expect_refused(replace(paper_wall_text(), "count: 40", "count: forty"),
                  "inventory.count: has the wrong type");

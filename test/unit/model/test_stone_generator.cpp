@@ -5,6 +5,8 @@
 
 #include <gmock/gmock.h>
 
+#include <algorithm>
+#include <functional>
 #include <numeric>
 
 namespace drystone::model {
@@ -33,7 +35,8 @@ TEST(StoneGenerator, SameSeedSameStones) {
 double flat_face_share(const Stone& stone) {
   double flat = 0.0;
   for (std::size_t f = 0; f < stone.mesh.faces.size(); ++f) {
-    if (stone.mesh.face_normal(f).cwiseAbs().maxCoeff() > std::cos(15.0 * M_PI / 180.0)) flat += stone.mesh.face_area(f);
+    if (stone.mesh.face_normal(f).cwiseAbs().maxCoeff() > std::cos(15.0 * M_PI / 180.0))
+      flat += stone.mesh.face_area(f);
   }
   return flat / stone.mesh.surface_area();
 }
@@ -60,7 +63,8 @@ TEST(StoneGenerator, TwoHundredStonesAreClosedBoulderShapedAndFollowThePaperMass
   double var = 0.0;
   for (double m : masses) var += (m - mean) * (m - mean);
   const double stddev = std::sqrt(var / double(masses.size()));
-  // Beta(2, 2.97) scaled to 230-1548 kg: mean 760 kg, std 265 kg; 200 draws -> standard error 19 kg.
+  // Beta(2, 2.97) scaled to 230-1548 kg: mean 760 kg, std 265 kg; 200 draws -> standard error 19
+  // kg.
   EXPECT_NEAR(mean, 760.0, 60.0);
   EXPECT_NEAR(stddev, 265.0, 60.0);
   EXPECT_LT(*std::min_element(masses.begin(), masses.end()), 400.0);
@@ -83,6 +87,46 @@ TEST(StoneGenerator, EllipsoidScoresLowOnFlatFaceShare) {
   EXPECT_LT(flat_face_share(ellipsoid), 0.18) << flat_face_share(ellipsoid);
 }
 
+// Median of the bounding-box ratios (middle / long, short / long) over the stones.
+std::pair<double, double> median_ratios(const std::vector<Stone>& stones) {
+  std::vector<double> middle, short_ratio;
+  for (const auto& s : stones) {
+    Vector3 e = s.extents();
+    std::sort(e.data(), e.data() + 3, std::greater<>());
+    middle.push_back(e[1] / e[0]);
+    short_ratio.push_back(e[2] / e[0]);
+  }
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  return {median(middle), median(short_ratio)};
+}
+
+TEST(StoneGenerator, ShapeRangesMakeFlatterStonesOfTheSameMass) {
+  StoneGeneratorSettings settings;
+  settings.count = 60;
+  settings.seed = 5;
+  settings.subdivision_level = 3;
+  const auto blocky = generate_stones(settings);
+  // The ranges the calibrated sites use: the real stonepacking3d stones' medians are 0.69 and
+  // 0.39 (132 stones), the default ranges give about 0.83 and 0.62.
+  settings.shape.middle_ratio_min = 0.30;
+  settings.shape.short_ratio_min = 0.17;
+  settings.shape.short_ratio_max = 0.40;
+  const auto flat = generate_stones(settings);
+  const auto [blocky_middle, blocky_short] = median_ratios(blocky);
+  const auto [flat_middle, flat_short] = median_ratios(flat);
+  EXPECT_GT(blocky_middle, 0.78);
+  EXPECT_GT(blocky_short, 0.55);
+  EXPECT_NEAR(flat_middle, 0.69, 0.06);
+  EXPECT_NEAR(flat_short, 0.39, 0.05);
+  for (std::size_t i = 0; i < flat.size(); ++i) {
+    ASSERT_TRUE(analyze_mesh(flat[i].mesh).is_valid_solid()) << flat[i].id;
+    EXPECT_NEAR(flat[i].mass(), blocky[i].mass(), 1e-6 * blocky[i].mass()) << flat[i].id;
+  }
+}
+
 TEST(StoneGenerator, InventoryRoundTrip) {
   const auto dir = testing::temp_dir();
   StoneGeneratorSettings settings;
@@ -99,22 +143,33 @@ TEST(StoneGenerator, InventoryRoundTrip) {
   }
 }
 
+void expect_refused_naming(const StoneGeneratorSettings& settings, const std::string& name) {
+  try {
+    settings.validate();
+    FAIL() << "accepted settings that should name " << name;
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr(name));
+  }
+}
+
 TEST(StoneGenerator, InvalidSettingsNameTheField) {
   StoneGeneratorSettings settings;
   settings.mass_min_kg = 900;
   settings.mass_max_kg = 300;
-  try {
-    settings.validate();
-    FAIL();
-  } catch (const std::invalid_argument& e) {
-    EXPECT_THAT(e.what(), ::testing::HasSubstr("mass-max"));
-  }
+  expect_refused_naming(settings, "mass-max");
   settings = {};
   settings.count = 0;
   EXPECT_THROW(settings.validate(), std::invalid_argument);
   settings = {};
   settings.density_kg_m3 = -1;
   EXPECT_THROW(settings.validate(), std::invalid_argument);
+  settings = {};
+  settings.shape.short_ratio_min = 0.5;
+  settings.shape.short_ratio_max = 0.4;
+  expect_refused_naming(settings, "short axis ratio");
+  settings = {};
+  settings.shape.middle_ratio_max = 1.2;
+  expect_refused_naming(settings, "middle axis ratio");
 }
 
 TEST(StoneGenerator, BrokenInventoryFileIsRefused) {

@@ -11,6 +11,7 @@
 #include "drystone/model/errors.hpp"
 #include "drystone/model/geometry.hpp"
 #include "drystone/model/stone.hpp"
+#include "drystone/model/stone_generator.hpp"
 #include "drystone/model/terrain.hpp"
 
 #include <cstdint>
@@ -32,7 +33,7 @@ struct TerrainSpec {
   Eigen::Vector2d center_m{0.0, 0.0};
   Eigen::Vector2d size_m{24.0, 24.0};
   double cell_size_m{0.1};
-  double roughness_m{0.02};           ///< standard deviation of the heights (flat kind)
+  double roughness_m{0.02};            ///< standard deviation of the heights (flat kind)
   double roughness_wavelength_m{2.0};  ///< dominant wavelength (flat kind)
   std::uint64_t seed{7};
   std::filesystem::path mesh_file;  ///< mesh kind: surface mesh, rasterised to the heightfield
@@ -65,6 +66,7 @@ struct InventorySpec {
   double mass_min_kg{230.0};
   double mass_max_kg{1548.0};
   double density_kg_m3{kGneissDensity_kg_m3};
+  StoneShapeRanges shape{};         ///< generated kind: keys middle_axis_ratio, short_axis_ratio
   std::filesystem::path directory;  ///< directory kind: every .ply/.obj in it, sorted by name
   double scale{1.0};                ///< directory kind: uniform scale applied to each mesh
 };
@@ -74,16 +76,16 @@ struct InventorySpec {
 struct StagingSpec {
   double radius_min_m{4.0};
   double radius_max_m{10.0};
-  double angle_min_rad{60.0 * M_PI / 180.0};   ///< from the base x axis, counter-clockwise
+  double angle_min_rad{60.0 * M_PI / 180.0};  ///< from the base x axis, counter-clockwise
   double angle_max_rad{300.0 * M_PI / 180.0};
   double min_spacing_m{0.4};
   std::uint64_t seed{3};
 };
 
 struct SensorSpec {
-  double lidar_range_noise_m{0.01};     ///< 1-sigma range noise of each VLP-16 return
-  double pose_noise_position_m{0.01};   ///< 1-sigma noise of the fused cabin position
-  double pose_noise_yaw_rad{0.002};     ///< 1-sigma noise of the fused cabin yaw
+  double lidar_range_noise_m{0.01};    ///< 1-sigma range noise of each VLP-16 return
+  double pose_noise_position_m{0.01};  ///< 1-sigma noise of the fused cabin position
+  double pose_noise_yaw_rad{0.002};    ///< 1-sigma noise of the fused cabin yaw
   std::uint64_t seed{11};
 };
 
@@ -115,6 +117,9 @@ Heightfield build_terrain(const TerrainSpec& spec);
 
 /// Builds or loads the inventory of a site (generated: deterministic for its seed).
 std::vector<Stone> build_inventory(const InventorySpec& spec);
+
+/// The generator settings of a generated inventory (count, seed, masses, density, shape).
+StoneGeneratorSettings generator_settings(const InventorySpec& spec);
 
 /// The two target face surfaces as open meshes, normals pointing out of the wall, from
 /// `bottom_z` (below the terrain) to the wall's top. faces[0] is the left face (seen walking the

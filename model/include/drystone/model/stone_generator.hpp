@@ -20,6 +20,21 @@
 
 namespace drystone::model {
 
+/// The box a stone is cut from has half-extents 1 : middle : short, each ratio drawn uniformly
+/// from its range. The rounding and the corner cuts shorten the long axis most, so the finished
+/// stone's bounding box is chunkier than its box: the defaults (the original quarry blocks) give
+/// bounding-box ratios middle/long 0.83 and short/long 0.62 (medians over paper-wall's 40 stones),
+/// where the 132 real stones of stonepacking3d have 0.69 and 0.39.
+struct StoneShapeRanges {
+  double middle_ratio_min{0.55};
+  double middle_ratio_max{0.95};
+  double short_ratio_min{0.38};
+  double short_ratio_max{0.78};
+
+  /// Throws std::invalid_argument naming the range unless 0 < min <= max <= 1 for both.
+  void validate() const;
+};
+
 struct StoneGeneratorSettings {
   std::size_t count{40};
   std::uint64_t seed{1};
@@ -28,15 +43,17 @@ struct StoneGeneratorSettings {
   double density_kg_m3{kGneissDensity_kg_m3};
   int subdivision_level{4};  ///< icosphere level: 4 -> 2562 vertices, 5120 faces
   std::string id_prefix{"stone_"};
+  StoneShapeRanges shape{};
 
   /// Throws std::invalid_argument naming the field for count == 0, masses <= 0 or min > max,
-  /// density <= 0, or a subdivision level outside [1, 6].
+  /// density <= 0, a subdivision level outside [1, 6], or a shape range outside (0, 1].
   void validate() const;
 };
 
-/// Generates one stone of exactly `mass_kg` from `seed` (shape only depends on the seed).
+/// Generates one stone of exactly `mass_kg` from `seed` (its shape depends only on the seed and
+/// the shape ranges).
 Stone generate_stone(std::string id, double mass_kg, std::uint64_t seed, double density_kg_m3,
-                     int subdivision_level = 4);
+                     int subdivision_level = 4, const StoneShapeRanges& shape = {});
 
 /// Generates stone number `index` of the inventory described by the settings (its id, mass and
 /// shape depend only on seed and index). Settings are not validated here.
