@@ -235,13 +235,11 @@ enum Verdict : char {
   kEndProtrusion,
   kBlocksOppositeFace,
   kJointGap,
-  kAboveTop,
-  kOnEdge
+  kAboveTop
 };
 constexpr const char* kVerdictNames[] = {
-    "pass",      "ratio",       "protrusion", "penetration",    "top_normal",
-    "support",   "too_far_out", "no_seat",    "end_protrusion", "blocks_opposite_face",
-    "joint_gap", "above_top",   "on_edge"};
+    "pass",        "ratio",   "protrusion",     "penetration",          "top_normal", "support",
+    "too_far_out", "no_seat", "end_protrusion", "blocks_opposite_face", "joint_gap",  "above_top"};
 
 // The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
 // PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
@@ -413,17 +411,6 @@ struct PoseChecks {
     // The target ends at the wall's top: a stone more than half above it is outside the wall
     // (paper-wall: towers at the wall ends reached 3.5-4 m on a 3 m wall).
     if (centroid.z() > wall.top_z()) return kAboveTop;
-    if (s.max_height_to_depth_ratio > 0.0) {
-      // A mason's rule: a stone goes into the wall at least as far as it stands tall, laid
-      // flat, not set on edge with its large face out.
-      double z_lo = 1e300, z_hi = -1e300, s_lo = 1e300, s_hi = -1e300;
-      for (const auto& v : a.hull.vertices) {
-        const WallCoordinates w = wall.to_wall(pose * v);
-        z_lo = std::min(z_lo, w.z), z_hi = std::max(z_hi, w.z);
-        s_lo = std::min(s_lo, w.s), s_hi = std::max(s_hi, w.s);
-      }
-      if (z_hi - z_lo > s.max_height_to_depth_ratio * (s_hi - s_lo)) return kOnEdge;
-    }
     const double d = (centroid - rim.position).head<2>().norm();
     const double h = std::abs(centroid.z() - rim.position.z());
     if (h > 1e-6 && d / h <= s.min_horizontal_vertical_ratio) return kRatio;  // eq. 1

@@ -127,7 +127,6 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_course_step", s.weight_course_step, kNonNegative);
   real("weight_face_cover", s.weight_face_cover, kNonNegative);
   real("weight_pair_depth", s.weight_pair_depth, kNonNegative);
-  real("max_height_to_depth_ratio", s.max_height_to_depth_ratio, kNonNegative);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

@@ -722,22 +722,5 @@ TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehi
   EXPECT_NEAR(closing(shallow, at(1.0, 0.34, 0.15)).pair_depth_mismatch_m, 0.19, 0.04);
 }
 
-TEST_F(PoseChecks, AHeightToDepthRatioRefusesASlabOnEdgeAndPassesItLaidFlat) {
-  PlannerSettings settings;
-  settings.max_height_to_depth_ratio = 1.0;
-  const PlacementPlanner bedding(wall, terrain, settings);
-  // The same 0.8 x 0.45 x 0.25 slab against the left face, 1 cm inside it: laid flat (0.25 m
-  // tall, 0.45 m deep) and on edge (0.45 m tall, 0.25 m deep).
-  const auto flat = add("flat", testing::centred_box(0.8, 0.45, 0.25));
-  const auto on_edge = add("on_edge", testing::centred_box(0.8, 0.25, 0.45));
-  auto verdict = [&](std::size_t stone, const model::Transform& site_T_source) {
-    return bedding.check_pose(attributes_, stone, pose(stone, site_T_source), {}).verdict;
-  };
-  EXPECT_EQ(verdict(flat, at(1.0, 0.265, 0.125)), "pass");
-  EXPECT_EQ(verdict(on_edge, at(1.0, 0.365, 0.225)), "on_edge");
-  // Off (the default), the slab on edge passes.
-  EXPECT_EQ(check(on_edge, at(1.0, 0.365, 0.225)).verdict, "pass");
-}
-
 }  // namespace
 }  // namespace drystone::planner

@@ -96,11 +96,6 @@ struct PlannerSettings {
   /// 10 cm "covered" band.
   double face_inset_m{0.01};
   double min_other_face_down{0.5};  ///< the non-face side of the edge must point down
-  /// Stones laid flat (not in the paper; a mason's rule): a pose whose stone stands taller than
-  /// this times its depth across the wall is refused (verdict on_edge). A slab set on edge,
-  /// its large face on the target face, scores well on face cover and face gap but leaves
-  /// the next course a narrow, rounded top. 0: off (default).
-  double max_height_to_depth_ratio{0.0};
   /// Besides the paper's pose (edge on the rim, face on the target face), also try the pose with
   /// the edge's other face (the bed) turned level and the face yawed onto the target face.
   bool level_beds{true};
@@ -248,7 +243,7 @@ struct CandidateMetrics {
   double icp_fitness_m2{0.0};
   double under_gap_m{0.0};
   double face_gap_m{0.0};
-  double height_m{0.0};       ///< underside above the band base (the height term of the score)
+  double height_m{0.0};  ///< underside above the band base (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
@@ -278,17 +273,16 @@ struct PlanResult {
   std::vector<std::pair<std::string, std::size_t>> stage_counts;
   /// Why poses were rejected in the heuristics stage (too_far_out: the push onto the face would
   /// exceed max_inward_shift_m; no_seat: no slide within max_rise_m; ratio, protrusion,
-  /// end_protrusion, blocks_opposite_face, joint_gap, penetration, support, top_normal,
-  /// above_top, on_edge) and after ICP (icp_failed, icp_penetration), and in physics (the settle
-  /// status names).
+  /// end_protrusion, blocks_opposite_face, penetration, support, top_normal)
+  /// and after ICP (icp_failed, icp_penetration), and in physics (the settle status names).
   std::map<std::string, std::size_t> rejections;
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
 };
 
 /// The heuristics and score of one given pose (PlacementPlanner::check_pose).
 struct PoseCheck {
-  /// "pass" or the first failed heuristic: above_top, on_edge, ratio (eq. 1), protrusion,
-  /// end_protrusion, blocks_opposite_face, joint_gap, penetration, support, top_normal (eq. 2).
+  /// "pass" or the first failed heuristic: ratio (eq. 1), protrusion, end_protrusion,
+  /// blocks_opposite_face, penetration, support, top_normal (eq. 2).
   std::string verdict;
   RimPoint rim;               ///< the rim point the checks referred to
   double penetration_m{0.0};  ///< deepest sample below the upper surface (> 0: into it)
