@@ -19,7 +19,9 @@ void add_simulate_command(CLI::App& app);
 
 int run_cli(int argc, char** argv) {
   // Logs go to stderr so that stdout carries only results (JSON, summaries) for other tools.
-  auto logger = spdlog::stderr_color_mt("drystone");
+  // One logger per process: run_cli may be called more than once (the scenario tests do).
+  auto logger = spdlog::get("drystone");
+  if (!logger) logger = spdlog::stderr_color_mt("drystone");
   spdlog::set_default_logger(logger);
   spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
 

@@ -10,6 +10,7 @@
 #include "drystone/model/mesh_io.hpp"
 #include "drystone/model/site.hpp"
 #include "drystone/planner/arm_kinematics.hpp"
+#include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/grasp_planner.hpp"
 #include "drystone/planner/motion_planner.hpp"
 #include "drystone/planner/planning_scene.hpp"
@@ -40,60 +41,6 @@ struct GraspPlanOptions {
   double time_budget_s{0.0};
   double sample_dt_s{0.05};
 };
-
-struct Placement {
-  std::string id;
-  model::Transform site_T_stone{model::Transform::Identity()};
-};
-
-std::vector<Placement> read_placements(const std::string& file) {
-  std::ifstream in(file);
-  if (!in) throw BadInput(file + ": cannot open");
-  Json j;
-  try {
-    j = Json::parse(in);
-  } catch (const std::exception& e) {
-    throw BadInput(file + ": not JSON: " + e.what());
-  }
-  if (!j.contains("placements") || !j["placements"].is_object())
-    throw BadInput(file + ": placements: missing object");
-  std::vector<std::pair<std::size_t, Placement>> rows;
-  for (const auto& [id, entry] : j["placements"].items()) {
-    const std::string where = file + ": placements." + id;
-    // `matrix`: 4 rows of 4 numbers (as build_outputs writes it) or 16 numbers, row-major.
-    if (!entry.contains("matrix") || !entry["matrix"].is_array())
-      throw BadInput(where + ".matrix: missing (a row-major 4x4 matrix)");
-    std::vector<double> values;
-    for (const auto& row : entry["matrix"]) {
-      if (row.is_array()) {
-        for (const auto& v : row) {
-          if (!v.is_number()) throw BadInput(where + ".matrix: not a number");
-          values.push_back(v.get<double>());
-        }
-      } else if (row.is_number()) {
-        values.push_back(row.get<double>());
-      } else {
-        throw BadInput(where + ".matrix: not a number");
-      }
-    }
-    if (values.size() != 16)
-      throw BadInput(where + ".matrix: must hold 16 numbers (got " + std::to_string(values.size()) +
-                     ")");
-    Placement p;
-    p.id = id;
-    Eigen::Matrix4d m;
-    for (int k = 0; k < 16; ++k) m(k / 4, k % 4) = values[std::size_t(k)];
-    if (!m.allFinite()) throw BadInput(where + ".matrix: not finite");
-    p.site_T_stone.matrix() = m;
-    const std::size_t index = entry.value("index", rows.size());
-    rows.emplace_back(index, std::move(p));
-  }
-  std::stable_sort(rows.begin(), rows.end(),
-                   [](const auto& a, const auto& b) { return a.first < b.first; });
-  std::vector<Placement> out;
-  for (auto& r : rows) out.push_back(std::move(r.second));
-  return out;
-}
 
 Json matrix_json(const model::Transform& t) {
   Json m = Json::array();
@@ -145,9 +92,9 @@ void run_grasp_plan(const GraspPlanOptions& o) {
   const auto machine = model::MachineModel::load(model::default_machine_urdf_path());
   const planner::ArmKinematics kinematics(machine);
 
-  std::vector<Placement> placements;
+  std::vector<planner::PlacementEntry> placements;
   if (!o.placements.empty()) {
-    placements = read_placements(o.placements);
+    placements = planner::read_placements_json(o.placements);
   } else {
     if (o.stone.empty() || o.place.size() != 6)
       throw BadInput(

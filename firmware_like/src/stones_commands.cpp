@@ -5,14 +5,20 @@
 #include "drystone/model/site.hpp"
 #include "drystone/model/stone_generator.hpp"
 #include "drystone/perception/params.hpp"
+#include "drystone/planner/build_outputs.hpp"
+#include "drystone/planner/face_capacity.hpp"
+#include "drystone/planner/placement_planner.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
+#include "drystone/planner/wall_metrics.hpp"
 
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <filesystem>
 #include <iostream>
 #include <memory>
+#include <thread>
 
 namespace drystone::firmware_like {
 namespace {
@@ -131,6 +137,170 @@ nlohmann::json stone_info(const std::string& file, const InfoOptions& o) {
   return info;
 }
 
+struct CapacityOptions {
+  std::string site;
+  std::string out;
+  int threads{static_cast<int>(std::max(1u, std::thread::hardware_concurrency()))};
+  double grid_m{0.02};
+  int directions{300};
+  double height_m{0.0};  // 0: the highest
+  std::string plan;      // a plan output directory to compare with
+};
+
+nlohmann::json patch_json(const planner::FacePatch& p) {
+  return {{"area_m2", p.area_m2},
+          {"extent_m", p.extent_m},
+          {"direction", {p.direction.x(), p.direction.y(), p.direction.z()}}};
+}
+
+// How much of each placed stone's bound a built wall uses: the wall of `dir`/placements.json
+// is measured as report.json is (measure_wall) and each covered sample is put to the stone its
+// ray hit.
+nlohmann::json plan_use(const std::string& dir, const model::SiteSpec& site,
+                        const std::vector<model::Stone>& stones, const model::TargetWall& target,
+                        const model::Heightfield& terrain, const planner::HeightCapacity& bounds) {
+  const auto entries =
+      planner::read_placements_json((std::filesystem::path(dir) / "placements.json").string());
+  std::vector<physics::PlacedStone> placed;
+  std::vector<std::size_t> stone_of;
+  for (const auto& e : entries) {
+    const auto it = std::find_if(stones.begin(), stones.end(),
+                                 [&](const model::Stone& s) { return s.id == e.id; });
+    if (it == stones.end())
+      throw InputError(dir + "/placements.json: stone '" + e.id +
+                       "' is not in the inventory of site '" + site.name + "'");
+    placed.push_back({&*it, e.site_T_stone});
+    stone_of.push_back(static_cast<std::size_t>(it - stones.begin()));
+  }
+  planner::MetricsSettings metrics_settings;
+  const auto metrics = planner::measure_wall(site.wall, target, terrain, placed, metrics_settings);
+  const double cell = metrics_settings.face_grid_m * metrics_settings.face_grid_m;
+  nlohmann::json rows = nlohmann::json::array();
+  double cover_total = 0.0, bound_placed = 0.0, bound_left = 0.0;
+  std::vector<bool> is_placed(stones.size(), false);
+  for (std::size_t k = 0; k < placed.size(); ++k) {
+    const auto& c = bounds.stones[stone_of[k]];
+    is_placed[stone_of[k]] = true;
+    const double cover = double(metrics.covered_samples_by_stone[k]) * cell;
+    cover_total += cover;
+    bound_placed += c.bound_m2();
+    rows.push_back({{"id", c.id},
+                    {"cover_m2", cover},
+                    {"bound_m2", c.bound_m2()},
+                    {"use", c.bound_m2() > 0.0 ? cover / c.bound_m2() : 0.0}});
+  }
+  for (std::size_t i = 0; i < stones.size(); ++i)
+    if (!is_placed[i]) bound_left += bounds.stones[i].bound_m2();
+  spdlog::info(
+      "plan {}: {} stones cover {:.2f} m2 of face ({:.0f} % of their bound {:.2f} m2); "
+      "wall height {:.2f} m; the {} stones left could add at most {:.2f} m2",
+      dir, placed.size(), cover_total,
+      bound_placed > 0.0 ? 100.0 * cover_total / bound_placed : 0.0, bound_placed,
+      metrics.wall_height_m, stones.size() - placed.size(), bound_left);
+  return {{"directory", dir},
+          {"stones_placed", placed.size()},
+          {"wall_height_m", metrics.wall_height_m},
+          {"cover_m2", cover_total},
+          {"bound_placed_m2", bound_placed},
+          {"use", bound_placed > 0.0 ? cover_total / bound_placed : 0.0},
+          {"bound_left_m2", bound_left},
+          {"bounds_at_height_m", bounds.height_m},
+          {"per_stone", rows}};
+}
+
+// The inventory's face-cover bound against the site's wall (planner/face_capacity.hpp).
+void run_capacity(const CapacityOptions& o) {
+  const auto site = model::load_site(o.site);
+  // The planner's protrusion tolerance is part of the bound: read it as plan would.
+  planner::PlannerSettings planner_settings;
+  planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
+  planner::FaceCapacitySettings settings;
+  settings.grid_m = o.grid_m;
+  settings.directions = o.directions;
+  settings.threads = o.threads;
+  settings.max_protrusion_m = planner_settings.max_protrusion_m;
+  if (site.wall.kind == model::WallSpec::Kind::kParametric) settings.top_m = site.wall.height_m;
+  settings.validate();
+  const auto terrain = model::build_terrain(site.terrain);
+  const auto target = model::build_target_wall(site.wall, terrain);
+  const auto stones = model::build_inventory(site.inventory);
+  spdlog::info(
+      "face capacity of {} stones against '{}' (grid {:.3f} m, {} directions, slab "
+      "{:.2f} m)",
+      stones.size(), site.name, settings.grid_m, settings.directions, settings.slab_m());
+  const auto capacity = planner::inventory_capacity(
+      stones, target, terrain, settings, [](std::size_t done, std::size_t n) {
+        if (done % 40 == 0 || done == n) spdlog::info("  {} of {} stone bounds", done, n);
+      });
+
+  nlohmann::json heights = nlohmann::json::array();
+  for (const auto& h : capacity.heights) {
+    std::size_t through = 0;
+    for (const auto& c : h.stones) through += c.through() ? 1 : 0;
+    heights.push_back({{"height_m", h.height_m},
+                       {"wall_width_m", {{"min", h.width_min_m}, {"max", h.width_max_m}}},
+                       {"face_area_m2", h.face_area_m2},
+                       {"cover_needed_m2", h.cover_needed_m2},
+                       {"bound_m2", h.bound_m2},
+                       {"bound_over_needed", h.bound_m2 / h.cover_needed_m2},
+                       {"stones_best_as_through", through},
+                       {"wall_volume_m3", h.wall_volume_m3}});
+  }
+  // Per stone at the asked height (default the highest): which pose gives the bound.
+  const planner::HeightCapacity* detail = &capacity.heights.back();
+  if (o.height_m > 0.0) {
+    for (const auto& h : capacity.heights)
+      if (h.height_m <= o.height_m + 1e-9) detail = &h;
+  }
+  nlohmann::json per_stone = nlohmann::json::array();
+  for (const auto& c : detail->stones) {
+    nlohmann::json entry = {{"id", c.id},
+                            {"volume_m3", c.volume_m3},
+                            {"bound_m2", c.bound_m2()},
+                            {"best_as", c.through() ? "through" : "face"},
+                            {"single", patch_json(c.single)}};
+    if (c.through_near.area_m2 > 0.0) {
+      entry["through"] = patch_json(c.through_near);
+      entry["through"]["far_area_m2"] = c.through_far_m2;
+    } else {
+      entry["through"] = nullptr;
+    }
+    per_stone.push_back(entry);
+  }
+  nlohmann::json out = {{"site", o.site},
+                        {"stones", stones.size()},
+                        {"settings",
+                         {{"grid_m", settings.grid_m},
+                          {"directions", settings.directions},
+                          {"slab_m", settings.slab_m()},
+                          {"covered_within_m", settings.covered_within_m},
+                          {"max_protrusion_m", settings.max_protrusion_m},
+                          {"band_height_m", settings.band_height_m},
+                          {"band_min_coverage", settings.band_min_coverage}}},
+                        {"volume_m3", capacity.volume_m3},
+                        {"height_bound_m", capacity.height_bound_m()},
+                        {"height_at_void_0_4_m", capacity.height_at_void(0.4)},
+                        {"heights", heights},
+                        {"per_stone_height_m", detail->height_m},
+                        {"per_stone", per_stone}};
+  if (!o.plan.empty()) out["plan"] = plan_use(o.plan, site, stones, target, terrain, *detail);
+  if (!o.out.empty()) {
+    model::write_file_atomically(o.out, out.dump(2) + "\n");
+    spdlog::info("wrote {}", o.out);
+  }
+  for (const auto& h : capacity.heights)
+    spdlog::info("  up to {:.2f} m: bound {:.2f} m2, needed {:.2f} m2 ({:.2f}x)", h.height_m,
+                 h.bound_m2, h.cover_needed_m2, h.bound_m2 / h.cover_needed_m2);
+  spdlog::info(
+      "the stones can cover a wall up to {:.2f} m at most; their volume ({:.2f} m3) "
+      "fills {:.2f} m at 40 % voids",
+      capacity.height_bound_m(), capacity.volume_m3, capacity.height_at_void(0.4));
+  // The console gets the summary; the per-stone lists are in --out.
+  out.erase("per_stone");
+  if (out.contains("plan")) out["plan"].erase("per_stone");
+  std::cout << out.dump(2) << std::endl;
+}
+
 }  // namespace
 
 void add_stones_commands(CLI::App& app) {
@@ -173,6 +343,35 @@ void add_stones_commands(CLI::App& app) {
     for (const auto& f : info_options->files) out.push_back(stone_info(f, *info_options));
     std::cout << (out.size() == 1 ? out[0] : out).dump(2) << std::endl;
   });
+
+  auto capacity_options = std::make_shared<CapacityOptions>();
+  auto* capacity = stones->add_subcommand(
+      "capacity",
+      "Upper bound of the target face the site's inventory can cover, and the wall height it "
+      "allows (the report's coverage rule)");
+  capacity->add_option("--site", capacity_options->site, "Site file (YAML)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  capacity->add_option("--out", capacity_options->out,
+                       "Also write the JSON (with every stone) here");
+  capacity->add_option("--threads", capacity_options->threads, "Stones measured in parallel")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  capacity->add_option("--grid", capacity_options->grid_m, "Ray spacing of a patch, m")
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 0.2));
+  capacity->add_option("--directions", capacity_options->directions, "Coarse search directions")
+      ->capture_default_str()
+      ->check(CLI::Range(6, 100000));
+  capacity
+      ->add_option("--height", capacity_options->height_m,
+                   "Per-stone detail for the wall up to this height, m (default: the top)")
+      ->check(CLI::NonNegativeNumber);
+  capacity
+      ->add_option("--plan", capacity_options->plan,
+                   "A plan output directory: how much of its stones' bounds the wall uses")
+      ->check(CLI::ExistingDirectory);
+  capacity->callback([capacity_options] { run_capacity(*capacity_options); });
 }
 
 void add_site_commands(CLI::App& app) {

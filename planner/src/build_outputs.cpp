@@ -6,7 +6,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <set>
 
 namespace drystone::planner {
@@ -131,6 +133,12 @@ std::string report_json(const BuildReport& report) {
                          {"samples", {b.samples[0], b.samples[1]}},
                          {"covered", {b.covered[0], b.covered[1]}}});
   j["bands"] = bands;
+  // Each stone's share of the covered face (all heights), m^2: samples times the grid cell.
+  Json cover_by_stone = Json::object();
+  const double cell = report.metrics_settings.face_grid_m * report.metrics_settings.face_grid_m;
+  for (std::size_t i = 0; i < m.covered_samples_by_stone.size(); ++i)
+    cover_by_stone[m.stone_ids[i]] = double(m.covered_samples_by_stone[i]) * cell;
+  j["face_cover_m2_by_stone"] = cover_by_stone;
   const MetricsSettings& s = report.metrics_settings;
   j["definitions"] = Json{{"face_grid_m", s.face_grid_m},
                           {"ray_start_outside_m", s.ray_start_outside_m},
@@ -273,6 +281,55 @@ void write_build_outputs(const std::filesystem::path& dir, const model::TargetWa
       face_coverage_text(report.metrics, report.metrics_settings.face_grid_m));
   // The report last: its presence says the build directory is complete.
   model::write_file_atomically(dir / "report.json", report_text);
+}
+
+std::vector<PlacementEntry> read_placements_json(const std::string& file) {
+  std::ifstream in(file);
+  if (!in) throw InputError(file + ": cannot open");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(in);
+  } catch (const std::exception& e) {
+    throw InputError(file + ": not JSON: " + e.what());
+  }
+  if (!j.contains("placements") || !j["placements"].is_object())
+    throw InputError(file + ": placements: missing object");
+  std::vector<std::pair<std::size_t, PlacementEntry>> rows;
+  for (const auto& [id, entry] : j["placements"].items()) {
+    const std::string where = file + ": placements." + id;
+    // `matrix`: 4 rows of 4 numbers (as build_outputs writes it) or 16 numbers, row-major.
+    if (!entry.contains("matrix") || !entry["matrix"].is_array())
+      throw InputError(where + ".matrix: missing (a row-major 4x4 matrix)");
+    std::vector<double> values;
+    for (const auto& row : entry["matrix"]) {
+      if (row.is_array()) {
+        for (const auto& v : row) {
+          if (!v.is_number()) throw InputError(where + ".matrix: not a number");
+          values.push_back(v.get<double>());
+        }
+      } else if (row.is_number()) {
+        values.push_back(row.get<double>());
+      } else {
+        throw InputError(where + ".matrix: not a number");
+      }
+    }
+    if (values.size() != 16)
+      throw InputError(where + ".matrix: must hold 16 numbers (got " +
+                       std::to_string(values.size()) + ")");
+    PlacementEntry p;
+    p.id = id;
+    Eigen::Matrix4d m;
+    for (int k = 0; k < 16; ++k) m(k / 4, k % 4) = values[std::size_t(k)];
+    if (!m.allFinite()) throw InputError(where + ".matrix: not finite");
+    p.site_T_stone.matrix() = m;
+    const std::size_t index = entry.value("index", rows.size());
+    rows.emplace_back(index, std::move(p));
+  }
+  std::stable_sort(rows.begin(), rows.end(),
+                   [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<PlacementEntry> out;
+  for (auto& r : rows) out.push_back(std::move(r.second));
+  return out;
 }
 
 }  // namespace drystone::planner

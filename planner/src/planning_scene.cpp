@@ -1,5 +1,7 @@
 #include "drystone/planner/planning_scene.hpp"
 
+#include "sphere_directions.hpp"
+
 #include "drystone/model/assert.hpp"
 #include "drystone/model/errors.hpp"
 
@@ -70,19 +72,6 @@ ccd_t make_ccd() {
   ccd.mpr_tolerance = 1e-6;
   ccd.dist_tolerance = 1e-6;
   return ccd;
-}
-
-std::vector<Vector3> fibonacci_sphere(std::size_t n) {
-  std::vector<Vector3> out;
-  out.reserve(n);
-  const double golden = M_PI * (3.0 - std::sqrt(5.0));
-  for (std::size_t i = 0; i < n; ++i) {
-    const double z = 1.0 - 2.0 * (double(i) + 0.5) / double(n);
-    const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
-    const double phi = golden * double(i);
-    out.emplace_back(r * std::cos(phi), r * std::sin(phi), z);
-  }
-  return out;
 }
 
 /// Face planes of the convex hull of a small point set, by brute force over triples.
@@ -162,7 +151,7 @@ ConvexShape ConvexShape::from_points(std::span<const Vector3> points, bool with_
     s.vertices.assign(points.begin(), points.end());
   } else {
     std::set<std::size_t> chosen;
-    for (const auto& d : fibonacci_sphere(support_directions)) {
+    for (const auto& d : detail::fibonacci_sphere(support_directions)) {
       std::size_t best = 0;
       double best_dot = -std::numeric_limits<double>::infinity();
       for (std::size_t i = 0; i < points.size(); ++i) {

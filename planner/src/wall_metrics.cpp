@@ -278,6 +278,8 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
   stones.commit();
 
   WallMetrics m;
+  m.covered_samples_by_stone.assign(placed.size(), 0);
+  for (const auto& p : placed) m.stone_ids.push_back(p.stone->id);
 
   // ---- face samples: deviation, coverage, heights -------------------------------------------
   struct Measured {
@@ -318,6 +320,8 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
           out.counted = true;
           out.deviation = settings.ray_start_outside_m - hit.distance;
         }
+        if (out.counted && std::abs(out.deviation) <= settings.covered_within_m)
+          ++m.covered_samples_by_stone[static_cast<std::size_t>(hit.geometry)];
       }
       row.push_back(!out.counted                                           ? '.'
                     : std::abs(out.deviation) <= settings.covered_within_m ? '#'

@@ -62,3 +62,58 @@ TEST(Plan, ASmallInventoryIsBuiltVirtuallyAndEveryOutputIsWritten) {
   for (const auto& p : placements)
     EXPECT_TRUE(placements_file.at("placements").contains(p.at("stone_id").get<std::string>()));
 }
+
+// `drystone stones capacity --plan`: the bound of every stone against the paper-wall, and how
+// much of it the small plan's stones use (the plan of the test above, run again if absent).
+TEST(Plan, TheCapacityBoundComparesAPlansStonesWithTheirBest) {
+  const fs::path out = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "plan-capacity";
+  fs::remove_all(out);
+  const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
+  ASSERT_EQ(run_drystone({"drystone", "plan", "--site", site, "--out", out.string(), "--stones",
+                          "3", "--threads", "2"}),
+            0);
+  const fs::path capacity = out / "capacity.json";
+  ASSERT_EQ(run_drystone({"drystone", "stones", "capacity", "--site", site, "--plan", out.string(),
+                          "--out", capacity.string(), "--directions", "60", "--grid", "0.04",
+                          "--height", "2"}),
+            0);
+  std::ifstream in(capacity);
+  const auto c = nlohmann::json::parse(in);
+  EXPECT_EQ(c.at("stones").get<int>(), 40);
+  // The paper's 40 boulders can cover far more than a 2 m wall needs (session 20: 1.6x).
+  EXPECT_GE(c.at("height_bound_m").get<double>(), 2.0);
+  EXPECT_EQ(c.at("per_stone").size(), 40u);
+  EXPECT_DOUBLE_EQ(c.at("per_stone_height_m").get<double>(), 2.0);
+  const auto& heights = c.at("heights");
+  ASSERT_EQ(heights.size(), 12u);  // 0.25 .. 3 m
+  for (std::size_t j = 1; j < heights.size(); ++j)
+    EXPECT_GT(heights[j].at("cover_needed_m2").get<double>(),
+              heights[j - 1].at("cover_needed_m2").get<double>());
+  const auto& plan = c.at("plan");
+  const int placed = plan.at("stones_placed").get<int>();
+  EXPECT_GE(placed, 2);
+  ASSERT_EQ(static_cast<int>(plan.at("per_stone").size()), placed);
+  // Every placed stone covers some face, and no more than its bound (within the two grids).
+  for (const auto& s : plan.at("per_stone")) {
+    EXPECT_GT(s.at("cover_m2").get<double>(), 0.0) << s.at("id");
+    EXPECT_LE(s.at("use").get<double>(), 1.15) << s.at("id");
+  }
+  // The report's own per-stone cover agrees with the capacity command's measurement.
+  std::ifstream rin(out / "report.json");
+  const auto report = nlohmann::json::parse(rin);
+  double report_cover = 0.0;
+  for (const auto& [id, m2] : report.at("face_cover_m2_by_stone").items())
+    report_cover += m2.get<double>();
+  EXPECT_NEAR(report_cover, plan.at("cover_m2").get<double>(), 1e-9);
+
+  // A placements.json naming a stone the site does not have is refused, and nothing is written.
+  const fs::path bad = out / "bad";
+  fs::create_directories(bad);
+  std::ofstream(bad / "placements.json")
+      << R"({"placements": {"no_such_stone": {"index": 0, "matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]}}})";
+  const fs::path bad_out = bad / "capacity.json";
+  EXPECT_EQ(run_drystone({"drystone", "stones", "capacity", "--site", site, "--plan", bad.string(),
+                          "--out", bad_out.string(), "--directions", "20", "--grid", "0.05"}),
+            2);
+  EXPECT_FALSE(fs::exists(bad_out));
+}

@@ -1,8 +1,9 @@
 # Planner unit tests. Each executable is self-contained (its own sources and helpers).
 
-# Wall metrics (measure_wall, check_stability) and the build-directory writers.
+# Wall metrics (measure_wall, check_stability), the face-capacity bound and the build-directory
+# writers.
 drystone_add_test(test_unit_planner_metrics
-  SOURCES test_wall_metrics.cpp test_build_outputs.cpp
+  SOURCES test_wall_metrics.cpp test_face_capacity.cpp test_build_outputs.cpp
   LIBS drystone::planner nlohmann_json::nlohmann_json
   LABELS "unit;planner")
 

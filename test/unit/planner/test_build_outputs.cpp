@@ -140,6 +140,43 @@ TEST(BuildOutputs, WritesEveryFileAndTheyReadBack) {
   EXPECT_EQ(p2["pose"]["position_m"].size(), 3u);
   EXPECT_FALSE(p2.contains("execution_s"));
   EXPECT_FALSE(fs::exists(dir / "report.json.partial"));
+
+  // Each stone's covered face: the ten boxes fill the wall to 1 m, so all of it, 1 x 0.5 m on
+  // each face for a course of 1 m deep boxes.
+  ASSERT_TRUE(report.contains("face_cover_m2_by_stone"));
+  EXPECT_EQ(report["face_cover_m2_by_stone"].size(), 10u);
+  double cover = 0.0;
+  for (const auto& [id, m2] : report["face_cover_m2_by_stone"].items()) cover += m2.get<double>();
+  EXPECT_NEAR(cover, 2.0 * 5.0 * 1.0, 0.01);
+
+  // placements.json reads back, in placement order, to the poses written.
+  const auto entries = read_placements_json((dir / "placements.json").string());
+  ASSERT_EQ(entries.size(), 10u);
+  for (std::size_t i = 0; i < entries.size(); ++i) {
+    EXPECT_EQ(entries[i].id, b.report.stability.settled[i].stone->id);
+    EXPECT_TRUE(
+        entries[i].site_T_stone.isApprox(b.report.stability.settled[i].site_T_stone, 1e-12));
+  }
+}
+
+TEST(BuildOutputs, BadPlacementsFileIsRefusedNamingTheField) {
+  const fs::path dir = fresh_dir("bad_placements");
+  fs::create_directories(dir);
+  const auto refused = [&](const std::string& text, const std::string& expected) {
+    const fs::path file = dir / "placements.json";
+    std::ofstream(file) << text;
+    try {
+      (void)read_placements_json(file.string());
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  };
+  refused("{", "not JSON");
+  refused("{\"frame\": \"site\"}", "placements: missing object");
+  refused("{\"placements\": {\"s1\": {\"index\": 0}}}", "placements.s1.matrix: missing");
+  refused("{\"placements\": {\"s1\": {\"matrix\": [1, 0, 0]}}}", "must hold 16 numbers");
+  EXPECT_THROW((void)read_placements_json((dir / "absent.json").string()), InputError);
 }
 
 TEST(BuildOutputs, ControllerFieldsAppearWhenFilled) {

@@ -80,6 +80,16 @@ TEST(MeasureWall, FilledWallIsOneMetreHighFullyCoveredWithoutVoids) {
   EXPECT_EQ(m.deviation_samples, m.samples_below_height);
   EXPECT_EQ(m.clamped_samples, 0u);
   EXPECT_EQ(m.parity_failures, 0u);
+  // Every covered sample is put to the stone its ray hit: 0.5 m x 1 m of face each.
+  ASSERT_EQ(m.covered_samples_by_stone.size(), wall.placed.size());
+  ASSERT_EQ(m.stone_ids.size(), wall.placed.size());
+  std::size_t by_stone = 0;
+  for (std::size_t i = 0; i < wall.placed.size(); ++i) {
+    EXPECT_EQ(m.stone_ids[i], wall.placed[i].stone->id);
+    EXPECT_EQ(m.covered_samples_by_stone[i], 2u * 10u * 20u) << m.stone_ids[i];
+    by_stone += m.covered_samples_by_stone[i];
+  }
+  EXPECT_EQ(by_stone, m.covered_samples);
   // The volume between the faces below 1 m: 5 m x 1 m x 1 m.
   EXPECT_NEAR(m.wall_volume_m3, 5.0, 0.05);
   // Bands above the top are empty on both faces, the ones below full.

@@ -98,6 +98,7 @@ TimingSummary summarize_times(std::span<const double> seconds);
 /// void_fraction, stable, max_settle_displacement_m, planning_s {median, p95, total}, execution_s
 /// {median, p95, total} (only when every placement has one), alerts_total (only when any placement
 /// has a count), samples {counts of WallMetrics}, bands [{bottom_m, samples [2], covered [2]}],
+/// face_cover_m2_by_stone {id: covered samples hitting it, all heights, times the grid cell},
 /// definitions {the MetricsSettings, stability_seconds, stability_threshold_m}, stability
 /// {most_moved_id, simulated_s, stones [{id, translation_m, rotation_rad}]}, placements [{index,
 /// stone_id, pose {position_m, quaternion_xyzw, matrix}, score, score_terms {name: value},
@@ -107,6 +108,17 @@ std::string report_json(const BuildReport& report);
 /// placements.json's text: {"frame": "site", "convention": ..., "placements": {ID: {index,
 /// position_m, quaternion_xyzw, matrix}}} in placement order.
 std::string placements_json(std::span<const physics::PlacedStone> placed);
+
+/// One entry of placements.json, as read back.
+struct PlacementEntry {
+  std::string id;
+  model::Transform site_T_stone{model::Transform::Identity()};
+};
+
+/// Reads placements.json (as placements_json writes it; `matrix` may also be 16 numbers),
+/// in placement order (by `index`, else file order). Throws InputError naming the file, the
+/// field and what is wrong.
+std::vector<PlacementEntry> read_placements_json(const std::string& file);
 
 /// Every placed stone's mesh at its pose, site frame, appended into one mesh (placement order).
 model::TriangleMesh asbuilt_mesh(std::span<const physics::PlacedStone> placed);

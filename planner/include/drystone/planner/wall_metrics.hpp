@@ -110,6 +110,10 @@ struct WallMetrics {
   std::size_t covered_samples{0};       ///< of those, covered
   std::size_t clamped_samples{0};       ///< rays that started inside a stone (all heights)
   std::vector<BandCoverage> bands;      ///< every band up to the top cap, from the terrain up
+  /// Covered samples (all heights, both faces) by the stone the ray hit, in `placed` order:
+  /// how much face each stone gives (compare with its bound, face_capacity.hpp).
+  std::vector<std::size_t> covered_samples_by_stone;
+  std::vector<std::string> stone_ids;  ///< the placed stones' ids, in `placed` order
 
   std::size_t void_volume_points{0};  ///< lattice points between the faces below the height
   std::size_t void_solid_points{0};   ///< of those, inside a stone
