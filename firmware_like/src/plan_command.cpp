@@ -183,7 +183,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                           {"course_step_m", best.metrics.course_step_m},
                           {"face_cover_m2", best.metrics.face_cover_m2},
                           {"pair_depth_mismatch_m", best.metrics.pair_depth_mismatch_m},
-                          {"open_band_cover_m2", best.metrics.open_band_cover_m2},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
     for (const auto& [name, count] : result.stage_counts)
       record.candidates.push_back({name, count});

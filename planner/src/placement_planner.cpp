@@ -243,67 +243,10 @@ constexpr const char* kVerdictNames[] = {
 
 // The geometric checks on one pose, shared by the planner's heuristics stage, its scoring and
 // PlacementPlanner::check_pose. Read-only over the wall, the upper surface and the settings.
-// The face bands the report does not count yet (weight_open_band_cover): per face and band of
-// open_band_height_m above the terrain, how many scoring cells the as-built face lacks to reach
-// open_band_min_coverage, measured as the report does (a ray from outside the face along its
-// inward normal, covered when the first stone hit is within covered_face_m of the face).
-struct OpenBands {
-  const model::Heightfield& terrain;
-  double band_height_m{0.25};
-  std::array<std::vector<int>, 2> short_cells;  // per face, per band
-  int first_counted{0};                         // lowest band short on either face
-  int last_counted{-1};
-
-  int band_of(int face, const WallGeometry& wall, double u, double z) const {
-    const Vector3 foot = wall.face_point(face, u, z);
-    const double height = z - terrain.height_at(foot.x(), foot.y());
-    return height < 0.0 ? -1 : static_cast<int>(std::floor(height / band_height_m));
-  }
-  bool counts(int band) const { return band >= first_counted && band <= last_counted; }
-};
-
-OpenBands open_bands(const WallGeometry& wall, const model::Heightfield& terrain,
-                     std::span<const physics::PlacedStone> placed, const PlannerSettings& s) {
-  OpenBands out{terrain, s.open_band_height_m, {}, 0, -1};
-  model::RayCaster stones;
-  for (const auto& p : placed) stones.add_mesh(p.stone->mesh, p.site_T_stone);
-  stones.commit();
-  const double cell = s.scoring_cell_m;
-  const auto bands = static_cast<std::size_t>(std::ceil(wall.height() / out.band_height_m)) + 1;
-  int first_short = static_cast<int>(bands);
-  for (int face = 0; face < 2; ++face) {
-    std::vector<int> samples(bands, 0), covered(bands, 0);
-    for (double u = cell / 2; u < wall.length(); u += cell) {
-      const Vector3 foot = wall.face_point(face, u, wall.base_z());
-      const double ground = terrain.height_at(foot.x(), foot.y());
-      for (double z = ground + cell / 2; z < wall.top_z(); z += cell) {
-        const auto band = static_cast<std::size_t>(std::floor((z - ground) / out.band_height_m));
-        if (band >= bands) break;
-        ++samples[band];
-        if (placed.empty()) continue;
-        const Vector3 n = wall.face_normal(face, u, z);
-        const model::Ray ray{wall.face_point(face, u, z) + 0.3 * n, -n, 0.0, 0.8};
-        const auto hit = stones.cast(ray);
-        if (hit.hit() && std::abs(hit.distance - 0.3) <= s.covered_face_m) ++covered[band];
-      }
-    }
-    out.short_cells[face].assign(bands, 0);
-    for (std::size_t j = 0; j < bands; ++j) {
-      const int needed = static_cast<int>(std::ceil(s.open_band_min_coverage * samples[j] - 1e-9));
-      out.short_cells[face][j] = std::max(0, needed - covered[j]);
-      if (out.short_cells[face][j] > 0) first_short = std::min(first_short, static_cast<int>(j));
-    }
-  }
-  out.first_counted = first_short;
-  out.last_counted = first_short + s.open_bands_counted - 1;
-  return out;
-}
-
 struct PoseChecks {
   const WallGeometry& wall;
   const SurfaceMap& surface;
   const PlannerSettings& s;
-  const OpenBands* open = nullptr;  // set when weight_open_band_cover is on
 
   // Deepest point of the stone's samples below the upper surface (> 0: penetration), m.
   double penetration_of(const StoneAttributes& a, const Transform& pose) const {
@@ -537,11 +480,6 @@ struct PoseChecks {
     // Face cover: on both faces, the target-face cells above the current upper surface (so not
     // covered yet) that the stone's surface comes within covered_face_m of.
     int covered_cells = 0;
-    const bool open_on = open != nullptr && s.weight_open_band_cover > 0.0;
-    // New cells per (face, band) in the open bands, capped at each band's shortfall below.
-    std::array<std::vector<int>, 2> open_cells;
-    if (open_on)
-      for (int f = 0; f < 2; ++f) open_cells[f].assign(open->short_cells[f].size(), 0);
     // The stone's own face first: its face gap is the score's; the other face only counts for the
     // cover.
     for (const int face : {side, 1 - side}) {
@@ -553,31 +491,16 @@ struct PoseChecks {
           const Vector3 origin = wall.face_point(face, u, z) + 0.3 * n;
           model::Ray ray{stone_T_site * origin, stone_T_site.linear() * (-n), 0.0, 0.8};
           const auto hit = a.caster->cast(ray);
-          const bool covers = hit.hit() && std::abs(hit.distance - 0.3) <= s.covered_face_m;
-          if (covers) ++covered_cells;
-          if (covers && open_on) {
-            const int band = open->band_of(face, wall, u, z);
-            if (open->counts(band) && band < static_cast<int>(open_cells[face].size()))
-              ++open_cells[face][static_cast<std::size_t>(band)];
-          }
+          if (hit.hit() && std::abs(hit.distance - 0.3) <= s.covered_face_m) ++covered_cells;
           if (face != side) continue;
           face_sum += hit.hit() ? std::clamp(std::abs(hit.distance - 0.3), 0.0, 0.5) : 0.5;
           ++face_count;
         }
       }
-      // The other face only matters for the cover terms.
-      if (s.weight_face_cover <= 0.0 && !open_on) break;
+      if (s.weight_face_cover <= 0.0) break;  // the other face only matters for the cover
     }
     metrics.face_gap_m = face_count > 0 ? face_sum / face_count : 0.5;
     metrics.face_cover_m2 = s.weight_face_cover > 0.0 ? covered_cells * cell * cell : 0.0;
-    metrics.open_band_cover_m2 = 0.0;
-    if (open_on) {
-      int counted = 0;
-      for (int f = 0; f < 2; ++f)
-        for (std::size_t j = 0; j < open_cells[f].size(); ++j)
-          counted += std::min(open_cells[f][j], open->short_cells[f][j]);
-      metrics.open_band_cover_m2 = counted * cell * cell;
-    }
     // The wall rises course by course: a stone placed high while low places are still open
     // pays for the height of its underside above the band base.
     metrics.height_m = std::max(0.0, box.min.z() - band_base_z);
@@ -648,8 +571,7 @@ struct PoseChecks {
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
                     s.weight_course_step * metrics.course_step_m -
                     s.weight_face_cover * metrics.face_cover_m2 +
-                    s.weight_pair_depth * metrics.pair_depth_mismatch_m -
-                    s.weight_open_band_cover * metrics.open_band_cover_m2;
+                    s.weight_pair_depth * metrics.pair_depth_mismatch_m;
   }
 };
 
@@ -881,9 +803,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
 
   // --- stability and fit heuristics (paper eq. 1 and 2) -----------------------------------------
-  std::optional<OpenBands> open;
-  if (s.weight_open_band_cover > 0.0) open.emplace(open_bands(wall_, terrain_, measured_placed, s));
-  const PoseChecks checks{wall_, surface, s, open ? &*open : nullptr};
+  const PoseChecks checks{wall_, surface, s};
   auto penetration_of = [&](const StoneAttributes& a, const Transform& pose) {
     return checks.penetration_of(a, pose);
   };
@@ -1500,9 +1420,7 @@ PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attri
     if (space.rim[i].side != side) continue;
     if (const double du = std::abs(space.rim[i].u - w.u); du < best) best = du, nearest = i;
   }
-  std::optional<OpenBands> open;
-  if (s.weight_open_band_cover > 0.0) open.emplace(open_bands(wall_, terrain_, placed, s));
-  const PoseChecks checks{wall_, surface, s, open ? &*open : nullptr};
+  const PoseChecks checks{wall_, surface, s};
   PoseCheck check;
   check.verdict =
       kVerdictNames[int(checks.verdict(attributes[stone], site_T_stone, space.rim[nearest]))];

@@ -127,10 +127,6 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_course_step", s.weight_course_step, kNonNegative);
   real("weight_face_cover", s.weight_face_cover, kNonNegative);
   real("weight_pair_depth", s.weight_pair_depth, kNonNegative);
-  real("weight_open_band_cover", s.weight_open_band_cover, kNonNegative);
-  real("open_band_height_m", s.open_band_height_m, kPositive);
-  real("open_band_min_coverage", s.open_band_min_coverage, kFraction);
-  integer("open_bands_counted", s.open_bands_counted, kAtLeastOne);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

@@ -722,47 +722,5 @@ TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehi
   EXPECT_NEAR(closing(shallow, at(1.0, 0.34, 0.15)).pair_depth_mismatch_m, 0.19, 0.04);
 }
 
-TEST_F(PoseChecks, OpenBandCoverPaysOnlyForCoverWhereTheReportsHeightIsDecided) {
-  PlannerSettings settings;
-  settings.weight_open_band_cover = 1.0;
-  settings.open_bands_counted = 1;
-  const PlacementPlanner open_band(wall, terrain, settings);
-  auto metrics_of = [&](std::size_t stone, const model::Transform& site_T_source,
-                        const std::vector<physics::PlacedStone>& built = {}) {
-    return open_band.check_pose(attributes_, stone, pose(stone, site_T_source), built).metrics;
-  };
-  // Nothing built: the lowest band (0-0.25 m) is short on both faces. A 0.6 x 0.45 x 0.3 block
-  // against the left face covers 0.6 x 0.25 m of it; its top 5 cm are in the next band, which
-  // does not count yet.
-  const auto block = add("block", testing::centred_box(0.6, 0.45, 0.3));
-  const auto low = metrics_of(block, at(1.0, 0.265, 0.15));
-  EXPECT_NEAR(low.open_band_cover_m2, 0.6 * 0.25, 0.02);
-  // The same block two bands up covers nothing that counts.
-  EXPECT_EQ(metrics_of(block, at(1.0, 0.265, 0.65)).open_band_cover_m2, 0.0);
-  // What counts is capped at what the band lacks: a block along the whole 4 m left face covers
-  // all of the band, which lacks 70 % of it.
-  const auto long_block = add("long", testing::centred_box(4.0, 0.45, 0.3));
-  EXPECT_NEAR(metrics_of(long_block, at(2.0, 0.265, 0.15)).open_band_cover_m2, 0.7 * 4.0 * 0.25,
-              0.03);
-  // The score subtracts the weight per m^2; with the weight 0 the term is not computed.
-  const auto plain = check(block, at(1.0, 0.265, 0.15));
-  EXPECT_EQ(plain.metrics.open_band_cover_m2, 0.0);
-  EXPECT_NEAR(low.score, plain.metrics.score - low.open_band_cover_m2, 1e-9);
-  // With the left face's lowest band built, the right face's still decides the height: a block
-  // on top of the left course (0.3-0.6 m) covers nothing that counts, one on the right face's
-  // ground does.
-  const std::vector<physics::PlacedStone> left_course = {placed(long_block, at(2.0, 0.265, 0.15))};
-  EXPECT_EQ(metrics_of(block, at(1.0, 0.265, 0.45), left_course).open_band_cover_m2, 0.0);
-  EXPECT_NEAR(metrics_of(block, at(1.0, -0.265, 0.15), left_course).open_band_cover_m2, 0.6 * 0.25,
-              0.02);
-  // Counting two bands, the block on the left course covers band 1 (0.3-0.5 m): 0.6 x 0.2 m.
-  settings.open_bands_counted = 2;
-  const PlacementPlanner two_bands(wall, terrain, settings);
-  EXPECT_NEAR(
-      two_bands.check_pose(attributes_, block, pose(block, at(1.0, 0.265, 0.45)), left_course)
-          .metrics.open_band_cover_m2,
-      0.6 * 0.2, 0.02);
-}
-
 }  // namespace
 }  // namespace drystone::planner

@@ -226,18 +226,6 @@ struct PlannerSettings {
   /// deviation p95 0.101 / 0.150 / 0.136 m (0.126 / 0.140 / 0.083): mixed (docs/status.md,
   /// sessions 17 and 18).
   double weight_pair_depth{0.0};
-  /// Subtracted per m^2 of new face cover (as weight_face_cover counts it) that falls in a band
-  /// the report does not yet count: a band of open_band_height_m above the terrain whose face
-  /// is covered below open_band_min_coverage, in the lowest such band (on either face) and the
-  /// open_bands_counted - 1 above it, and only up to what each band still lacks. The report's
-  /// wall height stops at the lowest band short of 70 % on either face (wall_metrics.hpp), and
-  /// `drystone stones capacity --plan` showed that a wall can hold enough cover for 2 m and
-  /// still stop at 0.75 m on a band a few samples short; this term puts the cover where the
-  /// height is decided. 0: off (default).
-  double weight_open_band_cover{0.0};
-  double open_band_height_m{0.25};
-  double open_band_min_coverage{0.70};
-  int open_bands_counted{2};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -255,14 +243,11 @@ struct CandidateMetrics {
   double icp_fitness_m2{0.0};
   double under_gap_m{0.0};
   double face_gap_m{0.0};
-  double height_m{0.0};       ///< underside above the band base (the height term of the score)
+  double height_m{0.0};  ///< underside above the band base (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
   double pair_depth_mismatch_m{0.0};
-  /// new cover in the open bands, up to their shortfall (computed only with
-  /// weight_open_band_cover)
-  double open_band_cover_m2{0.0};
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
