@@ -16,6 +16,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <thread>
@@ -145,6 +146,8 @@ struct CapacityOptions {
   int directions{300};
   double height_m{0.0};  // 0: the highest
   std::string plan;      // a plan output directory to compare with
+  std::size_t stones{40};
+  std::uint64_t seed{1};
 };
 
 nlohmann::json patch_json(const planner::FacePatch& p) {
@@ -208,9 +211,44 @@ nlohmann::json plan_use(const std::string& dir, const model::SiteSpec& site,
           {"per_stone", rows}};
 }
 
+// A plan's stones are the site's inventory with the plan's --seed and --stones: report.json
+// records both, and the bound is only meaningful for the stones the plan had.
+void plan_inventory(const CLI::App& command, const CapacityOptions& o, model::SiteSpec& site) {
+  const auto file = std::filesystem::path(o.plan) / "report.json";
+  std::ifstream in(file);
+  if (!in) {
+    spdlog::warn("{}: not found; measuring the plan with the site's own inventory", file.string());
+    return;
+  }
+  nlohmann::json report;
+  try {
+    report = nlohmann::json::parse(in);
+  } catch (const std::exception& e) {
+    throw BadInput(file.string() + ": not JSON: " + e.what());
+  }
+  if (!report.contains("seed") || !report["seed"].is_number_unsigned() ||
+      !report.contains("stones_available") || !report["stones_available"].is_number_unsigned())
+    throw BadInput(file.string() + ": seed and stones_available must be non-negative integers");
+  const auto seed = report["seed"].get<std::uint64_t>();
+  const auto count = report["stones_available"].get<std::size_t>();
+  if (site.inventory.kind == model::InventorySpec::Kind::kGenerated) {
+    if (command.count("--seed") && o.seed != seed)
+      throw BadInput("--seed " + std::to_string(o.seed) + " disagrees with " + file.string() +
+                     "'s seed " + std::to_string(seed));
+    site.inventory.seed = seed;
+  }
+  if (command.count("--stones") && o.stones != count)
+    throw BadInput("--stones " + std::to_string(o.stones) + " disagrees with " + file.string() +
+                   "'s stones_available " + std::to_string(count));
+  if (count > 0) site.inventory.count = count;
+  spdlog::info("the plan's inventory ({}): seed {}, {} stones", file.string(), site.inventory.seed,
+               site.inventory.count);
+}
+
 // The inventory's face-cover bound against the site's wall (planner/face_capacity.hpp).
-void run_capacity(const CapacityOptions& o) {
-  const auto site = model::load_site(o.site);
+void run_capacity(CLI::App& command, const CapacityOptions& o) {
+  auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
+  if (!o.plan.empty()) plan_inventory(command, o, site);
   // The planner's protrusion tolerance is part of the bound: read it as plan would.
   planner::PlannerSettings planner_settings;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
@@ -371,7 +409,9 @@ void add_stones_commands(CLI::App& app) {
       ->add_option("--plan", capacity_options->plan,
                    "A plan output directory: how much of its stones' bounds the wall uses")
       ->check(CLI::ExistingDirectory);
-  capacity->callback([capacity_options] { run_capacity(*capacity_options); });
+  capacity->add_option("--stones", capacity_options->stones, "Use only the first N stones");
+  capacity->add_option("--seed", capacity_options->seed, "Inventory seed (generated inventories)");
+  capacity->callback([capacity, capacity_options] { run_capacity(*capacity, *capacity_options); });
 }
 
 void add_site_commands(CLI::App& app) {

@@ -63,8 +63,8 @@ TEST(Plan, ASmallInventoryIsBuiltVirtuallyAndEveryOutputIsWritten) {
     EXPECT_TRUE(placements_file.at("placements").contains(p.at("stone_id").get<std::string>()));
 }
 
-// `drystone stones capacity --plan`: the bound of every stone against the paper-wall, and how
-// much of it the small plan's stones use (the plan of the test above, run again if absent).
+// `drystone stones capacity --plan`: the bound of the plan's stones against the paper-wall, and
+// how much of it they use.
 TEST(Plan, TheCapacityBoundComparesAPlansStonesWithTheirBest) {
   const fs::path out = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "plan-capacity";
   fs::remove_all(out);
@@ -79,10 +79,11 @@ TEST(Plan, TheCapacityBoundComparesAPlansStonesWithTheirBest) {
             0);
   std::ifstream in(capacity);
   const auto c = nlohmann::json::parse(in);
-  EXPECT_EQ(c.at("stones").get<int>(), 40);
-  // The paper's 40 boulders can cover far more than a 2 m wall needs (session 20: 1.6x).
-  EXPECT_GE(c.at("height_bound_m").get<double>(), 2.0);
-  EXPECT_EQ(c.at("per_stone").size(), 40u);
+  // The plan's inventory (its report.json's seed and stone count), not the site's 40 stones:
+  // three boulders cover the lowest band at most, nothing near 2 m.
+  EXPECT_EQ(c.at("stones").get<int>(), 3);
+  EXPECT_LE(c.at("height_bound_m").get<double>(), 0.5);
+  EXPECT_EQ(c.at("per_stone").size(), 3u);
   EXPECT_DOUBLE_EQ(c.at("per_stone_height_m").get<double>(), 2.0);
   const auto& heights = c.at("heights");
   ASSERT_EQ(heights.size(), 12u);  // 0.25 .. 3 m
@@ -105,6 +106,11 @@ TEST(Plan, TheCapacityBoundComparesAPlansStonesWithTheirBest) {
   for (const auto& [id, m2] : report.at("face_cover_m2_by_stone").items())
     report_cover += m2.get<double>();
   EXPECT_NEAR(report_cover, plan.at("cover_m2").get<double>(), 1e-9);
+
+  // A --seed that is not the plan's is refused.
+  EXPECT_EQ(run_drystone({"drystone", "stones", "capacity", "--site", site, "--plan", out.string(),
+                          "--seed", "7", "--directions", "20", "--grid", "0.05"}),
+            2);
 
   // A placements.json naming a stone the site does not have is refused, and nothing is written.
   const fs::path bad = out / "bad";
