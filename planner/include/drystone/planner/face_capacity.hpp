@@ -11,8 +11,9 @@
 ///   as covered when its ray meets a stone within covered_within_m behind the face, and the
 ///   planner lets a stone stand at most max_protrusion_m proud of it; so whatever pose the
 ///   stone takes, the face samples it covers lie in its patch for slab_m = covered_within_m +
-///   max_protrusion_m, in the direction of the face's outward normal. The patch is measured on
-///   a square grid of rays, `grid_m` apart.
+///   max_protrusion_m, in the direction of the face's outward normal (the face taken as a plane
+///   across the stone: the 3 degree batter and a curved wall's bend are not counted). The patch
+///   is measured on a square grid of rays, `grid_m` apart.
 /// - **Single-face bound**: the largest patch over directions d in which the stone's extent
 ///   fits the wall (at most the widest wall width + 2 max_protrusion_m).
 /// - **Through bound**: the two faces' patches of a stone across the wall, in directions whose
@@ -28,7 +29,7 @@
 /// - **The inventory's bound** is the sum of its stones' bounds. A wall of height H needs at
 ///   least band_min_coverage of the face samples below H covered on both faces (each band must
 ///   reach it), so an inventory whose bound is below band_min_coverage * (face area below H)
-///   cannot build H: `height_bound_m` is the greatest band multiple it can still reach. It is a
+///   cannot build H: `height_bound_m()` is the greatest band top it can still reach. It is a
 ///   necessary condition, not a promise: patches of neighbouring stones cannot all face the
 ///   wall, and the pairing of face stones across the wall is not counted.
 ///
