@@ -268,7 +268,7 @@ void run_capacity(CLI::App& command, const CapacityOptions& o) {
       stones.size(), site.name, settings.grid_m, settings.directions, settings.slab_m());
   const auto capacity = planner::inventory_capacity(
       stones, target, terrain, settings, [](std::size_t done, std::size_t n) {
-        if (done % 40 == 0 || done == n) spdlog::info("  {} of {} stone bounds", done, n);
+        if (done % 40 == 0 || done == n) spdlog::info("  {} of {} stone searches", done, n);
       });
 
   nlohmann::json heights = nlohmann::json::array();
@@ -287,6 +287,9 @@ void run_capacity(CLI::App& command, const CapacityOptions& o) {
   // Per stone at the asked height (default the highest): which pose gives the bound.
   const planner::HeightCapacity* detail = &capacity.heights.back();
   if (o.height_m > 0.0) {
+    if (o.height_m < capacity.heights.front().height_m - 1e-9)
+      throw BadInput("--height " + std::to_string(o.height_m) + ": below the first band top (" +
+                     std::to_string(capacity.heights.front().height_m) + " m)");
     for (const auto& h : capacity.heights)
       if (h.height_m <= o.height_m + 1e-9) detail = &h;
   }

@@ -14,6 +14,7 @@
 #include <mutex>
 #include <numeric>
 #include <string>
+#include <tuple>
 
 namespace drystone::planner {
 namespace {
@@ -209,48 +210,69 @@ double StoneCapacity::bound_m2() const {
   return std::max(single.area_m2, through_near.area_m2 + through_far_m2);
 }
 
-StoneCapacity stone_capacity(const model::Stone& stone, double width_min_m, double width_max_m,
-                             const FaceCapacitySettings& s) {
-  s.validate();
-  const model::TriangleMesh& mesh = stone.mesh;
-  model::RayCaster caster;
-  caster.add_mesh(mesh);
-  caster.commit();
-  const double slab = s.slab_m();
-  const double longest_fit = width_max_m + 2.0 * s.max_protrusion_m;
-  const double shortest_through = width_min_m - 2.0 * s.covered_within_m;
-  const auto profile = [&](const Vector3& d) {
-    return depth_profile(caster, mesh, d, slab, s.grid_m);
-  };
-  const auto single = [&](const Vector3& d) {
-    return extent_along(mesh, d) <= longest_fit ? profile(d).area(slab) : 0.0;
-  };
-  const auto through = [&](const Vector3& d) {
-    const double e = extent_along(mesh, d);
-    if (e < shortest_through || e > longest_fit) return 0.0;
-    const auto [near, far] = through_split(profile(d), profile(-d), e, width_min_m, s);
-    return near + far;
-  };
+namespace {
 
-  StoneCapacity out;
-  out.id = stone.id;
-  out.volume_m3 = stone.mass_properties.volume;
-  const auto [single_direction, single_area] = search(single, s);
-  out.single = {single_area, extent_along(mesh, single_direction), single_direction};
-  const auto [through_direction, through_value] = search(through, s);
-  if (through_value > 0.0) {
+// The two halves of a stone's bound. The single-face one depends only on the widest width, so
+// inventory_capacity computes it once per stone, not once per height.
+struct StoneSearch {
+  const model::TriangleMesh& mesh;
+  const FaceCapacitySettings& s;
+  model::RayCaster caster;
+
+  StoneSearch(const model::TriangleMesh& m, const FaceCapacitySettings& settings)
+      : mesh(m), s(settings) {
+    caster.add_mesh(mesh);
+    caster.commit();
+  }
+  DepthProfile profile(const Vector3& d) const {
+    return depth_profile(caster, mesh, d, s.slab_m(), s.grid_m);
+  }
+
+  FacePatch single(double width_max_m) const {
+    const double longest_fit = width_max_m + 2.0 * s.max_protrusion_m;
+    const auto value = [&](const Vector3& d) {
+      return extent_along(mesh, d) <= longest_fit ? profile(d).area(s.slab_m()) : 0.0;
+    };
+    const auto [direction, area] = search(value, s);
+    return {area, extent_along(mesh, direction), direction};
+  }
+
+  // The best through direction's near patch (the larger side) and the far patch's area.
+  std::pair<FacePatch, double> through(double width_min_m, double width_max_m) const {
+    const double longest_fit = width_max_m + 2.0 * s.max_protrusion_m;
+    const double shortest_through = width_min_m - 2.0 * s.covered_within_m;
+    const auto value = [&](const Vector3& d) {
+      const double e = extent_along(mesh, d);
+      if (e < shortest_through || e > longest_fit) return 0.0;
+      const auto [near, far] = through_split(profile(d), profile(-d), e, width_min_m, s);
+      return near + far;
+    };
+    const auto [direction, total] = search(value, s);
+    if (total <= 0.0) return {FacePatch{}, 0.0};
     // Report the split that gives the value, the larger side as the near face.
-    const double e = extent_along(mesh, through_direction);
+    const double e = extent_along(mesh, direction);
     auto [near_area, far_area] =
-        through_split(profile(through_direction), profile(-through_direction), e, width_min_m, s);
-    Vector3 near = through_direction;
+        through_split(profile(direction), profile(-direction), e, width_min_m, s);
+    Vector3 near = direction;
     if (far_area > near_area) {
       near = -near;
       std::swap(near_area, far_area);
     }
-    out.through_near = {near_area, e, near};
-    out.through_far_m2 = far_area;
+    return {FacePatch{near_area, e, near}, far_area};
   }
+};
+
+}  // namespace
+
+StoneCapacity stone_capacity(const model::Stone& stone, double width_min_m, double width_max_m,
+                             const FaceCapacitySettings& s) {
+  s.validate();
+  const StoneSearch search_of(stone.mesh, s);
+  StoneCapacity out;
+  out.id = stone.id;
+  out.volume_m3 = stone.mass_properties.volume;
+  out.single = search_of.single(width_max_m);
+  std::tie(out.through_near, out.through_far_m2) = search_of.through(width_min_m, width_max_m);
   return out;
 }
 
@@ -346,19 +368,42 @@ InventoryCapacity inventory_capacity(
   std::vector<std::pair<long, long>> distinct = keys;
   std::sort(distinct.begin(), distinct.end());
   distinct.erase(std::unique(distinct.begin(), distinct.end()), distinct.end());
+  // The single-face search depends on the widest width only: once per stone and widest width.
+  std::vector<long> widest;
+  for (const auto& key : distinct) widest.push_back(key.second);
+  std::sort(widest.begin(), widest.end());
+  widest.erase(std::unique(widest.begin(), widest.end()), widest.end());
+  std::vector<std::vector<FacePatch>> single_by_widest(widest.size(),
+                                                       std::vector<FacePatch>(stones.size()));
   std::vector<std::vector<StoneCapacity>> by_key(distinct.size(),
                                                  std::vector<StoneCapacity>(stones.size()));
-  const std::size_t jobs = distinct.size() * stones.size();
+  const std::size_t single_jobs = widest.size() * stones.size();
+  const std::size_t jobs = single_jobs + distinct.size() * stones.size();
   std::mutex lock;
   std::size_t done = 0;
   detail::parallel_for(jobs, s.threads, [&](std::size_t job) {
-    const std::size_t k = job / stones.size(), i = job % stones.size();
-    by_key[k][i] = stone_capacity(stones[i], 1e-3 * double(distinct[k].first),
-                                  1e-3 * double(distinct[k].second), s);
+    if (job < single_jobs) {
+      const std::size_t k = job / stones.size(), i = job % stones.size();
+      single_by_widest[k][i] = StoneSearch(stones[i].mesh, s).single(1e-3 * double(widest[k]));
+    } else {
+      const std::size_t k = (job - single_jobs) / stones.size(),
+                        i = (job - single_jobs) % stones.size();
+      StoneCapacity& c = by_key[k][i];
+      c.id = stones[i].id;
+      c.volume_m3 = stones[i].mass_properties.volume;
+      std::tie(c.through_near, c.through_far_m2) =
+          StoneSearch(stones[i].mesh, s)
+              .through(1e-3 * double(distinct[k].first), 1e-3 * double(distinct[k].second));
+    }
     const std::scoped_lock guard(lock);
     ++done;
     if (progress) progress(done, jobs);
   });
+  for (std::size_t k = 0; k < distinct.size(); ++k) {
+    const auto w = static_cast<std::size_t>(
+        std::lower_bound(widest.begin(), widest.end(), distinct[k].second) - widest.begin());
+    for (std::size_t i = 0; i < stones.size(); ++i) by_key[k][i].single = single_by_widest[w][i];
+  }
 
   double area = 0.0, volume = 0.0;
   for (std::size_t j = 0; j < band_count; ++j) {

@@ -124,7 +124,8 @@ TEST(InventoryCapacity, TheHeightBoundIsWhereTheStonesBoundsStopCoveringSeventyP
     EXPECT_NEAR(c.volume_m3, 0.5 * count, 1e-9);
     // 0.5 m^3 a box against 1.25 m^3 of wall a band, 60 % solid.
     EXPECT_DOUBLE_EQ(c.height_at_void(0.4), count == 5 ? 0.75 : 1.0);
-    EXPECT_EQ(calls, std::size_t(count));  // one width range: each stone once
+    // One width range: each stone's single-face and through searches once.
+    EXPECT_EQ(calls, 2 * std::size_t(count));
   }
 }
 

@@ -133,9 +133,11 @@ struct InventoryCapacity {
   double height_at_void(double void_fraction) const;
 };
 
-/// `progress(done, n)` (may be empty) is called once as each (height, stone) is finished,
-/// under a lock, from any of the worker threads. Results are cached by the width range (to the
-/// millimetre), so heights whose widths agree cost nothing.
+/// `progress(done, n)` (may be empty) is called once as each search job (a stone's single-face
+/// or through search for one width range) is finished, under a lock, from any of the worker
+/// threads. Results are cached by the width range (to the millimetre), so heights whose widths
+/// agree cost nothing, and the single-face search, which depends on the widest width only, runs
+/// once per stone and widest width.
 InventoryCapacity inventory_capacity(
     std::span<const model::Stone> stones, const model::TargetWall& target,
     const model::Heightfield& terrain, const FaceCapacitySettings& settings,
