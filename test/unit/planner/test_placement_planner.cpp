@@ -722,5 +722,65 @@ TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehi
   EXPECT_NEAR(closing(shallow, at(1.0, 0.34, 0.15)).pair_depth_mismatch_m, 0.19, 0.04);
 }
 
+TEST_F(PoseChecks, TheCourseTopTermPaysForAStoneEndingAboveOrBelowTheCourseTop) {
+  PlannerSettings settings;
+  settings.weight_course_top = 1.0;
+  settings.course_height_m = 0.4;
+  const PlacementPlanner coursing(wall, terrain, settings);
+  // On the bare ground the band base is the terrain (0 m): the course ends at 0.4 m.
+  const auto low = add("low", testing::centred_box(0.6, 0.45, 0.3));
+  const auto level = add("level", testing::centred_box(0.6, 0.45, 0.4));
+  const auto tall = add("tall", testing::centred_box(0.6, 0.45, 0.6));
+  auto metrics_of = [&](std::size_t stone, double height) {
+    return coursing.check_pose(attributes_, stone, pose(stone, at(1.0, 0.265, height / 2)), {})
+        .metrics;
+  };
+  EXPECT_NEAR(metrics_of(low, 0.3).course_top_m, 0.1, 0.01);
+  EXPECT_NEAR(metrics_of(level, 0.4).course_top_m, 0.0, 0.01);
+  EXPECT_NEAR(metrics_of(tall, 0.6).course_top_m, 0.2, 0.01);
+  EXPECT_EQ(coursing.course_height(attributes_), 0.4);
+  // A stone whose underside is nearer the second course's base (0.4 m) than the first's ends
+  // that course at 0.8 m; one just above the ground still belongs to the first.
+  auto raised = [&](std::size_t stone, double underside, double height) {
+    return coursing
+        .check_pose(attributes_, stone, pose(stone, at(1.0, 0.265, underside + height / 2)), {})
+        .metrics.course_top_m;
+  };
+  EXPECT_NEAR(raised(level, 0.3, 0.4), 0.1, 0.01);  // top 0.7, course top 0.8
+  EXPECT_NEAR(raised(low, 0.1, 0.3), 0.0, 0.01);    // top 0.4, course top 0.4
+  // The score pays weight_course_top per metre; with the weight 0 the term is not computed.
+  const auto plain = check(tall, at(1.0, 0.265, 0.3));
+  EXPECT_EQ(plain.metrics.course_top_m, 0.0);
+  EXPECT_NEAR(metrics_of(tall, 0.6).score, plain.metrics.score + 0.2, 0.01);
+  EXPECT_EQ(planner.course_height(attributes_), 0.0);
+}
+
+TEST_F(PoseChecks, TheCourseHeightIsTheOneAtWhichTheInventoryBuildsHighest) {
+  // 1 x 0.5 x 0.3 m blocks: on edge 0.5 m high, flat 0.3 m, each 1 m of face either way. The
+  // 4 m wall has 8 m of face per course: eight blocks build one course; on edge it is higher.
+  // (A stone listed n times counts n times.)
+  const auto block = add("block", testing::centred_box(1.0, 0.5, 0.3));
+  std::vector<std::size_t> stones(8, block);
+  const auto blocks = choose_course_height(attributes_, stones, wall, 0.05, 0.08);
+  EXPECT_NEAR(blocks.height_m, 0.5 + 0.05, 0.011);  // the highest height within tolerance
+  EXPECT_NEAR(blocks.supply_m, 8.0, 0.05);
+  EXPECT_NEAR(blocks.wall_height_m, blocks.height_m * 8.0 / 8.0, 0.02);
+  // Small blocks 0.4 x 0.35 x 0.3 add 0.4 m of face each at 0.3-0.35 m only: with enough of
+  // them the flat course builds higher than the big blocks on edge.
+  const auto small = add("small", testing::centred_box(0.4, 0.35, 0.3));
+  stones.insert(stones.end(), 30, small);
+  const auto mixed = choose_course_height(attributes_, stones, wall, 0.05, 0.08);
+  EXPECT_NEAR(mixed.height_m, 0.3 + 0.05, 0.011);
+  EXPECT_NEAR(mixed.supply_m, 8.0 + 30 * 0.4, 0.05);
+  EXPECT_GT(mixed.wall_height_m, blocks.wall_height_m);
+  // A paver 0.95 x 0.6 x 0.3 laid flat as a header reaches across the 1 m wall: it shows 0.6 m
+  // on both faces, more than its 0.95 m as a flat stretcher.
+  stones.push_back(add("paver", testing::centred_box(0.95, 0.6, 0.3)));
+  const auto with_paver = choose_course_height(attributes_, stones, wall, 0.05, 0.08);
+  EXPECT_NEAR(with_paver.height_m, 0.3 + 0.05, 0.011);
+  EXPECT_NEAR(with_paver.supply_m, 8.0 + 30 * 0.4 + 2 * 0.6, 0.05);
+  EXPECT_EQ(choose_course_height(attributes_, {}, wall, 0.05, 0.08).height_m, 0.0);
+}
+
 }  // namespace
 }  // namespace drystone::planner
