@@ -117,18 +117,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                    seconds_since(start_attributes));
   }
   const planner::PlacementPlanner placement_planner(wall, terrain, settings);
-  if (settings.weight_course_top > 0.0) {
-    std::vector<std::size_t> all(attributes.size());
-    for (std::size_t i = 0; i < all.size(); ++i) all[i] = i;
-    const auto course =
-        planner::choose_course_height(attributes, all, wall, settings.course_height_tolerance_m,
-                                      settings.through_stone_tolerance_m);
-    spdlog::info(
-        "course height {:.2f} m{} (the inventory's choice: {:.2f} m, {:.1f} m of face "
-        "at it, enough for {:.2f} m of wall)",
-        placement_planner.course_height(attributes), settings.course_height_m > 0.0 ? " (set)" : "",
-        course.height_m, course.supply_m, course.wall_height_m);
-  }
 
   // The as-built wall lives in one persistent ODE world: each placed stone settles there and
   // nudges its neighbours, and the next plan starts from those settled poses.
@@ -193,7 +181,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                           {"face_gap_m", best.metrics.face_gap_m},
                           {"height_m", best.metrics.height_m},
                           {"course_step_m", best.metrics.course_step_m},
-                          {"course_top_m", best.metrics.course_top_m},
                           {"face_cover_m2", best.metrics.face_cover_m2},
                           {"pair_depth_mismatch_m", best.metrics.pair_depth_mismatch_m},
                           {"icp_fitness_m2", best.metrics.icp_fitness_m2}};

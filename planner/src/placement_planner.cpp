@@ -247,7 +247,6 @@ struct PoseChecks {
   const WallGeometry& wall;
   const SurfaceMap& surface;
   const PlannerSettings& s;
-  double course_height_m{0.0};  ///< courses' spacing from the wall's base (weight_course_top)
 
   // Deepest point of the stone's samples below the upper surface (> 0: penetration), m.
   double penetration_of(const StoneAttributes& a, const Transform& pose) const {
@@ -524,16 +523,6 @@ struct PoseChecks {
       ++steps;
     }
     metrics.course_step_m = steps > 0 ? step_sum / steps : 0.0;
-    // Course top: the courses are level, course_height_m apart from the wall's base. A stone
-    // belongs to the course whose base is nearest its underside and should end at that
-    // course's top. (The band base would pin every course to a hole left open lower down.)
-    metrics.course_top_m = 0.0;
-    if (s.weight_course_top > 0.0 && course_height_m > 0.0) {
-      const double above_base = std::max(0.0, box.min.z() - wall.base_z());
-      const double course = std::floor(above_base / course_height_m + 0.5);
-      metrics.course_top_m =
-          std::abs(box.max.z() - (wall.base_z() + (course + 1.0) * course_height_m));
-    }
     // Pairs of face stones: where the other face is still open, a face stone as deep as half
     // the wall is thick leaves the other face a slot as deep, which the inventory's stones
     // fill; a deeper one leaves a slot only a thin stone fills, a shallower one uses a thin
@@ -578,11 +567,11 @@ struct PoseChecks {
         metrics.pair_depth_mismatch_m = std::abs(depth - target);
       }
     }
-    metrics.score =
-        s.weight_under_gap * metrics.under_gap_m + s.weight_face_gap * metrics.face_gap_m +
-        s.weight_height * metrics.height_m + s.weight_course_step * metrics.course_step_m +
-        s.weight_course_top * metrics.course_top_m - s.weight_face_cover * metrics.face_cover_m2 +
-        s.weight_pair_depth * metrics.pair_depth_mismatch_m;
+    metrics.score = s.weight_under_gap * metrics.under_gap_m +
+                    s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
+                    s.weight_course_step * metrics.course_step_m -
+                    s.weight_face_cover * metrics.face_cover_m2 +
+                    s.weight_pair_depth * metrics.pair_depth_mismatch_m;
   }
 };
 
@@ -814,10 +803,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
 
   // --- stability and fit heuristics (paper eq. 1 and 2) -----------------------------------------
-  const double course_height = this->course_height(attributes);
-  if (s.weight_course_top > 0.0)
-    stage("course_height_cm", std::size_t(std::lround(course_height * 100)));
-  const PoseChecks checks{wall_, surface, s, course_height};
+  const PoseChecks checks{wall_, surface, s};
   auto penetration_of = [&](const StoneAttributes& a, const Transform& pose) {
     return checks.penetration_of(a, pose);
   };
@@ -1417,61 +1403,6 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   return result;
 }
 
-double PlacementPlanner::course_height(const std::vector<StoneAttributes>& attributes) const {
-  const auto& s = settings_;
-  if (s.weight_course_top <= 0.0) return 0.0;
-  if (s.course_height_m > 0.0) return s.course_height_m;
-  // The whole inventory, placed stones too: the course height stays the same all through a
-  // build instead of drifting as the stones of one height are used up.
-  std::vector<std::size_t> all(attributes.size());
-  for (std::size_t i = 0; i < all.size(); ++i) all[i] = i;
-  return choose_course_height(attributes, all, wall_, s.course_height_tolerance_m,
-                              s.through_stone_tolerance_m)
-      .height_m;
-}
-
-CourseHeight choose_course_height(const std::vector<StoneAttributes>& attributes,
-                                  std::span<const std::size_t> stones, const WallGeometry& wall,
-                                  double tolerance_m, double through_stone_tolerance_m) {
-  // (height, face length) of each stone's course poses.
-  struct Option {
-    double height, length;
-  };
-  std::vector<std::vector<Option>> options;
-  const double widest = 2.0 * std::max(wall.half_width(wall.base_z()), 0.0);
-  double lowest = 1e300, highest = 0.0;
-  for (auto i : stones) {
-    DRYSTONE_DEMAND(i < attributes.size(), "choose_course_height: stone index out of range");
-    model::Aabb box;
-    for (const auto& v : attributes[i].hull.vertices) box.extend(v);
-    const Vector3 e = box.max - box.min;  // canonical: x longest, z shortest
-    std::vector<Option> o{{e.y(), e.x()}, {e.z(), e.x()}};
-    if (e.x() <= widest + 2.0 * through_stone_tolerance_m) {
-      // A header: its end shows on both faces when it reaches across the wall.
-      const bool through = e.x() >= widest - 2.0 * through_stone_tolerance_m;
-      o.push_back({e.z(), through ? 2.0 * e.y() : e.y()});
-    }
-    for (const auto& option : o)
-      lowest = std::min(lowest, option.height), highest = std::max(highest, option.height);
-    options.push_back(std::move(o));
-  }
-  CourseHeight best;
-  if (options.empty() || wall.length() <= 0.0) return best;
-  for (double h = std::max(0.01, lowest - tolerance_m); h <= highest + tolerance_m + 1e-9;
-       h += 0.01) {
-    double supply = 0.0;
-    for (const auto& o : options) {
-      double longest = 0.0;
-      for (const auto& option : o)
-        if (std::abs(option.height - h) <= tolerance_m) longest = std::max(longest, option.length);
-      supply += longest;
-    }
-    const double reach = h * supply / (2.0 * wall.length());
-    if (reach > best.wall_height_m + 1e-12) best = {h, supply, reach};
-  }
-  return best;
-}
-
 PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attributes,
                                        std::size_t stone, const Transform& site_T_stone,
                                        std::span<const physics::PlacedStone> placed) const {
@@ -1489,7 +1420,7 @@ PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attri
     if (space.rim[i].side != side) continue;
     if (const double du = std::abs(space.rim[i].u - w.u); du < best) best = du, nearest = i;
   }
-  const PoseChecks checks{wall_, surface, s, course_height(attributes)};
+  const PoseChecks checks{wall_, surface, s};
   PoseCheck check;
   check.verdict =
       kVerdictNames[int(checks.verdict(attributes[stone], site_T_stone, space.rim[nearest]))];

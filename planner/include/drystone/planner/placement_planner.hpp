@@ -20,7 +20,6 @@
 
 #include <map>
 #include <optional>
-#include <span>
 #include <string>
 #include <vector>
 
@@ -227,19 +226,6 @@ struct PlannerSettings {
   /// deviation p95 0.101 / 0.150 / 0.136 m (0.126 / 0.140 / 0.083): mixed (docs/status.md,
   /// sessions 17 and 18).
   double weight_pair_depth{0.0};
-  /// Course tops (not in the paper): per metre between the stone's top and its course's top.
-  /// Courses are level, course_height_m apart from the wall's base; a stone belongs to the
-  /// course whose base is nearest its underside. A mason sorts the stones into courses of a like
-  /// height before laying any, so that a course comes out level at a height the stones can keep;
-  /// weight_course_step only levels a stone with a neighbour already there, and the first
-  /// stones of a course have none (paper-wall seed 1's first course: tops 0.47-1.00 m).
-  /// 0: off (default).
-  double weight_course_top{0.0};
-  /// The course height, m; 0: chosen from the whole inventory by choose_course_height().
-  double course_height_m{0.0};
-  /// How far a stone's height may differ from the course height and still count for it in
-  /// choose_course_height(), m.
-  double course_height_tolerance_m{0.10};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -258,8 +244,6 @@ struct CandidateMetrics {
   double under_gap_m{0.0};
   double face_gap_m{0.0};
   double height_m{0.0};  ///< underside above the band base (the height term of the score)
-  /// |top - course top| (computed only with weight_course_top)
-  double course_top_m{0.0};
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
@@ -295,28 +279,6 @@ struct PlanResult {
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
 };
 
-/// The course height a whole inventory builds best (PlannerSettings::weight_course_top).
-struct CourseHeight {
-  double height_m{0.0};
-  /// Face length (m, both faces) of the stones that can stand at that height.
-  double supply_m{0.0};
-  /// The height the wall would reach if every such stone went into courses of that height:
-  /// height_m x supply_m / (2 x the wall's length). The choice maximises it.
-  double wall_height_m{0.0};
-};
-
-/// Chooses the course height for `stones` (indices into `attributes`): each stone lies with its
-/// longest axis along the wall, on edge (height: its middle extent) or flat (its shortest), or
-/// as a header (middle extent along the wall, flat) when its longest extent fits the wall's
-/// widest section; a header as long as the wall is wide (within 2 x through_stone_tolerance_m)
-/// shows on both faces. Each stone counts once, with its longest face length among the poses
-/// whose height is within tolerance_m of the candidate height. Heights are tried on a 1 cm
-/// grid. Extents are of the canonical frame's axes (x longest, z shortest).
-/// Returns height 0 for an empty set.
-CourseHeight choose_course_height(const std::vector<StoneAttributes>& attributes,
-                                  std::span<const std::size_t> stones, const WallGeometry& wall,
-                                  double tolerance_m, double through_stone_tolerance_m);
-
 /// The heuristics and score of one given pose (PlacementPlanner::check_pose).
 struct PoseCheck {
   /// "pass" or the first failed heuristic: ratio (eq. 1), protrusion, end_protrusion,
@@ -350,10 +312,6 @@ class PlacementPlanner {
                        std::span<const physics::PlacedStone> placed) const;
 
   const PlannerSettings& settings() const { return settings_; }
-
-  /// The course height the score's course-top term uses: course_height_m, or, when that is 0,
-  /// choose_course_height() over every stone in `attributes`; 0 with weight_course_top off.
-  double course_height(const std::vector<StoneAttributes>& attributes) const;
 
  private:
   /// The placed stones as the physics stages see them (computed once per plan(), on first
