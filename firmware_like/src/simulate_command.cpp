@@ -196,10 +196,12 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // their targets): without it a stone balanced on a ridge rolled 0.47 m off right after its
   // release. It also tilts the stone by 2 deg: the planner sees the stone's reconstruction and
   // the machine holds it to a degree or two; a stone whose model tipped from every 2 deg tilt
-  // tipped 28 deg and slid 0.35 m as the real stone. `drystone plan` places exactly and keeps
-  // both off.
+  // tipped 28 deg and slid 0.35 m as the real stone. The shift is 3 cm, not the set-down's
+  // 1.5 cm: the in-grapple ICP is off by up to 3 cm, and a stone held 2.6 cm off its robust
+  // (at 1.5 cm) target rolled 1.17 m off the wall in the 12-stone run (docs/status.md, session
+  // 21). `drystone plan` places exactly and keeps both off.
   planner::PlannerSettings planner_settings;
-  planner_settings.robust_offset_m = 0.015;
+  planner_settings.robust_offset_m = 0.03;
   planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
@@ -853,7 +855,7 @@ void add_simulate_command(CLI::App& app) {
   cmd->add_option("--planner-set", o->planner_set,
                   "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
                   "planner: section; the controller's default differs from `plan` in "
-                  "robust_offset_m=0.015 and robust_tilt_deg=2). Keys: " +
+                  "robust_offset_m=0.03 and robust_tilt_deg=2). Keys: " +
                       keys);
   cmd->add_option("--can", o->can,
                   "The simulated HEAP's CAN link, the controller's end: "

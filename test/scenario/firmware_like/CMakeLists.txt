@@ -17,7 +17,10 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # volumes now within -4.6 to +0.7 %), 11 in session 12, 10 in session 13, 9 in session 14. FAILS
 # today all the same: session 14's run shifted two wall stones by 8.7 and 10 cm (a carry that hit
 # one before its guard stopped it, and a grasp approach), dragged a released stone 26 cm on the
-# retreat and reconstructed one stone 13 % short (see docs/status.md).
+# retreat and reconstructed one stone 13 % short (see docs/status.md). Session 20: 11 placed, one
+# held 2.6 cm off its target rolled 1.17 m off the wall; session 21, with the controller's
+# robustness shift at 3 cm: 7 placed, none moved after its release, wall shift 3.2 cm, but a
+# carry that met an obstacle pushed a wall stone 2.9 cm (machine_pushes not empty).
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
