@@ -1,7 +1,7 @@
 # `drystone simulate` end to end (Digitize's spin scans and reconstructions, in-grapple ICP, the
 # wall rescan and the turned stones' multi-start ICP on the simulated VLP-16s). The 6-stone run
-# takes about 7 min on 2 cores (fast set, the CI's small variant; 1684 s of machine time, 15 of
-# them digitizing); the 12-stone run is labelled long. Both
+# takes about 6 min on 2 cores (fast set, the CI's small variant; 1468 s of machine time in
+# session 21, 6 of 6 placed); the 12-stone run is labelled long. Both
 # check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
 # handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
