@@ -34,8 +34,9 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # Digitize's spin scans and reconstructions (session 8, d6dce34, 31 min) 39 of 40 reconstructed
 # and 4 placed; session 9 (as-built reconciliation) 7 placed, then every grasp was refused at its
 # start (the jaws within the margin of the 7th stone); session 10 (lift before the rescan sweep)
-# 20 placed, then "limits: grapple_pitch" refused every grasp (fixed since, not rerun); final
-# wall not stable; see docs/status.md.
+# 20 placed, then "limits: grapple_pitch" refused every grasp (fixed since); final wall not
+# stable; session 21: 0 placed, Digitize stuck at the 11th stone's put-back (the held stone met
+# the ground outside the guarded set-down, 22 safe stops); see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
