@@ -191,15 +191,14 @@ bool waits_for_operator(const fsm::StateMachine& m) {
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
   // Planner settings, checked up front: the controller's defaults, then the site's planner:
-  // section, then --planner-set. The controller's planner demands robust placements (the
-  // robustness check at 1.5 cm, the machine's set-down accuracy: releases land 0.7-1.7 cm off
-  // their targets): without it a stone balanced on a ridge rolled 0.47 m off right after its
-  // release. It also tilts the stone by 2 deg: the planner sees the stone's reconstruction and
-  // the machine holds it to a degree or two; a stone whose model tipped from every 2 deg tilt
-  // tipped 28 deg and slid 0.35 m as the real stone. The shift is 3 cm, not the set-down's
-  // 1.5 cm: the in-grapple ICP is off by up to 3 cm, and a stone held 2.6 cm off its robust
-  // (at 1.5 cm) target rolled 1.17 m off the wall in the 12-stone run (docs/status.md, session
-  // 21). `drystone plan` places exactly and keeps both off.
+  // section, then --planner-set. The controller's planner demands robust placements: each must
+  // also come to rest when set down 3 cm off. Without the check a stone balanced on a ridge
+  // rolled 0.47 m off right after its release. The set-down itself lands 0.7-1.7 cm off, but the
+  // in-grapple ICP is off by up to 3 cm: at 1.5 cm, a stone held 2.6 cm off its target rolled
+  // 1.17 m off the wall in the 12-stone run (docs/status.md, session 21). The check also tilts
+  // the stone by 2 deg: the planner sees the stone's reconstruction and the machine holds it to
+  // a degree or two; a stone whose model tipped from every 2 deg tilt tipped 28 deg and slid
+  // 0.35 m as the real stone. `drystone plan` places exactly and keeps both off.
   planner::PlannerSettings planner_settings;
   planner_settings.robust_offset_m = 0.03;
   planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
