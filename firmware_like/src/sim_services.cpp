@@ -2277,14 +2277,50 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       }
       model::Transform place = *target * held->inverse(Eigen::Isometry);
       place.translation().z() += settings_.release_height_m;
-      model::Transform hover = place;
-      hover.translation().z() += settings_.set_down_from_m;
-      std::string why;
-      auto down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
-                          hover, 1.0, why);
+      // A release pose where the held stone's hull already cuts the ground or a stone (a put-back
+      // aimed with the reconstruction, whose hull bridges the hollows the terrain's bumps stood
+      // in), or where the opened jaws would, is raised in 1 cm steps until both are clear, up to
+      // set_down_raise_max_m: the guarded descent ends at the first contact, and the stone drops
+      // the rest (a 40-stone run's put-back otherwise fell back to the planner's unguarded
+      // approach, met the ground, and the controller stopped there).
+      const planner::ArmQuery released = retreat->context;
+      const auto blocked_at_once = [](const std::string& why) {
+        return why.rfind("blocked at step 0 ", 0) == 0;
+      };
+      std::string why, message;
+      std::vector<model::JointVector> down, back;
+      double raised_m = 0.0;
+      for (;;) {
+        model::Transform hover = place;
+        hover.translation().z() += settings_.set_down_from_m;
+        model::Transform away = place;
+        away.translation() -= settings_.motion.retreat_m * place.linear().col(2);
+        back.clear();
+        down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
+                       hover, 1.0, why);
+        if (down.empty()) {
+          message = "set_down: " + why;
+        } else {
+          back = ik_line(*scene, kinematics_, base_T_site, released, down.front(), place, away, 0.4,
+                         why);
+          if (back.empty()) message = "retreat: " + why;
+        }
+        if (!back.empty() || !blocked_at_once(why) ||
+            raised_m + 0.01 > settings_.set_down_raise_max_m + 1e-9)
+          break;
+        raised_m += 0.01;
+        place.translation().z() += 0.01;
+      }
+      if (!back.empty() && raised_m > 0.0) {
+        spdlog::info(
+            "{}: release pose raised {:.2f} m (the held stone or the opened jaws cut "
+            "something there)",
+            request.stone_id, raised_m);
+        ++raised_releases_;
+        raised_release_max_m_ = std::max(raised_release_max_m_, raised_m);
+      }
       std::vector<planner::TrajectorySegment> place_segs;
-      std::string message;
-      if (!down.empty()) {
+      if (!back.empty()) {
         std::reverse(down.begin(), down.end());
         const auto to_hover = transfer_motion(request.start, down.front(), carry, "carry");
         if (to_hover.status == planner::MotionStatus::kExact) {
@@ -2296,20 +2332,11 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
           message = std::string("carry: ") + planner::to_string(to_hover.status) + ": " +
                     to_hover.message;
         }
-      } else {
-        message = "set_down: " + why;
       }
       std::vector<planner::TrajectorySegment> retreat_segs;
-      if (!place_segs.empty()) {
-        planner::ArmQuery released = retreat->context;
-        model::Transform away = place;
-        away.translation() -= settings_.motion.retreat_m * place.linear().col(2);
-        auto back =
-            ik_line(*scene, kinematics_, base_T_site, released, down.back(), place, away, 0.4, why);
-        if (back.empty() || !line_segments(*scene, back, released, "retreat", settings_.motion,
-                                           retreat_segs, message))
-          message = "retreat: " + (back.empty() ? why : message);
-      }
+      if (!place_segs.empty() && !line_segments(*scene, back, released, "retreat", settings_.motion,
+                                                retreat_segs, message))
+        message = "retreat: " + message;
       if (!place_segs.empty() && !retreat_segs.empty()) {
         segs = std::move(place_segs);
         cached.retreat = chain(std::move(retreat_segs));
@@ -2474,6 +2501,16 @@ std::size_t PlannerGraspMotionService::rejected_places() const {
 std::size_t PlannerGraspMotionService::contact_transfers() const {
   std::lock_guard lock(mutex_);
   return contact_transfers_;
+}
+
+std::size_t PlannerGraspMotionService::raised_releases() const {
+  std::lock_guard lock(mutex_);
+  return raised_releases_;
+}
+
+double PlannerGraspMotionService::raised_release_max_m() const {
+  std::lock_guard lock(mutex_);
+  return raised_release_max_m_;
 }
 
 std::size_t PlannerGraspMotionService::back_outs() const {

@@ -109,6 +109,7 @@ struct SimulateOptions {
   double release_height_m{-1.0};  ///< < 0: GraspMotionSettings' default
   int threads{2};
   std::vector<std::string> planner_set;  ///< KEY=VALUE overrides of the site's planner settings
+  std::vector<std::string> motion_set;   ///< KEY=VALUE overrides of GraspMotionSettings
   std::string can{"cannelloni:127.0.0.1:0:0"};  ///< the heap-sim child's link, or inproc
   std::string heap_sim_exe;                     ///< empty: this executable
   std::string digitize{"spin-scan"};            ///< spin-scan | simulator-mesh
@@ -204,6 +205,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
+  GraspMotionSettings gm_settings;
+  gm_settings.budget = planner::PlanningBudget::of_iterations(o.iterations);
+  if (o.release_height_m >= 0.0) gm_settings.release_height_m = o.release_height_m;
+  apply_motion_overrides(o.motion_set, "--motion-set", gm_settings);
   const bool supervised = o.mode == "supervised";
   // Who answers the operator's part: the script, else in supervised mode a person on stdin, else
   // (autonomous) the simulated operator of this loop.
@@ -272,9 +277,6 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   SimWorldService world(truth, site, terrain, planner_settings);
   world.use_lidar(lidar, machine, site.machine.site_T_base());
   world.set_spin_scan_digitize(o.digitize == "spin-scan");
-  GraspMotionSettings gm_settings;
-  gm_settings.budget = planner::PlanningBudget::of_iterations(o.iterations);
-  if (o.release_height_m >= 0.0) gm_settings.release_height_m = o.release_height_m;
   PlannerGraspMotionService grasp_motion(truth, machine, site, terrain, gm_settings);
 
   hal::HeapDriverConfig dc;
@@ -795,6 +797,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"max_release_error_m", release_error_max},
            {"max_shift_during_retreat_m", retreat_shift_max},
            {"held_stone_back_outs", grasp_motion.back_outs()},
+           {"raised_releases", grasp_motion.raised_releases()},
+           {"max_release_raise_m", grasp_motion.raised_release_max_m()},
            {"machine_contact_episodes", contact_episode_count},
            {"machine_pushes", pushes},
            {"max_push_m", max_push_m},
@@ -856,6 +860,13 @@ void add_simulate_command(CLI::App& app) {
                   "planner: section; the controller's default differs from `plan` in "
                   "robust_offset_m=0.03 and robust_tilt_deg=2). Keys: " +
                       keys);
+  std::string motion_keys;
+  for (const auto& key : motion_setting_keys())
+    motion_keys += (motion_keys.empty() ? "" : ", ") + key;
+  cmd->add_option("--motion-set", o->motion_set,
+                  "Override a grasp and motion setting (GraspMotionSettings, SI units), "
+                  "KEY=VALUE (repeatable, after --release-height). Keys: " +
+                      motion_keys);
   cmd->add_option("--can", o->can,
                   "The simulated HEAP's CAN link, the controller's end: "
                   "cannelloni:127.0.0.1:REMOTE_PORT:LOCAL_PORT starts `drystone heap-sim` as a "

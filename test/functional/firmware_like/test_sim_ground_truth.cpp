@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "drystone/firmware_like/sim_services.hpp"
+#include "drystone/model/errors.hpp"
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/mesh.hpp"
 #include "drystone/model/site.hpp"
@@ -292,4 +293,112 @@ TEST(PlannerGraspMotionService, AStartJustBeyondAJointLimitIsPlannedFromTheLimit
   const auto refused = service.plan_grasp(request, cancel);
   EXPECT_NE(refused.status, drystone::tasks::ServiceStatus::kOk);
   EXPECT_NE(refused.detail.find("limits"), std::string::npos) << refused.detail;
+}
+
+// PlannerGraspMotionService::plan_motion(kPlace): a put-back aimed where the held stone's hull
+// cuts the ground (the reconstruction's hull bridges the hollows the terrain's bumps stood in) has
+// no clear vertical set-down to that pose; its release pose is raised in 1 cm steps until the
+// stone is clear, and the guarded set-down ends there. With set_down_raise_max_m 0 it is not.
+TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRaisedUntilClear) {
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const model::Stone a = generated_stone();
+  const model::Transform lying = lying_on(a, terrain, 4.5, -1.5);
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  const auto run = [&](double raise_max_m, std::size_t& raised, double& raise_m,
+                       model::Vector3& released_at, model::Vector3& aimed_at) {
+    dfl::SimGroundTruth truth({a});
+    dfl::SimGroundTruth::Snapshot snap;
+    snap.site_T_stone = {lying};
+    truth.publish(snap);
+    dfl::GraspMotionSettings settings;
+    settings.set_down_raise_max_m = raise_max_m;
+    dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
+    drystone::tasks::CancellationToken cancel;
+    drystone::tasks::GraspRequest grasp;
+    grasp.stone_id = a.id;
+    grasp.put_back = true;
+    grasp.start = drystone::planner::default_start_configuration(machine);
+    const auto plan = service.plan_grasp(grasp, cancel);
+    ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
+    drystone::tasks::MotionRequest lift;
+    lift.goal = drystone::tasks::MotionGoal::kLift;
+    lift.stone_id = a.id;
+    lift.start = plan.approach.points.back().position;
+    const auto lifted = service.plan_motion(lift, cancel);
+    ASSERT_EQ(lifted.status, drystone::tasks::ServiceStatus::kOk) << lifted.detail;
+    // Aimed 6 cm into the ground: past the planner's 3 cm contact allowance.
+    const auto held = truth.planned_grasp(a.id);
+    ASSERT_TRUE(held.has_value());
+    model::Transform into_ground = lying;
+    into_ground.translation().z() -= 0.06;
+    truth.set_plan(a.id, *held, into_ground);
+    truth.set_measured_grasp(a.id, *held);
+    aimed_at = (into_ground * held->inverse(Eigen::Isometry)).translation();
+    drystone::tasks::MotionRequest place;
+    place.goal = drystone::tasks::MotionGoal::kPlace;
+    place.stone_id = a.id;
+    place.start = lifted.trajectory.points.back().position;
+    const auto placed = service.plan_motion(place, cancel);
+    raised = service.raised_releases();
+    raise_m = service.raised_release_max_m();
+    released_at = model::Vector3::Constant(std::nan(""));
+    if (placed.status == drystone::tasks::ServiceStatus::kOk && !placed.trajectory.points.empty())
+      released_at = (site_T_base * kinematics.forward(placed.trajectory.points.back().position))
+                        .translation();
+  };
+  std::size_t raised = 0;
+  double raise_m = 0.0;
+  model::Vector3 released_at, aimed_at;
+  run(0.1, raised, raise_m, released_at, aimed_at);
+  EXPECT_EQ(raised, 1u);
+  EXPECT_GE(raise_m, 0.02);
+  EXPECT_LE(raise_m, 0.1);
+  // The set-down ends straight above the aimed release pose, the raise higher.
+  EXPECT_NEAR(released_at.x(), aimed_at.x(), 0.01);
+  EXPECT_NEAR(released_at.y(), aimed_at.y(), 0.01);
+  EXPECT_NEAR(released_at.z(), aimed_at.z() + raise_m, 0.01);
+
+  run(0.0, raised, raise_m, released_at, aimed_at);
+  EXPECT_EQ(raised, 0u);
+  EXPECT_EQ(raise_m, 0.0);
+}
+
+// `drystone simulate --motion-set KEY=VALUE`: numeric GraspMotionSettings fields by name, in
+// order; anything malformed, unknown or out of range is refused naming the flag and the key, and
+// leaves the settings as they were.
+TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNothingChanged) {
+  dfl::GraspMotionSettings s;
+  dfl::apply_motion_overrides(
+      {"transfer_contact_tolerance_m=-0.05", "set_down_from_m=0.4", "set_down_from_m=0.5"},
+      "--motion-set", s);
+  EXPECT_DOUBLE_EQ(s.transfer_contact_tolerance_m, -0.05);
+  EXPECT_DOUBLE_EQ(s.set_down_from_m, 0.5);  // the last one wins
+
+  const auto refusal = [&](const std::vector<std::string>& assignments) {
+    dfl::GraspMotionSettings before = s;
+    try {
+      dfl::apply_motion_overrides(assignments, "--motion-set", s);
+    } catch (const drystone::InputError& e) {
+      EXPECT_DOUBLE_EQ(s.time_scale, before.time_scale);  // all or nothing
+      EXPECT_DOUBLE_EQ(s.set_down_from_m, before.set_down_from_m);
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const std::string unknown = refusal({"time_scale=2", "set_down_from=0.4"});
+  EXPECT_NE(unknown.find("--motion-set 'set_down_from=0.4': unknown motion setting"),
+            std::string::npos)
+      << unknown;
+  EXPECT_NE(unknown.find("set_down_from_m"), std::string::npos) << unknown;  // lists the keys
+  const std::string range = refusal({"time_scale=2", "set_down_raise_max_m=0.5"});
+  EXPECT_NE(range.find("set_down_raise_max_m must be in [0, 0.3] (got 0.5)"), std::string::npos)
+      << range;
+  const std::string number = refusal({"time_scale=fast"});
+  EXPECT_NE(number.find("time_scale must be a number (got 'fast')"), std::string::npos) << number;
+  EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
+  EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
+  EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 19u);
 }

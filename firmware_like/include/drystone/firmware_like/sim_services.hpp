@@ -447,6 +447,10 @@ struct GraspMotionSettings {
   /// The corrected set-down is a vertical line from this high above the release pose (the carry
   /// ends there, clear of the neighbours; the planner's approach ends 0.1 m above).
   double set_down_from_m{0.3};
+  /// A release pose where the held stone's hull cuts the ground or a stone beyond the planner's
+  /// contact allowance is raised in 1 cm steps up to this far (m; 0: never) until it is clear; the
+  /// guarded set-down ends at the first contact and the stone drops the rest.
+  double set_down_raise_max_m{0.1};
   /// How deep a held stone may touch another stone or the ground during a transfer (scan
   /// station, carry, rejoin), m; negative: the clearance it keeps from every other stone
   /// (SceneSettings::carried_contact_tolerance_m). The held stone sits in the jaws within about
@@ -476,6 +480,15 @@ struct GraspMotionSettings {
   double survey_reach_m{4.0};
   double survey_height_m{3.05};
 };
+
+/// Applies `KEY=VALUE` overrides of GraspMotionSettings' numeric fields (their names as keys, the
+/// fields' units), in order, all or nothing (`drystone simulate --motion-set`). Throws InputError
+/// naming `source`, the assignment and the key for a malformed assignment, an unknown key, a value
+/// that is not a number or one out of the key's range.
+void apply_motion_overrides(const std::vector<std::string>& assignments, const std::string& source,
+                            GraspMotionSettings& settings);
+/// Every key apply_motion_overrides accepts, sorted.
+std::vector<std::string> motion_setting_keys();
 
 /// tasks::GraspMotionService over planner::plan_pick_and_place. plan_grasp plans the whole
 /// pick-and-place motion once (from the arm's current configuration to the chosen placement)
@@ -518,6 +531,10 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   /// Motions that first backed the held stone out along the way the arm came
   /// (MotionRequest::back_out).
   std::size_t back_outs() const;
+  /// Set-downs whose release pose was raised clear of what the held stone cut there
+  /// (set_down_raise_max_m), and the largest raise, m.
+  std::size_t raised_releases() const;
+  double raised_release_max_m() const;
   /// Sample intervals of streamed trajectories slowed down to the joint velocity limits.
   std::size_t retimed_intervals() const;
   /// Grasps planned after a straight lift out of a start within the margin of a stone's hull.
@@ -597,6 +614,8 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::size_t rejected_places_{0};
   std::size_t contact_transfers_{0};
   std::size_t back_outs_{0};
+  std::size_t raised_releases_{0};
+  double raised_release_max_m_{0.0};
   std::size_t start_escapes_{0};
   std::atomic<std::size_t> retreat_lifts_{0};
   mutable std::atomic<std::size_t> retimed_intervals_{0};
