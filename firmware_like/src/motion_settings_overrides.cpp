@@ -34,7 +34,7 @@ const std::map<std::string, Field>& fields() {
       {"regrasp_deg", {&GraspMotionSettings::regrasp_deg, 0.0, 45.0}},
       {"release_height_m", {&GraspMotionSettings::release_height_m, 0.0, 0.3}},
       {"set_down_from_m", {&GraspMotionSettings::set_down_from_m, 0.05, 1.5}},
-      {"set_down_raise_max_m", {&GraspMotionSettings::set_down_raise_max_m, 0.0, 0.3}},
+      {"set_down_raise_max_m", {&GraspMotionSettings::set_down_raise_max_m, 0.0, 0.5}},
       {"transfer_contact_tolerance_m",
        {&GraspMotionSettings::transfer_contact_tolerance_m, -0.3, 0.05}},
       {"rescan_sweep_rad", {&GraspMotionSettings::rescan_sweep_rad, 0.0, 3.2}},

@@ -2173,9 +2173,13 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
                                    const planner::ArmQuery& context, const std::string& name) {
     auto r = planner::plan_joint_motion(*transfer, {from, to, context, settings_.budget, name},
                                         settings_.motion);
-    if (r.status != planner::MotionStatus::kExact && context.carried && touch_free())
+    if (r.status != planner::MotionStatus::kExact && context.carried && touch_free()) {
       r = planner::plan_joint_motion(*touch_free(), {from, to, context, settings_.budget, name},
                                      settings_.motion);
+      if (r.status == planner::MotionStatus::kExact)
+        spdlog::info("{}: {} planned without contact but without the {:.0f} cm clearance",
+                     request.stone_id, name, -settings_.transfer_contact_tolerance_m * 100.0);
+    }
     if (r.status == planner::MotionStatus::kExact || !context.carried) return r;
     spdlog::warn("{}: no {} without contact ({}: {}); planned with the {:.0f} cm contact allowance",
                  request.stone_id, name, planner::to_string(r.status), r.message,
@@ -2277,12 +2281,18 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       }
       model::Transform place = *target * held->inverse(Eigen::Isometry);
       place.translation().z() += settings_.release_height_m;
-      // A release pose where the held stone's hull already cuts the ground or a stone (a put-back
-      // aimed with the reconstruction, whose hull bridges the hollows the terrain's bumps stood
-      // in), or where the opened jaws would, is raised in 1 cm steps until both are clear, up to
-      // set_down_raise_max_m: the guarded descent ends at the first contact, and the stone drops
-      // the rest (a 40-stone run's put-back otherwise fell back to the planner's unguarded
-      // approach, met the ground, and the controller stopped there).
+      // A put-back's release pose where the held stone's hull already cuts the ground or a stone,
+      // or where the opened jaws would, is raised in 1 cm steps until both are clear, up to
+      // set_down_raise_max_m; the guarded descent ends at the first contact. A put-back is aimed
+      // at the pick's grapple pose with the stone where the reconstruction has it in the jaws: a
+      // stone that shifted in the jaws after the pick is aimed into the ground (a 904 kg
+      // stone's hull 0.13 m deep in a 40-stone run, whose put-back then fell back to the
+      // planner's unguarded approach, met the ground, and stopped the controller there), and a
+      // hull bridges the hollows the terrain's bumps stood in.
+      // Only a put-back: a wall placement's target was validated by the planner with this stone
+      // and its neighbours, and a 12-stone run whose wall set-downs were raised met obstacles
+      // 0.13-0.21 m above them.
+      const bool putting_back = put_back_.count(request.stone_id) > 0;
       const planner::ArmQuery released = retreat->context;
       const auto blocked_at_once = [](const std::string& why) {
         return why.rfind("blocked at step 0 ", 0) == 0;
@@ -2305,7 +2315,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
                          why);
           if (back.empty()) message = "retreat: " + why;
         }
-        if (!back.empty() || !blocked_at_once(why) ||
+        if (!back.empty() || !blocked_at_once(why) || !putting_back ||
             raised_m + 0.01 > settings_.set_down_raise_max_m + 1e-9)
           break;
         raised_m += 0.01;
@@ -2350,10 +2360,19 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         else
           spdlog::info("{}: set-down for the planned grasp (not measured)", request.stone_id);
       } else {
+        // How deep the held stone's hull reaches into the ground at the release pose asked for
+        // (what the raise had to clear).
+        double depth = 0.0;
+        if (const auto me = scene->stone_index(request.stone_id))
+          for (const auto& v : scene->stone_hull(*me).vertices) {
+            const model::Vector3 p = *target * v;
+            depth = std::max(depth, terrain_.height_at(p.x(), p.y()) - p.z());
+          }
         spdlog::warn(
-            "{}: no vertical set-down for the grasp as measured ({}); the planner's approach "
+            "{}: no vertical set-down for the grasp as measured ({}; raised up to {:.2f} m; the "
+            "held stone's hull {:.3f} m into the ground at its target); the planner's approach "
             "and set-down (re-checked for the measured grasp)",
-            request.stone_id, message);
+            request.stone_id, message, raised_m, depth);
       }
     }
     if (!corrected) {

@@ -392,8 +392,8 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
             std::string::npos)
       << unknown;
   EXPECT_NE(unknown.find("set_down_from_m"), std::string::npos) << unknown;  // lists the keys
-  const std::string range = refusal({"time_scale=2", "set_down_raise_max_m=0.5"});
-  EXPECT_NE(range.find("set_down_raise_max_m must be in [0, 0.3] (got 0.5)"), std::string::npos)
+  const std::string range = refusal({"time_scale=2", "set_down_raise_max_m=0.6"});
+  EXPECT_NE(range.find("set_down_raise_max_m must be in [0, 0.5] (got 0.6)"), std::string::npos)
       << range;
   const std::string number = refusal({"time_scale=fast"});
   EXPECT_NE(number.find("time_scale must be a number (got 'fast')"), std::string::npos) << number;

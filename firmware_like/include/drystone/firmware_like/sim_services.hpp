@@ -447,10 +447,11 @@ struct GraspMotionSettings {
   /// The corrected set-down is a vertical line from this high above the release pose (the carry
   /// ends there, clear of the neighbours; the planner's approach ends 0.1 m above).
   double set_down_from_m{0.3};
-  /// A release pose where the held stone's hull cuts the ground or a stone beyond the planner's
-  /// contact allowance is raised in 1 cm steps up to this far (m; 0: never) until it is clear; the
-  /// guarded set-down ends at the first contact and the stone drops the rest.
-  double set_down_raise_max_m{0.1};
+  /// A digitize put-back's release pose where the held stone's hull (or the opened jaws) cuts the
+  /// ground or a stone beyond the planner's contact allowance is raised in 1 cm steps up to this
+  /// far (m; 0: never) until it is clear; the guarded set-down ends at the first contact and the
+  /// stone drops the rest. Wall placements are never raised (their targets are validated).
+  double set_down_raise_max_m{0.3};
   /// How deep a held stone may touch another stone or the ground during a transfer (scan
   /// station, carry, rejoin), m; negative: the clearance it keeps from every other stone
   /// (SceneSettings::carried_contact_tolerance_m). The held stone sits in the jaws within about
