@@ -1014,16 +1014,80 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
   std::vector<std::shared_ptr<const model::Stone>> other_models;
   const auto others = stones_near(*i, prior.translation(), snap, other_models);
   const auto started = std::chrono::steady_clock::now();
-  const auto r = perception::refine_in_map(stone, prior, cloud, others,
-                                           perception::OrientationPrior::kUnknown, flipped_params_);
-  const double icp_s = seconds_since(started);
-  const double offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
+  auto r = perception::refine_in_map(stone, prior, cloud, others,
+                                     perception::OrientationPrior::kUnknown, flipped_params_);
+  double offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
   std::string why;
   if (r.status != perception::RefinementStatus::kConverged)
     why = r.message;
   else if (offset_m > flipped_gate_.max_offset_m)
     why = fmt::format("{:.2f} m from where it lay (limit {:.2f} m)", offset_m,
                       flipped_gate_.max_offset_m);
+  std::size_t wide_starts = 0;
+  const bool wide_search = !why.empty() && !cancel.cancelled();
+  if (wide_search) {
+    // Not found where it lay: the turn rolled it out of the fit's reach (0.84 m in a 12-stone
+    // run, after a second turn). Searched for among the objects of the same returns near there
+    // that no other stone explains, nearest first; each is a multi-start fit from the detection's
+    // box centre, resting on the terrain model, the side asked for down.
+    model::PointCloud area;
+    for (const auto& q : scan->site_points)
+      if ((q.as_vector() - prior.translation()).head<2>().norm() <= flipped_gate_.wide_search_m)
+        area.push_back(q);
+    area = voxel_means(area, 0.02);
+    const auto detected = perception::detect_stones(area, {}, survey_detection_params_);
+    std::vector<std::pair<double, model::Vector3>> starts;
+    for (const auto& d : detected.detections) {
+      const model::Vector3 c = d.box.pose.translation();
+      const bool other = std::any_of(others.begin(), others.end(), [&](const auto& k) {
+        return (k.frame_T_stone.translation() - c).template head<2>().norm() <
+               flipped_gate_.other_stone_m;
+      });
+      if (!other) starts.emplace_back((c - prior.translation()).head<2>().norm(), c);
+    }
+    std::sort(starts.begin(), starts.end(),
+              [](const auto& a, const auto& b) { return a.first < b.first; });
+    if (starts.size() > flipped_gate_.wide_search_starts)
+      starts.resize(flipped_gate_.wide_search_starts);
+    spdlog::info(
+        "relocalize_stone {}: not where it lay ({}); searching the {} of {} objects within "
+        "{:.1f} m that no other stone explains",
+        stone_id, why, starts.size(), detected.detections.size(), flipped_gate_.wide_search_m);
+    std::optional<perception::RefinementResult> best;
+    for (const auto& [distance_m, c] : starts) {
+      if (cancel.cancelled()) break;
+      model::Transform at = prior;
+      at.translation() = model::Vector3(c.x(), c.y(), prior.translation().z());
+      double lift = -std::numeric_limits<double>::infinity();
+      for (const auto& v : stone.mesh.vertices) {
+        const model::Vector3 p = at * v;
+        lift = std::max(lift, terrain_.height_at(p.x(), p.y()) - p.z());
+      }
+      if (std::isfinite(lift)) at.translation().z() += lift;
+      const model::PointCloud near =
+          stone_scene(scan->site_points, stone, at.translation(), flipped_params_, kFlippedVoxelM);
+      auto fit = perception::refine_in_map(stone, at, near, others,
+                                           perception::OrientationPrior::kUnknown, flipped_params_);
+      ++wide_starts;
+      const double from_detection = (fit.pose.translation() - c).head<2>().norm();
+      spdlog::debug("relocalize_stone {}: at the object {:.2f} m away: {} ({:.2f} m from it)",
+                    stone_id, distance_m, fit.message, from_detection);
+      if (fit.status == perception::RefinementStatus::kConverged &&
+          from_detection <= flipped_gate_.max_offset_m && (!best || fit.fitness > best->fitness))
+        best = std::move(fit);
+    }
+    if (best) {
+      spdlog::info("relocalize_stone {}: found among the objects near where it lay ({} fits)",
+                   stone_id, wide_starts);
+      r = std::move(*best);
+      offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
+      why.clear();
+    } else {
+      why += fmt::format("; nor at any of the {} objects near it no other stone explains",
+                         starts.size());
+    }
+  }
+  const double icp_s = seconds_since(started);
   // Error figures against the simulator's truth (read for the report and the log only).
   const model::Transform truth = truth_.true_model_pose(*i, snap);
   const double error_m = (r.pose.translation() - truth.translation()).norm();
@@ -1032,6 +1096,8 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     std::lock_guard lock(mutex_);
     ++figures_.flipped_attempts;
     if (from_sweep) ++figures_.flipped_from_sweep;
+    if (wide_search) ++figures_.flipped_wide_searched;
+    if (wide_search && why.empty()) ++figures_.flipped_wide_found;
     figures_.flipped_starts = r.starts;
     figures_.flipped_icp_s_max = std::max(figures_.flipped_icp_s_max, icp_s);
     if (why.empty()) {
@@ -1478,6 +1544,10 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     truth_.set_flip_request(*index, {truth_.believed_pose(*index, truth_.snapshot()),
                                      result.grasps.flip->face_down_stone});
     std::lock_guard lock(mutex_);
+    // No longer where Digitize set it down: the scan sweep after the turn is aimed at the flip
+    // request (a stone turned a second time was searched for at its put-back, 0.72 m from where
+    // the first turn had rolled it, and not found).
+    put_back_.erase(request.stone_id);
     last_flip_ = request.stone_id;
     last_flip_face_ = result.grasps.flip->face_down_stone;
     return out;

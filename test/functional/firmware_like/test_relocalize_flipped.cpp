@@ -5,8 +5,9 @@
 // the slew at which the fan passes where the stone lay, as MotionGoal::kScanSweep does) with the
 // returns recorded; relocalize_stone must find the stone by multi-start ICP, starting from where
 // it lay before the flip, within 5 cm / 5 deg of the simulator's pose, and the services must then
-// believe that estimate (not the truth) for it. A flip request where no stone lies (a fixed scan
-// of empty ground) gives kNotFound and no estimate. This test's thread is the simulation loop
+// believe that estimate (not the truth) for it; asked for 1.3 m from where it lies, it is found
+// among the sweep's detections. A flip request where no stone lies (a fixed scan of empty
+// ground) gives kNotFound and no estimate. This test's thread is the simulation loop
 // (lockstep, as in `drystone simulate`; simulated time, no sleeps).
 #include <gtest/gtest.h>
 
@@ -227,6 +228,27 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
             << " m, " << angle_deg(*estimate, turned) << " deg, fitness min "
             << f.flipped_fitness_min << ", ICP " << f.flipped_icp_s_max << " s\n";
 
+  // Rolled farther than the fit reaches: the same stone asked for 1.3 m from where it lies
+  // (radially away from the machine, on a fresh sweep). The fit where it "lay" fails; the
+  // detections of the sweep near there that no other stone explains are searched, and the stone
+  // is found at its true pose.
+  const model::Vector3 outwards =
+      (turned.translation() - rig.site.machine.site_T_base().translation())
+          .cwiseProduct(model::Vector3(1.0, 1.0, 0.0))
+          .normalized();
+  model::Transform far_off = before;
+  far_off.translation() += 1.3 * outwards;
+  rig.truth->set_flip_request(0, {far_off, face});
+  ASSERT_TRUE(rig.sweep(slew + 0.35, slew - 0.35));
+  EXPECT_EQ(rig.relocalize(id), tasks::ServiceStatus::kOk);
+  const auto found_far = rig.truth->loose_estimate(0);
+  ASSERT_TRUE(found_far.has_value());
+  EXPECT_LT((found_far->translation() - turned.translation()).norm(), 0.05);
+  EXPECT_LT(angle_deg(*found_far, turned), 5.0);
+  EXPECT_EQ(rig.world->figures().flipped_wide_searched, 1U);
+  EXPECT_EQ(rig.world->figures().flipped_wide_found, 1U);
+  EXPECT_EQ(rig.world->figures().flipped_found, 2U);
+
   // A flip request where no stone lies (stone 1's request moved to the other side of the cabin,
   // in the fan, nothing within 2 m; no new sweep: a fixed scan): not found, no estimate.
   const model::Transform site_T_base = rig.site.machine.site_T_base();
@@ -244,4 +266,6 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
   EXPECT_EQ(rig.relocalize(rig.heap->stone(1).id), tasks::ServiceStatus::kNotFound);
   EXPECT_FALSE(rig.truth->loose_estimate(1).has_value());
   EXPECT_EQ(rig.world->figures().flipped_not_found, 1U);
+  EXPECT_EQ(rig.world->figures().flipped_wide_searched, 2U);
+  EXPECT_EQ(rig.world->figures().flipped_wide_found, 1U);
 }

@@ -223,9 +223,11 @@ struct PerceptionFigures {
   std::size_t flipped_found{0};       ///< fits accepted (the estimate the planners then use)
   std::size_t flipped_not_found{0};   ///< no accepted fit: kNotFound, the stone is not planned on
   std::size_t flipped_from_sweep{0};  ///< attempts on a scan sweep's returns (else a fixed scan)
-  std::size_t flipped_starts{0};      ///< ICP starts of the last attempt
-  double flipped_fitness_min{0.0};    ///< of the accepted fits
-  double flipped_error_max_m{0.0};    ///< |found - true| of an accepted fit, largest
+  std::size_t flipped_wide_searched{0};  ///< not found where it lay: searched among the detections
+  std::size_t flipped_wide_found{0};     ///< ... and found there (counted in flipped_found too)
+  std::size_t flipped_starts{0};         ///< ICP starts of the last attempt
+  double flipped_fitness_min{0.0};       ///< of the accepted fits
+  double flipped_error_max_m{0.0};       ///< |found - true| of an accepted fit, largest
   double flipped_error_max_deg{0.0};
   double flipped_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
   bool survey_from_sweep{false};  ///< the survey ran on a sweep's returns (else a fixed scan)
@@ -270,9 +272,16 @@ struct SurveyGate {
 /// When a turned stone's multi-start ICP fit (relocalize_stone) is believed: converged (not
 /// ambiguous) with the perception fitness gate (RefinementParams::min_fitness), and its centre
 /// within max_offset_m of where the stone lay before the flip (the flip keeps the centre; the
-/// stone drops a few cm and may roll).
+/// stone drops a few cm and may roll). A stone not found there (it rolled farther: 0.84 m in
+/// a 12-stone run) is searched for among the objects the sweep saw within wide_search_m, xy, of
+/// where it lay that no other stone explains (within other_stone_m of another stone's believed
+/// centre), nearest first, at most wide_search_starts of them, each a multi-start ICP fit held
+/// to max_offset_m of its detection.
 struct FlippedGate {
   double max_offset_m{0.8};
+  double wide_search_m{2.0};
+  double other_stone_m{0.35};
+  std::size_t wide_search_starts{3};
 };
 
 /// When an in-grapple ICP fit is believed: near the planned grasp (the stone moves in the jaws
