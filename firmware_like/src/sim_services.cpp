@@ -2364,8 +2364,19 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       // 0.13-0.21 m above them.
       const bool putting_back = put_back_.count(request.stone_id) > 0;
       const planner::ArmQuery released = retreat->context;
-      const auto blocked_at_once = [](const std::string& why) {
-        return why.rfind("blocked at step 0 ", 0) == 0;
+      // Blocked at its first step by the ground or another stone: raising can clear it. Not
+      // by the stone itself (the opened jaws in its points rise with it: a 40-stone run raised
+      // one 0.30 m in vain before it took the planner's set-down).
+      const std::string itself = "vs stone " + request.stone_id;
+      const auto by_itself = [&itself](const std::string& why) {
+        for (auto at = why.find(itself); at != std::string::npos; at = why.find(itself, at + 1)) {
+          const std::size_t end = at + itself.size();
+          if (end == why.size() || why[end] == ' ' || why[end] == ')') return true;
+        }
+        return false;
+      };
+      const auto blocked_at_once = [&by_itself](const std::string& why) {
+        return why.rfind("blocked at step 0 ", 0) == 0 && !by_itself(why);
       };
       std::string why, message;
       std::vector<model::JointVector> down, back;
