@@ -432,6 +432,18 @@ std::optional<std::pair<model::Stone, model::Transform>> survey_proxy(
   }
 }
 
+// Resting on the terrain: `pose` moved vertically until the stone's lowest vertex is at the
+// terrain height under it.
+void rest_on_terrain(const model::Stone& stone, const model::Heightfield& terrain,
+                     model::Transform& pose) {
+  double lift = -std::numeric_limits<double>::infinity();
+  for (const auto& v : stone.mesh.vertices) {
+    const model::Vector3 p = pose * v;
+    lift = std::max(lift, terrain.height_at(p.x(), p.y()) - p.z());
+  }
+  if (std::isfinite(lift)) pose.translation().z() += lift;
+}
+
 }  // namespace
 
 model::PointCloud SimWorldService::stone_scene(const model::PointCloud& site_points,
@@ -983,15 +995,7 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     else if (d.dot(down) < 0.0)
       prior.linear() = Eigen::AngleAxisd(M_PI, model::Vector3::UnitX()) * prior.linear();
   }
-  {
-    // Resting on the terrain: the lowest vertex at the terrain height under it.
-    double lift = -std::numeric_limits<double>::infinity();
-    for (const auto& v : stone.mesh.vertices) {
-      const model::Vector3 p = prior * v;
-      lift = std::max(lift, terrain_.height_at(p.x(), p.y()) - p.z());
-    }
-    if (std::isfinite(lift)) prior.translation().z() += lift;
-  }
+  rest_on_terrain(stone, terrain_, prior);
   std::optional<LidarScan> scan;
   bool from_sweep = false;
   {
@@ -1058,12 +1062,7 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
       if (cancel.cancelled()) break;
       model::Transform at = prior;
       at.translation() = model::Vector3(c.x(), c.y(), prior.translation().z());
-      double lift = -std::numeric_limits<double>::infinity();
-      for (const auto& v : stone.mesh.vertices) {
-        const model::Vector3 p = at * v;
-        lift = std::max(lift, terrain_.height_at(p.x(), p.y()) - p.z());
-      }
-      if (std::isfinite(lift)) at.translation().z() += lift;
+      rest_on_terrain(stone, terrain_, at);
       const model::PointCloud near =
           stone_scene(scan->site_points, stone, at.translation(), flipped_params_, kFlippedVoxelM);
       auto fit = perception::refine_in_map(stone, at, near, others,
