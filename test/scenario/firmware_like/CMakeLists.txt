@@ -14,13 +14,15 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # 12 stones, 7 required: 8 placed with the simulator's meshes (session 7); with the spin-scan
 # reconstructions 6 (session 8, then the placement planner found nothing stable), 9 since the
 # planner reconciles the as-built model in physics (session 9), 10 in session 10 (reconstruction
-# volumes now within -4.6 to +0.7 %), 11 in session 12, 10 in session 13, 9 in session 14. FAILS
-# today all the same: session 14's run shifted two wall stones by 8.7 and 10 cm (a carry that hit
-# one before its guard stopped it, and a grasp approach), dragged a released stone 26 cm on the
-# retreat and reconstructed one stone 13 % short (see docs/status.md). Session 20: 11 placed, one
+# volumes now within -4.6 to +0.7 %), 11 in session 12, 10 in session 13, 9 in session 14. It
+# failed all the same until session 23: session 14's run shifted two wall stones by 8.7 and 10 cm
+# (a carry that hit one before its guard stopped it, and a grasp approach), dragged a released
+# stone 26 cm on the retreat and reconstructed one stone 13 % short (see docs/status.md). Session 20: 11 placed, one
 # held 2.6 cm off its target rolled 1.17 m off the wall; session 21, with the controller's
 # robustness shift at 3 cm: 7 placed, none moved after its release, wall shift 3.2 cm, but a
-# carry that met an obstacle pushed a wall stone 2.9 cm (machine_pushes not empty).
+# carry that met an obstacle pushed a wall stone 2.9 cm (machine_pushes not empty). Session 23
+# (put-backs raised clear of the ground, the sweep after a turn aimed at the flip request): PASSES,
+# 9 placed, no push, wall shift 1.1 cm, 8 of 8 turned stones found, 2604 s simulated, 13 min.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
@@ -36,7 +38,9 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # start (the jaws within the margin of the 7th stone); session 10 (lift before the rescan sweep)
 # 20 placed, then "limits: grapple_pitch" refused every grasp (fixed since); final wall not
 # stable; session 21: 0 placed, Digitize stuck at the 11th stone's put-back (the held stone met
-# the ground outside the guarded set-down, 22 safe stops); see docs/status.md.
+# the ground outside the guarded set-down, 22 safe stops); session 23 (e1539ac, put-backs
+# raised): 28 placed in 7879 s simulated, then nothing stable; 5 turned stones lost, 14 machine
+# pushes, stones released up to 0.84 m off rolled up to 3.2 m; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
