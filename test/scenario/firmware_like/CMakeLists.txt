@@ -1,7 +1,8 @@
 # `drystone simulate` end to end (Digitize's spin scans and reconstructions, in-grapple ICP, the
 # wall rescan and the turned stones' multi-start ICP on the simulated VLP-16s). The 6-stone run
 # takes about 6 min on 2 cores (fast set, the CI's small variant; 1468 s of machine time in
-# session 21, 6 of 6 placed); the 12-stone run is labelled long. Both
+# session 21, 6 of 6 placed; session 23: 5 of 6 in 1308 s, one set-down met an obstacle 0.19 m
+# above its release pose); the 12-stone run is labelled long. Both
 # check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
 # handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
