@@ -14,8 +14,9 @@ drystone_add_library(perception
     ${CMAKE_CURRENT_SOURCE_DIR}/src/refinement.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/scene_map.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/self_filter.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/src/visibility.cpp
   PUBLIC_DEPS drystone::model
-  PRIVATE_DEPS drystone::model_pcl ${PCL_LIBRARIES} yaml-cpp)
+  PRIVATE_DEPS drystone::raycast drystone::model_pcl ${PCL_LIBRARIES} yaml-cpp)
 target_include_directories(drystone_perception PRIVATE ${PCL_INCLUDE_DIRS})
 
 # drystone_perception_testing: a small VLP-16-like scanner over model::RayCaster, scene builders

@@ -66,10 +66,13 @@ void SimLidarFeed::end_step(hal::Time now, const model::JointVector& q, double o
       if ((pt.as_vector() - g.site_T_grapple.translation()).squaredNorm() <= r2)
         g.points_site.push_back(pt.as_vector());
     step.site_points = g.points_site;
+    step.ray_origins.clear();  // a spin recording keeps only the held stone's returns
     if (!g.points_site.empty()) sweep_.grapple_scans.push_back(std::move(g));
   }
   // One step's returns go into the sweep being recorded and into the requested scan alike.
   auto accumulate = [&](LidarScan& into, hal::Time since) {
+    for (const auto& o : step.ray_origins)
+      into.ray_origins.push_back({o.first_point + into.site_points.size(), o.origin});
     into.site_points.append(step.site_points);
     into.packets += step.packets;
     into.returns += step.returns;
@@ -105,6 +108,9 @@ void SimLidarFeed::add_points(const std::vector<std::pair<std::size_t, sim::Vlp1
     sim::vlp16_points(decoded, points);
     const model::Transform site_T_sensor =
         site_T_base_ * machine_.base_T_sensor(machine_.sensor_mounts()[sensor], slew);
+    if (out.ray_origins.empty() ||
+        (out.ray_origins.back().origin - site_T_sensor.translation()).squaredNorm() > 0.0)
+      out.ray_origins.push_back({out.site_points.size(), site_T_sensor.translation()});
     for (const hal::LidarPoint& lp : points) {
       ++out.returns;
       const model::Vector3 local(lp.x, lp.y, lp.z);

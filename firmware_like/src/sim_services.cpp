@@ -166,6 +166,19 @@ bool SimGroundTruth::is_placed(std::size_t index) const {
   return std::find(placed_.begin(), placed_.end(), index) != placed_.end();
 }
 
+void SimGroundTruth::mark_lost(std::size_t index, bool lost) {
+  std::lock_guard lock(mutex_);
+  if (lost)
+    lost_.insert(index);
+  else
+    lost_.erase(index);
+}
+
+bool SimGroundTruth::is_lost(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  return lost_.count(index) > 0;
+}
+
 bool SimGroundTruth::is_excluded(std::size_t index) const {
   std::lock_guard lock(mutex_);
   return excluded_.count(index) > 0;
@@ -472,7 +485,7 @@ std::vector<perception::KnownStonePose> SimWorldService::stones_near(
     std::vector<std::shared_ptr<const model::Stone>>& pinned) const {
   std::vector<perception::KnownStonePose> others;
   for (std::size_t k = 0; k < truth_.stones().size(); ++k) {
-    if (k == index) continue;
+    if (k == index || truth_.is_lost(k)) continue;
     const model::Transform pose = truth_.believed_pose(k, snapshot);
     if ((pose.translation() - centre).head<2>().norm() < 4.0) {
       pinned.push_back(truth_.model(k));
@@ -813,6 +826,7 @@ tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
   std::vector<std::shared_ptr<const model::Stone>> placed_models;
   std::vector<physics::PlacedStone> placed;
   for (std::size_t i : truth_.placed()) {
+    if (truth_.is_lost(i)) continue;  // gone from the wall, where to unknown
     placed_models.push_back(truth_.model(i));
     placed.push_back({placed_models.back().get(), truth_.believed_pose(i, snap)});
   }
@@ -890,9 +904,14 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   }
   if (scan->site_points.empty()) scan = lidar_->request_scan(scan_s_, cancel);
   if (!scan) return tasks::ServiceStatus::kCancelled;
+  // The raw returns and their origins are the rays of the free-space evidence; the fits take
+  // 2 cm voxel means.
+  const model::PointCloud returns = scan->site_points;
   scan->site_points = voxel_means(scan->site_points, 0.02);
   const auto snap = truth_.snapshot();
-  std::vector<std::size_t> order = truth_.placed();
+  std::vector<std::size_t> order;
+  for (std::size_t i : truth_.placed())
+    if (!truth_.is_lost(i)) order.push_back(i);
   std::reverse(order.begin(), order.end());
   // The placed stones' models (pinned for the fits) and, for the error figures only, the
   // simulator's poses in the models' frames (GROUND TRUTH).
@@ -902,8 +921,14 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
     models[i] = truth_.model(i);
     truth_pose[i] = truth_.true_model_pose(i, snap);
   }
-  std::size_t refined = 0, not_seen = 0, rolled_checked = 0, rolled_found = 0;
+  std::size_t refined = 0, not_seen = 0, rolled_checked = 0, rolled_found = 0, kept_unseen = 0,
+              moved_refused = 0;
+  std::vector<std::string> lost;
   double error_m = 0.0, error_deg = 0.0;
+  const auto evidence_text = [](const perception::ViewEvidence& e) {
+    return fmt::format("{}: {} rays on it, {} through, {} short", perception::to_string(e.verdict),
+                       e.rays_on_surface, e.rays_through, e.rays_short);
+  };
   for (std::size_t i : order) {
     if (cancel.cancelled()) return tasks::ServiceStatus::kCancelled;
     std::optional<model::Transform> prior = truth_.estimate(i);
@@ -914,37 +939,90 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
       if (k != i) others.push_back({models[k].get(), truth_.believed_pose(k, snap)});
     auto r = perception::refine_in_map(*models[i], *prior, scan->site_points, others,
                                        perception::OrientationPrior::kKnown, wall_params_);
-    // A stone that rolled or turned after its release (0.33 m and about 80 deg in one 40-stone
-    // run) is not where its estimate says: the fit from there either fails or moves far from
-    // it, and an orientation-known ICP then latches onto a wrong pose (it did, at fitness 0.8+,
-    // and the planner planned on that phantom from then on). Then the stone is searched for as
-    // a turned stone is: multi-start ICP with the orientation unknown, the better fit kept.
     const double moved_m = (r.pose.translation() - prior->translation()).norm();
     const double turned_deg = rotation_deg(r.pose, *prior);
+    const auto error_text = [&](const model::Transform& pose) {
+      return fmt::format("error {:.3f} m / {:.1f} deg",
+                         (pose.translation() - truth_pose[i].translation()).norm(),
+                         rotation_deg(pose, truth_pose[i]));
+    };
     if (!r.ok() || moved_m > kRolledOffM || turned_deg > kRolledOffDeg) {
+      // A stone that rolled or turned after its release (0.33 m and about 80 deg in one 40-stone
+      // run) is not where its estimate says: the fit from there fails or moves far. But a fit
+      // also fails on a stone the stones laid since cover, and an orientation-free search there
+      // latched onto the neighbours' leftover points (session 23's 40-stone run: 9 of 9 such
+      // searches took a pose 0.15-2.3 m from the truth, and the planner built on the phantoms).
+      // So the rays decide: only an estimate they contradict is searched for, and only a pose
+      // they confirm replaces it.
+      const auto at_prior =
+          perception::view_evidence(*models[i], *prior, returns, scan->ray_origins, view_params_);
+      const bool gone = at_prior.verdict == perception::ViewVerdict::kContradicted;
+      if (!r.ok() && !gone) {
+        ++kept_unseen;
+        ++not_seen;
+        spdlog::debug("rescan: {} not refined ({}); the rays at its estimate say {}: kept",
+                      models[i]->id, r.message, evidence_text(at_prior));
+        continue;
+      }
+      const auto credible = [&](const perception::RefinementResult& fit, const char* what) {
+        const auto e =
+            perception::view_evidence(*models[i], fit.pose, returns, scan->ray_origins, view_params_);
+        const bool ok = e.verdict == perception::ViewVerdict::kSeen &&
+                        e.through_share() <= view_accept_through_share_;
+        if (!ok) {
+          ++moved_refused;
+          spdlog::info("rescan: {}: the {} ({:.3f} m / {:.1f} deg from the estimate, fitness "
+                       "{:.3f}) is refused, the rays say {}; {}",
+                       models[i]->id, what,
+                       (fit.pose.translation() - prior->translation()).norm(),
+                       rotation_deg(fit.pose, *prior), fit.fitness, evidence_text(e),
+                       error_text(fit.pose));
+        }
+        return ok;
+      };
+      std::optional<perception::RefinementResult> chosen;
+      if (r.ok() && credible(r, "first fit")) chosen = r;
       const auto wide =
           perception::refine_in_map(*models[i], r.ok() ? r.pose : *prior, scan->site_points, others,
                                     perception::OrientationPrior::kUnknown, flipped_params_);
       ++rolled_checked;
       if (wide.status == perception::RefinementStatus::kConverged &&
-          (!r.ok() || wide.fitness > r.fitness)) {
+          (!chosen || wide.fitness > chosen->fitness) && credible(wide, "multi-start fit")) {
         spdlog::info(
-            "rescan: {} moved since its last estimate ({:.3f} m / {:.1f} deg by the first fit): "
-            "multi-start ICP fitness {:.3f} against {:.3f}; error {:.3f} m / {:.1f} deg",
-            models[i]->id, moved_m, turned_deg, wide.fitness, r.fitness,
-            (wide.pose.translation() - truth_pose[i].translation()).norm(),
-            rotation_deg(wide.pose, truth_pose[i]));
-        r = wide;
+            "rescan: {} moved since its last estimate ({:.3f} m / {:.1f} deg by the first fit; "
+            "the rays at the estimate say {}): multi-start ICP fitness {:.3f} against {:.3f}; {}",
+            models[i]->id, moved_m, turned_deg, evidence_text(at_prior), wide.fitness, r.fitness,
+            error_text(wide.pose));
+        chosen = wide;
         ++rolled_found;
       }
+      if (!chosen) {
+        ++not_seen;
+        if (gone) {
+          // Gone from where the as-built model had it and nowhere the rays confirm: the wall no
+          // longer counts on it (plans, scenes, the other stones' fits).
+          truth_.mark_lost(i);
+          lost.push_back(models[i]->id);
+          spdlog::warn(
+              "rescan: {} is not where the as-built model had it (the rays say {}) and no fit "
+              "near there is confirmed: lost from the wall, no longer planned on (the simulator "
+              "has it {:.3f} m from that estimate)",
+              models[i]->id, evidence_text(at_prior),
+              (prior->translation() - truth_pose[i].translation()).norm());
+        } else {
+          spdlog::debug("rescan: {}: no moved pose confirmed, the rays at the estimate say {}: "
+                        "kept", models[i]->id, evidence_text(at_prior));
+        }
+        continue;
+      }
+      r = *chosen;
     }
     if (r.ok()) {
       ++refined;
       truth_.set_estimate(i, r.pose);
       error_m = std::max(error_m, (r.pose.translation() - truth_pose[i].translation()).norm());
       error_deg = std::max(error_deg, rotation_deg(r.pose, truth_pose[i]));
-      spdlog::debug("rescan: {} refined: {} (error {:.3f} m)", models[i]->id, r.message,
-                    (r.pose.translation() - truth_pose[i].translation()).norm());
+      spdlog::debug("rescan: {} refined: {} ({})", models[i]->id, r.message, error_text(r.pose));
     } else {
       ++not_seen;
       spdlog::debug("rescan: {} not refined: {}", models[i]->id, r.message);
@@ -952,15 +1030,19 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   }
   spdlog::info(
       "wall rescan ({:.1f} s of returns): {} points (2 cm voxels) of {} returns; {} of {} "
-      "placed stones refined (largest error {:.3f} m, {:.1f} deg), {} not in view",
+      "placed stones refined (largest error {:.3f} m, {:.1f} deg), {} not in view ({} kept where "
+      "the rays do not contradict them, {} moved poses refused by the rays, {} lost)",
       scan->duration_s, scan->site_points.size(), scan->returns, refined, order.size(), error_m,
-      error_deg, not_seen);
+      error_deg, not_seen, kept_unseen, moved_refused, lost.size());
   std::lock_guard lock(mutex_);
   ++figures_.wall_rescans;
   figures_.wall_refined += refined;
   figures_.wall_not_seen += not_seen;
   figures_.wall_multistart += rolled_checked;
   figures_.wall_multistart_taken += rolled_found;
+  figures_.wall_kept_unseen += kept_unseen;
+  figures_.wall_moved_refused += moved_refused;
+  figures_.wall_lost_ids.insert(figures_.wall_lost_ids.end(), lost.begin(), lost.end());
   figures_.wall_error_max_m = std::max(figures_.wall_error_max_m, error_m);
   figures_.wall_error_max_deg = std::max(figures_.wall_error_max_deg, error_deg);
   return tasks::ServiceStatus::kOk;
@@ -1466,6 +1548,8 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
   state.site_T_base = site_T_base_;
   state.terrain = terrain_;
   for (std::size_t i = 0; i < truth_.stones().size() && with_stones; ++i) {
+    // A lost stone's estimate is where the rays showed it is not; where it went is unknown.
+    if (truth_.is_lost(i)) continue;
     const auto model = truth_.model(i);
     state.stones.push_back({model->id, model->mesh, truth_.believed_pose(i, snap),
                             model->density_kg_m3, truth_.is_placed(i)});

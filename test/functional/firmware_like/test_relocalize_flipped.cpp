@@ -164,10 +164,18 @@ struct Rig {
   }
   // Runs relocalize_stone on a worker while this thread steps the simulator for its scans.
   tasks::ServiceStatus relocalize(const std::string& id) {
+    return on_worker([&] { return world->relocalize_stone(id, tasks::CancellationToken{}); });
+  }
+  // The wall rescan (Relocalize) of the placed stones, on the last sweep.
+  tasks::ServiceStatus rescan_wall() {
+    return on_worker([&] { return world->relocalize("", tasks::CancellationToken{}); });
+  }
+  template <class Call>
+  tasks::ServiceStatus on_worker(Call call) {
     std::atomic<bool> done{false};
     tasks::ServiceStatus status{tasks::ServiceStatus::kFailed};
     std::thread worker([&] {
-      status = world->relocalize_stone(id, tasks::CancellationToken{});
+      status = call();
       done = true;
     });
     while (!done) {
@@ -268,4 +276,59 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
   EXPECT_EQ(rig.world->figures().flipped_not_found, 1U);
   EXPECT_EQ(rig.world->figures().flipped_wide_searched, 2U);
   EXPECT_EQ(rig.world->figures().flipped_wide_found, 1U);
+}
+
+// The wall rescan asks the rays before it searches (perception/visibility.hpp). Narrated: stone 0
+// is taken as placed in the wall and the cabin sweeps the fan across it.
+//  1. Believed where it lies: refined there, no search.
+//  2. Believed 2.5 m farther out, on bare ground in the fan: the fit there finds nothing, the
+//     rays to that ground went through where the stone should be, so it is searched for; no
+//     confirmed pose near there, so it is lost from the wall and no longer planned on.
+//  3. Stone 1, believed 5 m above where it lies, higher than the LiDARs: no ray with a return
+//     passes there, so the fit finds nothing and the rays say nothing, and its estimate is kept
+//     without a search (a stone covered by the stones laid on it is the same case).
+TEST(WallRescan, SearchesOnlyWhereTheRaysContradictTheEstimateAndLosesAStoneNoPoseIsConfirmedFor) {
+  Rig rig;
+  rig.start(0.0);
+  const model::Vector3 at = rig.heap->stone_pose(0).translation();
+  const double slew = slew_towards(rig.machine, rig.site.machine.site_T_base(), at);
+  rig.start(slew - 0.35);
+  ASSERT_TRUE(rig.activate());
+  ASSERT_TRUE(rig.sweep(slew - 0.35, slew + 0.35));
+
+  const model::Transform lies = rig.heap->stone_pose(0);
+  rig.truth->mark_placed(0);
+  rig.truth->set_estimate(0, lies);
+  EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
+  auto f = rig.world->figures();
+  EXPECT_EQ(f.wall_refined, 1U);
+  EXPECT_EQ(f.wall_multistart, 0U);
+  EXPECT_TRUE(f.wall_lost_ids.empty());
+  ASSERT_TRUE(rig.truth->estimate(0).has_value());
+  EXPECT_LT((rig.truth->estimate(0)->translation() - lies.translation()).norm(), 0.03);
+
+  const model::Vector3 outwards =
+      (lies.translation() - rig.site.machine.site_T_base().translation())
+          .cwiseProduct(model::Vector3(1.0, 1.0, 0.0))
+          .normalized();
+  model::Transform gone = lies;
+  gone.translation() += 2.5 * outwards;
+  rig.truth->set_estimate(0, gone);
+  EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
+  f = rig.world->figures();
+  EXPECT_EQ(f.wall_multistart, 1U);
+  ASSERT_EQ(f.wall_lost_ids.size(), 1U);
+  EXPECT_EQ(f.wall_lost_ids[0], rig.heap->stone(0).id);
+  EXPECT_TRUE(rig.truth->is_lost(0));
+
+  model::Transform behind = rig.heap->stone_pose(1);
+  behind.translation().z() += 5.0;
+  rig.truth->mark_placed(1);
+  rig.truth->set_estimate(1, behind);
+  EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
+  f = rig.world->figures();
+  EXPECT_EQ(f.wall_kept_unseen, 1U);
+  EXPECT_EQ(f.wall_multistart, 1U);  // no search for it; the lost stone 0 is skipped
+  EXPECT_FALSE(rig.truth->is_lost(1));
+  EXPECT_TRUE(rig.truth->estimate(1)->isApprox(behind));
 }

@@ -34,6 +34,7 @@
 #include "drystone/model/machine_model.hpp"
 #include "drystone/model/point_cloud.hpp"
 #include "drystone/perception/reconstruction.hpp"
+#include "drystone/perception/visibility.hpp"
 #include "drystone/sim/vlp16.hpp"
 #include "drystone/tasks/cancellation.hpp"
 
@@ -41,9 +42,12 @@ namespace drystone::firmware_like {
 
 struct LidarScan {
   model::PointCloud site_points;  ///< self-filtered returns, site frame
-  model::JointVector q{};         ///< the reported joints at the end of the scan
-  double opening_m{0.0};          ///< the reported jaw opening at the end of the scan
-  double duration_s{0.0};         ///< simulated time covered
+  /// Where each run of site_points was cast from (one entry per VLP-16 packet, the sensor's
+  /// site position at the step): the rays of the free-space evidence. Empty for spin recordings.
+  std::vector<perception::RayOrigin> ray_origins;
+  model::JointVector q{};  ///< the reported joints at the end of the scan
+  double opening_m{0.0};   ///< the reported jaw opening at the end of the scan
+  double duration_s{0.0};  ///< simulated time covered
   std::size_t packets{0};
   std::size_t returns{0};       ///< before filtering
   std::size_t dropped_self{0};  ///< on the machine (links, grapple, jaws)

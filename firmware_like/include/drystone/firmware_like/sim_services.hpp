@@ -93,6 +93,7 @@
 #include "drystone/model/stone.hpp"
 #include "drystone/perception/params.hpp"
 #include "drystone/perception/refinement.hpp"
+#include "drystone/perception/visibility.hpp"
 #include "drystone/planner/arm_kinematics.hpp"
 #include "drystone/planner/motion_planner.hpp"
 #include "drystone/planner/placement_planner.hpp"
@@ -150,6 +151,11 @@ class SimGroundTruth {
   std::vector<std::size_t> placed() const;  ///< in placement order
   bool is_placed(std::size_t index) const;
   bool is_excluded(std::size_t index) const;
+  /// A placed stone the wall rescan found gone from its estimate (the rays went through it) and
+  /// found nowhere credible: it stays counted as placed, but the as-built model, the planning
+  /// scenes and the other stones' fits no longer count on it, and later rescans skip it.
+  void mark_lost(std::size_t index, bool lost = true);
+  bool is_lost(std::size_t index) const;
 
   // ---- what the controller knows (plans and perception), apart from the truth ----
   /// The grasp the pick-and-place plan uses (grapple_T_stone) and the placement it aims at.
@@ -191,6 +197,7 @@ class SimGroundTruth {
   Snapshot snapshot_;
   std::vector<std::size_t> placed_;
   std::set<std::size_t> excluded_;
+  std::set<std::size_t> lost_;
   std::map<std::string, model::Transform> planned_grasp_, target_, measured_grasp_;
   std::map<std::size_t, model::Transform> estimate_;
   std::map<std::size_t, model::Transform> loose_estimate_;
@@ -217,7 +224,15 @@ struct PerceptionFigures {
   std::size_t placed_not_seen{0};  ///< placed stones never refined: their pose is the truth's
   std::size_t wall_multistart{0};  ///< rescan fits far from the estimate: searched by multi-start
   std::size_t wall_multistart_taken{0};  ///< ... whose multi-start fit was better and kept
-  double wall_error_max_m{0.0};          ///< |refined - true| of a placed stone, largest
+  /// Fits that failed where the rays did not contradict the estimate (covered by the stones laid
+  /// since, or out of the sweep): the estimate was kept without a search.
+  std::size_t wall_kept_unseen{0};
+  /// Moved poses (a far first fit or a multi-start fit) refused because the rays did not confirm
+  /// them (kSeen with at most 20 % of the rays that reached them going through them).
+  std::size_t wall_moved_refused{0};
+  /// Placed stones the rays showed gone from their estimate and no credible fit found: lost.
+  std::vector<std::string> wall_lost_ids;
+  double wall_error_max_m{0.0};  ///< |refined - true| of a placed stone, largest
   double wall_error_max_deg{0.0};
   std::size_t flipped_attempts{0};    ///< relocalize_stone calls on the LiDAR data
   std::size_t flipped_found{0};       ///< fits accepted (the estimate the planners then use)
@@ -365,6 +380,11 @@ class SimWorldService final : public tasks::WorldService {
   perception::RefinementParams wall_params_;
   perception::RefinementParams flipped_params_;
   FlippedGate flipped_gate_;
+  /// Free-space evidence of the wall rescan (perception/visibility.hpp): a moved pose is taken
+  /// only if the rays confirm it, and a failed fit searches only where they contradict the
+  /// estimate.
+  perception::ViewEvidenceParams view_params_;
+  double view_accept_through_share_{0.2};
   std::size_t sweep_used_{0};  ///< the last SimLidarFeed sweep a perception step consumed
   /// The survey's cluster of each stone it detected (simulator index), site frame, with the
   /// points around it that lie on no detection (the ground), for the ICP's own ground fit.
