@@ -1,5 +1,6 @@
 #include "drystone/planner/grasp_planner.hpp"
 
+#include "drystone/model/assert.hpp"
 #include "drystone/model/stone.hpp"
 
 #include <algorithm>
@@ -157,6 +158,62 @@ Transform resting_pose(const model::TriangleMesh& mesh, const Transform& site_T_
     lift = std::max(lift, terrain.height_at(p.x(), p.y()) - p.z());
   }
   out.translation().z() += lift + gap;
+  return out;
+}
+
+RestingFacet settle_on_flat_ground(const physics::ConvexHull& hull, const Vector3& com,
+                                   const Vector3& down) {
+  DRYSTONE_DEMAND(!hull.empty(), "settle_on_flat_ground: empty hull");
+  DRYSTONE_DEMAND(down.allFinite() && down.norm() > 1e-12,
+                  "settle_on_flat_ground: down must be finite and non-zero");
+  const Vector3 d = down.normalized();
+  std::size_t face = 0;
+  for (std::size_t f = 1; f < hull.faces.size(); ++f)
+    if (hull.faces[f].normal.dot(d) > hull.faces[face].normal.dot(d)) face = f;
+  RestingFacet out;
+  std::vector<bool> visited(hull.faces.size(), false);
+  // Each tip lowers the centre of mass, so the walk ends; `visited` guards against round-off.
+  for (;;) {
+    visited[face] = true;
+    const physics::HullFace& f = hull.faces[face];
+    const Vector3 p = com - (f.normal.dot(com) - f.offset) * f.normal;
+    // Signed distance of p inside each edge (the polygon runs counter-clockwise about the
+    // outward normal): the most negative edge is the one the stone tips over.
+    double worst = std::numeric_limits<double>::infinity();
+    std::size_t worst_edge = 0;
+    const std::size_t n = f.vertices.size();
+    for (std::size_t e = 0; e < n; ++e) {
+      const Vector3& a = hull.vertices[f.vertices[e]];
+      const Vector3& b = hull.vertices[f.vertices[(e + 1) % n]];
+      const Vector3 edge = b - a;
+      const double length = edge.norm();
+      if (length < 1e-12) continue;
+      const double inside = edge.cross(p - a).dot(f.normal) / length;
+      if (inside < worst) {
+        worst = inside;
+        worst_edge = e;
+      }
+    }
+    out.normal = f.normal;
+    out.com_height_m = f.offset - f.normal.dot(com);
+    out.stability_margin_m = worst;
+    if (worst >= 0.0) break;
+    // The facet across the edge (a, b): it holds b -> a in its own order.
+    const std::uint32_t a = f.vertices[worst_edge], b = f.vertices[(worst_edge + 1) % n];
+    std::optional<std::size_t> next;
+    for (std::size_t g = 0; g < hull.faces.size() && !next; ++g) {
+      if (g == face) continue;
+      const auto& v = hull.faces[g].vertices;
+      for (std::size_t k = 0; k < v.size(); ++k)
+        if (v[k] == b && v[(k + 1) % v.size()] == a) {
+          next = g;
+          break;
+        }
+    }
+    if (!next || visited[*next]) break;
+    face = *next;
+    ++out.tips;
+  }
   return out;
 }
 
@@ -387,7 +444,12 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
     return result;
   }
 
-  // ---- 3. flip: lay the stone on another canonical face and retry the place-feasible grasps ----
+  // ---- 3. flip: lay the stone on another face and retry the place-feasible grasps ----
+  // A side asked for must be one the stone stays on: laid on an arbitrary canonical face it
+  // often tips onto a neighbour (session 23: 5 of 16 turns in a 40-stone run ended 40-120 deg
+  // from the side asked for, and the stone was asked to turn again or lost). So each canonical
+  // direction is settled on the hull (settle_on_flat_ground) and the facet it comes to rest on
+  // is what is asked for; the facet names the nearest canonical side for the operator.
   struct Face {
     Vector3 dir;
     const char* name;
@@ -396,13 +458,21 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
   std::vector<Face> faces;
   const Vector3 down_now = pick_pose.linear().transpose() * -Vector3::UnitZ();
   const char* names[6] = {"+x", "-x", "+y", "-y", "+z", "-z"};
+  const physics::ConvexHull hull = physics::compute_convex_hull(stone.mesh);
+  const Vector3 lying_on = settle_on_flat_ground(hull, com, down_now).normal;
   for (int i = 0; i < 6; ++i) {
     Vector3 d = Vector3::Zero();
     d[i / 2] = (i % 2 == 0) ? 1.0 : -1.0;
     if (d.dot(down_now) > 0.7) continue;  // the face it already lies on
-    double h = -std::numeric_limits<double>::infinity();
-    for (const auto& v : stone.mesh.vertices) h = std::max(h, (v - com).dot(d));
-    faces.push_back({d, names[i], h});
+    const RestingFacet rest = settle_on_flat_ground(hull, com, d);
+    if (rest.normal.dot(lying_on) > 0.999 || rest.normal.dot(down_now) > 0.95) continue;
+    const bool seen = std::any_of(faces.begin(), faces.end(),
+                                  [&](const Face& f) { return f.dir.dot(rest.normal) > 0.999; });
+    if (seen) continue;
+    Eigen::Index axis = 0;
+    rest.normal.cwiseAbs().maxCoeff(&axis);
+    const int nearest = 2 * int(axis) + (rest.normal[axis] < 0.0 ? 1 : 0);
+    faces.push_back({rest.normal, names[nearest], rest.com_height_m});
   }
   std::stable_sort(faces.begin(), faces.end(),
                    [](const Face& a, const Face& b) { return a.com_height < b.com_height; });

@@ -137,6 +137,39 @@ TEST(GraspPlanner, AStoneLyingOnItsOnlyGraspableFacesNeedsAFlipAndTheFlipResolve
   EXPECT_EQ(after.status, GraspStatus::kOk) << after.message;
 }
 
+TEST(SettleOnFlatGround, ABoxStaysOnEveryFaceItIsLaidOn) {
+  const auto hull = physics::make_box_hull(model::Vector3(0.5, 0.3, 0.2));
+  for (int i = 0; i < 6; ++i) {
+    model::Vector3 d = model::Vector3::Zero();
+    d[i / 2] = (i % 2 == 0) ? 1.0 : -1.0;
+    const auto rest = settle_on_flat_ground(hull, model::Vector3::Zero(), d);
+    EXPECT_GT(rest.normal.dot(d), 1.0 - 1e-9) << i;
+    EXPECT_EQ(rest.tips, 0u);
+    EXPECT_NEAR(rest.com_height_m, std::abs(model::Vector3(0.5, 0.3, 0.2).dot(d)), 1e-9);
+    EXPECT_GT(rest.stability_margin_m, 0.19);
+  }
+  // Laid tilted (down 20 deg off -z), it lands on the bottom face all the same.
+  const auto tilted = settle_on_flat_ground(hull, model::Vector3::Zero(),
+                                            model::Vector3(std::sin(0.35), 0.0, -std::cos(0.35)));
+  EXPECT_GT(-tilted.normal.z(), 1.0 - 1e-9);
+}
+
+TEST(SettleOnFlatGround, ALeaningBlockStoodOnItsSmallEndTipsOntoItsSlantedSide) {
+  // Narrated: a 0.2 m square column leaning 45 deg (its top 1 m over in x) stood on its end: its
+  // centre of mass (0.6, 0.1, 0.5) is 0.4 m beyond the end's edge, so it tips over that edge onto
+  // the slanted side x - z = 0.2, whose outward normal is (1, 0, -1) / sqrt 2, and stays there.
+  const std::vector<model::Vector3> corners{{0, 0, 0},   {0.2, 0, 0}, {0.2, 0.2, 0}, {0, 0.2, 0},
+                                            {1.0, 0, 1}, {1.2, 0, 1}, {1.2, 0.2, 1}, {1.0, 0.2, 1}};
+  const auto hull = physics::compute_convex_hull(corners);
+  const model::Vector3 com(0.6, 0.1, 0.5);
+  const auto rest = settle_on_flat_ground(hull, com, -model::Vector3::UnitZ());
+  EXPECT_EQ(rest.tips, 1u);
+  EXPECT_NEAR(rest.normal.x(), std::sqrt(0.5), 1e-9);
+  EXPECT_NEAR(rest.normal.z(), -std::sqrt(0.5), 1e-9);
+  EXPECT_NEAR(rest.com_height_m, 0.1 * std::sqrt(0.5), 1e-9);
+  EXPECT_GE(rest.stability_margin_m, 0.0);
+}
+
 TEST(GraspPlanner, BadRequestsGiveClearStatuses) {
   auto state =
       one_stone_state(box_stone("s", 1.0, 0.7, 0.5), testing::yaw_rotation(0.0), -2.0, 5.0);

@@ -39,6 +39,7 @@
 
 #include "drystone/model/geometry.hpp"
 #include "drystone/model/joints.hpp"
+#include "drystone/physics/convex_hull.hpp"
 #include "drystone/planner/arm_kinematics.hpp"
 #include "drystone/planner/planning_scene.hpp"
 
@@ -124,5 +125,23 @@ std::vector<ConvexShape> grapple_shapes(const model::MachineModel& machine, doub
 model::Transform resting_pose(const model::TriangleMesh& mesh, const model::Transform& site_T_stone,
                               const model::Vector3& face_down, const model::Heightfield& terrain,
                               double gap = 0.005);
+
+/// Where a stone laid on flat ground with `down` (stone frame) pointing down comes to rest: the
+/// facet of its convex hull it settles on, by quasi-static toppling. The support facet is the
+/// one whose outward normal is closest to `down`; while the centre of mass, projected onto that
+/// facet, lies outside it, the stone tips over the edge it lies farthest beyond onto the facet
+/// across that edge. Dynamics (a roll carried on by momentum) and uneven ground are not
+/// modelled. Frames: stone frame throughout; metres.
+struct RestingFacet {
+  model::Vector3 normal{model::Vector3::Zero()};  ///< the facet's outward normal: lay this down
+  double com_height_m{0.0};  ///< height of the centre of mass above the facet's plane
+  double stability_margin_m{
+      0.0};             ///< distance of the projected centre inside the facet (< 0: not stable)
+  std::size_t tips{0};  ///< edges tipped over from the first support facet
+};
+/// DEMAND: the hull is not empty and `down` is finite and non-zero.
+RestingFacet settle_on_flat_ground(const physics::ConvexHull& hull,
+                                   const model::Vector3& center_of_mass,
+                                   const model::Vector3& down);
 
 }  // namespace drystone::planner
