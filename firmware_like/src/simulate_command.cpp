@@ -36,6 +36,7 @@
 #include "drystone/physics/settle.hpp"
 #include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
+#include "drystone/planner/wall_geometry.hpp"
 #include "drystone/planner/wall_metrics.hpp"
 
 #include <spdlog/spdlog.h>
@@ -51,6 +52,10 @@
 
 namespace drystone::firmware_like {
 namespace {
+
+// A placed stone that ends farther than this from its planned pose is counted as fallen, not
+// placed (releases land within ~8 cm; the planner's own settle check allows 15 cm).
+constexpr double kLeftItsPlaceM = 0.25;
 
 /// Debug (-v): where the jaws held the stone just before they opened, and whether the true stone
 /// (the simulator's mesh) and the controller's model of it (its reconstruction) stand at the
@@ -723,16 +728,30 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   std::vector<physics::PlacedStone> placed;
   std::vector<std::size_t> placed_index = truth.placed();
   for (std::size_t i : placed_index) placed.push_back({&stones[i], heap.stone_pose(i)});
-  for (auto& rec : records)  // keep only records of stones the world counts as placed
-    if (auto i = truth.index_of(rec.stone_id); i && truth.is_placed(*i))
-      report.placements.push_back(rec);
-  // How far each stone ended from where the planner put it (release, settling, nudges).
+  // Only records of stones the world counts as placed. A placed stone that left its place
+  // after the release (rolled out of the target volume, or came to rest more than
+  // kLeftItsPlaceM from where it was planned) is not counted as placed: it is listed in
+  // fell_after_placement, as `drystone plan` does. It still lies where it went, so the measured
+  // wall and the stability check keep it.
+  // placement_error: how far each stone ended from where the planner put it (release,
+  // settling, nudges), the fallen ones included.
+  const planner::WallGeometry wall_volume(site.wall, terrain);
   double placement_error = 0.0;
-  for (const auto& rec : report.placements)
-    if (auto i = truth.index_of(rec.stone_id))
-      placement_error =
-          std::max(placement_error,
-                   (heap.stone_pose(*i).translation() - rec.site_T_stone.translation()).norm());
+  for (auto& rec : records) {
+    const auto i = truth.index_of(rec.stone_id);
+    if (!i || !truth.is_placed(*i)) continue;
+    const model::Vector3 at = heap.stone_pose(*i).translation();
+    const double off_m = (at - rec.site_T_stone.translation()).norm();
+    placement_error = std::max(placement_error, off_m);
+    if (off_m > kLeftItsPlaceM || wall_volume.outside_distance(at) > 0.0) {
+      spdlog::warn("{} left its place after its release: it lies {:.2f} m from its planned pose{}",
+                   rec.stone_id, off_m,
+                   wall_volume.outside_distance(at) > 0.0 ? ", outside the wall" : "");
+      report.fell_after_placement.push_back(rec.stone_id);
+      continue;
+    }
+    report.placements.push_back(rec);
+  }
   double wall_shift = 0.0;
   Json wall_shifts = Json::array();  // stones that moved 2 cm or more after their placement
   for (const auto& [i, w] : wall_watch) {
@@ -818,13 +837,14 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
 
   const auto& mt = report.metrics;
   std::cout << fmt::format(
-      "placed {} of {} stones in {:.0f} s simulated ({:.0f} s wall clock); {} alerts; {} stones "
-      "disturbed; largest placement error {:.3f} m; wall height {:.2f} m; face deviation p95 "
-      "{:.3f} m; stable {}; stop: {}; "
+      "placed {} of {} stones ({} more left their place after the release) in {:.0f} s "
+      "simulated ({:.0f} s wall clock); {} alerts; {} stones disturbed; largest placement error "
+      "{:.3f} m; wall height {:.2f} m; face deviation p95 {:.3f} m; stable {}; stop: {}; "
       "outputs in {}\n",
-      placed.size(), n, hal::to_seconds(heap.now()), seconds_since(wall_start),
-      runtime.stats().alerts, disturbed_count, placement_error, mt.wall_height_m,
-      mt.face_deviation_m.p95, report.stability.stable ? "yes" : "no", report.stop_reason, o.out);
+      report.placements.size(), n, report.fell_after_placement.size(),
+      hal::to_seconds(heap.now()), seconds_since(wall_start), runtime.stats().alerts,
+      disturbed_count, placement_error, mt.wall_height_m, mt.face_deviation_m.p95,
+      report.stability.stable ? "yes" : "no", report.stop_reason, o.out);
 }
 
 }  // namespace
