@@ -1709,12 +1709,21 @@ planner::Trajectory chain(std::vector<planner::TrajectorySegment> segments) {
 // A straight grapple line from `from` to `to` (site frame): IK every 1 cm seeded by the previous
 // point, continuous (ArmKinematics::cost <= 0.5 s per step) and valid in `context` at every point.
 // When it stops early, the valid prefix is kept if it is at least `min_fraction` of the line.
+// Where a straight line of ik_line was blocked: the step (-1: not blocked by a collision) and
+// what it met.
+struct LineBlock {
+  int step{-1};
+  planner::CollisionReport report;
+};
+
 std::vector<model::JointVector> ik_line(const planner::PlanningScene& scene,
                                         const planner::ArmKinematics& kin,
                                         const model::Transform& base_T_site,
                                         planner::ArmQuery context, model::JointVector seed,
                                         const model::Transform& from, const model::Transform& to,
-                                        double min_fraction, std::string& why) {
+                                        double min_fraction, std::string& why,
+                                        LineBlock* block = nullptr) {
+  if (block) *block = {};
   const double length = (to.translation() - from.translation()).norm();
   const int steps = std::max(1, static_cast<int>(std::ceil(length / 0.01)));
   const Eigen::Quaterniond r0(from.linear()), r1(to.linear());
@@ -1734,6 +1743,7 @@ std::vector<model::JointVector> ik_line(const planner::PlanningScene& scene,
     if (const auto r = scene.check(context); r.collision) {
       why = "blocked at step " + std::to_string(k) + " of " + std::to_string(steps) + " (" +
             r.what + ")";
+      if (block) *block = {k, r};
       break;
     }
     q.push_back(*sol);
@@ -2450,16 +2460,11 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       // Blocked at its first step by the ground or another stone: raising can clear it. Not
       // by the stone itself (the opened jaws in its points rise with it: a 40-stone run raised
       // one 0.30 m in vain before it took the planner's set-down).
-      const std::string itself = "vs stone " + request.stone_id;
-      const auto by_itself = [&itself](const std::string& why) {
-        for (auto at = why.find(itself); at != std::string::npos; at = why.find(itself, at + 1)) {
-          const std::size_t end = at + itself.size();
-          if (end == why.size() || why[end] == ' ' || why[end] == ')') return true;
-        }
-        return false;
-      };
-      const auto blocked_at_once = [&by_itself](const std::string& why) {
-        return why.rfind("blocked at step 0 ", 0) == 0 && !by_itself(why);
+      LineBlock block;
+      const auto blocked_at_once = [&block, &request] {
+        const auto& r = block.report;
+        return block.step == 0 &&
+               !(r.obstacle == planner::Obstacle::kStone && r.stone_id == request.stone_id);
       };
       std::string why, message;
       std::vector<model::JointVector> down, back;
@@ -2471,15 +2476,15 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         away.translation() -= settings_.motion.retreat_m * place.linear().col(2);
         back.clear();
         down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
-                       hover, 1.0, why);
+                       hover, 1.0, why, &block);
         if (down.empty()) {
           message = "set_down: " + why;
         } else {
           back = ik_line(*scene, kinematics_, base_T_site, released, down.front(), place, away, 0.4,
-                         why);
+                         why, &block);
           if (back.empty()) message = "retreat: " + why;
         }
-        if (!back.empty() || !blocked_at_once(why) || !putting_back ||
+        if (!back.empty() || !blocked_at_once() || !putting_back ||
             raised_m + 0.01 > settings_.set_down_raise_max_m + 1e-9)
           break;
         raised_m += 0.01;

@@ -325,7 +325,7 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
   const auto& limits = machine_->joint_limits();
   for (std::size_t i = 0; i < model::kJointCount; ++i) {
     if (!std::isfinite(query.q[i]) || !limits[i].within(query.q[i]))
-      return {true, "limits: " + std::string(model::kJointNames[i])};
+      return {true, "limits: " + std::string(model::kJointNames[i]), Obstacle::kJointLimits, {}};
   }
   const auto poses = machine_->forward_kinematics(query.q, query.opening);
   const auto& terrain = state_.terrain;
@@ -347,7 +347,7 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
       for (const auto& v : shape.vertices) {
         const Vector3 p = pose * v;
         if (p.z() < terrain.height_at(p.x(), p.y()) + margin)
-          return {true, link_name + " vs terrain"};
+          return {true, link_name + " vs terrain", Obstacle::kTerrain, {}};
       }
     }
     // stones
@@ -363,12 +363,14 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
         for (const auto& p : samples_[j]) {
           if ((p - c).squaredNorm() > r * r) continue;
           if (convex_contains(shape, stone_T_shape, p, margin))
-            return {true, link_name + " vs stone " + state_.stones[j].id + " (points)"};
+            return {true, link_name + " vs stone " + state_.stones[j].id + " (points)",
+                    Obstacle::kStone, state_.stones[j].id};
         }
         continue;
       }
       if (convex_intersect(shape, pose, hulls_[j], state_.stones[j].site_T_stone, margin))
-        return {true, link_name + " vs stone " + state_.stones[j].id};
+        return {true, link_name + " vs stone " + state_.stones[j].id, Obstacle::kStone,
+                state_.stones[j].id};
     }
   }
   // self-collision: grapple parts and the distal arm vs the cabin and undercarriage
@@ -380,20 +382,24 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
       if (lb != MachineLink::kBase && lb != MachineLink::kCabin) continue;
       if (convex_intersect(link_shapes_[a], site_T_shape[a], link_shapes_[b], site_T_shape[b],
                            margin))
-        return {true, std::string(model::name(la)) + " vs " + std::string(model::name(lb))};
+        return {true,
+                std::string(model::name(la)) + " vs " + std::string(model::name(lb)),
+                Obstacle::kMachine,
+                {}};
     }
   }
   // carried stone
   if (query.carried) {
     const std::size_t c = *query.carried;
-    if (c >= n_stones) return {true, "carried stone index out of range"};
+    if (c >= n_stones) return {true, "carried stone index out of range", Obstacle::kInvalid, {}};
     const Transform site_T_carried =
         state_.site_T_base * poses[model::index(MachineLink::kGrapple)] * query.grapple_T_carried;
     const auto& hull = hulls_[c];
     for (const auto& v : hull.vertices) {
       const Vector3 p = site_T_carried * v;
       if (p.z() < terrain.height_at(p.x(), p.y()) - std::max(tol, 0.0))
-        return {true, "carried stone " + state_.stones[c].id + " vs terrain"};
+        return {
+            true, "carried stone " + state_.stones[c].id + " vs terrain", Obstacle::kTerrain, {}};
     }
     for (std::size_t j = 0; j < n_stones; ++j) {
       if (j == c) continue;
@@ -401,14 +407,17 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
       // A negative tolerance is a clearance the carried stone keeps from the other stones.
       if (tol < 0.0) {
         if (convex_intersect(hull, site_T_carried, hulls_[j], other_pose, -tol))
-          return {true, "carried stone " + state_.stones[c].id + " within " +
-                            std::to_string(static_cast<int>(std::lround(-tol * 100.0))) +
-                            " cm of stone " + state_.stones[j].id};
+          return {true,
+                  "carried stone " + state_.stones[c].id + " within " +
+                      std::to_string(static_cast<int>(std::lround(-tol * 100.0))) +
+                      " cm of stone " + state_.stones[j].id,
+                  Obstacle::kStone, state_.stones[j].id};
         continue;
       }
       if (!convex_intersect(hull, site_T_carried, hulls_[j], other_pose, 0.0)) continue;
       if (convex_penetration(hull, site_T_carried, hulls_[j], other_pose) > tol)
-        return {true, "carried stone " + state_.stones[c].id + " vs stone " + state_.stones[j].id};
+        return {true, "carried stone " + state_.stones[c].id + " vs stone " + state_.stones[j].id,
+                Obstacle::kStone, state_.stones[j].id};
     }
     for (std::size_t b = 0; b < link_shapes_.size(); ++b) {
       const auto lb = link_of_shape_[b];
@@ -417,7 +426,9 @@ CollisionReport PlanningScene::check(const ArmQuery& query) const {
         continue;
       if (convex_intersect(link_shapes_[b], site_T_shape[b], hull, site_T_carried, margin))
         return {true,
-                "carried stone " + state_.stones[c].id + " vs " + std::string(model::name(lb))};
+                "carried stone " + state_.stones[c].id + " vs " + std::string(model::name(lb)),
+                Obstacle::kMachine,
+                {}};
     }
   }
   return {};

@@ -232,8 +232,22 @@ TEST(PlanningScene, ANegativeCarriedToleranceIsAClearanceFromTheOtherStones) {
     EXPECT_EQ(r.collision, tolerance < -0.02) << tolerance << ": " << r.what;
     if (r.collision) {
       EXPECT_NE(r.what.find("carried stone carried within 3 cm"), std::string::npos) << r.what;
+      // What it met, as data: the other stone (not the carried one).
+      EXPECT_EQ(r.obstacle, Obstacle::kStone);
+      EXPECT_EQ(r.stone_id, "wall");
+    } else {
+      EXPECT_EQ(r.obstacle, Obstacle::kNone);
+      EXPECT_TRUE(r.stone_id.empty());
     }
   }
+  // A joint past its limit is reported as such, with no stone.
+  const PlanningScene scene(machine(), state);
+  ArmQuery beyond = q;
+  beyond.q[1] = machine().joint_limits()[1].upper + 0.1;
+  const auto r = scene.check(beyond);
+  EXPECT_TRUE(r.collision);
+  EXPECT_EQ(r.obstacle, Obstacle::kJointLimits) << r.what;
+  EXPECT_TRUE(r.stone_id.empty());
 }
 
 TEST(PlanningScene, ConvexQueriesAgreeWithBoxes) {

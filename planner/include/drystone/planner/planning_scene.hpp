@@ -114,9 +114,21 @@ struct ArmQuery {
 };
 
 /// Why a configuration is invalid (first failure found), for statuses and messages.
+/// What a colliding query met (CollisionReport::obstacle).
+enum class Obstacle {
+  kNone,         ///< no collision
+  kJointLimits,  ///< a joint outside its limits (or not finite)
+  kTerrain,      ///< a link or the carried stone below the terrain (plus the margin)
+  kStone,        ///< a stone of the scene (CollisionReport::stone_id), as hull or as points
+  kMachine,      ///< the machine itself (grapple or arm vs cabin/undercarriage, carried vs arm)
+  kInvalid,      ///< a malformed query (carried stone index out of range)
+};
+
 struct CollisionReport {
   bool collision{false};
   std::string what;  ///< e.g. "jaw_left vs stone s07", "limits: boom", "telescope vs terrain"
+  Obstacle obstacle{Obstacle::kNone};
+  std::string stone_id;  ///< the stone met (kStone), else empty
 };
 
 class PlanningScene {
