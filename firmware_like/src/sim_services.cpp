@@ -57,6 +57,11 @@ model::PointCloud voxel_means(const model::PointCloud& cloud, double voxel_m) {
 // The turned stone's returns are fitted as means of voxels this large: the 72-start ICP costs
 // about linearly in the points (2 cm: 3451 points, 20 s on one shared core, same error).
 constexpr double kFlippedVoxelM = 0.04;
+// How far (xy) from its estimate a stone gone from the wall is searched for among the objects of
+// the rescan's sweep (session 23's 40-stone run: rolled off 0.46-3.24 m).
+constexpr double kFallenSearchM = 3.5;
+// A placed stone found with its centre this far outside the target volume fell off the wall.
+constexpr double kOffTheWallM = 0.05;
 
 // A placed stone whose rescan fit lands this far from its last estimate has rolled or turned
 // (placed stones settle by at most ~3 cm, the planner's settle limit).
@@ -172,6 +177,13 @@ void SimGroundTruth::mark_lost(std::size_t index, bool lost) {
     lost_.insert(index);
   else
     lost_.erase(index);
+}
+
+void SimGroundTruth::unplace(std::size_t index) {
+  std::lock_guard lock(mutex_);
+  placed_.erase(std::remove(placed_.begin(), placed_.end(), index), placed_.end());
+  estimate_.erase(index);
+  lost_.erase(index);
 }
 
 bool SimGroundTruth::is_lost(std::size_t index) const {
@@ -493,6 +505,53 @@ std::vector<perception::KnownStonePose> SimWorldService::stones_near(
     }
   }
   return others;
+}
+
+SimWorldService::DetectionSearch SimWorldService::search_detections(
+    const model::Stone& stone, const model::Transform& prior, const model::PointCloud& site_points,
+    std::span<const perception::KnownStonePose> others, double radius_m,
+    const std::function<bool(const perception::RefinementResult&)>& accept,
+    const tasks::CancellationToken& cancel) const {
+  DetectionSearch out;
+  model::PointCloud area;
+  for (const auto& q : site_points)
+    if ((q.as_vector() - prior.translation()).head<2>().norm() <= radius_m) area.push_back(q);
+  area = voxel_means(area, 0.02);
+  const auto detected = perception::detect_stones(area, {}, survey_detection_params_);
+  out.detections = detected.detections.size();
+  std::vector<std::pair<double, model::Vector3>> starts;
+  for (const auto& d : detected.detections) {
+    const model::Vector3 c = d.box.pose.translation();
+    const bool other = std::any_of(others.begin(), others.end(), [&](const auto& k) {
+      return (k.frame_T_stone.translation() - c).template head<2>().norm() <
+             flipped_gate_.other_stone_m;
+    });
+    if (!other) starts.emplace_back((c - prior.translation()).head<2>().norm(), c);
+  }
+  std::sort(starts.begin(), starts.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  if (starts.size() > flipped_gate_.wide_search_starts)
+    starts.resize(flipped_gate_.wide_search_starts);
+  out.candidates = starts.size();
+  for (const auto& [distance_m, c] : starts) {
+    if (cancel.cancelled()) break;
+    model::Transform at = prior;
+    at.translation() = model::Vector3(c.x(), c.y(), prior.translation().z());
+    rest_on_terrain(stone, terrain_, at);
+    const model::PointCloud near =
+        stone_scene(site_points, stone, at.translation(), flipped_params_, kFlippedVoxelM);
+    auto fit = perception::refine_in_map(stone, at, near, others,
+                                         perception::OrientationPrior::kUnknown, flipped_params_);
+    ++out.fits;
+    const double from_detection = (fit.pose.translation() - c).head<2>().norm();
+    spdlog::debug("search for {}: at the object {:.2f} m away: {} ({:.2f} m from it)", stone.id,
+                  distance_m, fit.message, from_detection);
+    if (fit.status == perception::RefinementStatus::kConverged &&
+        from_detection <= flipped_gate_.max_offset_m &&
+        (!out.found || fit.fitness > out.found->fitness) && accept(fit))
+      out.found = std::move(fit);
+  }
+  return out;
 }
 
 tasks::DigitizeTarget SimWorldService::digitize_next(const tasks::CancellationToken& cancel) {
@@ -923,7 +982,7 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   }
   std::size_t refined = 0, not_seen = 0, rolled_checked = 0, rolled_found = 0, kept_unseen = 0,
               moved_refused = 0;
-  std::vector<std::string> lost;
+  std::vector<std::string> lost, fallen_found;
   double error_m = 0.0, error_deg = 0.0;
   const auto evidence_text = [](const perception::ViewEvidence& e) {
     return fmt::format("{}: {} rays on it, {} through, {} short", perception::to_string(e.verdict),
@@ -964,11 +1023,15 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
                       models[i]->id, r.message, evidence_text(at_prior));
         continue;
       }
+      // A moved pose is taken only if the rays confirm it: seen, and few rays through it.
+      const auto confirmed = [&](const model::Transform& pose, perception::ViewEvidence& e) {
+        e = perception::view_evidence(*models[i], pose, returns, scan->ray_origins, view_params_);
+        return e.verdict == perception::ViewVerdict::kSeen &&
+               e.through_share() <= view_accept_through_share_;
+      };
       const auto credible = [&](const perception::RefinementResult& fit, const char* what) {
-        const auto e =
-            perception::view_evidence(*models[i], fit.pose, returns, scan->ray_origins, view_params_);
-        const bool ok = e.verdict == perception::ViewVerdict::kSeen &&
-                        e.through_share() <= view_accept_through_share_;
+        perception::ViewEvidence e;
+        const bool ok = confirmed(fit.pose, e);
         if (!ok) {
           ++moved_refused;
           spdlog::info("rescan: {}: the {} ({:.3f} m / {:.1f} deg from the estimate, fitness "
@@ -995,6 +1058,37 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
             error_text(wide.pose));
         chosen = wide;
         ++rolled_found;
+      }
+      if (!chosen && gone) {
+        // Gone from where the as-built model had it and not near there: searched for among the
+        // objects of the sweep that no other stone explains (stones that rolled off a 40-stone
+        // wall went 0.5-3.2 m).
+        std::vector<std::shared_ptr<const model::Stone>> pinned;
+        const auto all_others = stones_near(i, prior->translation(), snap, pinned);
+        auto search = search_detections(
+            *models[i], *prior, scan->site_points, all_others, kFallenSearchM,
+            [&](const perception::RefinementResult& fit) {
+              perception::ViewEvidence e;
+              return confirmed(fit.pose, e);
+            },
+            cancel);
+        if (search.found) {
+          chosen = std::move(search.found);
+          ++rolled_found;
+        }
+      }
+      if (chosen && wall_.outside_distance(chosen->pose.translation()) > kOffTheWallM) {
+        // Found off the wall (it rolled off after its release): a loose stone again, which the
+        // planner may place once more.
+        truth_.unplace(i);
+        truth_.set_loose_estimate(i, chosen->pose);
+        fallen_found.push_back(models[i]->id);
+        spdlog::warn(
+            "rescan: {} fell off the wall: found {:.2f} m from its estimate, outside the wall "
+            "(fitness {:.3f}); back in the inventory; {}",
+            models[i]->id, (chosen->pose.translation() - prior->translation()).norm(),
+            chosen->fitness, error_text(chosen->pose));
+        continue;
       }
       if (!chosen) {
         ++not_seen;
@@ -1031,9 +1125,10 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   spdlog::info(
       "wall rescan ({:.1f} s of returns): {} points (2 cm voxels) of {} returns; {} of {} "
       "placed stones refined (largest error {:.3f} m, {:.1f} deg), {} not in view ({} kept where "
-      "the rays do not contradict them, {} moved poses refused by the rays, {} lost)",
+      "the rays do not contradict them, {} moved poses refused by the rays, {} lost), {} found "
+      "fallen off the wall",
       scan->duration_s, scan->site_points.size(), scan->returns, refined, order.size(), error_m,
-      error_deg, not_seen, kept_unseen, moved_refused, lost.size());
+      error_deg, not_seen, kept_unseen, moved_refused, lost.size(), fallen_found.size());
   std::lock_guard lock(mutex_);
   ++figures_.wall_rescans;
   figures_.wall_refined += refined;
@@ -1043,6 +1138,8 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
   figures_.wall_kept_unseen += kept_unseen;
   figures_.wall_moved_refused += moved_refused;
   figures_.wall_lost_ids.insert(figures_.wall_lost_ids.end(), lost.begin(), lost.end());
+  figures_.wall_fallen_found_ids.insert(figures_.wall_fallen_found_ids.end(),
+                                        fallen_found.begin(), fallen_found.end());
   figures_.wall_error_max_m = std::max(figures_.wall_error_max_m, error_m);
   figures_.wall_error_max_deg = std::max(figures_.wall_error_max_deg, error_deg);
   return tasks::ServiceStatus::kOk;
@@ -1116,56 +1213,23 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     // run, after a second turn). Searched for among the objects of the same returns near there
     // that no other stone explains, nearest first; each is a multi-start fit from the detection's
     // box centre, resting on the terrain model, the side asked for down.
-    model::PointCloud area;
-    for (const auto& q : scan->site_points)
-      if ((q.as_vector() - prior.translation()).head<2>().norm() <= flipped_gate_.wide_search_m)
-        area.push_back(q);
-    area = voxel_means(area, 0.02);
-    const auto detected = perception::detect_stones(area, {}, survey_detection_params_);
-    std::vector<std::pair<double, model::Vector3>> starts;
-    for (const auto& d : detected.detections) {
-      const model::Vector3 c = d.box.pose.translation();
-      const bool other = std::any_of(others.begin(), others.end(), [&](const auto& k) {
-        return (k.frame_T_stone.translation() - c).template head<2>().norm() <
-               flipped_gate_.other_stone_m;
-      });
-      if (!other) starts.emplace_back((c - prior.translation()).head<2>().norm(), c);
-    }
-    std::sort(starts.begin(), starts.end(),
-              [](const auto& a, const auto& b) { return a.first < b.first; });
-    if (starts.size() > flipped_gate_.wide_search_starts)
-      starts.resize(flipped_gate_.wide_search_starts);
+    auto search = search_detections(
+        stone, prior, scan->site_points, others, flipped_gate_.wide_search_m,
+        [](const perception::RefinementResult&) { return true; }, cancel);
+    wide_starts = search.fits;
     spdlog::info(
-        "relocalize_stone {}: not where it lay ({}); searching the {} of {} objects within "
+        "relocalize_stone {}: not where it lay ({}); searched the {} of {} objects within "
         "{:.1f} m that no other stone explains",
-        stone_id, why, starts.size(), detected.detections.size(), flipped_gate_.wide_search_m);
-    std::optional<perception::RefinementResult> best;
-    for (const auto& [distance_m, c] : starts) {
-      if (cancel.cancelled()) break;
-      model::Transform at = prior;
-      at.translation() = model::Vector3(c.x(), c.y(), prior.translation().z());
-      rest_on_terrain(stone, terrain_, at);
-      const model::PointCloud near =
-          stone_scene(scan->site_points, stone, at.translation(), flipped_params_, kFlippedVoxelM);
-      auto fit = perception::refine_in_map(stone, at, near, others,
-                                           perception::OrientationPrior::kUnknown, flipped_params_);
-      ++wide_starts;
-      const double from_detection = (fit.pose.translation() - c).head<2>().norm();
-      spdlog::debug("relocalize_stone {}: at the object {:.2f} m away: {} ({:.2f} m from it)",
-                    stone_id, distance_m, fit.message, from_detection);
-      if (fit.status == perception::RefinementStatus::kConverged &&
-          from_detection <= flipped_gate_.max_offset_m && (!best || fit.fitness > best->fitness))
-        best = std::move(fit);
-    }
-    if (best) {
+        stone_id, why, search.candidates, search.detections, flipped_gate_.wide_search_m);
+    if (search.found) {
       spdlog::info("relocalize_stone {}: found among the objects near where it lay ({} fits)",
                    stone_id, wide_starts);
-      r = std::move(*best);
+      r = std::move(*search.found);
       offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
       why.clear();
     } else {
       why += fmt::format("; nor at any of the {} objects near it no other stone explains",
-                         starts.size());
+                         search.candidates);
     }
   }
   const double icp_s = seconds_since(started);

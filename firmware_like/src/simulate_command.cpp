@@ -157,6 +157,7 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"wall_moved_poses_refused_by_rays", f.wall_moved_refused},
               {"wall_stones_lost", f.wall_lost_ids.size()},
               {"wall_stones_lost_ids", f.wall_lost_ids},
+              {"wall_stones_fallen_found_ids", f.wall_fallen_found_ids},
               {"wall_error_max_m", f.wall_error_max_m},
               {"wall_error_max_deg", f.wall_error_max_deg},
               {"flipped_relocalize_attempts", f.flipped_attempts},
@@ -372,6 +373,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     std::string during;
   };
   std::map<std::size_t, WallWatch> wall_watch;
+  std::vector<std::pair<std::size_t, WallWatch>> past_wall_watch;  // stones that fell off
   // Every contact of the machine (the grapple, or the stone it holds) with a stone, from the
   // simulator's ground truth: an episode lasts from the first cycle with the contact to the
   // first without it. One that moved the touched stone 2 cm or more is a push, unless it ended
@@ -685,6 +687,16 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           e.moved_m, (heap.stone_pose(c.stone).translation() - e.start_pose.translation()).norm());
     }
     close_contact_episodes(now_s);
+    // A stone found fallen off the wall is loose again: watched afresh if it is placed again
+    // (what it did in the wall stays in the report).
+    for (auto it = wall_watch.begin(); it != wall_watch.end();) {
+      if (truth.is_placed(it->first)) {
+        ++it;
+        continue;
+      }
+      past_wall_watch.emplace_back(it->first, it->second);
+      it = wall_watch.erase(it);
+    }
     for (std::size_t i : truth.placed()) {
       const auto [it, fresh] = wall_watch.try_emplace(i);
       if (fresh) {
@@ -737,7 +749,13 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // settling, nudges), the fallen ones included.
   const planner::WallGeometry wall_volume(site.wall, terrain);
   double placement_error = 0.0;
-  for (auto& rec : records) {
+  // A stone that fell off the wall, was found and placed again has a record per placement: the
+  // last one is the placement that counts.
+  std::map<std::string, std::size_t> last_record;
+  for (std::size_t r = 0; r < records.size(); ++r) last_record[records[r].stone_id] = r;
+  for (std::size_t r = 0; r < records.size(); ++r) {
+    auto& rec = records[r];
+    if (last_record.at(rec.stone_id) != r) continue;
     const auto i = truth.index_of(rec.stone_id);
     if (!i || !truth.is_placed(*i)) continue;
     const model::Vector3 at = heap.stone_pose(*i).translation();
@@ -754,7 +772,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   }
   double wall_shift = 0.0;
   Json wall_shifts = Json::array();  // stones that moved 2 cm or more after their placement
-  for (const auto& [i, w] : wall_watch) {
+  const auto report_shift = [&](std::size_t i, const WallWatch& w, bool fell_off) {
     wall_shift = std::max(wall_shift, w.max_shift_m);
     if (w.max_shift_m >= 0.02)
       wall_shifts.push_back(
@@ -764,8 +782,11 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
             (heap.stone_pose(i).translation() - w.at_placement.translation()).norm()},
            {"grew_last_at_s", w.t_s},
            {"during", w.during},
-           {"pushed_by_the_machine_m", pushed_m[i]}});
-  }
+           {"pushed_by_the_machine_m", pushed_m[i]},
+           {"fell_off_and_found", fell_off}});
+  };
+  for (const auto& [i, w] : wall_watch) report_shift(i, w, false);
+  for (const auto& [i, w] : past_wall_watch) report_shift(i, w, true);
   spdlog::info("measuring the wall and simulating it for 5 s");
   report.stability = planner::check_stability(terrain, placed, report.stability_seconds,
                                               report.stability_threshold_m);

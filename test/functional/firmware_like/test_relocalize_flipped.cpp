@@ -279,15 +279,19 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
 }
 
 // The wall rescan asks the rays before it searches (perception/visibility.hpp). Narrated: stone 0
-// is taken as placed in the wall and the cabin sweeps the fan across it.
+// is taken as placed in the wall and the cabin sweeps the fan across it. (It lies in the
+// inventory area, outside the wall's target volume.)
 //  1. Believed where it lies: refined there, no search.
-//  2. Believed 2.5 m farther out, on bare ground in the fan: the fit there finds nothing, the
-//     rays to that ground went through where the stone should be, so it is searched for; no
-//     confirmed pose near there, so it is lost from the wall and no longer planned on.
-//  3. Stone 1, believed 5 m above where it lies, higher than the LiDARs: no ray with a return
+//  2. Believed 1.3 m farther out: the rays to the ground there went through where it should be,
+//     so it is searched for, and found where it lies: outside the wall, so it "fell off" and is
+//     a loose stone again, no longer placed, believed where it was found.
+//  3. Placed again and believed 4.5 m out, on bare ground in the fan: searched for near there
+//     and among the sweep's objects within 3.5 m that no other stone explains (none: it lies
+//     farther away); no confirmed pose, so it is lost from the wall, no longer planned on.
+//  4. Stone 1, believed 5 m above where it lies, higher than the LiDARs: no ray with a return
 //     passes there, so the fit finds nothing and the rays say nothing, and its estimate is kept
 //     without a search (a stone covered by the stones laid on it is the same case).
-TEST(WallRescan, SearchesOnlyWhereTheRaysContradictTheEstimateAndLosesAStoneNoPoseIsConfirmedFor) {
+TEST(WallRescan, SearchesOnlyWhereTheRaysContradictTheEstimateFindsFallenStonesAndLosesTheRest) {
   Rig rig;
   rig.start(0.0);
   const model::Vector3 at = rig.heap->stone_pose(0).translation();
@@ -295,8 +299,10 @@ TEST(WallRescan, SearchesOnlyWhereTheRaysContradictTheEstimateAndLosesAStoneNoPo
   rig.start(slew - 0.35);
   ASSERT_TRUE(rig.activate());
   ASSERT_TRUE(rig.sweep(slew - 0.35, slew + 0.35));
+  const std::string id = rig.heap->stone(0).id;
 
   const model::Transform lies = rig.heap->stone_pose(0);
+  ASSERT_GT(rig.world->wall().outside_distance(lies.translation()), 0.5);
   rig.truth->mark_placed(0);
   rig.truth->set_estimate(0, lies);
   EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
@@ -311,24 +317,40 @@ TEST(WallRescan, SearchesOnlyWhereTheRaysContradictTheEstimateAndLosesAStoneNoPo
       (lies.translation() - rig.site.machine.site_T_base().translation())
           .cwiseProduct(model::Vector3(1.0, 1.0, 0.0))
           .normalized();
-  model::Transform gone = lies;
-  gone.translation() += 2.5 * outwards;
-  rig.truth->set_estimate(0, gone);
+  model::Transform off = lies;
+  off.translation() += 1.3 * outwards;
+  rig.truth->set_estimate(0, off);
   EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
   f = rig.world->figures();
   EXPECT_EQ(f.wall_multistart, 1U);
+  ASSERT_EQ(f.wall_fallen_found_ids.size(), 1U);
+  EXPECT_EQ(f.wall_fallen_found_ids[0], id);
+  EXPECT_FALSE(rig.truth->is_placed(0));
+  EXPECT_FALSE(rig.truth->estimate(0).has_value());
+  const auto loose = rig.truth->loose_estimate(0);
+  ASSERT_TRUE(loose.has_value());
+  EXPECT_LT((loose->translation() - lies.translation()).norm(), 0.05);
+  EXPECT_LT(angle_deg(*loose, lies), 5.0);
+
+  model::Transform gone = lies;
+  gone.translation() += 4.5 * outwards;
+  rig.truth->mark_placed(0);
+  rig.truth->set_estimate(0, gone);
+  EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
+  f = rig.world->figures();
+  EXPECT_EQ(f.wall_multistart, 2U);
   ASSERT_EQ(f.wall_lost_ids.size(), 1U);
-  EXPECT_EQ(f.wall_lost_ids[0], rig.heap->stone(0).id);
+  EXPECT_EQ(f.wall_lost_ids[0], id);
   EXPECT_TRUE(rig.truth->is_lost(0));
 
-  model::Transform behind = rig.heap->stone_pose(1);
-  behind.translation().z() += 5.0;
+  model::Transform above = rig.heap->stone_pose(1);
+  above.translation().z() += 5.0;
   rig.truth->mark_placed(1);
-  rig.truth->set_estimate(1, behind);
+  rig.truth->set_estimate(1, above);
   EXPECT_EQ(rig.rescan_wall(), tasks::ServiceStatus::kOk);
   f = rig.world->figures();
   EXPECT_EQ(f.wall_kept_unseen, 1U);
-  EXPECT_EQ(f.wall_multistart, 1U);  // no search for it; the lost stone 0 is skipped
+  EXPECT_EQ(f.wall_multistart, 2U);  // no search for it; the lost stone 0 is skipped
   EXPECT_FALSE(rig.truth->is_lost(1));
-  EXPECT_TRUE(rig.truth->estimate(1)->isApprox(behind));
+  EXPECT_TRUE(rig.truth->estimate(1)->isApprox(above));
 }

@@ -79,11 +79,13 @@
 
 #include <atomic>
 #include <chrono>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <set>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -156,6 +158,9 @@ class SimGroundTruth {
   /// scenes and the other stones' fits no longer count on it, and later rescans skip it.
   void mark_lost(std::size_t index, bool lost = true);
   bool is_lost(std::size_t index) const;
+  /// A placed stone found off the wall (it rolled off after its release): no longer placed, its
+  /// wall estimate and lost mark dropped; it is a loose stone again (set its loose estimate).
+  void unplace(std::size_t index);
 
   // ---- what the controller knows (plans and perception), apart from the truth ----
   /// The grasp the pick-and-place plan uses (grapple_T_stone) and the placement it aims at.
@@ -230,8 +235,12 @@ struct PerceptionFigures {
   /// Moved poses (a far first fit or a multi-start fit) refused because the rays did not confirm
   /// them (kSeen with at most 20 % of the rays that reached them going through them).
   std::size_t wall_moved_refused{0};
-  /// Placed stones the rays showed gone from their estimate and no credible fit found: lost.
+  /// Placed stones the rays showed gone from their estimate and found nowhere the rays confirm:
+  /// lost.
   std::vector<std::string> wall_lost_ids;
+  /// Placed stones gone from their estimate and found off the wall among the sweep's objects:
+  /// loose stones again, planned with once more.
+  std::vector<std::string> wall_fallen_found_ids;
   double wall_error_max_m{0.0};  ///< |refined - true| of a placed stone, largest
   double wall_error_max_deg{0.0};
   std::size_t flipped_attempts{0};    ///< relocalize_stone calls on the LiDAR data
@@ -417,6 +426,24 @@ class SimWorldService final : public tasks::WorldService {
   std::vector<perception::KnownStonePose> stones_near(
       std::size_t index, const model::Vector3& centre, const SimGroundTruth::Snapshot& snapshot,
       std::vector<std::shared_ptr<const model::Stone>>& pinned) const;
+  /// A stone searched for among the objects a scan saw (relocalize_stone's wide search, and the
+  /// wall rescan's for a stone gone from the wall): the detections in `site_points` within
+  /// `radius_m` (xy) of `around` that no stone of `others` explains (within
+  /// FlippedGate::other_stone_m of its believed centre), nearest first, at most
+  /// FlippedGate::wide_search_starts of them, each a multi-start ICP fit from the detection's
+  /// box centre (orientation of `prior`, resting on the terrain model) held to
+  /// FlippedGate::max_offset_m of its detection. The best converged fit that `accept` takes.
+  struct DetectionSearch {
+    std::optional<perception::RefinementResult> found;
+    std::size_t detections{0};  ///< objects detected within the radius
+    std::size_t candidates{0};  ///< ... that no other stone explains, nearest kept
+    std::size_t fits{0};        ///< multi-start fits run
+  };
+  DetectionSearch search_detections(
+      const model::Stone& stone, const model::Transform& prior,
+      const model::PointCloud& site_points, std::span<const perception::KnownStonePose> others,
+      double radius_m, const std::function<bool(const perception::RefinementResult&)>& accept,
+      const tasks::CancellationToken& cancel) const;
   bool spin_scan_digitize_{true};
   std::vector<std::shared_ptr<const model::Stone>>
       attribute_models_;  ///< what attributes_ point at
