@@ -1770,9 +1770,6 @@ planner::Trajectory chain(std::vector<planner::TrajectorySegment> segments) {
   return out;
 }
 
-// A straight grapple line from `from` to `to` (site frame): IK every 1 cm seeded by the previous
-// point, continuous (ArmKinematics::cost <= 0.5 s per step) and valid in `context` at every point.
-// When it stops early, the valid prefix is kept if it is at least `min_fraction` of the line.
 // Where a straight line of ik_line was blocked: the step (-1: not blocked by a collision) and
 // what it met.
 struct LineBlock {
@@ -1780,6 +1777,10 @@ struct LineBlock {
   planner::CollisionReport report;
 };
 
+// A straight grapple line from `from` to `to` (site frame): IK every 1 cm seeded by the previous
+// point, continuous (ArmKinematics::cost <= 0.5 s per step) and valid in `context` at every point.
+// When it stops early, the valid prefix is kept if it is at least `min_fraction` of the line.
+// `block`, if given, says where a collision stopped it.
 std::vector<model::JointVector> ik_line(const planner::PlanningScene& scene,
                                         const planner::ArmKinematics& kin,
                                         const model::Transform& base_T_site,

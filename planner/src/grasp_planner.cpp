@@ -446,7 +446,7 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
 
   // ---- 3. flip: lay the stone on another face and retry the place-feasible grasps ----
   // A side asked for must be one the stone stays on: laid on an arbitrary canonical face it
-  // often tips onto a neighbour (session 23: 5 of 16 turns in a 40-stone run ended 40-120 deg
+  // often tips onto a neighbour (session 23: 4 of 16 turns in a 40-stone run ended 49-122 deg
   // from the side asked for, and the stone was asked to turn again or lost). So each canonical
   // direction is settled on the hull (settle_on_flat_ground) and the facet it comes to rest on
   // is what is asked for; the facet names the nearest canonical side for the operator.

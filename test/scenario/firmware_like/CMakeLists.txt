@@ -1,8 +1,9 @@
 # `drystone simulate` end to end (Digitize's spin scans and reconstructions, in-grapple ICP, the
 # wall rescan and the turned stones' multi-start ICP on the simulated VLP-16s). The 6-stone run
 # takes about 6 min on 2 cores (fast set, the CI's small variant; 1468 s of machine time in
-# session 21, 6 of 6 placed; session 23: 5 of 6 in 1308 s, one set-down met an obstacle 0.19 m
-# above its release pose); the 12-stone run is labelled long. Both
+# session 21, 6 of 6 placed; session 23: 5 of 6 in 1308 s, one stone turned three times and
+# left out; session 24, flips asked for the facet a stone rests on: 6 of 6 in 1361 s); the
+# 12-stone run is labelled long. Both
 # check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
 # handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
@@ -24,6 +25,8 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # carry that met an obstacle pushed a wall stone 2.9 cm (machine_pushes not empty). Session 23
 # (put-backs raised clear of the ground, the sweep after a turn aimed at the flip request): PASSES,
 # 9 placed, no push, wall shift 1.1 cm, 8 of 8 turned stones found, 2604 s simulated, 13 min.
+# Session 24 (flips onto resting facets, the wall rescan gated by the rays): 10 placed, no push,
+# wall shift 0.7 cm, release error at most 4.3 cm, 5 of 5 turned stones found, 2775 s.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
