@@ -1270,7 +1270,63 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
       from_sweep ? "scan sweep" : "fixed scan", icp_s,
       (r.pose.translation() - prior.translation()).norm(), rotation_deg(r.pose, prior), error_m,
       error_deg);
+  if (from_sweep) refine_neighbours_after_turn(*i, r.pose, *scan, cancel);
   return tasks::ServiceStatus::kOk;
+}
+
+void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
+                                                   const model::Transform& turned_pose,
+                                                   const LidarScan& scan,
+                                                   const tasks::CancellationToken& cancel) {
+  // A stone turned over where it lies can knock the stones next to it (a 40-stone run: the
+  // grapple then met a neighbour the services still believed where Digitize had left it, at
+  // 1.4 MN). The sweep that found the turned stone shows its neighbours too: each loose stone
+  // within FlippedGate::neighbour_m is refined there (orientation known), and a moved pose the
+  // rays confirm replaces its estimate.
+  const auto snap = truth_.snapshot();
+  std::size_t checked = 0, moved = 0;
+  double moved_max_m = 0.0;
+  for (std::size_t k = 0; k < truth_.stones().size(); ++k) {
+    if (cancel.cancelled()) return;
+    if (k == turned || truth_.is_placed(k) || snap.held == k) continue;
+    const model::Transform believed = truth_.believed_pose(k, snap);
+    if ((believed.translation() - turned_pose.translation()).head<2>().norm() >
+        flipped_gate_.neighbour_m)
+      continue;
+    const auto model = truth_.model(k);
+    std::vector<std::shared_ptr<const model::Stone>> pinned;
+    const auto others = stones_near(k, believed.translation(), snap, pinned);
+    const model::PointCloud cloud =
+        stone_scene(scan.site_points, *model, believed.translation(), put_back_params_, 0.02);
+    const auto fit = perception::refine_in_map(*model, believed, cloud, others,
+                                               perception::OrientationPrior::kKnown,
+                                               put_back_params_);
+    ++checked;
+    if (fit.status != perception::RefinementStatus::kConverged) continue;
+    const double d = (fit.pose.translation() - believed.translation()).norm();
+    if (d < 0.01 && rotation_deg(fit.pose, believed) < 1.0) continue;
+    const auto e =
+        perception::view_evidence(*model, fit.pose, scan.site_points, scan.ray_origins, view_params_);
+    const model::Transform truth = truth_.true_model_pose(k, snap);
+    if (e.verdict != perception::ViewVerdict::kSeen ||
+        e.through_share() > view_accept_through_share_) {
+      spdlog::debug("after turning {}: {} fit {:.3f} m off its estimate refused by the rays",
+                    truth_.stones()[turned].id, model->id, d);
+      continue;
+    }
+    truth_.set_loose_estimate(k, fit.pose);
+    ++moved;
+    moved_max_m = std::max(moved_max_m, d);
+    spdlog::info(
+        "after turning {}: {} found {:.3f} m / {:.1f} deg from its estimate (fitness {:.3f}); "
+        "error {:.3f} m / {:.1f} deg",
+        truth_.stones()[turned].id, model->id, d, rotation_deg(fit.pose, believed), fit.fitness,
+        (fit.pose.translation() - truth.translation()).norm(), rotation_deg(fit.pose, truth));
+  }
+  std::lock_guard lock(mutex_);
+  figures_.flip_neighbours_checked += checked;
+  figures_.flip_neighbours_moved += moved;
+  figures_.flip_neighbour_move_max_m = std::max(figures_.flip_neighbour_move_max_m, moved_max_m);
 }
 
 void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,

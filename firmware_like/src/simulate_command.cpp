@@ -167,6 +167,9 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"flipped_relocalize_wide_searched", f.flipped_wide_searched},
               {"flipped_relocalize_wide_found", f.flipped_wide_found},
               {"flipped_relocalize_starts", f.flipped_starts},
+              {"flip_neighbours_refined", f.flip_neighbours_checked},
+              {"flip_neighbours_found_moved", f.flip_neighbours_moved},
+              {"flip_neighbour_move_max_m", f.flip_neighbour_move_max_m},
               {"flipped_relocalize_fitness_min", f.flipped_fitness_min},
               {"flipped_relocalize_error_max_m", f.flipped_error_max_m},
               {"flipped_relocalize_error_max_deg", f.flipped_error_max_deg},
@@ -443,8 +446,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     double ref_t;          ///< simulated s
     double since;
     bool skip;  ///< answer `skip` (turned too often), not `flipped`
+    std::vector<model::Transform> others_before;  ///< every stone's pose when it was turned
   };
   std::optional<FlipSettle> settling;
+  Json flip_moved_others = Json::array();  // stones a turn pushed (GROUND TRUTH, for the report)
   const auto selected_stone = [&]() -> std::string {
     const auto& m = runtime.machine();
     if (m.selected() && *m.selected() < m.solutions().size())
@@ -557,7 +562,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           spdlog::info("simulated operator: stone {} turned over (flip {})", *id, flips[*id]);
           // It is let go a few centimetres above the ground and rolls: the operator answers once
           // it lies still (a grasp planned on the falling stone missed it by up to 0.2 m / 37 deg).
-          settling = FlipSettle{*i, heap.stone_pose(*i), now_s, now_s, flips[*id] > 2};
+          settling = FlipSettle{*i, heap.stone_pose(*i), now_s, now_s, flips[*id] > 2, {}};
+          for (std::size_t k = 0; k < n; ++k) settling->others_before.push_back(heap.stone_pose(k));
         } else if (!script && !console_operator) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
           runtime.post_command("skip");
@@ -595,6 +601,18 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       if (now_s - settling->ref_t >= 1.0 || now_s - settling->since >= 20.0) {
         spdlog::info("simulated operator: stone {} lies still after {:.1f} s",
                      stones[settling->index].id, now_s - settling->since);
+        // A stone the turned one knocked (GROUND TRUTH: the controller has to find out itself).
+        for (std::size_t k = 0; k < n; ++k) {
+          if (k == settling->index) continue;
+          const double d = (heap.stone_pose(k).translation() -
+                            settling->others_before[k].translation())
+                               .norm();
+          if (d < 0.01) continue;
+          spdlog::info("simulated operator: turning {} moved {} by {:.3f} m",
+                       stones[settling->index].id, stones[k].id, d);
+          flip_moved_others.push_back(
+              {{"turned", stones[settling->index].id}, {"moved", stones[k].id}, {"moved_m", d}});
+        }
         if (m.in(fsm::State::kAwaitFlip) && !script && !console_operator) {
           for (std::uint16_t a : m.open_alerts()) runtime.post_command("ack " + std::to_string(a));
           runtime.post_command(settling->skip ? "skip" : "flipped");
@@ -833,6 +851,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
                                    : Json()},
            {"final_state", std::string(to_string(runtime.machine().state()))},
            {"flips", flips.size()},
+           {"stones_moved_by_a_turn", flip_moved_others},
            {"safe_stop_resets", resets},
            {"disturbed_stones", disturbed_count},
            {"disturbed_ids", disturbed_ids},

@@ -6,9 +6,10 @@
 // returns recorded; relocalize_stone must find the stone by multi-start ICP, starting from where
 // it lay before the flip, within 5 cm / 5 deg of the simulator's pose, and the services must then
 // believe that estimate (not the truth) for it; asked for 1.3 m from where it lies, it is found
-// among the sweep's detections. A flip request where no stone lies (a fixed scan of empty
-// ground) gives kNotFound and no estimate. This test's thread is the simulation loop
-// (lockstep, as in `drystone simulate`; simulated time, no sleeps).
+// among the sweep's detections; a stone next to it that the services believe 6 cm off is found
+// where it lies on the same sweep. A flip request where no stone lies (a fixed scan of empty
+// ground) gives kNotFound and leaves the estimate as it was. This test's thread is the simulation
+// loop (lockstep, as in `drystone simulate`; simulated time, no sleeps).
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -215,7 +216,18 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
   ASSERT_TRUE(rig.sweep(slew - 0.35, slew + 0.35));
   ASSERT_LT((rig.heap->stone_pose(0).translation() - turned.translation()).norm(), 0.005);
 
+  // Stone 1 lies near it; the services believe it 6 cm from where it lies (as if the turn had
+  // knocked it): refined on the same sweep, its estimate moves to where it lies.
+  const model::Transform neighbour = rig.heap->stone_pose(1);
+  ASSERT_LT((neighbour.translation() - turned.translation()).head<2>().norm(), 2.5);
+  model::Transform stale = neighbour;
+  stale.translation().x() += 0.06;
+  rig.truth->set_loose_estimate(1, stale);
   EXPECT_EQ(rig.relocalize(id), tasks::ServiceStatus::kOk);
+  ASSERT_TRUE(rig.truth->loose_estimate(1).has_value());
+  EXPECT_LT((rig.truth->loose_estimate(1)->translation() - neighbour.translation()).norm(), 0.02);
+  EXPECT_EQ(rig.world->figures().flip_neighbours_checked, 1U);
+  EXPECT_EQ(rig.world->figures().flip_neighbours_moved, 1U);
   const auto estimate = rig.truth->loose_estimate(0);
   ASSERT_TRUE(estimate.has_value());
   EXPECT_LT((estimate->translation() - turned.translation()).norm(), 0.05);
@@ -258,7 +270,7 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
   EXPECT_EQ(rig.world->figures().flipped_found, 2U);
 
   // A flip request where no stone lies (stone 1's request moved to the other side of the cabin,
-  // in the fan, nothing within 2 m; no new sweep: a fixed scan): not found, no estimate.
+  // in the fan, nothing within 2 m; no new sweep: a fixed scan): not found, no new estimate.
   const model::Transform site_T_base = rig.site.machine.site_T_base();
   const model::Transform sensor =
       site_T_base * rig.machine.base_T_sensor(lidar_right(rig.machine), slew + 0.35);
@@ -271,8 +283,11 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
     ASSERT_GT((rig.heap->stone_pose(i).translation() - nowhere.translation()).head<2>().norm(),
               2.0);
   rig.truth->set_flip_request(1, {nowhere, face});
+  const auto before_request = rig.truth->loose_estimate(1);  // where the neighbour check put it
+  ASSERT_TRUE(before_request.has_value());
   EXPECT_EQ(rig.relocalize(rig.heap->stone(1).id), tasks::ServiceStatus::kNotFound);
-  EXPECT_FALSE(rig.truth->loose_estimate(1).has_value());
+  ASSERT_TRUE(rig.truth->loose_estimate(1).has_value());
+  EXPECT_TRUE(rig.truth->loose_estimate(1)->isApprox(*before_request));
   EXPECT_EQ(rig.world->figures().flipped_not_found, 1U);
   EXPECT_EQ(rig.world->figures().flipped_wide_searched, 2U);
   EXPECT_EQ(rig.world->figures().flipped_wide_found, 1U);

@@ -250,8 +250,11 @@ struct PerceptionFigures {
   std::size_t flipped_wide_searched{0};  ///< not found where it lay: searched among the detections
   std::size_t flipped_wide_found{0};     ///< ... and found there (counted in flipped_found too)
   std::size_t flipped_starts{0};         ///< ICP starts of the last attempt
-  double flipped_fitness_min{0.0};       ///< of the accepted fits
-  double flipped_error_max_m{0.0};       ///< |found - true| of an accepted fit, largest
+  std::size_t flip_neighbours_checked{0};  ///< loose stones refined after a turn near them
+  std::size_t flip_neighbours_moved{0};    ///< ... found moved (>= 1 cm or 1 deg), rays agreeing
+  double flip_neighbour_move_max_m{0.0};
+  double flipped_fitness_min{0.0};  ///< of the accepted fits
+  double flipped_error_max_m{0.0};  ///< |found - true| of an accepted fit, largest
   double flipped_error_max_deg{0.0};
   double flipped_icp_s_max{0.0};  ///< wall clock of one multi-start refinement, largest
   bool survey_from_sweep{false};  ///< the survey ran on a sweep's returns (else a fixed scan)
@@ -306,6 +309,9 @@ struct FlippedGate {
   double wide_search_m{2.0};
   double other_stone_m{0.35};
   std::size_t wide_search_starts{3};
+  /// Loose stones within this (xy) of a turned stone are refined on the same sweep afterwards:
+  /// a 1.5 m stone turned end over end reaches a neighbour whose centre is ~2.3 m away.
+  double neighbour_m{2.5};
 };
 
 /// When an in-grapple ICP fit is believed: near the planned grasp (the stone moves in the jaws
@@ -439,6 +445,10 @@ class SimWorldService final : public tasks::WorldService {
     std::size_t candidates{0};  ///< ... that no other stone explains, nearest kept
     std::size_t fits{0};        ///< multi-start fits run
   };
+  /// After a turned stone was found on `scan` (a sweep with ray origins): the loose stones near
+  /// it refined on the same returns, their estimates moved where the fit and the rays agree.
+  void refine_neighbours_after_turn(std::size_t turned, const model::Transform& turned_pose,
+                                    const LidarScan& scan, const tasks::CancellationToken& cancel);
   DetectionSearch search_detections(
       const model::Stone& stone, const model::Transform& prior,
       const model::PointCloud& site_points, std::span<const perception::KnownStonePose> others,
