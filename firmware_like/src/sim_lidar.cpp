@@ -6,6 +6,7 @@
 #include "drystone/perception/self_filter.hpp"
 
 #include <chrono>
+#include <cmath>
 
 namespace drystone::firmware_like {
 
@@ -73,6 +74,10 @@ void SimLidarFeed::end_step(hal::Time now, const model::JointVector& q, double o
   auto accumulate = [&](LidarScan& into, hal::Time since) {
     for (const auto& o : step.ray_origins)
       into.ray_origins.push_back({o.first_point + into.site_points.size(), o.origin});
+    // Returns with no origin (a spin recording's) must not pass as cast from the last one.
+    if (step.ray_origins.empty() && !step.site_points.empty())
+      into.ray_origins.push_back(
+          {into.site_points.size(), model::Vector3::Constant(std::nan(""))});
     into.site_points.append(step.site_points);
     into.packets += step.packets;
     into.returns += step.returns;

@@ -62,6 +62,9 @@ constexpr double kFlippedVoxelM = 0.04;
 constexpr double kFallenSearchM = 3.5;
 // A placed stone found with its centre this far outside the target volume fell off the wall.
 constexpr double kOffTheWallM = 0.05;
+// A wall stone's estimate the rays see with at most this share of them going through it is
+// kept by the rescan without a search (a moved pose could not be confirmed better).
+constexpr double kPriorConfirmedShare = 0.05;
 
 // A placed stone whose rescan fit lands this far from its last estimate has rolled or turned
 // (placed stones settle by at most ~3 cm, the planner's settle limit).
@@ -510,6 +513,7 @@ std::vector<perception::KnownStonePose> SimWorldService::stones_near(
 SimWorldService::DetectionSearch SimWorldService::search_detections(
     const model::Stone& stone, const model::Transform& prior, const model::PointCloud& site_points,
     std::span<const perception::KnownStonePose> others, double radius_m,
+    const std::function<bool(const model::Vector3&)>& admit,
     const std::function<bool(const perception::RefinementResult&)>& accept,
     const tasks::CancellationToken& cancel) const {
   DetectionSearch out;
@@ -526,7 +530,7 @@ SimWorldService::DetectionSearch SimWorldService::search_detections(
       return (k.frame_T_stone.translation() - c).template head<2>().norm() <
              flipped_gate_.other_stone_m;
     });
-    if (!other) starts.emplace_back((c - prior.translation()).head<2>().norm(), c);
+    if (!other && admit(c)) starts.emplace_back((c - prior.translation()).head<2>().norm(), c);
   }
   std::sort(starts.begin(), starts.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -995,7 +999,8 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
     if (!prior) prior = truth_pose[i];  // placed before any plan was recorded: no prior
     std::vector<perception::KnownStonePose> others;
     for (std::size_t k : order)
-      if (k != i) others.push_back({models[k].get(), truth_.believed_pose(k, snap)});
+      if (k != i && !truth_.is_lost(k))  // lost earlier in this rescan: not there
+        others.push_back({models[k].get(), truth_.believed_pose(k, snap)});
     auto r = perception::refine_in_map(*models[i], *prior, scan->site_points, others,
                                        perception::OrientationPrior::kKnown, wall_params_);
     const double moved_m = (r.pose.translation() - prior->translation()).norm();
@@ -1016,18 +1021,25 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
       const auto at_prior =
           perception::view_evidence(*models[i], *prior, returns, scan->ray_origins, view_params_);
       const bool gone = at_prior.verdict == perception::ViewVerdict::kContradicted;
-      if (!r.ok() && !gone) {
+      // The estimate as well confirmed as a moved pose would have to be (seen, next to no ray
+      // through it): kept, whatever the fit did (a fit on the neighbours' leftovers moves far).
+      const bool prior_seen = at_prior.verdict == perception::ViewVerdict::kSeen;
+      const bool prior_confirmed = prior_seen && at_prior.through_share() <= kPriorConfirmedShare;
+      if ((!r.ok() && !gone) || prior_confirmed) {
         ++kept_unseen;
         ++not_seen;
-        spdlog::debug("rescan: {} not refined ({}); the rays at its estimate say {}: kept",
-                      models[i]->id, r.message, evidence_text(at_prior));
+        spdlog::debug("rescan: {} {} ({}); the rays at its estimate say {}: kept", models[i]->id,
+                      r.ok() ? "fit moved far" : "not refined", r.message,
+                      evidence_text(at_prior));
         continue;
       }
-      // A moved pose is taken only if the rays confirm it: seen, and few rays through it.
+      // A moved pose is taken only if the rays confirm it: seen, few rays through it, and fewer
+      // than through the estimate when they see that too.
       const auto confirmed = [&](const model::Transform& pose, perception::ViewEvidence& e) {
         e = perception::view_evidence(*models[i], pose, returns, scan->ray_origins, view_params_);
         return e.verdict == perception::ViewVerdict::kSeen &&
-               e.through_share() <= view_accept_through_share_;
+               e.through_share() <= view_accept_through_share_ &&
+               (!prior_seen || e.through_share() < at_prior.through_share());
       };
       const auto credible = [&](const perception::RefinementResult& fit, const char* what) {
         perception::ViewEvidence e;
@@ -1061,12 +1073,13 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
       }
       if (!chosen && gone) {
         // Gone from where the as-built model had it and not near there: searched for among the
-        // objects of the sweep that no other stone explains (stones that rolled off a 40-stone
-        // wall went 0.5-3.2 m).
+        // objects of the sweep off the wall that no other stone explains (stones that rolled
+        // off a 40-stone wall went 0.5-3.2 m; the wall's own clusters would take the few starts).
         std::vector<std::shared_ptr<const model::Stone>> pinned;
         const auto all_others = stones_near(i, prior->translation(), snap, pinned);
         auto search = search_detections(
             *models[i], *prior, scan->site_points, all_others, kFallenSearchM,
+            [&](const model::Vector3& c) { return wall_.outside_distance(c) > kOffTheWallM; },
             [&](const perception::RefinementResult& fit) {
               perception::ViewEvidence e;
               return confirmed(fit.pose, e);
@@ -1215,6 +1228,7 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     // box centre, resting on the terrain model, the side asked for down.
     auto search = search_detections(
         stone, prior, scan->site_points, others, flipped_gate_.wide_search_m,
+        [](const model::Vector3&) { return true; },
         [](const perception::RefinementResult&) { return true; }, cancel);
     wide_starts = search.fits;
     spdlog::info(
@@ -1287,9 +1301,12 @@ void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
   std::size_t checked = 0, moved = 0;
   double moved_max_m = 0.0;
   for (std::size_t k = 0; k < truth_.stones().size(); ++k) {
-    if (cancel.cancelled()) return;
-    if (k == turned || truth_.is_placed(k) || snap.held == k) continue;
-    const model::Transform believed = truth_.believed_pose(k, snap);
+    if (cancel.cancelled()) break;
+    if (k == turned || truth_.is_placed(k) || truth_.is_excluded(k) || snap.held == k) continue;
+    // Only stones perception has located (else believed_pose is the GROUND TRUTH stand-in).
+    const auto located = truth_.loose_estimate(k);
+    if (!located) continue;
+    const model::Transform believed = *located;
     if ((believed.translation() - turned_pose.translation()).head<2>().norm() >
         flipped_gate_.neighbour_m)
       continue;

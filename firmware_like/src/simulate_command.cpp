@@ -374,6 +374,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     double logged_m{0.0};
     double t_s{0.0};
     std::string during;
+    double final_shift_m{0.0};  ///< when it was found fallen off the wall (past_wall_watch)
   };
   std::map<std::size_t, WallWatch> wall_watch;
   std::vector<std::pair<std::size_t, WallWatch>> past_wall_watch;  // stones that fell off
@@ -712,7 +713,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
         ++it;
         continue;
       }
-      past_wall_watch.emplace_back(it->first, it->second);
+      WallWatch left = it->second;
+      left.final_shift_m =
+          (heap.stone_pose(it->first).translation() - left.at_placement.translation()).norm();
+      past_wall_watch.emplace_back(it->first, left);
       it = wall_watch.erase(it);
     }
     for (std::size_t i : truth.placed()) {
@@ -788,6 +792,12 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     }
     report.placements.push_back(rec);
   }
+  // A stone the rescan found fallen off the wall and that was not placed again.
+  for (const auto& [i, w] : past_wall_watch)
+    if (!truth.is_placed(i) &&
+        std::find(report.fell_after_placement.begin(), report.fell_after_placement.end(),
+                  stones[i].id) == report.fell_after_placement.end())
+      report.fell_after_placement.push_back(stones[i].id);
   double wall_shift = 0.0;
   Json wall_shifts = Json::array();  // stones that moved 2 cm or more after their placement
   const auto report_shift = [&](std::size_t i, const WallWatch& w, bool fell_off) {
@@ -797,7 +807,8 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           {{"stone", stones[i].id},
            {"max_shift_m", w.max_shift_m},
            {"final_shift_m",
-            (heap.stone_pose(i).translation() - w.at_placement.translation()).norm()},
+            fell_off ? w.final_shift_m
+                     : (heap.stone_pose(i).translation() - w.at_placement.translation()).norm()},
            {"grew_last_at_s", w.t_s},
            {"during", w.during},
            {"pushed_by_the_machine_m", pushed_m[i]},

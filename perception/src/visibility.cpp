@@ -50,6 +50,7 @@ ViewEvidence view_evidence(const model::Stone& stone, const model::Transform& fr
     DRYSTONE_DEMAND(first <= last && last <= returns.size(),
                     "view_evidence: ray origins out of order or past the cloud's end");
     const model::Vector3& o = origins[r].origin;
+    if (!o.allFinite()) continue;  // returns whose origin is unknown
     for (std::size_t k = first; k < last; ++k) {
       const model::Vector3 p = returns[k].as_vector();
       const model::Vector3 d = p - o;

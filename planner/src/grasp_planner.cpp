@@ -454,6 +454,7 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
     Vector3 dir;
     const char* name;
     double com_height;
+    bool stable;  ///< the walk ended on a facet the centre of mass is over (else cut short)
   };
   std::vector<Face> faces;
   const Vector3 down_now = pick_pose.linear().transpose() * -Vector3::UnitZ();
@@ -472,10 +473,14 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
     Eigen::Index axis = 0;
     rest.normal.cwiseAbs().maxCoeff(&axis);
     const int nearest = 2 * int(axis) + (rest.normal[axis] < 0.0 ? 1 : 0);
-    faces.push_back({rest.normal, names[nearest], rest.com_height_m});
+    faces.push_back(
+        {rest.normal, names[nearest], rest.com_height_m, rest.stability_margin_m >= 0.0});
   }
-  std::stable_sort(faces.begin(), faces.end(),
-                   [](const Face& a, const Face& b) { return a.com_height < b.com_height; });
+  // Stable facets first, then the lowest centre of mass.
+  std::stable_sort(faces.begin(), faces.end(), [](const Face& a, const Face& b) {
+    if (a.stable != b.stable) return a.stable;
+    return a.com_height < b.com_height;
+  });
   for (const auto& face : faces) {
     const Transform resting = resting_pose(stone.mesh, pick_pose, face.dir, scene.state().terrain);
     for (auto g : place_ok) {

@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 
@@ -91,11 +92,14 @@ TEST(ViewEvidence, PoseOffByTheStonesWidthIsContradictedAndSmallErrorsAreNot) {
   EXPECT_LT(near.through_share(), 0.1);
 }
 
-TEST(ViewEvidence, ReturnsBeforeTheFirstOriginAreIgnoredAndBadOriginsAreRefused) {
+TEST(ViewEvidence, ReturnsWithNoKnownOriginAreIgnoredAndBadOriginsAreRefused) {
   const auto stone = box_stone();
   Scan s = scan_down([](double, double) { return 0.0; });
   const std::vector<RayOrigin> none;
   EXPECT_EQ(view_evidence(stone, box_on_ground(), s.returns, none).rays_near, 0u);
+  // Returns whose origin is unknown (a non-finite origin) say nothing.
+  const std::vector<RayOrigin> unknown{{0, model::Vector3::Constant(std::nan(""))}};
+  EXPECT_EQ(view_evidence(stone, box_on_ground(), s.returns, unknown).rays_near, 0u);
   std::vector<RayOrigin> past_end{{s.returns.size() + 1, model::Vector3(0, 0, 3)}};
   // The assertion hook's message, on stderr where the death test reads it.
   const auto to_stderr = [](std::string_view, int, std::string_view, std::string_view message) {

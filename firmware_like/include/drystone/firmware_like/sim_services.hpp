@@ -438,7 +438,8 @@ class SimWorldService final : public tasks::WorldService {
   /// FlippedGate::other_stone_m of its believed centre), nearest first, at most
   /// FlippedGate::wide_search_starts of them, each a multi-start ICP fit from the detection's
   /// box centre (orientation of `prior`, resting on the terrain model) held to
-  /// FlippedGate::max_offset_m of its detection. The best converged fit that `accept` takes.
+  /// FlippedGate::max_offset_m of its detection. Only detections whose box centre `admit` takes
+  /// are considered. The best converged fit that `accept` takes.
   struct DetectionSearch {
     std::optional<perception::RefinementResult> found;
     std::size_t detections{0};  ///< objects detected within the radius
@@ -452,7 +453,8 @@ class SimWorldService final : public tasks::WorldService {
   DetectionSearch search_detections(
       const model::Stone& stone, const model::Transform& prior,
       const model::PointCloud& site_points, std::span<const perception::KnownStonePose> others,
-      double radius_m, const std::function<bool(const perception::RefinementResult&)>& accept,
+      double radius_m, const std::function<bool(const model::Vector3&)>& admit,
+      const std::function<bool(const perception::RefinementResult&)>& accept,
       const tasks::CancellationToken& cancel) const;
   bool spin_scan_digitize_{true};
   std::vector<std::shared_ptr<const model::Stone>>

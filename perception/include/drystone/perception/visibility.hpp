@@ -20,7 +20,8 @@
 namespace drystone::perception {
 
 /// The returns of a cloud from `first_point` up to the next RayOrigin's first_point (or the end)
-/// were cast from `origin` (one VLP-16 packet: one sensor pose). Sorted by first_point.
+/// were cast from `origin` (one VLP-16 packet: one sensor pose). Sorted by first_point. A
+/// non-finite origin marks returns whose origin is unknown: they are ignored.
 struct RayOrigin {
   std::size_t first_point{0};
   model::Vector3 origin{model::Vector3::Zero()};
