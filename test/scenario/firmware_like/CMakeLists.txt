@@ -44,7 +44,10 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # stable; session 21: 0 placed, Digitize stuck at the 11th stone's put-back (the held stone met
 # the ground outside the guarded set-down, 22 safe stops); session 23 (e1539ac, put-backs
 # raised): 28 placed in 7879 s simulated, then nothing stable; 5 turned stones lost, 14 machine
-# pushes, stones released up to 0.84 m off rolled up to 3.2 m; see docs/status.md.
+# pushes, stones released up to 0.84 m off rolled up to 3.2 m; session 24 (the rescan gated by
+# the rays, flips onto resting facets; stones that left their place no longer counted): 19
+# placed, 12 in place, 17 of 17 turned stones found, then a release the opening jaws pushed
+# brought three stones down; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
