@@ -47,7 +47,8 @@ target_compile_definitions(test_scenario_simulate_long PRIVATE DRYSTONE_SIMULATE
 # pushes, stones released up to 0.84 m off rolled up to 3.2 m; session 24 (the rescan gated by
 # the rays, flips onto resting facets; stones that left their place no longer counted): 19
 # placed, 12 in place, 17 of 17 turned stones found, then a release the opening jaws pushed
-# brought three stones down; see docs/status.md.
+# brought three stones down; with the rest of session 24: 14 placed, all in place, stable, then
+# all_unstable in the planner's physics; see docs/status.md.
 drystone_add_test(test_scenario_simulate_40
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
