@@ -174,12 +174,9 @@ bool SimGroundTruth::is_placed(std::size_t index) const {
   return std::find(placed_.begin(), placed_.end(), index) != placed_.end();
 }
 
-void SimGroundTruth::mark_lost(std::size_t index, bool lost) {
+void SimGroundTruth::mark_lost(std::size_t index) {
   std::lock_guard lock(mutex_);
-  if (lost)
-    lost_.insert(index);
-  else
-    lost_.erase(index);
+  lost_.insert(index);
 }
 
 void SimGroundTruth::unplace(std::size_t index) {
@@ -1037,9 +1034,7 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
       // than through the estimate when they see that too.
       const auto confirmed = [&](const model::Transform& pose, perception::ViewEvidence& e) {
         e = perception::view_evidence(*models[i], pose, returns, scan->ray_origins, view_params_);
-        return e.verdict == perception::ViewVerdict::kSeen &&
-               e.through_share() <= view_accept_through_share_ &&
-               (!prior_seen || e.through_share() < at_prior.through_share());
+        return rays_confirm(e) && (!prior_seen || e.through_share() < at_prior.through_share());
       };
       const auto credible = [&](const perception::RefinementResult& fit, const char* what) {
         perception::ViewEvidence e;
@@ -1292,11 +1287,11 @@ void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
                                                    const model::Transform& turned_pose,
                                                    const LidarScan& scan,
                                                    const tasks::CancellationToken& cancel) {
-  // A stone turned over where it lies can knock the stones next to it (a 40-stone run: the
-  // grapple then met a neighbour the services still believed where Digitize had left it, at
-  // 1.4 MN). The sweep that found the turned stone shows its neighbours too: each loose stone
-  // within FlippedGate::neighbour_m is refined there (orientation known), and a moved pose the
-  // rays confirm replaces its estimate.
+  // A stone turned over where it lies can knock the stones next to it, which the services would
+  // go on believing where they were (in the session-24 runs no turn moved another stone by
+  // 1 cm, so this is a guard, not a measured fix). The sweep that found the turned stone shows
+  // its neighbours too: each loose stone within FlippedGate::neighbour_m is refined there
+  // (orientation known), and a moved pose the rays confirm replaces its estimate.
   const auto snap = truth_.snapshot();
   std::size_t checked = 0, moved = 0;
   double moved_max_m = 0.0;
@@ -1324,9 +1319,7 @@ void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
     if (d < 0.01 && rotation_deg(fit.pose, believed) < 1.0) continue;
     const auto e =
         perception::view_evidence(*model, fit.pose, scan.site_points, scan.ray_origins, view_params_);
-    const model::Transform truth = truth_.true_model_pose(k, snap);
-    if (e.verdict != perception::ViewVerdict::kSeen ||
-        e.through_share() > view_accept_through_share_) {
+    if (!rays_confirm(e)) {
       spdlog::debug("after turning {}: {} fit {:.3f} m off its estimate refused by the rays",
                     truth_.stones()[turned].id, model->id, d);
       continue;
@@ -1334,6 +1327,7 @@ void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
     truth_.set_loose_estimate(k, fit.pose);
     ++moved;
     moved_max_m = std::max(moved_max_m, d);
+    const model::Transform truth = truth_.true_model_pose(k, snap);  // error figure only
     spdlog::info(
         "after turning {}: {} found {:.3f} m / {:.1f} deg from its estimate (fitness {:.3f}); "
         "error {:.3f} m / {:.1f} deg",
@@ -1341,7 +1335,7 @@ void SimWorldService::refine_neighbours_after_turn(std::size_t turned,
         (fit.pose.translation() - truth.translation()).norm(), rotation_deg(fit.pose, truth));
   }
   std::lock_guard lock(mutex_);
-  figures_.flip_neighbours_checked += checked;
+  figures_.flip_neighbours_refined += checked;
   figures_.flip_neighbours_moved += moved;
   figures_.flip_neighbour_move_max_m = std::max(figures_.flip_neighbour_move_max_m, moved_max_m);
 }

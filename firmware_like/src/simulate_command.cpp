@@ -167,7 +167,7 @@ Json perception_json(const PerceptionFigures& f, const SimLidarFeed& lidar,
               {"flipped_relocalize_wide_searched", f.flipped_wide_searched},
               {"flipped_relocalize_wide_found", f.flipped_wide_found},
               {"flipped_relocalize_starts", f.flipped_starts},
-              {"flip_neighbours_refined", f.flip_neighbours_checked},
+              {"flip_neighbours_refined", f.flip_neighbours_refined},
               {"flip_neighbours_found_moved", f.flip_neighbours_moved},
               {"flip_neighbour_move_max_m", f.flip_neighbour_move_max_m},
               {"flipped_relocalize_fitness_min", f.flipped_fitness_min},
@@ -708,8 +708,9 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
     close_contact_episodes(now_s);
     // A stone found fallen off the wall is loose again: watched afresh if it is placed again
     // (what it did in the wall stays in the report).
+    const std::vector<std::size_t> placed_now = truth.placed();
     for (auto it = wall_watch.begin(); it != wall_watch.end();) {
-      if (truth.is_placed(it->first)) {
+      if (std::find(placed_now.begin(), placed_now.end(), it->first) != placed_now.end()) {
         ++it;
         continue;
       }
@@ -719,7 +720,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       past_wall_watch.emplace_back(it->first, left);
       it = wall_watch.erase(it);
     }
-    for (std::size_t i : truth.placed()) {
+    for (std::size_t i : placed_now) {
       const auto [it, fresh] = wall_watch.try_emplace(i);
       if (fresh) {
         it->second.at_placement = heap.stone_pose(i);

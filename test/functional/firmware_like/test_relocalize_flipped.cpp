@@ -226,7 +226,7 @@ TEST(RelocalizeFlipped, TurnedStoneIsFoundByMultiStartIcpAndBelievedThereafter) 
   EXPECT_EQ(rig.relocalize(id), tasks::ServiceStatus::kOk);
   ASSERT_TRUE(rig.truth->loose_estimate(1).has_value());
   EXPECT_LT((rig.truth->loose_estimate(1)->translation() - neighbour.translation()).norm(), 0.02);
-  EXPECT_EQ(rig.world->figures().flip_neighbours_checked, 1U);
+  EXPECT_EQ(rig.world->figures().flip_neighbours_refined, 1U);
   EXPECT_EQ(rig.world->figures().flip_neighbours_moved, 1U);
   const auto estimate = rig.truth->loose_estimate(0);
   ASSERT_TRUE(estimate.has_value());

@@ -156,7 +156,7 @@ class SimGroundTruth {
   /// A placed stone the wall rescan found gone from its estimate (the rays went through it) and
   /// found nowhere credible: it stays counted as placed, but the as-built model, the planning
   /// scenes and the other stones' fits no longer count on it, and later rescans skip it.
-  void mark_lost(std::size_t index, bool lost = true);
+  void mark_lost(std::size_t index);
   bool is_lost(std::size_t index) const;
   /// A placed stone found off the wall (it rolled off after its release): no longer placed, its
   /// wall estimate and lost mark dropped; it is a loose stone again (set its loose estimate).
@@ -250,7 +250,7 @@ struct PerceptionFigures {
   std::size_t flipped_wide_searched{0};  ///< not found where it lay: searched among the detections
   std::size_t flipped_wide_found{0};     ///< ... and found there (counted in flipped_found too)
   std::size_t flipped_starts{0};         ///< ICP starts of the last attempt
-  std::size_t flip_neighbours_checked{0};  ///< loose stones refined after a turn near them
+  std::size_t flip_neighbours_refined{0};  ///< loose stones refined after a turn near them
   std::size_t flip_neighbours_moved{0};    ///< ... found moved (>= 1 cm or 1 deg), rays agreeing
   double flip_neighbour_move_max_m{0.0};
   double flipped_fitness_min{0.0};  ///< of the accepted fits
@@ -432,9 +432,19 @@ class SimWorldService final : public tasks::WorldService {
   std::vector<perception::KnownStonePose> stones_near(
       std::size_t index, const model::Vector3& centre, const SimGroundTruth::Snapshot& snapshot,
       std::vector<std::shared_ptr<const model::Stone>>& pinned) const;
+  /// After a turned stone was found on `scan` (a sweep with ray origins): the loose stones near
+  /// it refined on the same returns, their estimates moved where the fit and the rays agree.
+  void refine_neighbours_after_turn(std::size_t turned, const model::Transform& turned_pose,
+                                    const LidarScan& scan, const tasks::CancellationToken& cancel);
+  /// Whether the rays confirm a stone at a pose: seen, with at most view_accept_through_share_
+  /// of the rays that reached it going through it.
+  bool rays_confirm(const perception::ViewEvidence& e) const {
+    return e.verdict == perception::ViewVerdict::kSeen &&
+           e.through_share() <= view_accept_through_share_;
+  }
   /// A stone searched for among the objects a scan saw (relocalize_stone's wide search, and the
   /// wall rescan's for a stone gone from the wall): the detections in `site_points` within
-  /// `radius_m` (xy) of `around` that no stone of `others` explains (within
+  /// `radius_m` (xy) of `prior` that no stone of `others` explains (within
   /// FlippedGate::other_stone_m of its believed centre), nearest first, at most
   /// FlippedGate::wide_search_starts of them, each a multi-start ICP fit from the detection's
   /// box centre (orientation of `prior`, resting on the terrain model) held to
@@ -446,10 +456,6 @@ class SimWorldService final : public tasks::WorldService {
     std::size_t candidates{0};  ///< ... that no other stone explains, nearest kept
     std::size_t fits{0};        ///< multi-start fits run
   };
-  /// After a turned stone was found on `scan` (a sweep with ray origins): the loose stones near
-  /// it refined on the same returns, their estimates moved where the fit and the rays agree.
-  void refine_neighbours_after_turn(std::size_t turned, const model::Transform& turned_pose,
-                                    const LidarScan& scan, const tasks::CancellationToken& cancel);
   DetectionSearch search_detections(
       const model::Stone& stone, const model::Transform& prior,
       const model::PointCloud& site_points, std::span<const perception::KnownStonePose> others,

@@ -135,8 +135,9 @@ model::Transform resting_pose(const model::TriangleMesh& mesh, const model::Tran
 struct RestingFacet {
   model::Vector3 normal{model::Vector3::Zero()};  ///< the facet's outward normal: lay this down
   double com_height_m{0.0};  ///< height of the centre of mass above the facet's plane
-  double stability_margin_m{
-      0.0};             ///< distance of the projected centre inside the facet (< 0: not stable)
+  /// Distance of the projected centre of mass inside the facet (< 0: the walk was cut short and
+  /// the facet is not stable).
+  double stability_margin_m{0.0};
   std::size_t tips{0};  ///< edges tipped over from the first support facet
 };
 /// DEMAND: the hull is not empty and `down` is finite and non-zero.
