@@ -14,6 +14,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <thread>
@@ -29,6 +30,7 @@ struct PlanOptions {
   bool seed_given{false};
   int threads{0};
   std::vector<std::string> planner_set;  // KEY=VALUE overrides of the site's planner settings
+  std::string continue_from;             // an earlier build directory to build on
 };
 
 // A stone that moves more than this when settled in the whole wall has left its place.
@@ -100,7 +102,27 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   const auto terrain = model::build_terrain(site.terrain);
   const auto target = model::build_target_wall(site.wall, terrain);
   const planner::WallGeometry wall(site.wall, terrain);
-  const auto stones = model::build_inventory(site.inventory);
+  // A continued build: the earlier directory's wall first (placed), then the stones it left,
+  // all from its stones/ meshes; otherwise the site's inventory.
+  std::vector<model::Stone> stones;
+  std::vector<model::Transform> wall_poses;
+  if (!o.continue_from.empty()) {
+    if (command.count("--stones") || command.count("--seed"))
+      throw BadInput("--continue takes its stones from " + o.continue_from +
+                     "/stones; --stones and --seed do not apply");
+    std::error_code ec;
+    if (std::filesystem::equivalent(o.continue_from, o.out, ec))
+      throw BadInput("--out " + o.out + " is the build being continued; give another directory");
+    auto built = planner::read_built_wall(o.continue_from, site.inventory.density_kg_m3);
+    stones = std::move(built.wall);
+    wall_poses = std::move(built.site_T_wall);
+    for (auto& s : built.unplaced) stones.push_back(std::move(s));
+    spdlog::info("continuing {}: {} stones in its wall, {} left to place", o.continue_from,
+                 wall_poses.size(), stones.size() - wall_poses.size());
+  } else {
+    stones = model::build_inventory(site.inventory);
+  }
+  const std::size_t in_wall_at_start = wall_poses.size();
   spdlog::info("site '{}': {} stones, wall {:.1f} m long x {:.1f} m high", site.name, stones.size(),
                wall.length(), wall.height());
 
@@ -110,10 +132,11 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   attribute_settings.fpfh_radius_m = settings.fpfh_radius_m;
   const auto start_attributes = std::chrono::steady_clock::now();
   std::vector<planner::StoneAttributes> attributes(stones.size());
-  for (std::size_t i = 0; i < stones.size(); ++i) {
+  for (std::size_t i = in_wall_at_start; i < stones.size(); ++i) {
     attributes[i] = planner::compute_stone_attributes(stones[i], attribute_settings);
-    if ((i + 1) % 10 == 0 || i + 1 == stones.size())
-      spdlog::info("stone attributes: {} of {} ({:.1f} s)", i + 1, stones.size(),
+    const std::size_t done = i + 1 - in_wall_at_start, all = stones.size() - in_wall_at_start;
+    if (done % 10 == 0 || done == all)
+      spdlog::info("stone attributes: {} of {} ({:.1f} s)", done, all,
                    seconds_since(start_attributes));
   }
   const planner::PlacementPlanner placement_planner(wall, terrain, settings);
@@ -125,13 +148,37 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   std::vector<physics::BodyId> bodies;
   std::vector<physics::PlacedStone> placed;
   std::vector<std::size_t> fallen;  // accepted by the planner, rolled off in the whole wall
-  std::vector<std::size_t> available(stones.size());
-  for (std::size_t i = 0; i < stones.size(); ++i) available[i] = i;
+  std::vector<std::size_t> available;
+  for (std::size_t i = in_wall_at_start; i < stones.size(); ++i) available.push_back(i);
+  if (in_wall_at_start > 0) {
+    // The earlier wall settles once in this world (its poses were at rest in the earlier one,
+    // so it barely moves; a wall that does move is reported, not hidden).
+    for (std::size_t k = 0; k < in_wall_at_start; ++k) {
+      bodies.push_back(world.add_stone(stones[k], wall_poses[k], physics::Motion::kDynamic));
+      placed.push_back({&stones[k], wall_poses[k]});
+    }
+    physics::RestCriteria rest;
+    rest.max_time_s = 3.0;
+    world.run_until_rest(rest);
+    double moved_max = 0.0;
+    std::string moved_id;
+    for (std::size_t k = 0; k < placed.size(); ++k) {
+      placed[k].site_T_stone = world.pose(bodies[k]);
+      const double moved =
+          (placed[k].site_T_stone.translation() - wall_poses[k].translation()).norm();
+      if (moved > moved_max) moved_max = moved, moved_id = stones[k].id;
+    }
+    spdlog::log(moved_max > 0.02 ? spdlog::level::warn : spdlog::level::info,
+                "the continued wall settled here: {} moved most, {:.3f} m",
+                moved_id.empty() ? "none" : moved_id, moved_max);
+  }
 
   planner::BuildReport report;
   report.site_name = site.name;
   report.seed = site.inventory.seed;
   report.stones_available = stones.size();
+  report.continued_from = o.continue_from;
+  report.stones_in_wall_at_start = in_wall_at_start;
   report.stop_reason = "inventory_used";
   while (!available.empty()) {
     const auto started = std::chrono::steady_clock::now();
@@ -229,6 +276,11 @@ void add_plan_command(CLI::App& app) {
   plan->add_option("--stones", options->stones,
                    "Use this many stones (generated inventory: count; directory: first N)");
   plan->add_option("--seed", options->seed, "Inventory seed (generated inventories)");
+  plan->add_option("--continue", options->continue_from,
+                   "Build on the wall of an earlier build directory (its placements.json and "
+                   "stones/): its wall stones are placed, the stones it left are the inventory; "
+                   "add more stone meshes to its stones/ to continue with them")
+      ->check(CLI::ExistingDirectory);
   plan->add_option("--threads", options->threads,
                    "Worker threads for candidate evaluation (default: all cores)");
   std::string keys;

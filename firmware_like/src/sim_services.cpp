@@ -912,7 +912,16 @@ tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
   }
   r.detail = std::string(planner::to_string(result.status)) +
              (result.reason.empty() ? "" : ": " + result.reason);
-  if (r.status != tasks::ServiceStatus::kOk) return r;
+  if (r.status != tasks::ServiceStatus::kOk) {
+    // The candidates each stage left, so that a stopped build can be read from its log.
+    std::string stages;
+    for (const auto& [name, count] : result.stage_counts)
+      stages += fmt::format("{}{}={}", stages.empty() ? "" : " ", name, count);
+    for (const auto& [name, count] : result.rejections)
+      stages += fmt::format(" {}={}", name, count);
+    spdlog::info("plan: {} after {:.1f} s [{}]", r.detail, planning_s, stages);
+    return r;
+  }
   for (const auto& p : result.ranked) {
     if (r.ranked.size() >= top_k) break;
     r.ranked.push_back(

@@ -825,6 +825,26 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   std::vector<model::Stone> unplaced;
   for (std::size_t i = 0; i < n; ++i)
     if (!truth.is_placed(i)) unplaced.push_back(stones[i]);
+  {
+    // What the controller believed at the end, as a build directory of its own: the wall as
+    // its rescans estimated it, with its models (reconstructions, or survey proxies), and the
+    // models of the stones it had left. `drystone plan --continue OUT/controller_model` plans
+    // on from what the controller knew (e.g. to rerun the step that stopped the build).
+    const auto snap = truth.snapshot();
+    std::vector<std::shared_ptr<const model::Stone>> models;
+    std::vector<physics::PlacedStone> believed;
+    std::vector<model::Stone> left;
+    for (std::size_t i : placed_index) {
+      if (truth.is_lost(i)) continue;
+      models.push_back(truth.model(i));
+      believed.push_back({models.back().get(), truth.believed_pose(i, snap)});
+    }
+    for (std::size_t i = 0; i < n; ++i)
+      if (!truth.is_placed(i) && !truth.is_excluded(i)) left.push_back(*truth.model(i));
+    const auto dir = std::filesystem::path(o.out) / "controller_model";
+    planner::write_stones(dir, believed, left);
+    planner::write_placements(dir, believed);
+  }
   planner::write_build_outputs(o.out, target, placed, report, unplaced);
 
   std::size_t disturbed_count = 0;

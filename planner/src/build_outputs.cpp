@@ -96,7 +96,11 @@ std::string report_json(const BuildReport& report) {
   j["site"] = report.site_name;
   j["seed"] = report.seed;
   j["stones_available"] = report.stones_available;
-  j["stones_placed"] = report.placements.size();
+  j["stones_placed"] = report.stones_in_wall_at_start + report.placements.size();
+  if (!report.continued_from.empty()) {
+    j["continued_from"] = report.continued_from;
+    j["stones_in_wall_at_start"] = report.stones_in_wall_at_start;
+  }
   j["stop_reason"] = report.stop_reason;
   j["fell_after_placement"] = report.fell_after_placement;
   j["wall_height_m"] = finite(m.wall_height_m, "wall_height_m");
@@ -171,7 +175,7 @@ std::string report_json(const BuildReport& report) {
       terms[t.name] = finite(t.value, field + ".score_terms." + t.name);
     Json candidates = Json::object();
     for (const StageCount& c : r.candidates) candidates[c.stage] = c.candidates;
-    Json p{{"index", i},
+    Json p{{"index", report.stones_in_wall_at_start + i},
            {"stone_id", r.stone_id},
            {"pose", pose_json(r.site_T_stone, field + ".pose")},
            {"score", finite(r.score, field + ".score")},
@@ -329,6 +333,49 @@ std::vector<PlacementEntry> read_placements_json(const std::string& file) {
                    [](const auto& a, const auto& b) { return a.first < b.first; });
   std::vector<PlacementEntry> out;
   for (auto& r : rows) out.push_back(std::move(r.second));
+  return out;
+}
+
+BuiltWall read_built_wall(const std::filesystem::path& dir, double density_kg_m3) {
+  const auto entries = read_placements_json((dir / "placements.json").string());
+  const std::filesystem::path stones_dir = dir / "stones";
+  auto load = [&](const std::string& id, const std::filesystem::path& file) {
+    model::TriangleMesh mesh;
+    try {
+      mesh = model::read_ply(file);
+    } catch (const std::exception& e) {
+      throw InputError(file.string() + ": " + e.what());
+    }
+    try {
+      return model::make_stone(id, std::move(mesh), density_kg_m3);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(file.string() + ": " + e.what());
+    }
+  };
+  BuiltWall out;
+  std::set<std::string> in_wall;
+  for (const auto& e : entries) {
+    const auto file = stones_dir / (e.id + ".ply");
+    if (!is_valid_stone_file_id(e.id))
+      throw InputError((dir / "placements.json").string() + ": placements." + e.id +
+                       ": not a stone id that names a file");
+    if (!std::filesystem::exists(file))
+      throw InputError((dir / "placements.json").string() + ": placements." + e.id + ": no mesh " +
+                       file.string());
+    out.wall.push_back(load(e.id, file));
+    // make_stone moves the mesh into the canonical frame it computes; the file's mesh is the
+    // old canonical frame, so the pose is composed with the inverse of that move.
+    out.site_T_wall.push_back(e.site_T_stone * out.wall.back().canonical_T_source.inverse());
+    in_wall.insert(e.id);
+  }
+  std::vector<std::filesystem::path> others;
+  if (std::filesystem::is_directory(stones_dir))
+    for (const auto& f : std::filesystem::directory_iterator(stones_dir))
+      if (f.is_regular_file() && f.path().extension() == ".ply" &&
+          !in_wall.count(f.path().stem().string()))
+        others.push_back(f.path());
+  std::sort(others.begin(), others.end());
+  for (const auto& f : others) out.unplaced.push_back(load(f.stem().string(), f));
   return out;
 }
 

@@ -123,3 +123,67 @@ TEST(Plan, TheCapacityBoundComparesAPlansStonesWithTheirBest) {
             2);
   EXPECT_FALSE(fs::exists(bad_out));
 }
+
+// `drystone plan --continue DIR`: a designer builds on an earlier wall. The earlier build's
+// placements.json is cut back to its first stone, so the stones it placed after that are
+// stones/ meshes again, the inventory the continued build plans with.
+TEST(Plan, ABuildContinuesOnTheWallOfAnEarlierOne) {
+  const fs::path root = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "plan-continue";
+  fs::remove_all(root);
+  const fs::path first = root / "first", cut = root / "cut", next = root / "next";
+  const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
+  ASSERT_EQ(run_drystone({"drystone", "plan", "--site", site, "--out", first.string(), "--stones",
+                          "3", "--threads", "2"}),
+            0);
+  fs::create_directories(cut);
+  fs::copy(first / "stones", cut / "stones", fs::copy_options::recursive);
+  nlohmann::json placements;
+  {
+    std::ifstream in(first / "placements.json");
+    placements = nlohmann::json::parse(in);
+  }
+  ASSERT_GE(placements.at("placements").size(), 2u);
+  std::string kept;
+  for (const auto& [id, entry] : placements.at("placements").items())
+    if (entry.at("index").get<int>() == 0) kept = id;
+  ASSERT_FALSE(kept.empty());
+  nlohmann::json one = placements;
+  one["placements"] = nlohmann::json::object({{kept, placements["placements"][kept]}});
+  std::ofstream(cut / "placements.json") << one.dump(2);
+
+  ASSERT_EQ(run_drystone({"drystone", "plan", "--site", site, "--continue", cut.string(), "--out",
+                          next.string(), "--threads", "2"}),
+            0);
+  std::ifstream rin(next / "report.json");
+  const auto report = nlohmann::json::parse(rin);
+  EXPECT_EQ(report.at("continued_from").get<std::string>(), cut.string());
+  EXPECT_EQ(report.at("stones_in_wall_at_start").get<int>(), 1);
+  EXPECT_EQ(report.at("stones_available").get<int>(), 3);
+  const int placed = report.at("stones_placed").get<int>();
+  EXPECT_GE(placed, 2);
+  ASSERT_EQ(static_cast<int>(report.at("placements").size()), placed - 1);
+  EXPECT_EQ(report.at("placements")[0].at("index").get<int>(), 1);
+  for (const auto& p : report.at("placements"))
+    EXPECT_NE(p.at("stone_id").get<std::string>(), kept);
+  EXPECT_TRUE(report.at("stable").get<bool>());
+  // The wall it started from is where the earlier build left it.
+  std::ifstream pin(next / "placements.json");
+  const auto after = nlohmann::json::parse(pin).at("placements");
+  ASSERT_TRUE(after.contains(kept));
+  EXPECT_EQ(after.at(kept).at("index").get<int>(), 0);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_NEAR(after.at(kept).at("position_m")[k].get<double>(),
+                placements["placements"][kept]["position_m"][k].get<double>(), 0.02)
+        << k;
+
+  // --stones does not apply to a continued build, and a build is never written over the one
+  // it continues.
+  EXPECT_EQ(run_drystone({"drystone", "plan", "--site", site, "--continue", cut.string(), "--out",
+                          (root / "refused").string(), "--stones", "2"}),
+            2);
+  EXPECT_FALSE(fs::exists(root / "refused"));
+  EXPECT_EQ(run_drystone({"drystone", "plan", "--site", site, "--continue", cut.string(), "--out",
+                          cut.string()}),
+            2);
+  EXPECT_FALSE(fs::exists(cut / "report.json"));
+}

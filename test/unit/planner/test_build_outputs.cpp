@@ -159,6 +159,62 @@ TEST(BuildOutputs, WritesEveryFileAndTheyReadBack) {
   }
 }
 
+// `drystone plan --continue`: a build directory reads back as its wall (each stone exactly
+// where it was, whatever canonical frame make_stone computes again: the 1 x 1 x 0.5 m boxes'
+// principal axes are not unique) and the stones it left.
+TEST(BuildOutputs, ABuildDirectoryReadsBackAsItsWallAndTheStonesItLeft) {
+  const Build b;
+  const fs::path dir = fresh_dir("built_wall");
+  const model::Stone spare = test::box_stone("spare-01", {0.6, 0.5, 0.4});
+  write_build_outputs(dir, b.target, b.wall.placed, b.report, {&spare, 1});
+
+  const BuiltWall built = read_built_wall(dir, 2700.0);
+  ASSERT_EQ(built.wall.size(), b.wall.placed.size());
+  ASSERT_EQ(built.site_T_wall.size(), b.wall.placed.size());
+  for (std::size_t k = 0; k < built.wall.size(); ++k) {
+    const auto& original = b.wall.placed[k];
+    EXPECT_EQ(built.wall[k].id, original.stone->id);
+    const auto was = original.stone->mesh.transformed(original.site_T_stone).bounds();
+    const auto is = built.wall[k].mesh.transformed(built.site_T_wall[k]).bounds();
+    EXPECT_LT((was.min - is.min).norm(), 1e-6) << built.wall[k].id;
+    EXPECT_LT((was.max - is.max).norm(), 1e-6) << built.wall[k].id;
+    EXPECT_NEAR(built.wall[k].mass(), original.stone->mass(), 1e-6 * original.stone->mass());
+  }
+  ASSERT_EQ(built.unplaced.size(), 1u);
+  EXPECT_EQ(built.unplaced[0].id, "spare-01");
+
+  // A continued build counts the wall it started with as placed and numbers on from it.
+  BuildReport continued = b.report;
+  continued.continued_from = dir.string();
+  continued.stones_in_wall_at_start = 10;
+  continued.placements.resize(1);
+  const auto j = nlohmann::json::parse(report_json(continued));
+  EXPECT_EQ(j["stones_placed"], 11);
+  EXPECT_EQ(j["stones_in_wall_at_start"], 10);
+  EXPECT_EQ(j["continued_from"], dir.string());
+  EXPECT_EQ(j["placements"][0]["index"], 10);
+  EXPECT_FALSE(nlohmann::json::parse(report_json(b.report)).contains("continued_from"));
+
+  // A placed stone whose mesh is gone is refused, naming the field and the file.
+  fs::remove(dir / "stones" / "s3.ply");
+  try {
+    (void)read_built_wall(dir, 2700.0);
+    ADD_FAILURE() << "a wall stone without its mesh was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("placements.s3: no mesh"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("s3.ply"), std::string::npos) << e.what();
+  }
+  // So is a mesh that is not a closed solid, naming its file.
+  std::ofstream(dir / "stones" / "s3.ply") << "ply\nformat ascii 1.0\nelement vertex 0\n"
+                                              "element face 0\nend_header\n";
+  try {
+    (void)read_built_wall(dir, 2700.0);
+    ADD_FAILURE() << "an empty mesh was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("s3.ply"), std::string::npos) << e.what();
+  }
+}
+
 TEST(BuildOutputs, BadPlacementsFileIsRefusedNamingTheField) {
   const fs::path dir = fresh_dir("bad_placements");
   fs::create_directories(dir);

@@ -65,11 +65,17 @@ struct BuildRecord {
   std::optional<std::size_t> alert_count;  ///< controller: operator alerts raised for it
 };
 
-/// The whole build: what report.json holds. `stones_placed` is `placements.size()`.
+/// The whole build: what report.json holds. `stones_placed` is `stones_in_wall_at_start +
+/// placements.size()`.
 struct BuildReport {
   std::string site_name;
   std::uint64_t seed{0};
   std::size_t stones_available{0};
+  /// A build continued from an earlier one's directory (`drystone plan --continue DIR`): DIR,
+  /// and how many stones its wall held (they count as placed; `placements` lists only the
+  /// stones placed since). Empty / 0 for a build from the ground.
+  std::string continued_from;
+  std::size_t stones_in_wall_at_start{0};
   std::string stop_reason;  ///< e.g. "inventory_used", "no_candidate" (the planner's status text)
   std::vector<BuildRecord> placements;
   /// Stones that the planner's validation accepted but that left their place when settled in
@@ -108,6 +114,21 @@ std::string report_json(const BuildReport& report);
 /// placements.json's text: {"frame": "site", "convention": ..., "placements": {ID: {index,
 /// position_m, quaternion_xyzw, matrix}}} in placement order.
 std::string placements_json(std::span<const physics::PlacedStone> placed);
+
+/// A build directory read back: write_build_outputs' placements.json and stones/ID.ply.
+struct BuiltWall {
+  std::vector<model::Stone> wall;             ///< the placed stones, in placement order
+  std::vector<model::Transform> site_T_wall;  ///< wall[k]'s canonical frame -> site
+  std::vector<model::Stone> unplaced;         ///< the other stones/*.ply, sorted by id
+};
+
+/// Reads the wall of a build directory and the stones it left, each mesh made a stone again
+/// (model::make_stone, at `density_kg_m3`). The poses are corrected for the canonical frame
+/// make_stone recomputes, so that every wall stone lies exactly where the directory says.
+/// Throws InputError naming the file and what is wrong: no placements.json or a malformed one
+/// (read_placements_json), a placed stone without stones/ID.ply, a mesh that cannot be read or
+/// is not a closed solid.
+BuiltWall read_built_wall(const std::filesystem::path& dir, double density_kg_m3);
 
 /// One entry of placements.json, as read back.
 struct PlacementEntry {
