@@ -689,6 +689,25 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
       out.placed[k].hold_fixed = true;
       ++out.held_fixed;
     }
+    if (s.reconcile_hold_still_moving_m > 0.0) {
+      // A stone still on its way somewhere after the reconciliation (tipping slowly, sliding
+      // off a ridge of its reconstructed underside) would move as far in every validation
+      // world near it, candidate or not.
+      const StabilityResult after =
+          check_stability(terrain_, out.placed, s.settle.max_time_s,
+                          s.reconcile_hold_still_moving_m, s.settle.world);
+      for (std::size_t k = 0; k < placed.size(); ++k) {
+        if (out.placed[k].hold_fixed ||
+            after.stones[k].translation_m <= s.reconcile_hold_still_moving_m)
+          continue;
+        spdlog::debug("as-built reconciliation: {} still moves {:.3f} m; held at its measured pose",
+                      placed[k].stone->id, after.stones[k].translation_m);
+        out.placed[k] = placed[k];
+        out.placed[k].hold_fixed = true;
+        ++out.held_fixed;
+        ++out.held_still_moving;
+      }
+    }
     if (out.max_reconcile_m > s.settle.max_placed_translation_m)
       spdlog::debug("as-built reconciliation moved {} by {:.3f} m", out.most_reconciled_id,
                     out.max_reconcile_m);
@@ -1355,6 +1374,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   if (s.reconcile_as_built_s > 0.0) {
     stage("reconcile_mm", static_cast<std::size_t>(std::lround(baseline.max_reconcile_m * 1e3)));
     stage("reconcile_held", baseline.held_fixed);
+    if (s.reconcile_hold_still_moving_m > 0.0)
+      stage("reconcile_held_moving", baseline.held_still_moving);
   }
   stage("physics_rounds", static_cast<std::size_t>(rounds));
   stage("reseated", reseated_count);

@@ -115,6 +115,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
+  real("reconcile_hold_still_moving_m", s.reconcile_hold_still_moving_m, kNonNegative);
   real("robust_offset_m", s.robust_offset_m, kNonNegative);
   real("robust_drop_m", s.robust_drop_m, kNonNegative);
   degrees("robust_tilt_deg", s.robust_tilt_rad, kNonNegative);

@@ -433,6 +433,43 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   EXPECT_EQ(settled.rejections.count("physics_disturbed_placed"), 0u);
 }
 
+TEST(PlacementPlanner, AStoneStillMovingAfterTheReconciliationIsHeldFixedNotBlamedOnTheCandidates) {
+  // A reconciliation too short for a stone to come to rest (here 0.05 s for one measured 10 cm
+  // above its bed: it has dropped about a centimetre, within reconcile_hold_beyond_m) leaves it
+  // on its way down, and it would fall as far in every validation world near it.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
+  PlannerSettings settings;
+  settings.threads = 2;
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  auto floating = best_as_placed(attributes, first);
+  floating.site_T_stone.translation().z() += 0.10;
+  const std::vector<physics::PlacedStone> placed = {floating};
+  const auto rest = all_but_best(3, first);
+
+  settings.reconcile_as_built_s = 0.05;
+  const auto blamed = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_EQ(stage_count(blamed, "reconcile_held"), 0u);
+  EXPECT_GE(blamed.rejections.count("physics_disturbed_placed"), 1u);
+
+  settings.reconcile_hold_still_moving_m = 0.02;
+  const auto held = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(held.status, PlanStatus::kPlaced) << held.reason;
+  EXPECT_EQ(stage_count(held, "reconcile_held"), 1u);
+  EXPECT_EQ(stage_count(held, "reconcile_held_moving"), 1u);
+  EXPECT_EQ(held.rejections.count("physics_disturbed_placed"), 0u);
+
+  // A stone at rest where it was placed is not held.
+  const std::vector<physics::PlacedStone> resting = {best_as_placed(attributes, first)};
+  const auto at_rest = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, resting);
+  ASSERT_EQ(at_rest.status, PlanStatus::kPlaced) << at_rest.reason;
+  EXPECT_EQ(stage_count(at_rest, "reconcile_held"), 0u);
+  EXPECT_EQ(stage_count(at_rest, "reconcile_held_moving"), 0u);
+}
+
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedOrTiltedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);

@@ -177,6 +177,11 @@ struct PlannerSettings {
   /// cannot hold it up there, the rescan saw it there (12-stone simulate: the reconciliation
   /// moved a stone by up to 8 cm).
   double reconcile_hold_beyond_m{0.03};
+  /// A stone that, from its reconciled pose, still moves more than this in a further run as
+  /// long as a settle validation (settle.max_time_s, every stone dynamic, no candidate) is held
+  /// fixed at its measured pose too: any candidate near it would be blamed for its motion
+  /// ("disturbed_placed"). 0 m: off.
+  double reconcile_hold_still_moving_m{0.0};
   /// Robustness check (not in the paper): the machine sets a stone down within about a
   /// centimetre and a degree of the planned pose, and a stone balanced on a ridge rolls off
   /// from there (measured in `drystone simulate`: 0.47 m right after a release 1 cm off). The
@@ -243,7 +248,7 @@ struct CandidateMetrics {
   double icp_fitness_m2{0.0};
   double under_gap_m{0.0};
   double face_gap_m{0.0};
-  double height_m{0.0};  ///< underside above the band base (the height term of the score)
+  double height_m{0.0};       ///< underside above the band base (the height term of the score)
   double course_step_m{0.0};  ///< mean |top - neighbour's top| over the neighbours beside it
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
@@ -319,9 +324,10 @@ class PlacementPlanner {
   /// whole-wall baseline without any candidate.
   struct PhysicsBaseline {
     std::vector<physics::PlacedStone> placed;
-    std::vector<char> moving_anyway;  ///< filled only with the whole-wall check on
-    double max_reconcile_m{0.0};      ///< largest movement in the reconciliation
-    std::size_t held_fixed{0};        ///< stones held at their measured pose
+    std::vector<char> moving_anyway;   ///< filled only with the whole-wall check on
+    double max_reconcile_m{0.0};       ///< largest movement in the reconciliation
+    std::size_t held_fixed{0};         ///< stones held at their measured pose
+    std::size_t held_still_moving{0};  ///< of those, held because they kept moving
     std::string most_reconciled_id;
   };
   const PhysicsBaseline& physics_baseline(std::optional<PhysicsBaseline>& cache,
