@@ -150,27 +150,13 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   std::vector<std::size_t> fallen;  // accepted by the planner, rolled off in the whole wall
   std::vector<std::size_t> available;
   for (std::size_t i = in_wall_at_start; i < stones.size(); ++i) available.push_back(i);
-  if (in_wall_at_start > 0) {
-    // The earlier wall settles once in this world (its poses were at rest in the earlier one,
-    // so it barely moves; a wall that does move is reported, not hidden).
-    for (std::size_t k = 0; k < in_wall_at_start; ++k) {
-      bodies.push_back(world.add_stone(stones[k], wall_poses[k], physics::Motion::kDynamic));
-      placed.push_back({&stones[k], wall_poses[k]});
-    }
-    physics::RestCriteria rest;
-    rest.max_time_s = 3.0;
-    world.run_until_rest(rest);
-    double moved_max = 0.0;
-    std::string moved_id;
-    for (std::size_t k = 0; k < placed.size(); ++k) {
-      placed[k].site_T_stone = world.pose(bodies[k]);
-      const double moved =
-          (placed[k].site_T_stone.translation() - wall_poses[k].translation()).norm();
-      if (moved > moved_max) moved_max = moved, moved_id = stones[k].id;
-    }
-    spdlog::log(moved_max > 0.02 ? spdlog::level::warn : spdlog::level::info,
-                "the continued wall settled here: {} moved most, {:.3f} m",
-                moved_id.empty() ? "none" : moved_id, moved_max);
+  // The earlier wall joins this world where the directory puts it. It is not settled first:
+  // its first plan sees the poses as given (a `drystone plan` wall was at rest already; a
+  // controller's model is planned on as the controller measured it, the planner's as-built
+  // reconciliation included), and it settles with the first stone placed on it.
+  for (std::size_t k = 0; k < in_wall_at_start; ++k) {
+    bodies.push_back(world.add_stone(stones[k], wall_poses[k], physics::Motion::kDynamic));
+    placed.push_back({&stones[k], wall_poses[k]});
   }
 
   planner::BuildReport report;
@@ -206,8 +192,8 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     if (moved > kMaxSettleInWall_m || wall.outside_distance(rest_pose.translation()) > 0.0) {
       spdlog::warn(
           "stone {} of {}: {} left its place when settled in the wall (moved {:.2f} m); "
-          "taken out",
-          placed.size() + 1, stones.size(), stone.id, moved);
+          "taken out [{}]",
+          placed.size() + 1, stones.size(), stone.id, moved, stage_summary(result));
       world.remove_body(body);
       world.run_until_rest(rest);
       for (std::size_t k = 0; k < placed.size(); ++k)

@@ -675,8 +675,12 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
     // As long as the whole-wall check's baseline, so that one run serves both when the wall
     // stands still (as in `drystone plan`).
     last_run_s = std::max(s.reconcile_as_built_s, s.whole_wall_check_s);
-    last = check_stability(terrain_, placed, last_run_s, s.whole_wall_max_translation_m,
-                           s.settle.world);
+    physics::WorldSettings world = s.settle.world;
+    if (s.reconcile_max_correcting_speed_m_s > 0.0)
+      world.max_correcting_speed_m_s = s.reconcile_max_correcting_speed_m_s;
+    if (s.reconcile_linear_damping > 0.0) world.linear_damping = s.reconcile_linear_damping;
+    if (s.reconcile_angular_damping > 0.0) world.angular_damping = s.reconcile_angular_damping;
+    last = check_stability(terrain_, placed, last_run_s, s.whole_wall_max_translation_m, world);
     out.placed = last.settled;
     out.max_reconcile_m = last.max_settle_displacement_m;
     out.most_reconciled_id = last.most_moved_id;

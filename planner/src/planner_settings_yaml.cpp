@@ -116,6 +116,9 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
   real("reconcile_hold_still_moving_m", s.reconcile_hold_still_moving_m, kNonNegative);
+  real("reconcile_max_correcting_speed_m_s", s.reconcile_max_correcting_speed_m_s, kNonNegative);
+  real("reconcile_linear_damping", s.reconcile_linear_damping, kFraction);
+  real("reconcile_angular_damping", s.reconcile_angular_damping, kFraction);
   real("robust_offset_m", s.robust_offset_m, kNonNegative);
   real("robust_drop_m", s.robust_drop_m, kNonNegative);
   degrees("robust_tilt_deg", s.robust_tilt_rad, kNonNegative);

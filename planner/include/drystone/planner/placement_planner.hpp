@@ -182,6 +182,13 @@ struct PlannerSettings {
   /// fixed at its measured pose too: any candidate near it would be blamed for its motion
   /// ("disturbed_placed"). 0 m: off.
   double reconcile_hold_still_moving_m{0.0};
+  /// The reconciliation's physics world: settle.world with these instead, when > 0. Measured
+  /// poses put neighbours a few centimetres into each other (a 3 cm rescan error between two
+  /// first-course stones pushed one 0.40 m aside in the 12-stone simulate's model, where the
+  /// real stones stood); a slow push-out and a damped motion separate them where they are.
+  double reconcile_max_correcting_speed_m_s{0.0};
+  double reconcile_linear_damping{0.0};   ///< fraction of linear velocity removed per step
+  double reconcile_angular_damping{0.0};  ///< fraction of angular velocity removed per step
   /// Robustness check (not in the paper): the machine sets a stone down within about a
   /// centimetre and a degree of the planned pose, and a stone balanced on a ridge rolls off
   /// from there (measured in `drystone simulate`: 0.47 m right after a release 1 cm off). The
