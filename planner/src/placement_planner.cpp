@@ -693,6 +693,29 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
       out.placed[k].hold_fixed = true;
       ++out.held_fixed;
     }
+    // The others settled while the held ones moved away (12-stone simulate: a first-course
+    // stone whose model tipped 0.45 m off its measured pose left its neighbour settled against
+    // nothing, and back at the measured pose it pushed that neighbour in every validation world:
+    // "disturbed" x8, the build ended). So they settle again from their measured poses against
+    // the held ones, static, until no more stone has to be held.
+    for (int pass = 0; s.reconcile_resettle_after_hold && pass < 4 && out.held_fixed > 0; ++pass) {
+      std::vector<physics::PlacedStone> again(placed.begin(), placed.end());
+      for (std::size_t k = 0; k < placed.size(); ++k)
+        again[k].hold_fixed = out.placed[k].hold_fixed;
+      last =
+          check_stability(terrain_, again, last_run_s, s.whole_wall_max_translation_m, world, true);
+      std::size_t newly_held = 0;
+      for (std::size_t k = 0; k < placed.size(); ++k) {
+        if (again[k].hold_fixed) continue;
+        out.placed[k] = last.settled[k];
+        if (last.stones[k].translation_m <= s.reconcile_hold_beyond_m) continue;
+        out.placed[k] = placed[k];
+        out.placed[k].hold_fixed = true;
+        ++out.held_fixed;
+        ++newly_held;
+      }
+      if (newly_held == 0) break;
+    }
     if (s.reconcile_hold_still_moving_m > 0.0) {
       // A stone still on its way somewhere after the reconciliation (tipping slowly, sliding
       // off a ridge of its reconstructed underside) would move as far in every validation
@@ -719,7 +742,8 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
   if (s.whole_wall_check_s > 0.0) {
     // Which stones move without any candidate, from the poses the check starts at. The
     // reconciliation run already says so when nothing moved in it and it was as long.
-    if (last_run_s < s.whole_wall_check_s ||
+    // Stones held fixed there start the check elsewhere than where it left them.
+    if (last_run_s < s.whole_wall_check_s || out.held_fixed > 0 ||
         last.max_settle_displacement_m > s.whole_wall_max_translation_m)
       last = check_stability(terrain_, out.placed, s.whole_wall_check_s,
                              s.whole_wall_max_translation_m, s.settle.world);

@@ -115,6 +115,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
+  flag("reconcile_resettle_after_hold", s.reconcile_resettle_after_hold);
   real("reconcile_hold_still_moving_m", s.reconcile_hold_still_moving_m, kNonNegative);
   real("reconcile_max_correcting_speed_m_s", s.reconcile_max_correcting_speed_m_s, kNonNegative);
   real("reconcile_linear_damping", s.reconcile_linear_damping, kFraction);

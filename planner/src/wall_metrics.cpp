@@ -526,7 +526,8 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
 
 StabilityResult check_stability(const model::Heightfield& terrain,
                                 std::span<const physics::PlacedStone> placed, double seconds,
-                                double threshold_m, const physics::WorldSettings& world_settings) {
+                                double threshold_m, const physics::WorldSettings& world_settings,
+                                bool hold_fixed_static) {
   DRYSTONE_DEMAND(seconds >= 0.0 && std::isfinite(seconds), "stability time must be >= 0");
   DRYSTONE_DEMAND(threshold_m >= 0.0, "stability threshold must be >= 0");
   StabilityResult result;
@@ -536,7 +537,9 @@ StabilityResult check_stability(const model::Heightfield& terrain,
   bodies.reserve(placed.size());
   for (const auto& p : placed) {
     DRYSTONE_DEMAND(p.stone != nullptr, "PlacedStone::stone must not be null");
-    bodies.push_back(world.add_stone(*p.stone, p.site_T_stone, physics::Motion::kDynamic));
+    bodies.push_back(world.add_stone(
+        *p.stone, p.site_T_stone,
+        hold_fixed_static && p.hold_fixed ? physics::Motion::kStatic : physics::Motion::kDynamic));
   }
   if (seconds > 0.0 && !placed.empty()) world.advance(seconds);
   result.simulated_s = world.time_s();

@@ -470,6 +470,43 @@ TEST(PlacementPlanner, AStoneStillMovingAfterTheReconciliationIsHeldFixedNotBlam
   EXPECT_EQ(stage_count(at_rest, "reconcile_held_moving"), 0u);
 }
 
+TEST(PlacementPlanner, AStoneHeldFixedInTheReconciliationHasItsNeighboursSettledAgainstIt) {
+  // A cube measured 10 cm above the ground and 5 cm into the wall's first stone: in the
+  // reconciliation the two push each other apart and the cube drops, so it is held at its
+  // measured pose. Back there it overlaps the first stone again, which was settled as if the
+  // cube had gone: in every validation world near it the held cube would push it out
+  // ("disturbed"), unless the first stone settles again against the held cube.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
+  PlannerSettings settings;
+  settings.threads = 2;
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  const physics::PlacedStone neighbour = best_as_placed(attributes, first);
+  const model::Aabb beside = neighbour.stone->mesh.transformed(neighbour.site_T_stone).bounds();
+  const auto cube =
+      model::make_stone("cube", testing::subdivide(testing::centred_box(0.4, 0.4, 0.4), 3));
+  const model::Transform floating = model::make_transform(
+      Vector3(beside.max.x() - 0.05 + 0.2, beside.center().y(), 0.2 + 0.10), 0.0, 0.0, 0.0);
+  const std::vector<physics::PlacedStone> placed = {
+      neighbour, {&cube, floating * cube.canonical_T_source.inverse()}};
+  const auto rest = all_but_best(3, first);
+
+  settings.reconcile_resettle_after_hold = false;
+  const auto pushed = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_EQ(stage_count(pushed, "reconcile_held"), 1u);
+  EXPECT_GE(pushed.rejections.count("physics_disturbed_placed"), 1u);
+
+  settings.reconcile_resettle_after_hold = true;
+  const auto resettled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(resettled.status, PlanStatus::kPlaced) << resettled.reason;
+  EXPECT_EQ(resettled.rejections.count("physics_disturbed_placed"), 0u);
+  // Pushed 5 cm from its measured pose by the held cube, the first stone is held there too.
+  EXPECT_EQ(stage_count(resettled, "reconcile_held"), 2u);
+}
+
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedOrTiltedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);

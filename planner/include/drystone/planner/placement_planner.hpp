@@ -181,6 +181,11 @@ struct PlannerSettings {
   /// long as a settle validation (settle.max_time_s, every stone dynamic, no candidate) is held
   /// fixed at its measured pose too: any candidate near it would be blamed for its motion
   /// ("disturbed_placed"). 0 m: off.
+  /// Once stones are held fixed, the others settle again from their measured poses against the
+  /// held ones (static), until no more stone has to be held: otherwise a neighbour settled
+  /// while a held stone moved away is pushed by it, back at its measured pose, in every
+  /// validation world (12-stone simulate: "disturbed" x8, the build ended).
+  bool reconcile_resettle_after_hold{true};
   double reconcile_hold_still_moving_m{0.0};
   /// The reconciliation's physics world: settle.world with these instead, when > 0. Measured
   /// poses put neighbours a few centimetres into each other (a 3 cm rescan error between two

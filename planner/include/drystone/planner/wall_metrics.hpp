@@ -162,10 +162,12 @@ struct StabilityResult {
 /// centre-of-mass movement and rotation; stable means no stone moved more than `threshold_m`.
 /// Deterministic. Throws std::invalid_argument (from physics) for a stone without physical mass
 /// properties; DEMAND: every PlacedStone::stone is non-null, seconds >= 0, threshold_m >= 0.
+/// `hold_fixed_static`: stones with PlacedStone::hold_fixed are static bodies (they do not
+/// move; the others settle against them); otherwise every stone is dynamic.
 StabilityResult check_stability(const model::Heightfield& terrain,
                                 std::span<const physics::PlacedStone> placed, double seconds = 5.0,
-                                double threshold_m = 0.02,
-                                const physics::WorldSettings& world = {});
+                                double threshold_m = 0.02, const physics::WorldSettings& world = {},
+                                bool hold_fixed_static = false);
 
 /// Percentile q in [0, 1] of `values` by linear interpolation between order statistics
 /// (numpy's default); 0 for an empty span. The span is copied, not reordered.
