@@ -719,10 +719,10 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
     if (s.reconcile_hold_still_moving_m > 0.0) {
       // A stone still on its way somewhere after the reconciliation (tipping slowly, sliding
       // off a ridge of its reconstructed underside) would move as far in every validation
-      // world near it, candidate or not.
+      // world near it, candidate or not. The held stones stay static, as they do there.
       const StabilityResult after =
           check_stability(terrain_, out.placed, s.settle.max_time_s,
-                          s.reconcile_hold_still_moving_m, s.settle.world);
+                          s.reconcile_hold_still_moving_m, s.settle.world, true);
       for (std::size_t k = 0; k < placed.size(); ++k) {
         if (out.placed[k].hold_fixed ||
             after.stones[k].translation_m <= s.reconcile_hold_still_moving_m)
