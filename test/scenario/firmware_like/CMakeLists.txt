@@ -27,8 +27,8 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # 9 placed, no push, wall shift 1.1 cm, 8 of 8 turned stones found, 2604 s simulated, 13 min.
 # Session 24 (flips onto resting facets, the wall rescan gated by the rays): 10 placed, no push,
 # wall shift 0.7 cm, release error at most 4.3 cm, 5 of 5 turned stones found, 2775 s.
-# Session 25 (the reconciliation settles the wall again against the stones it holds; the same
-# run by hand): 11 placed, inventory used, no push, wall shift 1.8 cm, 2733 s.
+# Session 25 (the reconciliation settles the wall again against the stones it holds): PASSES,
+# 11 placed, inventory used, no push, wall shift 1.8 cm, 2733 s simulated, 11 min.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
