@@ -40,16 +40,6 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-std::string stage_summary(const planner::PlanResult& result) {
-  std::string text;
-  for (const auto& [name, count] : result.stage_counts)
-    text += fmt::format("{}{}={}", text.empty() ? "" : " ", name, count);
-  std::string rejected;
-  for (const auto& [name, count] : result.rejections)
-    rejected += fmt::format("{}{}={}", rejected.empty() ? "" : " ", name, count);
-  return rejected.empty() ? text : text + "; rejected: " + rejected;
-}
-
 }  // namespace
 
 model::SiteSpec load_site_with_overrides(const CLI::App& command, const std::string& site_file,
@@ -174,7 +164,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
       report.stop_reason = planner::to_string(result.status);
       spdlog::info("stone {} of {}: {} ({}) after {:.1f} s [{}]", placed.size() + 1, stones.size(),
                    planner::to_string(result.status), result.reason, planning_s,
-                   stage_summary(result));
+                   planner::stage_summary(result));
       break;
     }
     const auto& best = result.ranked.front();
@@ -193,7 +183,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
       spdlog::warn(
           "stone {} of {}: {} left its place when settled in the wall (moved {:.2f} m); "
           "taken out [{}]",
-          placed.size() + 1, stones.size(), stone.id, moved, stage_summary(result));
+          placed.size() + 1, stones.size(), stone.id, moved, planner::stage_summary(result));
       world.remove_body(body);
       world.run_until_rest(rest);
       for (std::size_t k = 0; k < placed.size(); ++k)
@@ -225,7 +215,7 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
     spdlog::info(
         "stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} s [{}]",
         placed.size(), stones.size(), stone.id, stone.mass(), p.x(), p.y(), p.z(),
-        best.metrics.score, planning_s, stage_summary(result));
+        best.metrics.score, planning_s, planner::stage_summary(result));
   }
 
   spdlog::info("measuring the wall and simulating it for 5 s");

@@ -914,12 +914,8 @@ tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
              (result.reason.empty() ? "" : ": " + result.reason);
   if (r.status != tasks::ServiceStatus::kOk) {
     // The candidates each stage left, so that a stopped build can be read from its log.
-    std::string stages;
-    for (const auto& [name, count] : result.stage_counts)
-      stages += fmt::format("{}{}={}", stages.empty() ? "" : " ", name, count);
-    for (const auto& [name, count] : result.rejections)
-      stages += fmt::format(" {}={}", name, count);
-    spdlog::info("plan: {} after {:.1f} s [{}]", r.detail, planning_s, stages);
+    spdlog::info("plan: {} after {:.1f} s [{}]", r.detail, planning_s,
+                 planner::stage_summary(result));
     return r;
   }
   for (const auto& p : result.ranked) {

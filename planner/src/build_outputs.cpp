@@ -355,10 +355,10 @@ BuiltWall read_built_wall(const std::filesystem::path& dir, double density_kg_m3
   BuiltWall out;
   std::set<std::string> in_wall;
   for (const auto& e : entries) {
-    const auto file = stones_dir / (e.id + ".ply");
     if (!is_valid_stone_file_id(e.id))
       throw InputError((dir / "placements.json").string() + ": placements." + e.id +
                        ": not a stone id that names a file");
+    const auto file = stones_dir / (e.id + ".ply");
     if (!std::filesystem::exists(file))
       throw InputError((dir / "placements.json").string() + ": placements." + e.id + ": no mesh " +
                        file.string());

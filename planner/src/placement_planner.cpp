@@ -34,6 +34,16 @@ const char* to_string(PlanStatus status) {
   return "unknown";
 }
 
+std::string stage_summary(const PlanResult& result) {
+  std::string text;
+  for (const auto& [name, count] : result.stage_counts)
+    text += fmt::format("{}{}={}", text.empty() ? "" : " ", name, count);
+  std::string rejected;
+  for (const auto& [name, count] : result.rejections)
+    rejected += fmt::format("{}{}={}", rejected.empty() ? "" : " ", name, count);
+  return rejected.empty() ? text : text + "; rejected: " + rejected;
+}
+
 PlacementPlanner::PlacementPlanner(const WallGeometry& wall, const model::Heightfield& terrain,
                                    PlannerSettings settings)
     : wall_(wall), terrain_(terrain), settings_(std::move(settings)) {}

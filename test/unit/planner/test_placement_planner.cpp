@@ -65,6 +65,30 @@ std::vector<std::size_t> all_but_best(std::size_t count, const PlanResult& resul
   return rest;
 }
 
+// Three small stones on the 1 m test wall, the first of them planned on the empty site: the
+// wall the as-built reconciliation tests measure variants of. Not copyable (the planners and
+// attributes hold references into it).
+struct FirstStoneOnTheWall {
+  model::Heightfield terrain = testing::flat_terrain();
+  WallGeometry wall{testing::straight_wall(), terrain};
+  SmallInventory inventory{3};
+  PlanResult first;
+  FirstStoneOnTheWall() {
+    PlannerSettings settings;
+    settings.threads = 2;
+    first = PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, {});
+  }
+  FirstStoneOnTheWall(const FirstStoneOnTheWall&) = delete;
+  FirstStoneOnTheWall& operator=(const FirstStoneOnTheWall&) = delete;
+  // The two stones left planned on `placed`.
+  PlanResult plan(const PlannerSettings& settings,
+                  std::span<const physics::PlacedStone> placed) const {
+    return PlacementPlanner(wall, terrain, settings)
+        .plan(inventory.attributes, all_but_best(3, first), placed);
+  }
+  physics::PlacedStone first_stone() const { return best_as_placed(inventory.attributes, first); }
+};
+
 // One box-shaped stone on the 1 m test wall, planned with course poses only (no descriptor
 // matches: the box lies square to the wall). The attributes point at `stone`: not copyable.
 struct OneBoxOnTheWall {
@@ -399,26 +423,21 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   // The controller's as-built poses are measured (ICP of a reconstructed mesh) and can float a
   // few centimetres above what carries them. Without the reconciliation, that stone drops in
   // every validation world near it and each such candidate "disturbs" it.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const SmallInventory inventory(3);
-  const auto& attributes = inventory.attributes;
+  const FirstStoneOnTheWall w;
+  ASSERT_EQ(w.first.status, PlanStatus::kPlaced) << w.first.reason;
   PlannerSettings settings;
   settings.threads = 2;
-  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
-  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
-  auto floating = best_as_placed(attributes, first);
+  auto floating = w.first_stone();
   floating.site_T_stone.translation().z() += 0.05;
   const std::vector<physics::PlacedStone> placed = {floating};
-  const auto rest = all_but_best(3, first);
 
   settings.reconcile_as_built_s = 0.0;
-  const auto raw = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto raw = w.plan(settings, placed);
   EXPECT_GE(raw.rejections.count("physics_disturbed_placed"), 1u);
   EXPECT_EQ(stage_count(raw, "reconcile_mm"), 0u);
 
   settings.reconcile_as_built_s = 2.0;
-  const auto reconciled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto reconciled = w.plan(settings, placed);
   ASSERT_EQ(reconciled.status, PlanStatus::kPlaced) << reconciled.reason;
   EXPECT_EQ(reconciled.rejections.count("physics_disturbed_placed"), 0u);
   // It dropped the 5 cm it floated, give or take its settling on the ground.
@@ -427,7 +446,7 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   // "disturbed" either.
   EXPECT_EQ(stage_count(reconciled, "reconcile_held"), 1u);
   settings.reconcile_hold_beyond_m = 0.08;
-  const auto settled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto settled = w.plan(settings, placed);
   ASSERT_EQ(settled.status, PlanStatus::kPlaced) << settled.reason;
   EXPECT_EQ(stage_count(settled, "reconcile_held"), 0u);
   EXPECT_EQ(settled.rejections.count("physics_disturbed_placed"), 0u);
@@ -437,34 +456,29 @@ TEST(PlacementPlanner, AStoneStillMovingAfterTheReconciliationIsHeldFixedNotBlam
   // A reconciliation too short for a stone to come to rest (here 0.05 s for one measured 10 cm
   // above its bed: it has dropped about a centimetre, within reconcile_hold_beyond_m) leaves it
   // on its way down, and it would fall as far in every validation world near it.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const SmallInventory inventory(3);
-  const auto& attributes = inventory.attributes;
+  const FirstStoneOnTheWall w;
+  ASSERT_EQ(w.first.status, PlanStatus::kPlaced) << w.first.reason;
   PlannerSettings settings;
   settings.threads = 2;
-  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
-  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
-  auto floating = best_as_placed(attributes, first);
+  auto floating = w.first_stone();
   floating.site_T_stone.translation().z() += 0.10;
   const std::vector<physics::PlacedStone> placed = {floating};
-  const auto rest = all_but_best(3, first);
 
   settings.reconcile_as_built_s = 0.05;
-  const auto blamed = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto blamed = w.plan(settings, placed);
   EXPECT_EQ(stage_count(blamed, "reconcile_held"), 0u);
   EXPECT_GE(blamed.rejections.count("physics_disturbed_placed"), 1u);
 
   settings.reconcile_hold_still_moving_m = 0.02;
-  const auto held = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto held = w.plan(settings, placed);
   ASSERT_EQ(held.status, PlanStatus::kPlaced) << held.reason;
   EXPECT_EQ(stage_count(held, "reconcile_held"), 1u);
   EXPECT_EQ(stage_count(held, "reconcile_held_moving"), 1u);
   EXPECT_EQ(held.rejections.count("physics_disturbed_placed"), 0u);
 
   // A stone at rest where it was placed is not held.
-  const std::vector<physics::PlacedStone> resting = {best_as_placed(attributes, first)};
-  const auto at_rest = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, resting);
+  const std::vector<physics::PlacedStone> resting = {w.first_stone()};
+  const auto at_rest = w.plan(settings, resting);
   ASSERT_EQ(at_rest.status, PlanStatus::kPlaced) << at_rest.reason;
   EXPECT_EQ(stage_count(at_rest, "reconcile_held"), 0u);
   EXPECT_EQ(stage_count(at_rest, "reconcile_held_moving"), 0u);
@@ -476,15 +490,11 @@ TEST(PlacementPlanner, AStoneHeldFixedInTheReconciliationHasItsNeighboursSettled
   // measured pose. Back there it overlaps the first stone again, which was settled as if the
   // cube had gone: in every validation world near it the held cube would push it out
   // ("disturbed"), unless the first stone settles again against the held cube.
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const SmallInventory inventory(3);
-  const auto& attributes = inventory.attributes;
+  const FirstStoneOnTheWall w;
+  ASSERT_EQ(w.first.status, PlanStatus::kPlaced) << w.first.reason;
   PlannerSettings settings;
   settings.threads = 2;
-  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
-  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
-  const physics::PlacedStone neighbour = best_as_placed(attributes, first);
+  const physics::PlacedStone neighbour = w.first_stone();
   const model::Aabb beside = neighbour.stone->mesh.transformed(neighbour.site_T_stone).bounds();
   const auto cube =
       model::make_stone("cube", testing::subdivide(testing::centred_box(0.4, 0.4, 0.4), 3));
@@ -492,15 +502,14 @@ TEST(PlacementPlanner, AStoneHeldFixedInTheReconciliationHasItsNeighboursSettled
       Vector3(beside.max.x() - 0.05 + 0.2, beside.center().y(), 0.2 + 0.10), 0.0, 0.0, 0.0);
   const std::vector<physics::PlacedStone> placed = {
       neighbour, {&cube, floating * cube.canonical_T_source.inverse()}};
-  const auto rest = all_but_best(3, first);
 
   settings.reconcile_resettle_after_hold = false;
-  const auto pushed = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto pushed = w.plan(settings, placed);
   EXPECT_EQ(stage_count(pushed, "reconcile_held"), 1u);
   EXPECT_GE(pushed.rejections.count("physics_disturbed_placed"), 1u);
 
   settings.reconcile_resettle_after_hold = true;
-  const auto resettled = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  const auto resettled = w.plan(settings, placed);
   ASSERT_EQ(resettled.status, PlanStatus::kPlaced) << resettled.reason;
   EXPECT_EQ(resettled.rejections.count("physics_disturbed_placed"), 0u);
   // Pushed 5 cm from its measured pose by the held cube, the first stone is held there too.

@@ -177,20 +177,19 @@ struct PlannerSettings {
   /// cannot hold it up there, the rescan saw it there (12-stone simulate: the reconciliation
   /// moved a stone by up to 8 cm).
   double reconcile_hold_beyond_m{0.03};
-  /// A stone that, from its reconciled pose, still moves more than this in a further run as
-  /// long as a settle validation (settle.max_time_s, every stone dynamic, no candidate) is held
-  /// fixed at its measured pose too: any candidate near it would be blamed for its motion
-  /// ("disturbed_placed"). 0 m: off.
   /// Once stones are held fixed, the others settle again from their measured poses against the
   /// held ones (static), until no more stone has to be held: otherwise a neighbour settled
   /// while a held stone moved away is pushed by it, back at its measured pose, in every
   /// validation world (12-stone simulate: "disturbed" x8, the build ended).
   bool reconcile_resettle_after_hold{true};
+  /// A stone that, from its reconciled pose, still moves more than this in a further run as
+  /// long as a settle validation (settle.max_time_s, the held stones static, no candidate) is
+  /// held fixed at its measured pose too: any candidate near it would be blamed for its motion
+  /// ("disturbed_placed"). 0 m: off.
   double reconcile_hold_still_moving_m{0.0};
-  /// The reconciliation's physics world: settle.world with these instead, when > 0. Measured
-  /// poses put neighbours a few centimetres into each other (a 3 cm rescan error between two
-  /// first-course stones pushed one 0.40 m aside in the 12-stone simulate's model, where the
-  /// real stones stood); a slow push-out and a damped motion separate them where they are.
+  /// The reconciliation's physics world: settle.world with these instead, when > 0 (a slow
+  /// push-out and a damped motion, for measured poses a few centimetres into each other). Off:
+  /// on the 12-stone simulate's replay a 0.05 m/s push-out still let a stone move 0.55 m.
   double reconcile_max_correcting_speed_m_s{0.0};
   double reconcile_linear_damping{0.0};   ///< fraction of linear velocity removed per step
   double reconcile_angular_damping{0.0};  ///< fraction of angular velocity removed per step
@@ -295,6 +294,10 @@ struct PlanResult {
   std::map<std::string, std::size_t> rejections;
   std::string reason;  ///< human-readable, for kNo*/kAll* statuses
 };
+
+/// One line of the candidates each stage left and why the others were rejected, for logs:
+/// "stage=count ...; rejected: reason=count ..." in the planner's stage order.
+std::string stage_summary(const PlanResult& result);
 
 /// The heuristics and score of one given pose (PlacementPlanner::check_pose).
 struct PoseCheck {
