@@ -167,6 +167,7 @@ struct Runtime::Job {
   /// The work whose phases this job runs now: a Digitize job runs those of Grasp, Lift and
   /// Place while it picks the stone up, takes it to the scan station and sets it back down.
   fsm::WorkKind acts_as() const {
+    if (kind == fsm::WorkKind::kSetAside) return fsm::WorkKind::kPlace;  // a place elsewhere
     if (kind != fsm::WorkKind::kDigitize) return kind;
     switch (stage) {
       case DigitizeStage::kGrasp:
@@ -534,6 +535,19 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       add_motion_task(g, "plan_motion", r, gm, req, config_.plan_budget);
       break;
     }
+    case fsm::WorkKind::kSetAside: {
+      // Set back down where it was picked up (the motion service keeps that pose from the
+      // grasp), with the guards of a place: that spot was free, unlike the wall that had no room.
+      replan_held_.reset();
+      tasks::MotionRequest req;
+      req.goal = tasks::MotionGoal::kSetAside;
+      req.stone_id = stone;
+      req.start = start;
+      if (way_back_ && way_back_->stone == stone) req.back_out = way_back_->path;
+      console("set-aside " + stone + ": back to where it was picked up, then left out");
+      add_motion_task(g, "plan_set_aside", r, gm, req, config_.plan_budget);
+      break;
+    }
     case fsm::WorkKind::kRelocalize:
       g.add("rescan_and_refine", [r, &world, stone](tasks::TaskContext& ctx) {
         r->status = world.relocalize(stone, ctx.token());
@@ -753,6 +767,7 @@ void Runtime::poll_work(hal::Time now) {
         break;
       case fsm::WorkKind::kLift:
       case fsm::WorkKind::kPlace:
+      case fsm::WorkKind::kSetAside:  // acts as kPlace: here for the switch's completeness
         if (job_->phase == Phase::kLocalizing) {
           if (r.status != tasks::ServiceStatus::kOk) {
             failed(r.status, "in-grapple localisation");
@@ -770,9 +785,18 @@ void Runtime::poll_work(hal::Time now) {
           console("digitize " + job_->stone + ": no spin scan (" + r.motion.detail + ")");
           job_->stage = DigitizeStage::kReconstruct;
           digitize_localize(now, true);
+        } else if (job_->replanning && (r.placement.status == tasks::ServiceStatus::kNoSolution ||
+                                        r.placement.status == tasks::ServiceStatus::kEmpty)) {
+          // Nowhere else for it on the wall: SetAside puts it back where it was picked up. A
+          // safe stop here looped (the reset retried the same place: 8 targets, 375 s and 25
+          // alerts for one stone in a 40-stone run).
+          e.kind = fsm::EventKind::kNoSolution;
+          e.detail = "no other placement for the held " + job_->stone +
+                     (r.placement.detail.empty() ? "" : ": " + r.placement.detail);
+          complete_job(now, std::move(e));
         } else if (job_->replanning && (r.placement.status != tasks::ServiceStatus::kOk ||
                                         r.placement.ranked.empty())) {
-          failed(r.placement.status, "no other placement for the held " + job_->stone +
+          failed(r.placement.status, "re-planning the held " + job_->stone +
                                          (r.placement.detail.empty() ? "" : ": ") +
                                          r.placement.detail);
         } else if (r.motion.status != tasks::ServiceStatus::kOk ||
@@ -949,6 +973,12 @@ void Runtime::advance_job(hal::Time now) {
         stopping_ = true;
         fsm::Event e;
         e.kind = fsm::EventKind::kPlaceDone;
+        if (j.kind == fsm::WorkKind::kSetAside) {
+          e.kind = fsm::EventKind::kSetAsideDone;
+          ++stats_.stones_set_aside;
+          log_.write(now, "set_aside", "\"stone\":" + json_string(j.stone));
+          console("set-aside " + j.stone + ": set down where it was picked up, left out");
+        }
         complete_job(now, std::move(e));
       } else if (j.kind == fsm::WorkKind::kRelocalizeFlipped || j.kind == fsm::WorkKind::kSurvey) {
         start_localizing_after_sweep(now);  // the arm holds the sweep's last setpoint meanwhile

@@ -224,6 +224,11 @@ std::optional<model::Transform> SimGroundTruth::measured_grasp(const std::string
   return it->second;
 }
 
+void SimGroundTruth::set_target(const std::string& id, const model::Transform& site_T_target) {
+  std::lock_guard lock(mutex_);
+  target_[id] = site_T_target;
+}
+
 std::optional<model::Transform> SimGroundTruth::target(const std::string& id) const {
   std::lock_guard lock(mutex_);
   const auto it = target_.find(id);
@@ -1732,8 +1737,8 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
                    request.stone_id, clamped);
   }
   // Digitize: picked up to be scanned, then set back down where it lies (the survey's proxy).
-  const model::Transform goal = request.put_back ? truth_.believed_pose(*index, truth_.snapshot())
-                                                 : request.site_T_stone_goal;
+  const model::Transform picked = truth_.believed_pose(*index, truth_.snapshot());
+  const model::Transform goal = request.put_back ? picked : request.site_T_stone_goal;
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
@@ -1808,7 +1813,7 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   out.detail = fmt::format("grasp planned in {:.2f} s, motion {:.1f} s", seconds,
                            result.trajectory.duration());
   std::lock_guard lock(mutex_);
-  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt};
+  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt, picked};
   return out;
 }
 
@@ -2446,6 +2451,28 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   }
   Cached& cached = it->second;
   const planner::Trajectory& t = cached.trajectory;
+  // A set-aside goes back to where the stone was picked up, as a put-back (release raised clear
+  // of what it would cut, no rescan sweep after). A place whose goal is not the target the grasp
+  // was planned for was re-planned (the held stone's place failed): the set-down goes there
+  // (until 2026-12 it went to the old target, which had just failed, and met the same obstacle).
+  // The runtime always gives a place its placement; an identity goal is no placement.
+  bool new_goal = false;
+  if (request.goal == tasks::MotionGoal::kSetAside) {
+    put_back_.insert(request.stone_id);
+    truth_.set_target(request.stone_id, cached.site_T_stone_picked);
+    new_goal = true;
+  } else if (request.goal == tasks::MotionGoal::kPlace && !put_back_.count(request.stone_id) &&
+             !request.site_T_stone_goal.isApprox(model::Transform::Identity())) {
+    const auto old = truth_.target(request.stone_id);
+    if (old && ((old->translation() - request.site_T_stone_goal.translation()).norm() > 1e-6 ||
+                rotation_deg(*old, request.site_T_stone_goal) > 1e-4)) {
+      spdlog::info("{}: set-down to its new placement ({:.2f} m from the one it was picked for)",
+                   request.stone_id,
+                   (old->translation() - request.site_T_stone_goal.translation()).norm());
+      truth_.set_target(request.stone_id, request.site_T_stone_goal);
+      new_goal = true;
+    }
+  }
   const auto fail = [&](tasks::ServiceStatus status, std::string why) {
     out = {};
     out.status = status;
@@ -2538,7 +2565,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
                      why);
       }
     }
-  } else if (request.goal == tasks::MotionGoal::kPlace) {
+  } else if (request.goal == tasks::MotionGoal::kPlace ||
+             request.goal == tasks::MotionGoal::kSetAside) {
     const auto* set_down = find_segment(t, "set_down");
     const auto* approach = find_segment(t, "approach");
     const auto* retreat = find_segment(t, "retreat");
@@ -2561,6 +2589,7 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     // of largest clearance, up to 40 deg off the vertical, with its 3 cm contact allowance (a
     // wall stone pushed 4.6 cm by it).
     const std::optional<model::Transform> held = measured ? measured : planned;
+    std::string no_set_down = "no grasp or target known";
     if (held && target) {
       planner::ArmQuery carry = set_down->context;
       carry.grapple_T_carried = *held;
@@ -2593,7 +2622,10 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       // and its neighbours, and a 12-stone run whose wall set-downs were raised met obstacles
       // 0.13-0.21 m above them.
       const bool putting_back = put_back_.count(request.stone_id) > 0;
-      const planner::ArmQuery released = retreat->context;
+      // The released stone lies at the goal (the cached retreat's context has it at the goal the
+      // grasp was planned for).
+      planner::ArmQuery released = retreat->context;
+      if (new_goal) released.site_T_as_points = *target;
       // Blocked at its first step by the ground or another stone: raising can clear it. Not
       // by the stone itself (the opened jaws in its points rise with it: a 40-stone run raised
       // one 0.30 m in vain before it took the planner's set-down).
@@ -2612,8 +2644,11 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         model::Transform away = place;
         away.translation() -= settings_.motion.retreat_m * place.linear().col(2);
         back.clear();
-        down = ik_line(*scene, kinematics_, base_T_site, carry, segment_end(t, *set_down), place,
-                       hover, 1.0, why, &block);
+        // The IK is seeded at the cached set-down's end when it goes to the same goal, else from
+        // where the arm is.
+        down = ik_line(*scene, kinematics_, base_T_site, carry,
+                       new_goal ? request.start : segment_end(t, *set_down), place, hover, 1.0, why,
+                       &block);
         if (down.empty()) {
           message = "set_down: " + why;
         } else {
@@ -2674,13 +2709,22 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
             const model::Vector3 p = *target * v;
             depth = std::max(depth, terrain_.height_at(p.x(), p.y()) - p.z());
           }
+        no_set_down = message;
         spdlog::warn(
             "{}: no vertical set-down for the grasp as measured ({}; raised up to {:.2f} m; the "
-            "held stone's hull {:.3f} m into the ground at its target); the planner's approach "
-            "and set-down (re-checked for the measured grasp)",
-            request.stone_id, message, raised_m, depth);
+            "held stone's hull {:.3f} m into the ground at its target){}",
+            request.stone_id, message, raised_m, depth,
+            new_goal ? ""
+                     : "; the planner's approach and set-down (re-checked for the measured grasp)");
       }
     }
+    if (!corrected && new_goal)  // the cached approach goes to the old goal
+      return fail(
+          tasks::ServiceStatus::kUnreachable,
+          fmt::format("no set-down to {}: {}",
+                      request.goal == tasks::MotionGoal::kSetAside ? "where it was picked up"
+                                                                   : "its new placement",
+                      no_set_down));
     if (!corrected) {
       const auto* carry = find_segment(t, "carry");
       if (carry && max_joint_difference(segment_start(t, *carry), request.start) <=

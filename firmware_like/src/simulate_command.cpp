@@ -871,6 +871,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"obstacle_contacts", runtime.stats().obstacle_contacts},
            {"transit_contacts", runtime.stats().transit_contacts},
            {"placements_replanned", runtime.stats().placements_replanned},
+           {"stones_set_aside", runtime.stats().stones_set_aside},
            {"mode", o.mode},
            {"machine", in_process ? "in-process simulator" : "heap-sim child process"},
            {"machine_link", in_process ? "inproc" : o.can},

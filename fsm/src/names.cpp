@@ -56,6 +56,8 @@ std::string_view to_string(EventKind kind) {
       return "relocalize_done";
     case EventKind::kStoneFound:
       return "stone_found";
+    case EventKind::kSetAsideDone:
+      return "set_aside_done";
     case EventKind::kWorkFailed:
       return "work_failed";
     case EventKind::kFaultPause:
@@ -86,6 +88,8 @@ std::string_view to_string(WorkKind kind) {
       return "relocalize";
     case WorkKind::kRelocalizeFlipped:
       return "relocalize_flipped";
+    case WorkKind::kSetAside:
+      return "set_aside";
   }
   return "?";
 }
@@ -158,8 +162,12 @@ std::string_view to_string(Guard guard) {
       return "pick_in_range";
     case Guard::kNotHolding:
       return "not_holding";
+    case Guard::kHolding:
+      return "holding";
     case Guard::kPauseCleared:
       return "pause_cleared";
+    case Guard::kResetSettingAside:
+      return "reset_ok_setting_aside";
     case Guard::kResetHoldingStone:
       return "reset_ok_holding_stone";
     case Guard::kResetDigitizeHolding:

@@ -31,6 +31,8 @@ std::optional<WorkKind> work_of(State s) {
       return WorkKind::kRelocalize;
     case State::kRelocalizeFlipped:
       return WorkKind::kRelocalizeFlipped;
+    case State::kSetAside:
+      return WorkKind::kSetAside;
     default:
       return std::nullopt;
   }
@@ -88,6 +90,8 @@ bool StateMachine::guard_holds(Guard g, const Event& e) const {
       return e.index < solutions_.size();
     case Guard::kNotHolding:
       return !inputs_.grapple_holding;
+    case Guard::kHolding:
+      return inputs_.grapple_holding && selected_.has_value();
     case Guard::kPauseCleared: {
       for (std::size_t i = 0; i < kFailsafeRules.size(); ++i) {
         if (kFailsafeRules[i].action == FailsafeAction::kPause && (arbiter_.active() & (1U << i)))
@@ -95,6 +99,9 @@ bool StateMachine::guard_holds(Guard g, const Event& e) const {
       }
       return true;
     }
+    case Guard::kResetSettingAside:
+      return reset_ok && inputs_.grapple_holding && build_started_ && selected_.has_value() &&
+             setting_aside_;
     case Guard::kResetHoldingStone:
       return reset_ok && inputs_.grapple_holding && build_started_ && selected_.has_value();
     case Guard::kResetDigitizeHolding:
@@ -209,13 +216,19 @@ void StateMachine::absorb(const Transition& row, const Event& e) {
         std::erase_if(alerts_, [&](const OpenAlert& a) { return a.id == *flip_alert_; });
         flip_alert_.reset();
       }
-      if (e.kind == EventKind::kSkip && selected_ && *selected_ < solutions_.size()) {
+      // A held stone is not dropped from the selection: SetAside (entered on this skip) sets it
+      // down and leaves it out.
+      if (e.kind == EventKind::kSkip && !inputs_.grapple_holding && selected_ &&
+          *selected_ < solutions_.size()) {
         emit(make_action(ActionKind::kExcludeStone, [&](Action& a) {
           a.stone_id = solutions_[*selected_].stone_id;
           a.text = "skipped by the operator";
         }));
         selected_.reset();
       }
+      break;
+    case EventKind::kSetAsideDone:
+      setting_aside_ = false;
       break;
     case EventKind::kPlaceDone:
       ++placed_;
@@ -261,6 +274,7 @@ std::optional<std::string> StateMachine::entry_refusal(State s) const {
     case State::kGrasp:
     case State::kLift:
     case State::kPlace:
+    case State::kSetAside:
     case State::kAlertForFlip:
       if (!has_selection) return "no solution selected";
       return std::nullopt;
@@ -340,6 +354,15 @@ void StateMachine::enter(Time now, State s) {
     if (s == State::kSelect) {
       solutions_.clear();
       selected_.reset();
+      setting_aside_ = false;
+    }
+    if (s == State::kSetAside) {
+      // Out of the planning from now on: the work sets it down where it was picked up.
+      setting_aside_ = true;
+      emit(make_action(ActionKind::kExcludeStone, [&](Action& a) {
+        a.stone_id = stone();
+        a.text = "set aside";
+      }));
     }
     work_id_ = next_work_id_++;
     work_running_ = true;

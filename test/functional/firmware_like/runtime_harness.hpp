@@ -35,6 +35,7 @@ class FakeWorld final : public dt::WorldService {
   int survey_sweeps{0};  // survey sweeps planned (one before each survey)
   int scan_sweeps{0};    // scan sweeps planned (one before each relocalize_stone)
   int spin_scans{0};     // spin scans planned (one per digitized stone)
+  int set_asides{0};     // set-aside motions planned (back to where the held stone was picked up)
   bool no_solution{false};
   std::atomic<bool> block_planning{false};  // plan_placement spins in granules until cancelled
   std::atomic<int> granules_after_cancel{-1};
@@ -201,6 +202,14 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       p.trajectory = line(req.start, 0, 0.1, 0.5);  // the cabin turns the LiDARs past the stone
       std::lock_guard l(world_.m);
       ++world_.scan_sweeps;
+    } else if (req.goal == dt::MotionGoal::kSetAside) {
+      p.trajectory = line(req.start, 0, -slew_step, 3.0);  // the cabin turns back to the pick
+      if (place_guarded_from_s) {
+        p.trajectory.guarded_from_s = place_guarded_from_s;
+        p.trajectory.guarded_length_m = place_guarded_length_m;
+      }
+      std::lock_guard l(world_.m);
+      ++world_.set_asides;
     } else if (place_unreachable > 0) {
       --place_unreachable;
       p.status = dt::ServiceStatus::kUnreachable;

@@ -445,9 +445,11 @@ TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) 
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 0U);
 }
 
-TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementSafeStopsAgainWithTheStoneHeld) {
+TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementIsSetAsideWhereItWasPickedUpAndLeftOut) {
   // The set-down meets an obstacle 0.24 m above the release pose; after the reset the planner
-  // finds no other placement for the held stone: a safe stop that says so, the grip kept.
+  // finds no other placement for the held stone. No second safe stop: SetAside carries it back
+  // to where it was picked up, sets it down with the place's guards, lets go, and the build goes
+  // on without it (here: nothing left, "inventory used").
   Rig rig(1);
   rig.world.no_replacement = true;
   const auto begun = start_guarded_place(rig);
@@ -461,13 +463,47 @@ TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementSafeStopsAgainWithTheStoneHeld) 
   rig.ack_all();
   rig.command("reset");
   ASSERT_TRUE(rig.run_until_state(State::kPlace, 60s));
-  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 60s));
+  // The re-plan finds nothing: SetAside, the stone still in the jaws and left out of planning.
+  ASSERT_TRUE(rig.run_until_state(State::kSetAside, 60s));
   EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
-  EXPECT_NE(rig.runtime->machine().stop_reason().find("no other placement for the held s1"),
-            std::string::npos)
-      << rig.runtime->machine().stop_reason();
   EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  EXPECT_EQ(rig.count_log("\"exclude\""), 1U);
+  {
+    std::lock_guard l(rig.world.m);
+    EXPECT_TRUE(rig.world.excluded.count("s1"));
+  }
+  // Carried back (the cabin turns back towards the pick), released at the end of the descent,
+  // the jaws retreat, and only then is the next stone planned.
+  const double slew_at_start = rig.machine.true_position()[0];
+  ASSERT_TRUE(rig.run_until([&] { return rig.runtime->retreating(); }, 60s));
+  EXPECT_LT(rig.machine.true_position()[0], slew_at_start - 0.25);
+  EXPECT_FALSE(rig.machine.grapple().grapple_state().holding);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().done_reason(), "inventory used");
+  EXPECT_EQ(rig.world.set_asides, 1);
+  EXPECT_EQ(rig.runtime->stats().stones_set_aside, 1U);
+  EXPECT_EQ(rig.count_log("\"type\":\"set_aside\""), 1U);
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 0U);
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 0U);
+  // One safe stop (the obstacle), not a loop of them.
+  EXPECT_EQ(rig.count_log("\"type\":\"transition\",\"from\":\"Place\",\"to\":\"SafeStop\""), 1U);
+  EXPECT_EQ(rig.count_log("\"from\":\"SetAside\",\"to\":\"SafeStop\""), 0U);
+}
+
+TEST(RuntimeMock, TheOperatorSkipsTheHeldStoneAndItIsSetAside) {
+  // In Lift, with the stone in the jaws, the operator skips it: set aside, build goes on.
+  Rig rig(2);
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kLift, 60s));
+  rig.command("skip");
+  ASSERT_TRUE(rig.run_until_state(State::kSetAside, 1s));
+  ASSERT_TRUE(rig.run_until_state(State::kSelect, 60s));
+  EXPECT_FALSE(rig.machine.grapple().grapple_state().holding);
+  EXPECT_EQ(rig.world.set_asides, 1);
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);  // the other one
+  std::lock_guard l(rig.world.m);
+  EXPECT_TRUE(rig.world.excluded.count("s1"));
 }
 
 TEST(RuntimeMock, SurveyStreamsItsSweepAcrossTheSiteBeforeTheStonesAreDetected) {

@@ -365,6 +365,70 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
   EXPECT_EQ(raise_m, 0.0);
 }
 
+// PlannerGraspMotionService::plan_motion: a place whose goal is not the one the grasp was
+// planned for (the held stone's placement re-planned after its place failed) sets the stone down
+// at the new goal, not at the old one that failed; a set-aside (MotionGoal::kSetAside) sets it
+// down where it lay when the pick was planned.
+TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhereTheStoneLay) {
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const model::Stone a = generated_stone();
+  const model::Transform lying = lying_on(a, terrain, 4.5, -1.5);
+  const model::Transform first_goal = lying_on(a, terrain, 4.5, -0.3);
+  const model::Transform new_goal = lying_on(a, terrain, 4.0, -0.8);
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  dfl::SimGroundTruth truth({a});
+  dfl::SimGroundTruth::Snapshot snap;
+  snap.site_T_stone = {lying};
+  truth.publish(snap);
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  drystone::tasks::CancellationToken cancel;
+  drystone::tasks::GraspRequest grasp;
+  grasp.stone_id = a.id;
+  grasp.site_T_stone_goal = first_goal;
+  grasp.start = drystone::planner::default_start_configuration(machine);
+  const auto plan = service.plan_grasp(grasp, cancel);
+  ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
+  drystone::tasks::MotionRequest lift;
+  lift.goal = drystone::tasks::MotionGoal::kLift;
+  lift.stone_id = a.id;
+  lift.start = plan.approach.points.back().position;
+  const auto lifted = service.plan_motion(lift, cancel);
+  ASSERT_EQ(lifted.status, drystone::tasks::ServiceStatus::kOk) << lifted.detail;
+  const auto held = truth.planned_grasp(a.id);
+  ASSERT_TRUE(held.has_value());
+  // Where the grapple lets go of a stone set down at `goal`: straight above its release pose.
+  const auto expect_released_above = [&](const drystone::tasks::MotionPlan& motion,
+                                         const model::Transform& goal, const char* what) {
+    ASSERT_EQ(motion.status, drystone::tasks::ServiceStatus::kOk) << what << ": " << motion.detail;
+    ASSERT_FALSE(motion.trajectory.points.empty()) << what;
+    const model::Vector3 released =
+        (site_T_base * kinematics.forward(motion.trajectory.points.back().position)).translation();
+    const model::Vector3 aimed = (goal * held->inverse(Eigen::Isometry)).translation();
+    EXPECT_NEAR(released.x(), aimed.x(), 0.01) << what;
+    EXPECT_NEAR(released.y(), aimed.y(), 0.01) << what;
+    EXPECT_GE(released.z(), aimed.z() - 0.01) << what;
+    EXPECT_LE(released.z(), aimed.z() + 0.15) << what;
+    const auto target = truth.target(a.id);
+    ASSERT_TRUE(target.has_value());
+    EXPECT_LT((target->translation() - goal.translation()).norm(), 1e-9) << what;
+  };
+
+  drystone::tasks::MotionRequest place;
+  place.goal = drystone::tasks::MotionGoal::kPlace;
+  place.stone_id = a.id;
+  place.start = lifted.trajectory.points.back().position;
+  place.site_T_stone_goal = new_goal;  // re-planned: 0.6 m from the first goal
+  expect_released_above(service.plan_motion(place, cancel), new_goal, "re-planned place");
+
+  drystone::tasks::MotionRequest aside;
+  aside.goal = drystone::tasks::MotionGoal::kSetAside;
+  aside.stone_id = a.id;
+  aside.start = lifted.trajectory.points.back().position;
+  expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
+}
+
 // `drystone simulate --motion-set KEY=VALUE`: numeric GraspMotionSettings fields by name, in
 // order; anything malformed, unknown or out of range is refused naming the flag and the key, and
 // leaves the settings as they were.

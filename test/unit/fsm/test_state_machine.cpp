@@ -155,11 +155,82 @@ TEST(StateMachine, SkipStoneAnswersTheFlipAlertAndReplansWithoutThatStone) {
   EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kPlan);
 }
 
-TEST(StateMachine, SkipIsRefusedWhileTheGrappleHoldsTheStone) {
+TEST(StateMachine, SkipWhileTheGrappleHoldsTheStoneSetsItAsideThenReplansWithoutIt) {
   Harness h;
   h.to(State::kPlace);
+  const auto place_work = h.m.current_work_id();
+  EXPECT_TRUE(h.op(EventKind::kSkip));  // operator: skip the held stone
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  EXPECT_EQ(h.last_log().guard, "holding");
+  // Left out of the planning at once, set down by the SetAside work, the Place work cancelled.
+  ASSERT_NE(h.recent_of(ActionKind::kExcludeStone), nullptr);
+  EXPECT_EQ(h.recent_of(ActionKind::kExcludeStone)->stone_id, "s07");
+  ASSERT_NE(h.recent_of(ActionKind::kStartWork), nullptr);
+  EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kSetAside);
+  EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->stone_id, "s07");
+  ASSERT_NE(h.recent_of(ActionKind::kCancelWork), nullptr);
+  EXPECT_EQ(h.recent_of(ActionKind::kCancelWork)->work_id, place_work);
+  EXPECT_TRUE(h.m.setting_aside());
+  // A second skip while it is being set down changes nothing.
+  EXPECT_TRUE(h.op(EventKind::kSkip));
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  EXPECT_EQ(h.last_log().kind, RecordKind::kInternal);
+  // Set down where it was picked up, the jaws clear: the next stone is planned.
+  h.in.grapple_holding = false;
+  h.tick();
+  h.done(EventKind::kSetAsideDone);
+  EXPECT_EQ(h.m.state(), State::kSelect);
+  EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kPlan);
+  EXPECT_FALSE(h.m.setting_aside());
+  EXPECT_EQ(h.m.stones_placed(), 0U);
+}
+
+TEST(StateMachine, NoOtherPlacementForTheHeldStoneSetsItAsideAndAResetGoesBackToSettingItAside) {
+  Harness h;
+  h.to(State::kPlace);
+  // The place met an obstacle and the re-plan for the held stone found nothing.
+  h.done(EventKind::kNoSolution, 0, "no other placement for the held s07: all_unstable");
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  EXPECT_EQ(h.last_log().reason,
+            "no other placement for the held stone: set it aside: no other placement for the held "
+            "s07: all_unstable");
+  EXPECT_EQ(h.recent_of(ActionKind::kExcludeStone)->stone_id, "s07");
+  // Its carry meets something: safe stop, the grip kept; the reset resumes the set-aside, not
+  // the place (which would meet the same obstacle again).
+  h.in.flags.tracking_error = true;
+  h.tick();
+  EXPECT_EQ(h.m.state(), State::kSafeStop);
+  EXPECT_FALSE(any_grapple_release(h.recent));
+  h.in.flags.tracking_error = false;
+  h.tick();
+  h.ack_all();
+  EXPECT_TRUE(h.op(EventKind::kReset));
+  EXPECT_EQ(h.last_log().guard, "reset_ok_setting_aside");
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kSetAside);
+  h.in.grapple_holding = false;
+  h.tick();
+  h.done(EventKind::kSetAsideDone);
+  EXPECT_EQ(h.m.state(), State::kSelect);
+}
+
+TEST(StateMachine, InSelectNoSolutionStillEndsTheRun) {
+  // Only in Place does "no solution" mean the held stone: in Select it ends the build.
+  Harness h;
+  h.to(State::kSelect);
+  h.done(EventKind::kNoSolution, 0, "no_candidate");
+  EXPECT_EQ(h.m.state(), State::kDone);
+}
+
+TEST(StateMachine, SkipIsRefusedWhileDigitizeHoldsAStone) {
+  Harness h;
+  h.op(EventKind::kStart);
+  h.done(EventKind::kSurveyDone, 1);
+  ASSERT_EQ(h.m.state(), State::kDigitize);
+  h.in.grapple_holding = true;
+  h.tick();
   EXPECT_FALSE(h.op(EventKind::kSkip));
-  EXPECT_EQ(h.m.state(), State::kPlace);
+  EXPECT_EQ(h.m.state(), State::kDigitize);
   EXPECT_EQ(h.last_log().kind, RecordKind::kRefused);
   EXPECT_EQ(h.last_log().reason, "skip refused: the grapple holds the stone");
 }
@@ -473,6 +544,37 @@ TEST(StateMachineSupervised, EveryGatedTransitionWaitsForStep) {
   EXPECT_FALSE(h.m.pending().has_value());
   EXPECT_FALSE(h.op(EventKind::kStep));  // nothing pending
   EXPECT_EQ(h.last_log().reason, "step refused: nothing pending");
+}
+
+TEST(StateMachineSupervised, SettingTheHeldStoneAsideWaitsForStepAndSoDoesTheReplanAfter) {
+  Harness h(Mode::kSupervised);
+  h.op(EventKind::kStart);
+  h.done(EventKind::kSurveyDone, 1);
+  h.op(EventKind::kStep);
+  h.done(EventKind::kDigitizeDone, 0);
+  h.op(EventKind::kStep);
+  h.done(EventKind::kPlanReady, 0, {}, Harness::three_solutions());
+  h.op(EventKind::kStep);
+  h.done(EventKind::kGraspDone);
+  h.op(EventKind::kStep);
+  h.in.grapple_holding = true;
+  h.tick();
+  h.done(EventKind::kLiftDone);
+  h.op(EventKind::kStep);
+  ASSERT_EQ(h.m.state(), State::kPlace);
+  h.done(EventKind::kNoSolution, 0, "no other placement for the held s07");
+  EXPECT_EQ(h.m.state(), State::kPlace);  // shown, waiting
+  EXPECT_EQ(h.recent_of(ActionKind::kAwaitOperator)->text,
+            "Place -> SetAside: no other placement for the held stone: set it aside (no other "
+            "placement for the held s07)");
+  h.op(EventKind::kStep);
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  h.in.grapple_holding = false;
+  h.tick();
+  h.done(EventKind::kSetAsideDone);
+  EXPECT_EQ(h.m.state(), State::kSetAside);
+  h.op(EventKind::kStep);
+  EXPECT_EQ(h.m.state(), State::kSelect);
 }
 
 TEST(StateMachineSupervised, OperatorPicksTheSecondBestSolution) {

@@ -163,6 +163,7 @@ struct RuntimeStats {
   std::uint64_t obstacle_contacts{0};     ///< carries and set-downs stopped on an obstacle
   std::uint64_t transit_contacts{0};      ///< empty-grapple motions stopped on an obstacle
   std::uint64_t placements_replanned{0};  ///< held stones given a new placement after one failed
+  std::uint64_t stones_set_aside{0};      ///< held stones set back down where picked up (SetAside)
   hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
 };
 

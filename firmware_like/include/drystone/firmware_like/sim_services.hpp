@@ -171,6 +171,9 @@ class SimGroundTruth {
   void set_measured_grasp(const std::string& id, const model::Transform& grapple_T_stone);
   std::optional<model::Transform> measured_grasp(const std::string& id) const;
   std::optional<model::Transform> target(const std::string& id) const;
+  /// A new placement for the stone the plan was made for (a re-plan of the held stone, or its
+  /// set-aside); the grasps are kept.
+  void set_target(const std::string& id, const model::Transform& site_T_target);
   /// A placed stone's pose as the last wall rescan refined it (ICP).
   void set_estimate(std::size_t index, const model::Transform& site_T_stone);
   std::optional<model::Transform> estimate(std::size_t index) const;
@@ -632,6 +635,8 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   struct Cached {
     planner::Trajectory trajectory;
     std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
+    /// Where the stone lay when its pick was planned (model frame): a set-aside's goal.
+    model::Transform site_T_stone_picked{model::Transform::Identity()};
   };
   tasks::MotionPlan scan_sweep(const tasks::MotionRequest& request) const;
   tasks::MotionPlan survey_sweep(const tasks::MotionRequest& request) const;

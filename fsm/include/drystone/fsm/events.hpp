@@ -32,7 +32,8 @@ enum class EventKind : std::uint8_t {
   kSurveyDone,      ///< `index` = number of stones detected
   kDigitizeDone,    ///< one stone digitized; `index` = stones still to digitize
   kPlanReady,       ///< `solutions` = the top-k placements, best first (non-empty)
-  kNoSolution,      ///< nothing fits; `detail` says why (planner status and reason)
+  kNoSolution,      ///< nothing fits; `detail` says why (planner status and reason). In Place:
+                    ///< no other placement for the held stone after its place failed
   kInventoryEmpty,  ///< no stone left to place
   kGraspDone,       ///< stone gripped
   kFlipRequired,    ///< the solution cannot be grasped as the stone lies; `detail` = face down
@@ -40,6 +41,7 @@ enum class EventKind : std::uint8_t {
   kPlaceDone,       ///< stone released at its place
   kRelocalizeDone,  ///< wall rescanned, as-built model updated
   kStoneFound,      ///< flipped stone found again (multi-start ICP)
+  kSetAsideDone,    ///< the held stone set back down where it was picked up, the jaws clear
   kWorkFailed,      ///< the state's work failed; `detail` says why
   // ---- arbitration (raised by the machine itself from the fault flags) ----
   kFaultPause,
@@ -77,6 +79,7 @@ enum class WorkKind : std::uint8_t {
   kPlace,
   kRelocalize,
   kRelocalizeFlipped,
+  kSetAside,
 };
 std::string_view to_string(WorkKind kind);
 
@@ -86,7 +89,7 @@ enum class ActionKind : std::uint8_t {
   kStopArm,        ///< arm stops and holds; the grapple keeps its grip (never opens)
   kRaiseAlert,     ///< manual-intervention alert `alert_id`, `severity`, `code`, `text`
   kAwaitOperator,  ///< supervised: `text` describes the pending transition (step/pause/abort/skip)
-  kExcludeStone,   ///< leave `stone_id` out of further planning (skipped by the operator)
+  kExcludeStone,   ///< leave `stone_id` out of further planning (skipped, or set aside)
   kFinish,         ///< the run ended (Done); `text` = reason
 };
 std::string_view to_string(ActionKind kind);

@@ -92,6 +92,9 @@ class StateMachine {
   const std::string& done_reason() const { return done_reason_; }
   const std::string& stop_reason() const { return stop_reason_; }
   std::size_t stones_placed() const { return placed_; }
+  /// True from SetAside's entry until its stone is set down (a reset while holding it goes back
+  /// to SetAside, not to Lift).
+  bool setting_aside() const { return setting_aside_; }
   std::size_t transition_count() const { return transitions_; }
   /// Alerts raised and not yet acknowledged (ids).
   const std::vector<std::uint16_t>& open_alerts() const { return open_alerts_; }
@@ -126,6 +129,7 @@ class StateMachine {
   std::string done_reason_;
   std::string stop_reason_;
   bool build_started_{false};
+  bool setting_aside_{false};  // SetAside entered for the selected stone, not done yet
   bool paused_by_fault_{false};
   std::size_t placed_{0};
   std::size_t transitions_{0};

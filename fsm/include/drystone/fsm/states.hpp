@@ -13,7 +13,9 @@
 ///   │   │   ├─ Grasp             plan grasp + approach, move, close the grapple
 ///   │   │   ├─ Lift              lift, re-localise the stone in the grapple (ICP)
 ///   │   │   ├─ Place             move, approach, descend until contact, release
-///   │   │   └─ Relocalize        rescan the wall, refine the placed stone, update the as-built
+///   │   │   ├─ Relocalize        rescan the wall, refine the placed stone, update the as-built
+///   │   │   └─ SetAside          the held stone fits nowhere (or the operator skipped it): set
+///   │   │                        it back down where it was picked up, leave it out
 ///   │   └─ AlertForFlip          the selected solution needs the stone turned over
 ///   │       ├─ AwaitFlip         alert raised; wait for `flipped` or `skip`
 ///   │       └─ RelocalizeFlipped find the turned stone again (multi-start ICP)
@@ -42,6 +44,7 @@ enum class State : std::uint8_t {
   kLift,
   kPlace,
   kRelocalize,
+  kSetAside,
   kAlertForFlip,
   kAwaitFlip,
   kRelocalizeFlipped,
@@ -75,6 +78,7 @@ inline constexpr std::array<StateInfo, kStateCount> kStates = {{
     {State::kLift, State::kBuild, State::kLift, "Lift"},
     {State::kPlace, State::kBuild, State::kPlace, "Place"},
     {State::kRelocalize, State::kBuild, State::kRelocalize, "Relocalize"},
+    {State::kSetAside, State::kBuild, State::kSetAside, "SetAside"},
     {State::kAlertForFlip, State::kOperational, State::kAwaitFlip, "AlertForFlip"},
     {State::kAwaitFlip, State::kAlertForFlip, State::kAwaitFlip, "AwaitFlip"},
     {State::kRelocalizeFlipped, State::kAlertForFlip, State::kRelocalizeFlipped,

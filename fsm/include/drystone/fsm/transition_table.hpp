@@ -21,18 +21,20 @@ namespace drystone::fsm {
 
 enum class Guard : std::uint8_t {
   kAlways,
-  kStonesFound,        ///< SurveyDone.index > 0
-  kNoStonesFound,      ///< SurveyDone.index == 0
-  kMoreToDigitize,     ///< DigitizeDone.index > 0
-  kAllDigitized,       ///< DigitizeDone.index == 0
-  kPickInRange,        ///< Pick.index < number of solutions
-  kNotHolding,         ///< the grapple holds no stone
-  kPauseCleared,       ///< no pause-level failsafe rule active
-  kResetHoldingStone,  ///< reset allowed, grapple holding the selected stone
+  kStonesFound,           ///< SurveyDone.index > 0
+  kNoStonesFound,         ///< SurveyDone.index == 0
+  kMoreToDigitize,        ///< DigitizeDone.index > 0
+  kAllDigitized,          ///< DigitizeDone.index == 0
+  kPickInRange,           ///< Pick.index < number of solutions
+  kNotHolding,            ///< the grapple holds no stone
+  kHolding,               ///< the grapple holds the selected stone
+  kPauseCleared,          ///< no pause-level failsafe rule active
+  kResetSettingAside,     ///< reset allowed, holding the selected stone, which was being set aside
+  kResetHoldingStone,     ///< reset allowed, grapple holding the selected stone
   kResetDigitizeHolding,  ///< reset allowed, build not started, holding (Digitize pick-up)
-  kResetInBuild,       ///< reset allowed, build cycle started, not holding
-  kResetBeforeBuild,   ///< reset allowed, build cycle not started, not holding
-  kEStopReleased,      ///< E-stop released and its alert acknowledged
+  kResetInBuild,          ///< reset allowed, build cycle started, not holding
+  kResetBeforeBuild,      ///< reset allowed, build cycle not started, not holding
+  kEStopReleased,         ///< E-stop released and its alert acknowledged
 };
 std::string_view to_string(Guard guard);
 
@@ -55,7 +57,7 @@ inline constexpr Gate kNow = Gate::kImmediate;
 inline constexpr Gate kStep = Gate::kStep;
 
 // clang-format off
-inline constexpr std::array<Transition, 36> kTransitions = {{
+inline constexpr std::array<Transition, 41> kTransitions = {{
 //  from                  event               guard                   to                    gate   internal reason
   {S::kIdle,              E::kStart,          G::kAlways,             S::kOperational,      kNow,  false, "operator start"},
   {S::kSurvey,            E::kSurveyDone,     G::kStonesFound,        S::kDigitize,         kStep, false, "site scanned, stones detected"},
@@ -71,10 +73,14 @@ inline constexpr std::array<Transition, 36> kTransitions = {{
   {S::kLift,              E::kLiftDone,       G::kAlways,             S::kPlace,            kStep, false, "stone lifted and re-localised in the grapple"},
   {S::kPlace,             E::kPlaceDone,      G::kAlways,             S::kRelocalize,       kStep, false, "stone released at its place"},
   {S::kRelocalize,        E::kRelocalizeDone, G::kAlways,             S::kSelect,           kStep, false, "as-built model updated"},
+  {S::kPlace,             E::kNoSolution,     G::kAlways,             S::kSetAside,         kStep, false, "no other placement for the held stone: set it aside"},
+  {S::kSetAside,          E::kSetAsideDone,   G::kAlways,             S::kSelect,           kStep, false, "stone set aside where it was picked up"},
+  {S::kSetAside,          E::kSkip,           G::kAlways,             S::kSetAside,         kNow,  true,  "the stone is being set aside already"},
   {S::kAwaitFlip,         E::kFlipped,        G::kAlways,             S::kRelocalizeFlipped,kNow,  false, "operator turned the stone over"},
   {S::kRelocalizeFlipped, E::kStoneFound,     G::kAlways,             S::kGrasp,            kStep, false, "turned stone found again"},
   {S::kAlertForFlip,      E::kSkip,           G::kAlways,             S::kSelect,           kNow,  false, "operator skipped the stone"},
   {S::kBuild,             E::kSkip,           G::kNotHolding,         S::kSelect,           kNow,  false, "operator skipped the stone"},
+  {S::kBuild,             E::kSkip,           G::kHolding,            S::kSetAside,         kNow,  false, "operator skipped the held stone: set it aside"},
   {S::kOperational,       E::kWorkFailed,     G::kAlways,             S::kSafeStop,         kNow,  false, "work failed"},
   {S::kOperational,       E::kPause,          G::kAlways,             S::kPaused,           kNow,  false, "operator pause"},
   {S::kOperational,       E::kFaultPause,     G::kAlways,             S::kPaused,           kNow,  false, "failsafe: pause"},
@@ -82,6 +88,7 @@ inline constexpr std::array<Transition, 36> kTransitions = {{
   {S::kIdle,              E::kAbort,          G::kAlways,             S::kDone,             kNow,  false, "operator abort"},
   {S::kPaused,            E::kResume,         G::kPauseCleared,       S::kHistory,          kNow,  false, "operator resume"},
   {S::kPaused,            E::kAbort,          G::kAlways,             S::kDone,             kNow,  false, "operator abort"},
+  {S::kSafeStop,          E::kReset,          G::kResetSettingAside,  S::kSetAside,         kNow,  false, "operator reset: set the held stone aside"},
   {S::kSafeStop,          E::kReset,          G::kResetHoldingStone,  S::kLift,             kNow,  false, "operator reset: re-localise the held stone"},
   {S::kSafeStop,          E::kReset,          G::kResetDigitizeHolding, S::kDigitize,       kNow,  false, "operator reset: finish the held stone's spin scan, put it back"},
   {S::kSafeStop,          E::kReset,          G::kResetInBuild,       S::kRelocalize,       kNow,  false, "operator reset: rescan, then re-plan"},

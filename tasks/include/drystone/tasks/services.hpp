@@ -193,6 +193,9 @@ struct GraspPlan {
 /// kSurveySweep: before Survey detects the stones, a motion that sweeps the LiDARs across the
 /// site (no stone held, `stone_id` empty); an empty or failed plan: the site is scanned from
 /// where the machine stands.
+/// kSetAside: the held stone carried back to where it was picked up (its pose when plan_grasp
+/// planned the pick) and set down there as a put-back (guarded descent, release, kRetreat
+/// after): it fits nowhere on the wall. `site_T_stone_goal` is not used.
 /// kSpinScan: from the scan station Lift ended at, the held stone spun on the rotator in front
 /// of the LiDARs (full turns at a few tilts of the grapple), the returns recorded for
 /// WorldService::reconstruct_held.
@@ -202,12 +205,15 @@ enum class MotionGoal : std::uint8_t {
   kRetreat,
   kScanSweep,
   kSurveySweep,
-  kSpinScan
+  kSpinScan,
+  kSetAside,
 };
 
 struct MotionRequest {
   MotionGoal goal{MotionGoal::kLift};
   std::string stone_id;
+  /// kPlace: the placement (a new one after a re-plan of the held stone's placement: the
+  /// set-down is planned to it, not to the one the grasp was planned for).
   model::Transform site_T_stone_goal{model::Transform::Identity()};
   model::JointVector start{};
   /// The way the arm came to `start`, most recent first (Trajectory::path_back_from), when a
