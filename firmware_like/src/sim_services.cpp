@@ -62,6 +62,9 @@ constexpr double kFlippedVoxelM = 0.04;
 constexpr double kFallenSearchM = 3.5;
 // A placed stone found with its centre this far outside the target volume fell off the wall.
 constexpr double kOffTheWallM = 0.05;
+// A scan point within this of a known stone's surface is that stone (the reconstructions are
+// within a few cm of the truth, the wall estimates within 3 cm).
+constexpr double kExplainedM = 0.08;
 // A wall stone's estimate the rays see with at most this share of them going through it is
 // kept by the rescan without a search (a moved pose could not be confirmed better).
 constexpr double kPriorConfirmedShare = 0.05;
@@ -177,6 +180,16 @@ bool SimGroundTruth::is_placed(std::size_t index) const {
 void SimGroundTruth::mark_lost(std::size_t index) {
   std::lock_guard lock(mutex_);
   lost_.insert(index);
+}
+
+void SimGroundTruth::set_unexplained_objects(std::vector<model::TriangleMesh> site_hulls) {
+  std::lock_guard lock(mutex_);
+  unexplained_ = std::move(site_hulls);
+}
+
+std::vector<model::TriangleMesh> SimGroundTruth::unexplained_objects() const {
+  std::lock_guard lock(mutex_);
+  return unexplained_;
 }
 
 void SimGroundTruth::unplace(std::size_t index) {
@@ -1140,6 +1153,45 @@ tasks::ServiceStatus SimWorldService::relocalize(const std::string& placed_stone
       spdlog::debug("rescan: {} not refined: {}", models[i]->id, r.message);
     }
   }
+  // Where a lost stone went is unknown, but the sweep shows what no known stone explains near
+  // where it was: obstacles for the motions (not planned on).
+  std::vector<model::TriangleMesh> unexplained;
+  std::vector<model::Vector3> lost_at;
+  for (std::size_t i : truth_.placed())
+    if (truth_.is_lost(i))
+      lost_at.push_back(truth_.estimate(i).value_or(truth_.believed_pose(i, snap)).translation());
+  if (!lost_at.empty()) {
+    model::PointCloud area;
+    for (const auto& q : scan->site_points)
+      for (const auto& c : lost_at)
+        if ((q.as_vector() - c).head<2>().norm() <= kFallenSearchM) {
+          area.push_back(q);
+          break;
+        }
+    std::vector<std::shared_ptr<const model::Stone>> pinned;
+    std::vector<perception::KnownStonePose> known;
+    for (std::size_t k = 0; k < truth_.stones().size(); ++k) {
+      if (truth_.is_lost(k)) continue;
+      pinned.push_back(truth_.model(k));
+      known.push_back({pinned.back().get(), truth_.believed_pose(k, snap)});
+    }
+    const auto objects =
+        perception::detect_unexplained_objects(area, known, kExplainedM, survey_detection_params_);
+    for (const auto& d : objects.detections) {
+      // As the survey's proxies: the cluster's hull down to its shadow on the ground (the
+      // LiDARs see a stone's top and sides).
+      if (auto proxy = survey_proxy("unexplained", d.points, terrain_, 2700.0)) {
+        model::TriangleMesh mesh = std::move(proxy->first.mesh);
+        for (auto& v : mesh.vertices) v = proxy->second * v;
+        unexplained.push_back(std::move(mesh));
+      }
+    }
+    spdlog::info(
+        "rescan: {} object(s) near the {} lost stone(s) that no known stone explains: "
+        "obstacles for the motions",
+        unexplained.size(), lost_at.size());
+  }
+  truth_.set_unexplained_objects(std::move(unexplained));
   spdlog::info(
       "wall rescan ({:.1f} s of returns): {} points (2 cm voxels) of {} returns; {} of {} "
       "placed stones refined (largest error {:.3f} m, {:.1f} deg), {} not in view ({} kept where "
@@ -1695,6 +1747,12 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
     state.stones.push_back({model->id, model->mesh, truth_.believed_pose(i, snap),
                             model->density_kg_m3, truth_.is_placed(i)});
   }
+  if (with_stones) {
+    const auto objects = truth_.unexplained_objects();
+    for (std::size_t k = 0; k < objects.size(); ++k)
+      state.stones.push_back({fmt::format("unexplained_{}", k), objects[k],
+                              model::Transform::Identity(), 2700.0, false});
+  }
   planner::SceneSettings scene_settings;
   if (carried_contact_tolerance_m)
     scene_settings.carried_contact_tolerance_m = *carried_contact_tolerance_m;
@@ -1813,7 +1871,7 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   out.detail = fmt::format("grasp planned in {:.2f} s, motion {:.1f} s", seconds,
                            result.trajectory.duration());
   std::lock_guard lock(mutex_);
-  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt, picked};
+  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt, picked, goal};
   return out;
 }
 
@@ -2456,23 +2514,29 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   // was planned for was re-planned (the held stone's place failed): the set-down goes there
   // (until 2026-12 it went to the old target, which had just failed, and met the same obstacle).
   // The runtime always gives a place its placement; an identity goal is no placement.
-  bool new_goal = false;
+  const auto differs = [](const model::Transform& a, const model::Transform& b) {
+    return (a.translation() - b.translation()).norm() > 1e-6 || rotation_deg(a, b) > 1e-4;
+  };
   if (request.goal == tasks::MotionGoal::kSetAside) {
     put_back_.insert(request.stone_id);
     truth_.set_target(request.stone_id, cached.site_T_stone_picked);
-    new_goal = true;
   } else if (request.goal == tasks::MotionGoal::kPlace && !put_back_.count(request.stone_id) &&
              !request.site_T_stone_goal.isApprox(model::Transform::Identity())) {
     const auto old = truth_.target(request.stone_id);
-    if (old && ((old->translation() - request.site_T_stone_goal.translation()).norm() > 1e-6 ||
-                rotation_deg(*old, request.site_T_stone_goal) > 1e-4)) {
-      spdlog::info("{}: set-down to its new placement ({:.2f} m from the one it was picked for)",
-                   request.stone_id,
-                   (old->translation() - request.site_T_stone_goal.translation()).norm());
+    if (old && differs(*old, request.site_T_stone_goal)) {
+      spdlog::info(
+          "{}: set-down to its new placement ({:.2f} m from the one it was picked for)",
+          request.stone_id,
+          (cached.site_T_stone_goal.translation() - request.site_T_stone_goal.translation())
+              .norm());
       truth_.set_target(request.stone_id, request.site_T_stone_goal);
-      new_goal = true;
     }
   }
+  // Not the goal the cached pick-and-place was planned for: none of its approach is of use.
+  const bool new_goal =
+      request.goal == tasks::MotionGoal::kSetAside ||
+      (request.goal == tasks::MotionGoal::kPlace && truth_.target(request.stone_id) &&
+       differs(*truth_.target(request.stone_id), cached.site_T_stone_goal));
   const auto fail = [&](tasks::ServiceStatus status, std::string why) {
     out = {};
     out.status = status;

@@ -1,11 +1,13 @@
 // Stone detection: tile-wise RANSAC ground planes, Euclidean clusters, association.
 #include "drystone/perception/detection.hpp"
 
+#include "drystone/model/assert.hpp"
 #include "drystone/model/pcl_bridge.hpp"
 #include "drystone/perception/self_filter.hpp"
 #include "pcl_ops.hpp"
 
 #include <pcl/ModelCoefficients.h>
+#include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/search/kdtree.h>
 #include <pcl/segmentation/extract_clusters.h>
 #include <pcl/segmentation/sac_segmentation.h>
@@ -63,6 +65,25 @@ std::optional<Plane> fit_ground_plane(const PclCloud::ConstPtr& cloud, const std
   if (std::acos(std::clamp(plane.normal.z(), -1.0, 1.0)) > max_tilt_rad + 1e-6) return std::nullopt;
   if (inliers) inliers->assign(in.indices.begin(), in.indices.end());
   return plane;
+}
+
+void drop_points_near(std::vector<Eigen::Vector3d>& points,
+                      const std::vector<Eigen::Vector3d>& surface, double margin_m) {
+  if (surface.empty() || points.empty()) return;
+  auto cloud = pcl::make_shared<PclCloud>();
+  for (const auto& q : surface)
+    cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  pcl::Indices k(1);
+  std::vector<float> d2(1);
+  const float margin2 = float(margin_m * margin_m);
+  points.erase(std::remove_if(points.begin(), points.end(),
+                              [&](const Eigen::Vector3d& q) {
+                                const pcl::PointXYZ s(float(q.x()), float(q.y()), float(q.z()));
+                                return tree.nearestKSearch(s, 1, k, d2) > 0 && d2[0] < margin2;
+                              }),
+               points.end());
 }
 
 std::vector<std::vector<int>> euclidean_clusters(const PclCloud::ConstPtr& cloud, double tolerance_m,
@@ -334,6 +355,30 @@ DetectionResult detect_stones(const model::PointCloud& map_site, std::span<const
                    " associated, " + std::to_string(result.unmatched_stones.size()) + " inventory stones not seen, " +
                    std::to_string(result.rejected_clusters) + " clusters rejected)";
   return result;
+}
+
+DetectionResult detect_unexplained_objects(const model::PointCloud& map_site,
+                                           std::span<const KnownStonePose> known,
+                                           double explained_margin_m,
+                                           const DetectionParams& params) {
+  // The known stones' surfaces sampled densely enough that a point on one is within the margin
+  // of a sample (spacing 0.6 margin, as refine_in_map's removal of refined stones).
+  const double spacing = 0.6 * explained_margin_m;
+  std::vector<Eigen::Vector3d> surface;
+  for (std::size_t n = 0; n < known.size(); ++n) {
+    const auto& k = known[n];
+    DRYSTONE_DEMAND(k.stone != nullptr,
+                    "detect_unexplained_objects: KnownStonePose without a stone");
+    const auto count =
+        static_cast<std::size_t>(k.stone->mesh.surface_area() / (spacing * spacing)) + 1;
+    for (const auto& q : detail::sample_surface(k.stone->mesh, count, 0x5eedULL + n).points)
+      surface.push_back(k.frame_T_stone * q);
+  }
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(map_site.size());
+  for (const auto& q : map_site) points.push_back(q.as_vector());
+  detail::drop_points_near(points, surface, explained_margin_m);
+  return detect_stones(model::PointCloud(points), {}, params);
 }
 
 }  // namespace drystone::perception

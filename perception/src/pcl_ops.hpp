@@ -18,6 +18,10 @@ std::optional<Plane> fit_ground_plane(const PclCloud::ConstPtr& cloud, const std
                                       double threshold_m, double max_tilt_rad, int iterations,
                                       std::vector<int>* inliers = nullptr);
 
+/// Removes the points within `margin_m` of any of `surface` (PCL kd-tree on the surface points).
+void drop_points_near(std::vector<Eigen::Vector3d>& points,
+                      const std::vector<Eigen::Vector3d>& surface, double margin_m);
+
 /// Euclidean clusters (indices into cloud), largest first.
 std::vector<std::vector<int>> euclidean_clusters(const PclCloud::ConstPtr& cloud, double tolerance_m,
                                                  std::size_t min_points, std::size_t max_points);

@@ -406,22 +406,7 @@ RefinementResult refine_in_map(const model::Stone& stone, const model::Transform
     for (const auto& s : detail::sample_surface(k.stone->mesh, count, p.seed).points)
       known.push_back(k.frame_T_stone * s);
   }
-  if (!known.empty() && !scene.empty()) {
-    auto cloud = pcl::make_shared<detail::PclCloud>();
-    for (const auto& q : known)
-      cloud->push_back(pcl::PointXYZ(float(q.x()), float(q.y()), float(q.z())));
-    pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-    tree.setInputCloud(cloud);
-    pcl::Indices k(1);
-    std::vector<float> d2(1);
-    const float margin2 = float(p.refined_stone_margin_m * p.refined_stone_margin_m);
-    scene.erase(std::remove_if(scene.begin(), scene.end(),
-                               [&](const Eigen::Vector3d& q) {
-                                 const pcl::PointXYZ s(float(q.x()), float(q.y()), float(q.z()));
-                                 return tree.nearestKSearch(s, 1, k, d2) > 0 && d2[0] < margin2;
-                               }),
-                scene.end());
-  }
+  detail::drop_points_near(scene, known, p.refined_stone_margin_m);
   scene = keep_near_clusters(scene, m, prior, orientation, p);
   return register_stone(m, prior, std::move(scene), orientation, p, context);
 }

@@ -368,7 +368,8 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
 // PlannerGraspMotionService::plan_motion: a place whose goal is not the one the grasp was
 // planned for (the held stone's placement re-planned after its place failed) sets the stone down
 // at the new goal, not at the old one that failed; a set-aside (MotionGoal::kSetAside) sets it
-// down where it lay when the pick was planned.
+// down where it lay when the pick was planned. An unexplained object of the rescan at the new
+// placement blocks the set-down there.
 TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhereTheStoneLay) {
   const PaperWall rig;
   const auto& [site, machine, terrain] = rig;
@@ -427,6 +428,15 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   aside.stone_id = a.id;
   aside.start = lifted.trajectory.points.back().position;
   expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
+
+  // Something the rescan saw where the new placement is, that no known stone explains (a stone
+  // the wall lost): an obstacle of the motion scenes, so no set-down there.
+  model::TriangleMesh block = model::box_mesh({0.4, 0.4, 0.4});
+  for (auto& v : block.vertices) v += new_goal.translation();
+  truth.set_unexplained_objects({block});
+  const auto blocked = service.plan_motion(place, cancel);
+  EXPECT_NE(blocked.status, drystone::tasks::ServiceStatus::kOk);
+  EXPECT_NE(blocked.detail.find("unexplained_0"), std::string::npos) << blocked.detail;
 }
 
 // `drystone simulate --motion-set KEY=VALUE`: numeric GraspMotionSettings fields by name, in

@@ -158,6 +158,12 @@ class SimGroundTruth {
   /// scenes and the other stones' fits no longer count on it, and later rescans skip it.
   void mark_lost(std::size_t index);
   bool is_lost(std::size_t index) const;
+  /// What the last wall rescan saw near the lost stones that no known stone explains (convex
+  /// hulls, closed meshes in the site frame, each down to the ground under it): obstacles of the
+  /// grasp and motion planning scenes (a lost stone is somewhere; the 12-stone run's carry met
+  /// one), never planned on. Replaced at every rescan; empty while no stone is lost.
+  void set_unexplained_objects(std::vector<model::TriangleMesh> site_hulls);
+  std::vector<model::TriangleMesh> unexplained_objects() const;
   /// A placed stone found off the wall (it rolled off after its release): no longer placed, its
   /// wall estimate and lost mark dropped; it is a loose stone again (set its loose estimate).
   void unplace(std::size_t index);
@@ -206,6 +212,7 @@ class SimGroundTruth {
   std::vector<std::size_t> placed_;
   std::set<std::size_t> excluded_;
   std::set<std::size_t> lost_;
+  std::vector<model::TriangleMesh> unexplained_;
   std::map<std::string, model::Transform> planned_grasp_, target_, measured_grasp_;
   std::map<std::size_t, model::Transform> estimate_;
   std::map<std::size_t, model::Transform> loose_estimate_;
@@ -637,6 +644,8 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
     std::optional<planner::Trajectory> retreat;  ///< after a corrected set-down
     /// Where the stone lay when its pick was planned (model frame): a set-aside's goal.
     model::Transform site_T_stone_picked{model::Transform::Identity()};
+    /// The placement `trajectory` sets the stone down at (model frame).
+    model::Transform site_T_stone_goal{model::Transform::Identity()};
   };
   tasks::MotionPlan scan_sweep(const tasks::MotionRequest& request) const;
   tasks::MotionPlan survey_sweep(const tasks::MotionRequest& request) const;

@@ -11,6 +11,7 @@
 
 #include "drystone/model/point_cloud.hpp"
 #include "drystone/perception/params.hpp"
+#include "drystone/perception/refinement.hpp"
 
 #include <optional>
 #include <span>
@@ -61,6 +62,16 @@ struct DetectionResult {
 /// Detects stones in a map cloud (site frame). `inventory` may be empty (no association).
 DetectionResult detect_stones(const model::PointCloud& map_site, std::span<const InventoryPrior> inventory,
                               const DetectionParams& params = {});
+
+/// The objects of a map cloud (site frame) that none of the `known` stones explains: every point
+/// within `explained_margin_m` of a known stone's surface (at its pose) is removed, and the rest
+/// goes through detect_stones (ground by tile, clusters standing above it; no association).
+/// E.g. a stone the wall rescan lost: it is somewhere, and what no stone explains is where.
+/// `known` stones must outlive the call; DEMAND every one has a stone.
+DetectionResult detect_unexplained_objects(const model::PointCloud& map_site,
+                                           std::span<const KnownStonePose> known,
+                                           double explained_margin_m,
+                                           const DetectionParams& params = {});
 
 /// Association alone (used by detect_stones): fills stone_id/association_cost, returns the ids of
 /// priors left unmatched. Greedy by increasing cost; one detection per stone and vice versa.
