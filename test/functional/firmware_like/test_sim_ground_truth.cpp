@@ -4,6 +4,8 @@
 // the old model's frame are dropped.
 #include <gtest/gtest.h>
 
+#include <optional>
+
 #include "drystone/firmware_like/sim_services.hpp"
 #include "drystone/model/errors.hpp"
 #include "drystone/model/machine_model.hpp"
@@ -46,6 +48,36 @@ model::Transform lying_on(const model::Stone& stone, const model::Heightfield& t
   double bottom = 1e9;
   for (const auto& v : stone.mesh.vertices) bottom = std::min(bottom, v.z());
   return pose(x, y, terrain.height_at(x, y) - bottom + 0.005, 0.0);
+}
+
+// Plans the stone's pick (for a placement at `goal`, or a put-back without one) from the default
+// start and the lift after it; the lift's end is where a place starts. nullopt, with the failure
+// reported, when either is not planned.
+std::optional<drystone::tasks::MotionPlan> pick_and_lift(dfl::PlannerGraspMotionService& service,
+                                                         const model::Stone& stone,
+                                                         const model::MachineModel& machine,
+                                                         std::optional<model::Transform> goal) {
+  drystone::tasks::CancellationToken cancel;
+  drystone::tasks::GraspRequest grasp;
+  grasp.stone_id = stone.id;
+  grasp.put_back = !goal;
+  if (goal) grasp.site_T_stone_goal = *goal;
+  grasp.start = drystone::planner::default_start_configuration(machine);
+  const auto plan = service.plan_grasp(grasp, cancel);
+  if (plan.status != drystone::tasks::ServiceStatus::kOk) {
+    ADD_FAILURE() << "grasp: " << plan.detail;
+    return std::nullopt;
+  }
+  drystone::tasks::MotionRequest lift;
+  lift.goal = drystone::tasks::MotionGoal::kLift;
+  lift.stone_id = stone.id;
+  lift.start = plan.approach.points.back().position;
+  auto lifted = service.plan_motion(lift, cancel);
+  if (lifted.status != drystone::tasks::ServiceStatus::kOk) {
+    ADD_FAILURE() << "lift: " << lifted.detail;
+    return std::nullopt;
+  }
+  return lifted;
 }
 
 }  // namespace
@@ -316,18 +348,8 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
     settings.set_down_raise_max_m = raise_max_m;
     dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
     drystone::tasks::CancellationToken cancel;
-    drystone::tasks::GraspRequest grasp;
-    grasp.stone_id = a.id;
-    grasp.put_back = true;
-    grasp.start = drystone::planner::default_start_configuration(machine);
-    const auto plan = service.plan_grasp(grasp, cancel);
-    ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
-    drystone::tasks::MotionRequest lift;
-    lift.goal = drystone::tasks::MotionGoal::kLift;
-    lift.stone_id = a.id;
-    lift.start = plan.approach.points.back().position;
-    const auto lifted = service.plan_motion(lift, cancel);
-    ASSERT_EQ(lifted.status, drystone::tasks::ServiceStatus::kOk) << lifted.detail;
+    const auto lifted = pick_and_lift(service, a, machine, std::nullopt);
+    ASSERT_TRUE(lifted.has_value());
     // Aimed 6 cm into the ground: past the planner's 3 cm contact allowance.
     const auto held = truth.planned_grasp(a.id);
     ASSERT_TRUE(held.has_value());
@@ -339,7 +361,7 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
     drystone::tasks::MotionRequest place;
     place.goal = drystone::tasks::MotionGoal::kPlace;
     place.stone_id = a.id;
-    place.start = lifted.trajectory.points.back().position;
+    place.start = lifted->trajectory.points.back().position;
     const auto placed = service.plan_motion(place, cancel);
     raised = service.raised_releases();
     raise_m = service.raised_release_max_m();
@@ -385,18 +407,8 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   truth.publish(snap);
   dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
   drystone::tasks::CancellationToken cancel;
-  drystone::tasks::GraspRequest grasp;
-  grasp.stone_id = a.id;
-  grasp.site_T_stone_goal = first_goal;
-  grasp.start = drystone::planner::default_start_configuration(machine);
-  const auto plan = service.plan_grasp(grasp, cancel);
-  ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
-  drystone::tasks::MotionRequest lift;
-  lift.goal = drystone::tasks::MotionGoal::kLift;
-  lift.stone_id = a.id;
-  lift.start = plan.approach.points.back().position;
-  const auto lifted = service.plan_motion(lift, cancel);
-  ASSERT_EQ(lifted.status, drystone::tasks::ServiceStatus::kOk) << lifted.detail;
+  const auto lifted = pick_and_lift(service, a, machine, first_goal);
+  ASSERT_TRUE(lifted.has_value());
   const auto held = truth.planned_grasp(a.id);
   ASSERT_TRUE(held.has_value());
   // Where the grapple lets go of a stone set down at `goal`: straight above its release pose.
@@ -419,14 +431,14 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   drystone::tasks::MotionRequest place;
   place.goal = drystone::tasks::MotionGoal::kPlace;
   place.stone_id = a.id;
-  place.start = lifted.trajectory.points.back().position;
+  place.start = lifted->trajectory.points.back().position;
   place.site_T_stone_goal = new_goal;  // re-planned: 0.6 m from the first goal
   expect_released_above(service.plan_motion(place, cancel), new_goal, "re-planned place");
 
   drystone::tasks::MotionRequest aside;
   aside.goal = drystone::tasks::MotionGoal::kSetAside;
   aside.stone_id = a.id;
-  aside.start = lifted.trajectory.points.back().position;
+  aside.start = lifted->trajectory.points.back().position;
   expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
 
   // Something the rescan saw where the new placement is, that no known stone explains (a stone

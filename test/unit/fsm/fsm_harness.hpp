@@ -3,6 +3,7 @@
 // answer the machine's StartWork actions with completions carrying the right work id.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <string>
 #include <vector>
@@ -84,6 +85,21 @@ struct Harness {
     return nullptr;
   }
   const LogRecord& last_log() const { return log.back(); }
+  /// A latched fault (`flag` set for one cycle): SafeStop with the grapple as it is and no
+  /// release started; then the flag clears, the alerts are acknowledged and the operator resets.
+  /// Returns whether the reset was accepted.
+  bool safe_stop_then_reset(bool FaultFlags::*flag) {
+    in.flags.*flag = true;
+    tick();
+    EXPECT_EQ(m.state(), State::kSafeStop);
+    EXPECT_FALSE(std::any_of(recent.begin(), recent.end(), [](const Action& a) {
+      return a.kind == ActionKind::kStartWork && a.work == WorkKind::kPlace;
+    })) << "no work that would release the stone";
+    in.flags.*flag = false;
+    tick();
+    ack_all();
+    return op(EventKind::kReset);
+  }
   /// Drives Idle -> ... -> Select (after a survey of n stones and digitizing them).
   void to_select(std::size_t stones = 2) {
     op(EventKind::kStart);

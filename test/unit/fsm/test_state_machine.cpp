@@ -197,14 +197,7 @@ TEST(StateMachine, NoOtherPlacementForTheHeldStoneSetsItAsideAndAResetGoesBackTo
   EXPECT_EQ(h.recent_of(ActionKind::kExcludeStone)->stone_id, "s07");
   // Its carry meets something: safe stop, the grip kept; the reset resumes the set-aside, not
   // the place (which would meet the same obstacle again).
-  h.in.flags.tracking_error = true;
-  h.tick();
-  EXPECT_EQ(h.m.state(), State::kSafeStop);
-  EXPECT_FALSE(any_grapple_release(h.recent));
-  h.in.flags.tracking_error = false;
-  h.tick();
-  h.ack_all();
-  EXPECT_TRUE(h.op(EventKind::kReset));
+  EXPECT_TRUE(h.safe_stop_then_reset(&FaultFlags::tracking_error));
   EXPECT_EQ(h.last_log().guard, "reset_ok_setting_aside");
   EXPECT_EQ(h.m.state(), State::kSetAside);
   EXPECT_EQ(h.recent_of(ActionKind::kStartWork)->work, WorkKind::kSetAside);
@@ -320,16 +313,9 @@ TEST(StateMachine, ResetWhileDigitizeHoldsAStoneCarriesOnWithTheDigitize) {
   h.done(EventKind::kSurveyDone, 1);  // Digitize: the stone is held for its spin-scan
   ASSERT_EQ(h.m.state(), State::kDigitize);
   h.in.grapple_holding = true;
-  h.in.flags.communication_lost = true;
-  h.tick();
-  EXPECT_EQ(h.m.state(), State::kSafeStop);
-  EXPECT_FALSE(any_grapple_release(h.recent));
-  h.in.flags.communication_lost = false;
-  h.tick();
-  h.ack_all();
   // No manual set-down: the reset goes back to Digitize, whose work (the runtime's) finishes the
   // held stone's scan and puts it back before the next stone.
-  EXPECT_TRUE(h.op(EventKind::kReset));
+  EXPECT_TRUE(h.safe_stop_then_reset(&FaultFlags::communication_lost));
   EXPECT_EQ(h.last_log().guard, "reset_ok_digitize_holding");
   EXPECT_EQ(h.m.state(), State::kDigitize);
   ASSERT_NE(h.recent_of(ActionKind::kStartWork), nullptr);
