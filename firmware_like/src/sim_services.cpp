@@ -2533,10 +2533,12 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     }
   }
   // Not the goal the cached pick-and-place was planned for: none of its approach is of use.
-  const bool new_goal =
-      request.goal == tasks::MotionGoal::kSetAside ||
-      (request.goal == tasks::MotionGoal::kPlace && truth_.target(request.stone_id) &&
-       differs(*truth_.target(request.stone_id), cached.site_T_stone_goal));
+  // (A put-back's target is re-expressed in the frame of the stone's reconstruction once it is
+  // made: the same spot, whatever the frames say.)
+  const bool new_goal = request.goal == tasks::MotionGoal::kSetAside ||
+                        (request.goal == tasks::MotionGoal::kPlace &&
+                         !put_back_.count(request.stone_id) && truth_.target(request.stone_id) &&
+                         differs(*truth_.target(request.stone_id), cached.site_T_stone_goal));
   const auto fail = [&](tasks::ServiceStatus status, std::string why) {
     out = {};
     out.status = status;

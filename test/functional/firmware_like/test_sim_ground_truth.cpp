@@ -435,12 +435,6 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   place.site_T_stone_goal = new_goal;  // re-planned: 0.6 m from the first goal
   expect_released_above(service.plan_motion(place, cancel), new_goal, "re-planned place");
 
-  drystone::tasks::MotionRequest aside;
-  aside.goal = drystone::tasks::MotionGoal::kSetAside;
-  aside.stone_id = a.id;
-  aside.start = lifted->trajectory.points.back().position;
-  expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
-
   // Something the rescan saw where the new placement is, that no known stone explains (a stone
   // the wall lost): an obstacle of the motion scenes, so no set-down there.
   model::TriangleMesh block = model::box_mesh({0.4, 0.4, 0.4});
@@ -449,6 +443,13 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   const auto blocked = service.plan_motion(place, cancel);
   EXPECT_NE(blocked.status, drystone::tasks::ServiceStatus::kOk);
   EXPECT_NE(blocked.detail.find("unexplained_0"), std::string::npos) << blocked.detail;
+  truth.set_unexplained_objects({});
+
+  drystone::tasks::MotionRequest aside;
+  aside.goal = drystone::tasks::MotionGoal::kSetAside;
+  aside.stone_id = a.id;
+  aside.start = lifted->trajectory.points.back().position;
+  expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
 }
 
 // `drystone simulate --motion-set KEY=VALUE`: numeric GraspMotionSettings fields by name, in
