@@ -2517,28 +2517,31 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   const auto differs = [](const model::Transform& a, const model::Transform& b) {
     return (a.translation() - b.translation()).norm() > 1e-6 || rotation_deg(a, b) > 1e-4;
   };
+  // A put-back's target is left alone: it is only re-expressed in the frame of the stone's
+  // reconstruction once that is made (the same spot, whatever the frames say).
+  const bool wall_place = request.goal == tasks::MotionGoal::kPlace &&
+                          !put_back_.count(request.stone_id) &&
+                          !request.site_T_stone_goal.isApprox(model::Transform::Identity());
   if (request.goal == tasks::MotionGoal::kSetAside) {
     put_back_.insert(request.stone_id);
     truth_.set_target(request.stone_id, cached.site_T_stone_picked);
-  } else if (request.goal == tasks::MotionGoal::kPlace && !put_back_.count(request.stone_id) &&
-             !request.site_T_stone_goal.isApprox(model::Transform::Identity())) {
-    const auto old = truth_.target(request.stone_id);
-    if (old && differs(*old, request.site_T_stone_goal)) {
+  } else if (wall_place) {
+    const auto last = truth_.target(request.stone_id);
+    if (!last || differs(*last, request.site_T_stone_goal)) {
       spdlog::info(
-          "{}: set-down to its new placement ({:.2f} m from the one it was picked for)",
+          "{}: set-down to a new target, {:.2f} m from its last one and {:.2f} m from the "
+          "one it was picked for",
           request.stone_id,
+          last ? (last->translation() - request.site_T_stone_goal.translation()).norm() : 0.0,
           (cached.site_T_stone_goal.translation() - request.site_T_stone_goal.translation())
               .norm());
       truth_.set_target(request.stone_id, request.site_T_stone_goal);
     }
   }
   // Not the goal the cached pick-and-place was planned for: none of its approach is of use.
-  // (A put-back's target is re-expressed in the frame of the stone's reconstruction once it is
-  // made: the same spot, whatever the frames say.)
-  const bool new_goal = request.goal == tasks::MotionGoal::kSetAside ||
-                        (request.goal == tasks::MotionGoal::kPlace &&
-                         !put_back_.count(request.stone_id) && truth_.target(request.stone_id) &&
-                         differs(*truth_.target(request.stone_id), cached.site_T_stone_goal));
+  const bool new_goal =
+      request.goal == tasks::MotionGoal::kSetAside ||
+      (wall_place && differs(request.site_T_stone_goal, cached.site_T_stone_goal));
   const auto fail = [&](tasks::ServiceStatus status, std::string why) {
     out = {};
     out.status = status;
