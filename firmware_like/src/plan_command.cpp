@@ -7,6 +7,7 @@
 #include "drystone/model/site.hpp"
 #include "drystone/physics/world.hpp"
 #include "drystone/planner/build_outputs.hpp"
+#include "drystone/planner/build_search.hpp"
 #include "drystone/planner/placement_planner.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_metrics.hpp"
@@ -31,6 +32,8 @@ struct PlanOptions {
   int threads{0};
   std::vector<std::string> planner_set;  // KEY=VALUE overrides of the site's planner settings
   std::string continue_from;             // an earlier build directory to build on
+  int beam_width{1};                     // partial walls the build search keeps (1: greedy)
+  int branching{1};                      // placements it tries for each
 };
 
 // A stone that moves more than this when settled in the whole wall has left its place.
@@ -131,23 +134,78 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   }
   const planner::PlacementPlanner placement_planner(wall, terrain, settings);
 
-  // The as-built wall lives in one persistent ODE world: each placed stone settles there and
-  // nudges its neighbours, and the next plan starts from those settled poses.
-  physics::PhysicsWorld world;
-  world.set_terrain(terrain);
-  std::vector<physics::BodyId> bodies;
-  std::vector<physics::PlacedStone> placed;
-  std::vector<std::size_t> fallen;  // accepted by the planner, rolled off in the whole wall
-  std::vector<std::size_t> available;
-  for (std::size_t i = in_wall_at_start; i < stones.size(); ++i) available.push_back(i);
-  // The earlier wall joins this world where the directory puts it. It is not settled first:
-  // its first plan sees the poses as given (a `drystone plan` wall was at rest already; a
-  // controller's model is planned on as the controller measured it, the planner's as-built
-  // reconciliation included), and it settles with the first stone placed on it.
+  // The virtual build: greedy by default (plan, settle in the whole wall in ODE, repeat), or a
+  // beam search over partial walls (--beam-width, --branching; planner/build_search.hpp).
+  planner::BuildState start;
   for (std::size_t k = 0; k < in_wall_at_start; ++k) {
-    bodies.push_back(world.add_stone(stones[k], wall_poses[k], physics::Motion::kDynamic));
-    placed.push_back({&stones[k], wall_poses[k]});
+    start.wall.push_back(k);
+    start.site_T_wall.push_back(wall_poses[k]);
   }
+  for (std::size_t i = in_wall_at_start; i < stones.size(); ++i) start.available.push_back(i);
+  planner::BuildSearchSettings search;
+  search.beam_width = o.beam_width;
+  search.branching = o.branching;
+  search.max_settle_in_wall_m = kMaxSettleInWall_m;
+  planner::validate(search);
+  if (search.beam_width > 1 || search.branching > 1)
+    spdlog::info("build search: {} partial walls kept, {} placements tried for each",
+                 search.beam_width, search.branching);
+  const auto build_started = std::chrono::steady_clock::now();
+  std::size_t last_fallen = 0;
+  const planner::BuildSearchInputs inputs{
+      .planner = placement_planner,
+      .wall = wall,
+      .stones = stones,
+      .attributes = attributes,
+      .terrain = terrain,
+      .wall_spec = site.wall,
+      .target = target,
+      .seconds_now = [build_started] { return seconds_since(build_started); },
+      .progress =
+          [&](const planner::BuildSearchProgress& p) {
+            if (!p.best) return;
+            const auto& best = *p.best;
+            if (best.fallen.size() > last_fallen && !p.best_plan) {
+              last_fallen = best.fallen.size();
+              spdlog::warn("stone {} of {}: {} left its place when settled in the wall; taken out",
+                           best.wall.size() + 1, stones.size(), stones[best.fallen.back()].id);
+              return;
+            }
+            last_fallen = best.fallen.size();
+            if (best.records.empty()) return;
+            const auto& record = best.records.back();
+            const auto& pose = best.site_T_wall.back().translation();
+            const std::string search_text =
+                search.beam_width > 1 || search.branching > 1
+                    ? fmt::format(
+                          " (best of {} walls: value {:.2f}, height {:.2f} m; {} plans, {} "
+                          "ended)",
+                          p.beam, p.best_value, p.best_wall_height_m, p.plans, p.ended)
+                    : std::string();
+            spdlog::info(
+                "stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} "
+                "s{} [{}]",
+                best.wall.size(), stones.size(), record.stone_id, stones[best.wall.back()].mass(),
+                pose.x(), pose.y(), pose.z(), record.score, record.planning_s, search_text,
+                p.best_plan ? planner::stage_summary(*p.best_plan) : std::string());
+          },
+  };
+  const planner::BuildSearchResult built = planner::search_build(inputs, std::move(start), search);
+  const planner::BuildState& wall_built = built.best;
+  spdlog::info("stone {} of {}: {} ({}) after {:.1f} s of building{}", wall_built.wall.size() + 1,
+               stones.size(), wall_built.stop_reason,
+               wall_built.stop_detail.empty() ? "every stone placed" : wall_built.stop_detail,
+               seconds_since(build_started),
+               search.beam_width > 1 || search.branching > 1
+                   ? fmt::format("; the search ran {} plans, settled {} placements, {} walls "
+                                 "ended",
+                                 built.plans, built.placements, built.walls_ended)
+                   : std::string());
+  std::vector<physics::PlacedStone> placed;
+  for (std::size_t k = 0; k < wall_built.wall.size(); ++k)
+    placed.push_back({&stones[wall_built.wall[k]], wall_built.site_T_wall[k]});
+  const std::vector<std::size_t>& available = wall_built.available;
+  const std::vector<std::size_t>& fallen = wall_built.fallen;
 
   planner::BuildReport report;
   report.site_name = site.name;
@@ -155,68 +213,12 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   report.stones_available = stones.size();
   report.continued_from = o.continue_from;
   report.stones_in_wall_at_start = in_wall_at_start;
-  report.stop_reason = "inventory_used";
-  while (!available.empty()) {
-    const auto started = std::chrono::steady_clock::now();
-    const auto result = placement_planner.plan(attributes, available, placed);
-    const double planning_s = seconds_since(started);
-    if (result.status != planner::PlanStatus::kPlaced) {
-      report.stop_reason = planner::to_string(result.status);
-      spdlog::info("stone {} of {}: {} ({}) after {:.1f} s [{}]", placed.size() + 1, stones.size(),
-                   planner::to_string(result.status), result.reason, planning_s,
-                   planner::stage_summary(result));
-      break;
-    }
-    const auto& best = result.ranked.front();
-    const auto& stone = stones[best.stone_index];
-    const physics::BodyId body =
-        world.add_stone(stone, best.settled_site_T_stone, physics::Motion::kDynamic);
-    physics::RestCriteria rest;
-    rest.max_time_s = 3.0;
-    world.run_until_rest(rest);
-    available.erase(std::find(available.begin(), available.end(), best.stone_index));
-    // The planner validates a candidate among its neighbours only; in the whole wall it can
-    // still roll off. Such a stone is taken out (of the wall and of the inventory) and reported.
-    const model::Transform rest_pose = world.pose(body);
-    const double moved = (rest_pose.translation() - best.settled_site_T_stone.translation()).norm();
-    if (moved > kMaxSettleInWall_m || wall.outside_distance(rest_pose.translation()) > 0.0) {
-      spdlog::warn(
-          "stone {} of {}: {} left its place when settled in the wall (moved {:.2f} m); "
-          "taken out [{}]",
-          placed.size() + 1, stones.size(), stone.id, moved, planner::stage_summary(result));
-      world.remove_body(body);
-      world.run_until_rest(rest);
-      for (std::size_t k = 0; k < placed.size(); ++k)
-        placed[k].site_T_stone = world.pose(bodies[k]);
-      report.fell_after_placement.push_back(stone.id);
-      fallen.push_back(best.stone_index);
-      continue;
-    }
-    bodies.push_back(body);
-    placed.push_back({&stone, {}});
-    for (std::size_t k = 0; k < placed.size(); ++k) placed[k].site_T_stone = world.pose(bodies[k]);
-
-    planner::BuildRecord record;
-    record.stone_id = stone.id;
-    record.site_T_stone = best.site_T_stone;
-    record.score = best.metrics.score;
-    record.score_terms = {{"under_gap_m", best.metrics.under_gap_m},
-                          {"face_gap_m", best.metrics.face_gap_m},
-                          {"height_m", best.metrics.height_m},
-                          {"course_step_m", best.metrics.course_step_m},
-                          {"face_cover_m2", best.metrics.face_cover_m2},
-                          {"pair_depth_mismatch_m", best.metrics.pair_depth_mismatch_m},
-                          {"icp_fitness_m2", best.metrics.icp_fitness_m2}};
-    for (const auto& [name, count] : result.stage_counts)
-      record.candidates.push_back({name, count});
-    record.planning_s = planning_s;
-    report.placements.push_back(record);
-    const auto& p = placed.back().site_T_stone.translation();
-    spdlog::info(
-        "stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} s [{}]",
-        placed.size(), stones.size(), stone.id, stone.mass(), p.x(), p.y(), p.z(),
-        best.metrics.score, planning_s, planner::stage_summary(result));
-  }
+  report.stop_reason = wall_built.stop_reason;
+  report.placements = wall_built.records;
+  for (auto i : fallen) report.fell_after_placement.push_back(stones[i].id);
+  report.search_beam_width = search.beam_width;
+  report.search_branching = search.branching;
+  report.search_plans = built.plans;
 
   spdlog::info("measuring the wall and simulating it for 5 s");
   report.stability = planner::check_stability(terrain, placed, report.stability_seconds,
@@ -257,6 +259,14 @@ void add_plan_command(CLI::App& app) {
                    "stones/): its wall stones are placed, the stones it left are the inventory; "
                    "add more stone meshes to its stones/ to continue with them")
       ->check(CLI::ExistingDirectory);
+  plan->add_option("--beam-width", options->beam_width,
+                   "Partial walls the virtual build keeps at each stone (1: the paper's greedy "
+                   "build; more: a beam search ranked by how much of both faces each covers)")
+      ->check(CLI::PositiveNumber);
+  plan->add_option("--branching", options->branching,
+                   "Placements tried for each partial wall: the planner's best, then its ranked "
+                   "alternatives of other stones or places")
+      ->check(CLI::PositiveNumber);
   plan->add_option("--threads", options->threads,
                    "Worker threads for candidate evaluation (default: all cores)");
   std::string keys;

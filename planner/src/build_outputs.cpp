@@ -102,6 +102,10 @@ std::string report_json(const BuildReport& report) {
     j["stones_in_wall_at_start"] = report.stones_in_wall_at_start;
   }
   j["stop_reason"] = report.stop_reason;
+  if (report.search_beam_width > 1 || report.search_branching > 1)
+    j["search"] = {{"beam_width", report.search_beam_width},
+                   {"branching", report.search_branching},
+                   {"plans", report.search_plans}};
   j["fell_after_placement"] = report.fell_after_placement;
   j["wall_height_m"] = finite(m.wall_height_m, "wall_height_m");
   j["face_deviation_m"] = stats_json(m.face_deviation_m, "face_deviation_m");

@@ -187,3 +187,31 @@ TEST(Plan, ABuildContinuesOnTheWallOfAnEarlierOne) {
             2);
   EXPECT_FALSE(fs::exists(cut / "report.json"));
 }
+
+// `drystone plan --beam-width 2 --branching 2`: the build searches over partial walls and says
+// so in report.json; a beam of 0 is refused before any work.
+TEST(Plan, ABeamSearchBuildsTheWallAndItsReportSaysHowItSearched) {
+  const fs::path root = fs::path(DRYSTONE_BINARY_DIR) / "test-out" / "plan-beam";
+  fs::remove_all(root);
+  const std::string site = std::string(DRYSTONE_SOURCE_DIR) + "/config/sites/paper-wall.yaml";
+  ASSERT_EQ(
+      run_drystone({"drystone", "plan", "--site", site, "--out", (root / "beam").string(),
+                    "--stones", "3", "--threads", "2", "--beam-width", "2", "--branching", "2"}),
+      0);
+  std::ifstream in(root / "beam" / "report.json");
+  const auto report = nlohmann::json::parse(in);
+  EXPECT_EQ(report.at("search").at("beam_width").get<int>(), 2);
+  EXPECT_EQ(report.at("search").at("branching").get<int>(), 2);
+  EXPECT_GE(report.at("search").at("plans").get<int>(), 4);
+  const int placed = report.at("stones_placed").get<int>();
+  EXPECT_GE(placed, 2);
+  ASSERT_EQ(static_cast<int>(report.at("placements").size()), placed);
+  for (const auto& p : report.at("placements"))
+    EXPECT_TRUE(p.at("candidates").contains("search_rank")) << p.dump();
+  EXPECT_TRUE(report.at("stable").get<bool>());
+
+  EXPECT_NE(run_drystone({"drystone", "plan", "--site", site, "--out", (root / "zero").string(),
+                          "--stones", "3", "--beam-width", "0"}),
+            0);
+  EXPECT_FALSE(fs::exists(root / "zero"));
+}

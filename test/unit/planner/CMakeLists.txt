@@ -10,6 +10,7 @@ drystone_add_test(test_unit_planner_metrics
 # The geometric planner: VSA, stone edges, search space and rim path, heuristics, scoring.
 drystone_add_test(test_unit_planner_geometric
   SOURCES test_vsa_and_attributes.cpp test_search_space.cpp test_placement_planner.cpp
+    test_build_search.cpp
     test_planner_settings_yaml.cpp
   LIBS drystone::planner
   LABELS "unit;planner")

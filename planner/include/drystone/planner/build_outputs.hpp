@@ -82,6 +82,12 @@ struct BuildReport {
   /// the whole wall (moved more than the limit or out of the target volume): taken out of the
   /// wall and the inventory, listed here, never counted as placed.
   std::vector<std::string> fell_after_placement;
+  /// The virtual build's search (build_search.hpp): partial walls kept, placements tried for
+  /// each, planner calls in all. report.json has a `search` object only when it searched
+  /// (beam width or branching over 1).
+  int search_beam_width{1};
+  int search_branching{1};
+  std::size_t search_plans{0};
   WallMetrics metrics;               ///< measure_wall on the final as-built wall
   MetricsSettings metrics_settings;  ///< the settings `metrics` was measured with
   StabilityResult stability;         ///< check_stability on the final wall
@@ -99,7 +105,8 @@ struct TimingSummary {
 TimingSummary summarize_times(std::span<const double> seconds);
 
 /// report.json's text. Top-level fields: format ("drystone.build_report"), version (1), site,
-/// seed, stones_available, stones_placed, stop_reason, fell_after_placement [ids], wall_height_m,
+/// seed, stones_available, stones_placed, stop_reason, search {beam_width, branching, plans}
+/// (only when it searched), fell_after_placement [ids], wall_height_m,
 /// face_deviation_m {p50, p95, max}, face_deviation_signed_m {p50, p95, max, min}, face_coverage,
 /// void_fraction, stable, max_settle_displacement_m, planning_s {median, p95, total}, execution_s
 /// {median, p95, total} (only when every placement has one), alerts_total (only when any placement
