@@ -32,8 +32,10 @@ struct PlanOptions {
   int threads{0};
   std::vector<std::string> planner_set;  // KEY=VALUE overrides of the site's planner settings
   std::string continue_from;             // an earlier build directory to build on
-  int beam_width{1};                     // partial walls the build search keeps (1: greedy)
-  int branching{1};                      // placements it tries for each
+  // The build search (session 27): 3 x 3 built higher walls than the greedy build on all three
+  // paper-wall seeds (1.0 / 0.75 / 0.75 m against 0.75 / 0.5 / 0.5 m) at about 5 times the time.
+  int beam_width{3};  // partial walls the build search keeps (1: greedy)
+  int branching{3};   // placements it tries for each (1 with beam 1: the paper's greedy build)
 };
 
 // A stone that moves more than this when settled in the whole wall has left its place.
@@ -260,12 +262,13 @@ void add_plan_command(CLI::App& app) {
                    "add more stone meshes to its stones/ to continue with them")
       ->check(CLI::ExistingDirectory);
   plan->add_option("--beam-width", options->beam_width,
-                   "Partial walls the virtual build keeps at each stone (1: the paper's greedy "
-                   "build; more: a beam search ranked by how much of both faces each covers)")
+                   "Partial walls the virtual build keeps at each stone (default 3; 1 with "
+                   "--branching 1: the paper's greedy build; more: a beam search ranked by how "
+                   "much of both faces each covers)")
       ->check(CLI::PositiveNumber);
   plan->add_option("--branching", options->branching,
-                   "Placements tried for each partial wall: the planner's best, then its ranked "
-                   "alternatives of other stones or places")
+                   "Placements tried for each partial wall (default 3): the planner's best, "
+                   "then its ranked alternatives of other stones or places")
       ->check(CLI::PositiveNumber);
   plan->add_option("--threads", options->threads,
                    "Worker threads for candidate evaluation (default: all cores)");
