@@ -1,7 +1,8 @@
 // `drystone plan`: builds a whole wall virtually, stone by stone (paper Fig. 11): plan the next
 // stone, place it in the ODE world, let it settle, update the as-built model from the settled
-// poses, repeat until the inventory is used or nothing fits. Planning time is measured here, in
-// the runtime layer: the planner itself never reads a clock.
+// poses, repeat until the inventory is used or nothing fits; by default keeping the best three
+// partial walls (planner::search_build). Planning time is measured here, in the runtime layer:
+// the planner itself never reads a clock.
 #include "drystone/firmware_like/cli.hpp"
 
 #include "drystone/model/site.hpp"
