@@ -6,7 +6,6 @@
 #include "drystone/firmware_like/cli.hpp"
 
 #include "drystone/model/site.hpp"
-#include "drystone/physics/world.hpp"
 #include "drystone/planner/build_outputs.hpp"
 #include "drystone/planner/build_search.hpp"
 #include "drystone/planner/placement_planner.hpp"
@@ -137,8 +136,8 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   }
   const planner::PlacementPlanner placement_planner(wall, terrain, settings);
 
-  // The virtual build: greedy by default (plan, settle in the whole wall in ODE, repeat), or a
-  // beam search over partial walls (--beam-width, --branching; planner/build_search.hpp).
+  // The virtual build: a beam search over partial walls by default, greedy (plan, settle in the
+  // whole wall in ODE, repeat) with --beam-width 1 --branching 1 (planner/build_search.hpp).
   planner::BuildState start;
   for (std::size_t k = 0; k < in_wall_at_start; ++k) {
     start.wall.push_back(k);
@@ -150,11 +149,11 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   search.branching = o.branching;
   search.max_settle_in_wall_m = kMaxSettleInWall_m;
   planner::validate(search);
-  if (search.beam_width > 1 || search.branching > 1)
+  const bool searching = search.beam_width > 1 || search.branching > 1;
+  if (searching)
     spdlog::info("build search: {} partial walls kept, {} placements tried for each",
                  search.beam_width, search.branching);
   const auto build_started = std::chrono::steady_clock::now();
-  std::size_t last_fallen = 0;
   const planner::BuildSearchInputs inputs{
       .planner = placement_planner,
       .wall = wall,
@@ -168,23 +167,20 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
           [&](const planner::BuildSearchProgress& p) {
             if (!p.best) return;
             const auto& best = *p.best;
-            if (best.fallen.size() > last_fallen && !p.best_plan) {
-              last_fallen = best.fallen.size();
+            if (!p.best_plan) {  // the best wall's last try left its place
               spdlog::warn("stone {} of {}: {} left its place when settled in the wall; taken out",
                            best.wall.size() + 1, stones.size(), stones[best.fallen.back()].id);
               return;
             }
-            last_fallen = best.fallen.size();
             if (best.records.empty()) return;
             const auto& record = best.records.back();
             const auto& pose = best.site_T_wall.back().translation();
             const std::string search_text =
-                search.beam_width > 1 || search.branching > 1
-                    ? fmt::format(
-                          " (best of {} walls: value {:.2f}, height {:.2f} m; {} plans, {} "
-                          "ended)",
-                          p.beam, p.best_value, p.best_wall_height_m, p.plans, p.ended)
-                    : std::string();
+                searching ? fmt::format(
+                                " (best of {} walls: value {:.2f}, height {:.2f} m; {} plans, {} "
+                                "ended)",
+                                p.beam, p.best_value, p.best_wall_height_m, p.plans, p.ended)
+                          : std::string();
             spdlog::info(
                 "stone {} of {}: {} ({:.0f} kg) at ({:.2f}, {:.2f}, {:.2f}) score {:.3f}, {:.1f} "
                 "s{} [{}]",
@@ -199,11 +195,10 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                stones.size(), wall_built.stop_reason,
                wall_built.stop_detail.empty() ? "every stone placed" : wall_built.stop_detail,
                seconds_since(build_started),
-               search.beam_width > 1 || search.branching > 1
-                   ? fmt::format("; the search ran {} plans, settled {} placements, {} walls "
-                                 "ended",
-                                 built.plans, built.placements, built.walls_ended)
-                   : std::string());
+               searching ? fmt::format("; the search ran {} plans, settled {} placements, {} walls "
+                                       "ended",
+                                       built.plans, built.placements, built.walls_ended)
+                         : std::string());
   std::vector<physics::PlacedStone> placed;
   for (std::size_t k = 0; k < wall_built.wall.size(); ++k)
     placed.push_back({&stones[wall_built.wall[k]], wall_built.site_T_wall[k]});
@@ -266,11 +261,11 @@ void add_plan_command(CLI::App& app) {
                    "Partial walls the virtual build keeps at each stone (default 3; 1 with "
                    "--branching 1: the paper's greedy build; more: a beam search ranked by how "
                    "much of both faces each covers)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 100));
   plan->add_option("--branching", options->branching,
                    "Placements tried for each partial wall (default 3): the planner's best, "
                    "then its ranked alternatives of other stones or places")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 100));
   plan->add_option("--threads", options->threads,
                    "Worker threads for candidate evaluation (default: all cores)");
   std::string keys;

@@ -35,6 +35,7 @@
 #include "drystone/model/site.hpp"
 #include "drystone/physics/settle.hpp"
 #include "drystone/planner/build_outputs.hpp"
+#include "drystone/planner/build_search.hpp"
 #include "drystone/planner/planner_settings_yaml.hpp"
 #include "drystone/planner/wall_geometry.hpp"
 #include "drystone/planner/wall_metrics.hpp"
@@ -632,10 +633,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
         rec.site_T_stone = truth.target(id).value_or(plan->placement.site_T_stone) *
                            truth.true_T_model(*truth.index_of(id)).inverse(Eigen::Isometry);
         rec.score = plan->placement.metrics.score;
-        rec.score_terms = {{"under_gap_m", plan->placement.metrics.under_gap_m},
-                           {"face_gap_m", plan->placement.metrics.face_gap_m},
-                           {"height_m", plan->placement.metrics.height_m},
-                           {"icp_fitness_m2", plan->placement.metrics.icp_fitness_m2}};
+        rec.score_terms = planner::score_terms_of(plan->placement.metrics);
         for (const auto& [name, count] : plan->stage_counts)
           rec.candidates.push_back({name, count});
         rec.planning_s = plan->planning_s;

@@ -34,6 +34,16 @@ void validate(const BuildSearchSettings& s) {
     fail("band_cover_cap", s.band_cover_cap, "must be in (0, 1]");
 }
 
+std::vector<ScoreTerm> score_terms_of(const CandidateMetrics& m) {
+  return {{"under_gap_m", m.under_gap_m},
+          {"face_gap_m", m.face_gap_m},
+          {"height_m", m.height_m},
+          {"course_step_m", m.course_step_m},
+          {"face_cover_m2", m.face_cover_m2},
+          {"pair_depth_mismatch_m", m.pair_depth_mismatch_m},
+          {"icp_fitness_m2", m.icp_fitness_m2}};
+}
+
 double wall_value(const WallMetrics& metrics, const BuildSearchSettings& settings) {
   // Completed bands first (they are what the report's height counts), then the cover of the
   // bands still open, lower bands worth more: a partial wall that closes a low joint beats one
@@ -107,7 +117,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
     for (auto& state : beam) {
       if (state.available.empty()) {
         state.stop_reason = "inventory_used";
-        if (searching || in.progress) measure(state);
+        if (searching) measure(state);
         ended.push_back(std::move(state));
         ++ended_now;
         continue;
@@ -121,7 +131,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
       if (result.status != PlanStatus::kPlaced) {
         state.stop_reason = to_string(result.status);
         state.stop_detail = result.reason + " [" + stage_summary(result) + "]";
-        if (searching || in.progress) measure(state);
+        if (searching) measure(state);
         ended.push_back(std::move(state));
         ++ended_now;
         continue;
@@ -193,9 +203,10 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
           }
           continue;
         }
+        // An alternative that moves the wall is dropped: the planner's whole-wall check ran on
+        // its best only.
         if (t > 0 && (wall_shift > s.max_alternative_shift_m || moved > s.max_alternative_shift_m))
-          continue;  // an alternative that moves the wall: the planner's whole-wall check skipped
-                     // it
+          continue;
         BuildState child = state;
         child.site_T_wall = std::move(poses);
         child.wall.push_back(stone);
@@ -205,13 +216,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
         record.stone_id = in.stones[stone].id;
         record.site_T_stone = p.site_T_stone;
         record.score = p.metrics.score;
-        record.score_terms = {{"under_gap_m", p.metrics.under_gap_m},
-                              {"face_gap_m", p.metrics.face_gap_m},
-                              {"height_m", p.metrics.height_m},
-                              {"course_step_m", p.metrics.course_step_m},
-                              {"face_cover_m2", p.metrics.face_cover_m2},
-                              {"pair_depth_mismatch_m", p.metrics.pair_depth_mismatch_m},
-                              {"icp_fitness_m2", p.metrics.icp_fitness_m2}};
+        record.score_terms = score_terms_of(p.metrics);
         for (const auto& [name, count] : result.stage_counts)
           record.candidates.push_back({name, count});
         if (searching) record.candidates.push_back({"search_rank", t});

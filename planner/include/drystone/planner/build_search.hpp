@@ -66,8 +66,8 @@ struct BuildState {
   std::vector<BuildRecord> records;           ///< one per placement made by the search
   std::string stop_reason;                    ///< the planner's status text when it ended
   std::string stop_detail;                    ///< the planner's reason and stage summary
-  double value{0.0};                          ///< see BuildSearchSettings (0 until measured)
-  double wall_height_m{0.0};                  ///< of the value measurement
+  double value{0.0};          ///< see BuildSearchSettings (measured only when searching, else 0)
+  double wall_height_m{0.0};  ///< of the value measurement
 };
 
 /// What one depth of the search did, for progress output.
@@ -108,6 +108,9 @@ struct BuildSearchInputs {
 /// Throws what the planner and physics throw for bad stones; InputError for bad settings.
 BuildSearchResult search_build(const BuildSearchInputs& inputs, BuildState start,
                                const BuildSearchSettings& settings);
+
+/// A placement's score terms as report.json names them (BuildRecord::score_terms).
+std::vector<ScoreTerm> score_terms_of(const CandidateMetrics& metrics);
 
 /// The value of a measured wall under `settings` (see BuildSearchSettings).
 double wall_value(const WallMetrics& metrics, const BuildSearchSettings& settings);
