@@ -9,6 +9,7 @@ drystone_add_library(physics
     ${CMAKE_CURRENT_SOURCE_DIR}/src/convex_hull.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/ode_runtime.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/settle.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/src/terrain_contact.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/world.cpp
   PUBLIC_DEPS drystone::model
   PRIVATE_DEPS PkgConfig::ODE PkgConfig::CCD Qhull::qhull_r spdlog::spdlog)

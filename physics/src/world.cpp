@@ -3,6 +3,7 @@
 #include "contact_manifold.hpp"
 #include "ode_runtime.hpp"
 #include "rest_monitor.hpp"
+#include "terrain_contact.hpp"
 
 #include "drystone/model/assert.hpp"
 
@@ -96,6 +97,12 @@ struct PhysicsWorld::Impl {
   std::vector<std::pair<Body*, Body*>> candidate_pairs;
   std::vector<PendingContact> pending;
   std::vector<detail::ManifoldPoint> manifold;
+  // The terrain as a height function, for the terrain contacts (the ODE heightfield geom is
+  // kept for the broad phase only).
+  model::Heightfield terrain_model;
+  double terrain_floor_z{0.0};
+  detail::TerrainContactScratch terrain_scratch;
+  std::vector<detail::TerrainContact> terrain_points;
 
   explicit Impl(const WorldSettings& s) : settings(s) {
     DRYSTONE_DEMAND(s.time_step_s > 0.0 && std::isfinite(s.time_step_s),
@@ -289,6 +296,8 @@ struct PhysicsWorld::Impl {
                                     static_cast<int>(cols), static_cast<int>(rows), 1.0, 0.0,
                                     settings.terrain_thickness_m, 0);
     dGeomHeightfieldDataSetBounds(body->heightfield, lo - settings.terrain_thickness_m, hi);
+    terrain_model = terrain;
+    terrain_floor_z = lo - settings.terrain_thickness_m;
     body->geom = dCreateHeightfield(space, body->heightfield, 1);
     Transform pose = Transform::Identity();
     pose.linear() = Eigen::AngleAxisd(0.5 * M_PI, Vector3::UnitX()).toRotationMatrix();
@@ -336,9 +345,40 @@ struct PhysicsWorld::Impl {
     return settings.friction_stone_stone;
   }
 
+  // Terrain-convex contacts in ODE's raw form (normal pushing a away from b), at most
+  // kMaxRawContacts, the deepest kept.
+  int terrain_narrowphase(const Body& a, const Body& b, dContactGeom* raw) {
+    const bool terrain_first = a.kind == Kind::kTerrain;
+    const Body& stone = terrain_first ? b : a;
+    detail::terrain_contacts(stone.hull, body_pose(stone), terrain_model, terrain_floor_z,
+                             terrain_scratch, terrain_points);
+    if (terrain_points.size() > std::size_t(kMaxRawContacts)) {
+      std::stable_sort(terrain_points.begin(), terrain_points.end(),
+                       [](const auto& p, const auto& q) { return p.depth > q.depth; });
+      terrain_points.resize(kMaxRawContacts);
+    }
+    const double sign = terrain_first ? -1.0 : 1.0;
+    for (std::size_t i = 0; i < terrain_points.size(); ++i) {
+      const auto& p = terrain_points[i];
+      dContactGeom& c = raw[i];
+      c = dContactGeom{};
+      for (int k = 0; k < 3; ++k) {
+        c.pos[k] = p.position[k];
+        c.normal[k] = sign * p.normal[k];
+      }
+      c.depth = p.depth;
+      c.g1 = a.geom;
+      c.g2 = b.geom;
+    }
+    return int(terrain_points.size());
+  }
+
   void narrowphase(Body* a, Body* b) {
     dContactGeom raw[kMaxRawContacts];
-    const int n = dCollide(a->geom, b->geom, kMaxRawContacts, raw, sizeof(dContactGeom));
+    const bool terrain_pair = a->kind == Kind::kTerrain || b->kind == Kind::kTerrain;
+    const int n = (terrain_pair && settings.terrain_contact == TerrainContactModel::kHeightFunction)
+                      ? terrain_narrowphase(*a, *b, raw)
+                      : dCollide(a->geom, b->geom, kMaxRawContacts, raw, sizeof(dContactGeom));
     manifold.clear();
     Vector3 normal = Vector3::Zero();
     for (int i = 0; i < n; ++i) {

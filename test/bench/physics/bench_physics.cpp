@@ -32,8 +32,8 @@ const std::vector<ConvexHull>& hulls() {
 }
 
 // 40 stones: two rows of 10 on the ground, a second course of 20 released just above them.
-void populate(PhysicsWorld& world) {
-  world.set_terrain(test::flat_terrain(12.0, 0.25));
+void populate(PhysicsWorld& world, const model::Heightfield& terrain) {
+  world.set_terrain(terrain);
   for (std::size_t i = 0; i < inventory().size(); ++i) {
     const model::Stone& s = inventory()[i];
     const double x = -7.0 + 1.5 * static_cast<double>(i % 10);
@@ -50,7 +50,7 @@ void BM_World40Stones(benchmark::State& state) {
   for (auto _ : state) {
     state.PauseTiming();
     PhysicsWorld world(settings);
-    populate(world);
+    populate(world, test::flat_terrain(12.0, 0.25));
     state.ResumeTiming();
     world.advance(simulated_s);
     benchmark::DoNotOptimize(world.pose(BodyId{2}));
@@ -59,6 +59,34 @@ void BM_World40Stones(benchmark::State& state) {
       simulated_s * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_World40Stones)->Arg(1)->Arg(0)->ArgName("auto_disable")->Unit(benchmark::kMillisecond);
+
+// The same world on the paper-wall site's ground (1.5 cm roughness, 10 cm cells), with each
+// terrain contact model: ODE's heightfield collider (ode_terrain = 1, the simulator's) against
+// our height-function collider (0, the planner's). On flat ground ODE takes a one-plane shortcut,
+// so only rough ground shows what the terrain contacts cost.
+void BM_World40StonesOnRoughGround(benchmark::State& state) {
+  const double simulated_s = 2.0;
+  WorldSettings settings;
+  settings.terrain_contact = state.range(0) != 0 ? TerrainContactModel::kOdeHeightfield
+                                                 : TerrainContactModel::kHeightFunction;
+  const auto ground = model::Heightfield::rough_plane(Eigen::Vector2d(0, 0),
+                                                      Eigen::Vector2d(26, 26), 0.1, 0.015, 2.0, 7);
+  for (auto _ : state) {
+    state.PauseTiming();
+    PhysicsWorld world(settings);
+    populate(world, ground);
+    state.ResumeTiming();
+    world.advance(simulated_s);
+    benchmark::DoNotOptimize(world.pose(BodyId{2}));
+  }
+  state.counters["sim_s_per_wall_s"] = benchmark::Counter(
+      simulated_s * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_World40StonesOnRoughGround)
+    ->Arg(0)
+    ->Arg(1)
+    ->ArgName("ode_terrain")
+    ->Unit(benchmark::kMillisecond);
 
 void BM_SettleValidation(benchmark::State& state) {
   // Eight placed stones in a course, the candidate released 2 cm above one of them.

@@ -1,5 +1,5 @@
 drystone_add_test(test_unit_physics
-  SOURCES test_world.cpp test_settle.cpp test_contact_manifold.cpp
+  SOURCES test_world.cpp test_settle.cpp test_contact_manifold.cpp test_terrain_contact.cpp
   LIBS drystone::physics
   LABELS "unit;physics")
 # The manifold test reaches into the library's internal header.

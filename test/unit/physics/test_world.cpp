@@ -269,5 +269,46 @@ TEST(PhysicsWorld, RemovedBodyIsGone) {
   EXPECT_EQ(world.body_count(), 1u);  // terrain
 }
 
+TEST(PhysicsWorld, ABoxOnRoughGroundRestsOnItsHighPointsWithoutSinkingIn) {
+  // The paper-wall site's ground (1.5 cm roughness, 2 m wavelength, 10 cm cells). Settled, no
+  // terrain sample under a box is more than 2 mm inside it, and the box touches: its lowest
+  // corner is within 2 cm of the ground. (ODE's heightfield collider let the faces sink up to
+  // 1.5 cm into the bumps; TerrainContactModel::kOdeHeightfield keeps that for the simulator.)
+  const auto terrain = model::Heightfield::rough_plane(Eigen::Vector2d(0, 0),
+                                                       Eigen::Vector2d(26, 26), 0.1, 0.015, 2.0, 7);
+  const Vector3 half(0.3, 0.25, 0.2);
+  const model::Stone box = box_stone("b", 2.0 * half);
+  for (int k = 0; k < 10; ++k) {
+    PhysicsWorld world;
+    world.set_terrain(terrain);
+    const BodyId id =
+        world.add_stone(box, at(-4.0 + 0.83 * k, 3.0 - 0.61 * k, 0.3, 0.0, 0.0, 0.3 * k));
+    RestCriteria rest;
+    rest.max_time_s = 3.0;
+    ASSERT_TRUE(world.run_until_rest(rest).at_rest) << "drop " << k;
+    const Transform site_T_box = world.pose(id);
+    const Transform box_T_site = site_T_box.inverse();
+    double deepest = 0.0;  // of a terrain sample inside the box, m
+    for (std::size_t j = 0; j < terrain.rows(); ++j)
+      for (std::size_t i = 0; i < terrain.columns(); ++i) {
+        const Vector3 sample(terrain.origin().x() + terrain.cell_size() * double(i),
+                             terrain.origin().y() + terrain.cell_size() * double(j),
+                             terrain.height(i, j));
+        const Vector3 q = box_T_site * sample;
+        if (std::abs(q.x()) < half.x() && std::abs(q.y()) < half.y())
+          deepest = std::max(deepest, q.z() + half.z());
+      }
+    double lowest_gap = 1e9;  // of a lower corner above the ground, m
+    for (int c = 0; c < 4; ++c) {
+      const Vector3 v = site_T_box * Vector3((c & 1) ? half.x() : -half.x(),
+                                             (c & 2) ? half.y() : -half.y(), -half.z());
+      lowest_gap = std::min(lowest_gap, v.z() - terrain.height_at(v.x(), v.y()));
+    }
+    EXPECT_LT(deepest, 0.002) << "drop " << k;
+    EXPECT_LT(lowest_gap, 0.02) << "drop " << k;
+    EXPECT_GT(lowest_gap, -0.002) << "drop " << k;
+  }
+}
+
 }  // namespace
 }  // namespace drystone::physics

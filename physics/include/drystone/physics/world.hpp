@@ -58,6 +58,18 @@ struct AutoDisableSettings {
   double idle_time_s{0.4};  ///< s below threshold before sleeping
 };
 
+/// How convex bodies touch the terrain heightfield.
+enum class TerrainContactModel {
+  /// Rigid ground: hull vertices under the bilinear surface and terrain samples inside the hull
+  /// (physics/src/terrain_contact.hpp). A flat face rests on the ground's high points. About 7x
+  /// cheaper than ODE's collider under a boulder on 10 cm cells.
+  kHeightFunction,
+  /// ODE's dHeightfield collider. A flat face sinks into the bumps under it (up to 1.5 cm on the
+  /// paper-wall site's 1.5 cm roughness), much as a boulder beds into soil. The simulated machine
+  /// keeps it: its scenarios were measured with it.
+  kOdeHeightfield,
+};
+
 /// Everything that tunes the simulation. Defaults are chosen for 200-1600 kg dry stones.
 struct WorldSettings {
   double time_step_s{0.002};   ///< fixed step of QuickStep, s (> 0)
@@ -80,6 +92,7 @@ struct WorldSettings {
   double angular_damping{1e-3};     ///< fraction of angular velocity removed per step
   int max_contacts_per_pair{8};     ///< kept after manifold reduction (>= 1)
   double terrain_thickness_m{1.0};  ///< solid depth under the lowest terrain sample
+  TerrainContactModel terrain_contact{TerrainContactModel::kHeightFunction};
   /// Collision hull detail for add_stone (see compute_simplified_hull): 0 = exact hull.
   int stone_hull_level{3};
   AutoDisableSettings auto_disable{};
