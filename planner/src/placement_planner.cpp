@@ -667,6 +667,9 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     PlannerSettings relaxed = s;
     relaxed.min_opposite_slot_m = 0.0;
     relaxed.relax_slot_rule_when_stuck = false;
+    // Without both rules was already tried inside the joint-rule relaxation above (it relaxes
+    // the slot rule in turn); the same plan again would fail the same way.
+    if (s.relax_joint_rules_when_stuck && joint_rules) relaxed.relax_joint_rules_when_stuck = false;
     if (auto again = relaxed_plan(relaxed, "relaxed_slot_rule", "the slot rule")) return *again;
   }
   return last;
