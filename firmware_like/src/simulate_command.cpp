@@ -588,6 +588,13 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
         // execution time runs on through the stop. Otherwise Select starts it again.
         if (!heap.held_stone()) execution_start = hal::Time{-1};
       }
+      if (state == fsm::State::kIdle && last_state == fsm::State::kSafeStop && !script &&
+          !console_operator) {
+        // A reset before the build waits for start (the fsm table); the operator starts again.
+        // Without it a safe stop in Survey or Digitize ended the run idle at the time limit.
+        spdlog::info("simulated operator: start again after the reset");
+        runtime.post_command("start");
+      }
       if (state == fsm::State::kSelect) execution_start = hal::Time{-1};  // skipped: start again
       last_state = state;
     }
