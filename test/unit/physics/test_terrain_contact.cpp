@@ -1,17 +1,12 @@
 // The terrain collider (physics/src/terrain_contact.hpp) on hand-built heightfields: what a
 // box's corners, a spike under a face, a slope and the grid's edges give.
+#include "physics_test_helpers.hpp"
 #include "terrain_contact.hpp"
 
 #include <gtest/gtest.h>
 
 namespace drystone::physics::detail {
 namespace {
-
-model::Transform translated(double x, double y, double z) {
-  model::Transform t = model::Transform::Identity();
-  t.translation() = Vector3(x, y, z);
-  return t;
-}
 
 // (2n + 1)^2 samples, `cell` apart, centred on the origin, heights from `height(x, y)`.
 template <typename Height>
@@ -32,7 +27,7 @@ TEST(TerrainContact, ABoxSunkIntoFlatGroundTouchesAtItsCornersAndTheSamplesUnder
   std::vector<TerrainContact> points;
   // 3 mm into the ground: its four lower corners are under the surface, and the 5 x 3 samples
   // within its footprint (x in -0.22..0.24, y in -0.15..0.19) are inside its bottom face.
-  terrain_contacts(box, translated(0.01, 0.02, 0.1 - 0.003), flat, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.01, 0.02, 0.1 - 0.003), flat, -1.0, scratch, points);
   ASSERT_EQ(points.size(), 4u + 15u);
   std::size_t corners = 0;
   for (const auto& p : points) {
@@ -46,7 +41,7 @@ TEST(TerrainContact, ABoxSunkIntoFlatGroundTouchesAtItsCornersAndTheSamplesUnder
   }
   EXPECT_EQ(corners, 4u);
   // Lifted 1 mm clear: nothing.
-  terrain_contacts(box, translated(0.01, 0.02, 0.1 + 0.001), flat, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.01, 0.02, 0.1 + 0.001), flat, -1.0, scratch, points);
   EXPECT_TRUE(points.empty());
 }
 
@@ -58,7 +53,7 @@ TEST(TerrainContact, ASpikeUnderAFaceIsFoundAtTheSampleWithTheFacesNormal) {
   const ConvexHull box = make_box_hull(Vector3(0.3, 0.3, 0.1));
   TerrainContactScratch scratch;
   std::vector<TerrainContact> points;
-  terrain_contacts(box, translated(0.0, 0.0, 0.1 + 0.04), spike, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.0, 0.0, 0.1 + 0.04), spike, -1.0, scratch, points);
   ASSERT_EQ(points.size(), 1u);
   EXPECT_NEAR(points[0].position.z(), 0.05, 1e-12);
   EXPECT_NEAR(points[0].depth, 0.01, 1e-12);  // the bottom face is at 4 cm
@@ -72,7 +67,7 @@ TEST(TerrainContact, OnASlopeTheNormalIsTheSlopesAndTheDepthIsAlongIt) {
   TerrainContactScratch scratch;
   std::vector<TerrainContact> points;
   // The lower corners at x = +-0.05: 1 cm under the surface at x = +0.05, above it at -0.05.
-  terrain_contacts(box, translated(0.0, 0.0, 0.05 + slope * 0.05 - 0.01), ramp, -1.0, scratch,
+  terrain_contacts(box, test::at(0.0, 0.0, 0.05 + slope * 0.05 - 0.01), ramp, -1.0, scratch,
                    points);
   ASSERT_EQ(points.size(), 2u);  // the two corners at x = +0.05
   const Vector3 n = Vector3(-slope, 0.0, 1.0).normalized();
@@ -88,13 +83,13 @@ TEST(TerrainContact, ThereIsNoGroundOffTheGridOrBelowItsFloor) {
   const ConvexHull box = make_box_hull(Vector3(0.1, 0.1, 0.1));
   TerrainContactScratch scratch;
   std::vector<TerrainContact> points;
-  terrain_contacts(box, translated(0.8, 0.0, 0.05), flat, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.8, 0.0, 0.05), flat, -1.0, scratch, points);
   EXPECT_TRUE(points.empty()) << "off the grid";
-  terrain_contacts(box, translated(0.0, 0.0, -1.5), flat, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.0, 0.0, -1.5), flat, -1.0, scratch, points);
   EXPECT_TRUE(points.empty()) << "below the floor";
   // Half over the edge at x = 0.5, 2 mm deep: the two lower corners over the grid (x = 0.4) and
   // the one sample strictly inside the footprint (0.5, 0) touch; the corners at x = 0.6 do not.
-  terrain_contacts(box, translated(0.5, 0.0, 0.1 - 0.002), flat, -1.0, scratch, points);
+  terrain_contacts(box, test::at(0.5, 0.0, 0.1 - 0.002), flat, -1.0, scratch, points);
   EXPECT_EQ(points.size(), 3u);
   for (const auto& p : points) {
     EXPECT_LE(p.position.x(), 0.5 + 1e-12);

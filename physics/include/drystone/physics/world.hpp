@@ -61,8 +61,8 @@ struct AutoDisableSettings {
 /// How convex bodies touch the terrain heightfield.
 enum class TerrainContactModel {
   /// Rigid ground: hull vertices under the bilinear surface and terrain samples inside the hull
-  /// (physics/src/terrain_contact.hpp). A flat face rests on the ground's high points. About 7x
-  /// cheaper than ODE's collider under a boulder on 10 cm cells.
+  /// (physics/src/terrain_contact.hpp). A flat face rests on the ground's high points. 14 times
+  /// cheaper than ODE's collider for 40 boulders on the paper-wall ground (bench_physics).
   kHeightFunction,
   /// ODE's dHeightfield collider. A flat face sinks into the bumps under it (up to 1.5 cm on the
   /// paper-wall site's 1.5 cm roughness), much as a boulder beds into soil. The simulated machine
