@@ -33,7 +33,8 @@ struct PlanOptions {
   std::vector<std::string> planner_set;  // KEY=VALUE overrides of the site's planner settings
   std::string continue_from;             // an earlier build directory to build on
   // The build search (session 27): 3 x 3 built higher walls than the greedy build on all three
-  // paper-wall seeds (1.0 / 0.75 / 0.75 m against 0.75 / 0.5 / 0.5 m) at about 5 times the time.
+  // paper-wall seeds (1.0 / 0.75 / 0.75 m against 0.75 / 0.5 / 0.5 m) at about 5 times the time;
+  // on the rigid terrain contacts of session 28, 0.75 / 0.75 / 0.5 m in 15-24 min.
   int beam_width{3};  // partial walls the build search keeps (1: greedy)
   int branching{3};   // placements it tries for each (1 with beam 1: the paper's greedy build)
 };

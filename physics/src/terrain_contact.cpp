@@ -50,18 +50,21 @@ void terrain_contacts(const ConvexHull& hull, const model::Transform& site_T_hul
   const std::ptrdiff_t j1 = std::min<std::ptrdiff_t>(last_row, rows - 1);
   if (i0 > i1 || j0 > j1) return;
   // A sample below the hull is cut off by one of its downward faces: test those first, so that
-  // most samples leave after a few planes.
+  // most samples leave after a few planes. The order is made only when a sample needs it (a
+  // stone resting on others has none above its lowest point).
   const model::Transform hull_T_site = site_T_hull.inverse();
-  const Vector3 up_in_hull = hull_T_site.linear() * Vector3::UnitZ();
   auto& order = scratch.face_order;
   order.clear();
-  for (std::uint32_t f = 0; f < hull.faces.size(); ++f)
-    order.emplace_back(hull.faces[f].normal.dot(up_in_hull), f);
-  std::sort(order.begin(), order.end());
   for (std::ptrdiff_t j = j0; j <= j1; ++j) {
     for (std::ptrdiff_t i = i0; i <= i1; ++i) {
       const double z = terrain.height(std::size_t(i), std::size_t(j));
       if (z <= low.z() || z < floor_z) continue;
+      if (order.empty()) {
+        const Vector3 up_in_hull = hull_T_site.linear() * Vector3::UnitZ();
+        for (std::uint32_t f = 0; f < hull.faces.size(); ++f)
+          order.emplace_back(hull.faces[f].normal.dot(up_in_hull), f);
+        std::sort(order.begin(), order.end());
+      }
       const Vector3 sample(origin.x() + cell * double(i), origin.y() + cell * double(j), z);
       const Vector3 q = hull_T_site * sample;
       double nearest = -std::numeric_limits<double>::infinity();
