@@ -17,6 +17,14 @@
 namespace drystone::firmware_like {
 namespace {
 
+// The change of a reading from the reference; with `free_air`, from whichever of the reference
+// and `*free_air` it is nearer.
+double load_change(const Eigen::Vector3d& load, const Eigen::Vector3d& tare,
+                   const std::optional<Eigen::Vector3d>& free_air) {
+  const double change = (load - tare).norm();
+  return free_air ? std::min(change, (load - *free_air).norm()) : change;
+}
+
 std::atomic<bool> g_internal_error{false};
 
 double secs(hal::Time t) {
@@ -899,13 +907,14 @@ void Runtime::advance_job(hal::Time now) {
       if (free_contact(now)) {
         // The empty grapple met something where its motion expects nothing (a stone the model
         // has elsewhere, an unseen obstacle): stop before the jaws shove it along.
-        const Eigen::Vector3d change = guard_load(now) - *follow_->free_tare_N;
+        const double change =
+            load_change(guard_load(now), *follow_->free_tare_N, Eigen::Vector3d::Zero());
         log_.write(now, "runtime",
                    "\"event\":\"transit_contact\",\"stone\":" + json_string(j.stone) +
-                       ",\"force_change_N\":" + num(change.norm()) + ",\"t_s\":" + num(ts));
+                       ",\"force_change_N\":" + num(change) + ",\"t_s\":" + num(ts));
         ++stats_.transit_contacts;
         fail("the empty grapple met an obstacle " + fixed(ts, 1) +
-             " s into the motion (wrist force changed by " + fixed(change.norm(), 0) + " N)");
+             " s into the motion (wrist force changed by " + fixed(change, 0) + " N)");
         return;
       }
       if (j.acts_as() == fsm::WorkKind::kPlace && !j.retreating && set_down_contact(now)) {
@@ -1065,12 +1074,13 @@ struct ContactRule {
   double hard_N;
 };
 bool contact_seen(const Eigen::Vector3d& load, std::optional<Eigen::Vector3d>& tare, int& seen,
-                  const ContactRule& rule) {
+                  const ContactRule& rule,
+                  const std::optional<Eigen::Vector3d>& free_air = std::nullopt) {
   if (!tare) {
     tare = load;
     return false;
   }
-  const double change = (load - *tare).norm();
+  const double change = load_change(load, *tare, free_air);
   const double limit = std::max(rule.min_N, rule.fraction * tare->norm());
   seen = change > limit ? seen + 1 : 0;
   return seen >= rule.cycles || change > std::max(limit, rule.hard_N);
@@ -1135,11 +1145,15 @@ bool Runtime::free_contact(hal::Time now) {
     f.free_contact_cycles = 0;
     return false;
   }
-  // The reference is the first reading of the motion (the grapple's own weight, in the site
-  // frame where the motion gives the orientations); the limit is absolute (fraction 0).
+  // The reference is the first reading of the motion (zero in free air: the sensor compensates
+  // the grapple's weight); the limit is absolute (fraction 0). A motion may begin with the jaws
+  // pressing on a stone: a safe stop holds the arm where it met it, and the next motion starts
+  // from there. Coming off that stone brings the reading back to zero, which is no obstacle, so
+  // the change counts from the nearer of the first reading and zero.
   return contact_seen(
       guard_load(now), f.free_tare_N, f.free_contact_cycles,
-      {0.0, config_.free_contact_min_N, config_.free_contact_cycles, config_.free_contact_hard_N});
+      {0.0, config_.free_contact_min_N, config_.free_contact_cycles, config_.free_contact_hard_N},
+      Eigen::Vector3d::Zero());
 }
 
 void Runtime::remember_failed_target() {

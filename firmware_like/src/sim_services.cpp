@@ -1426,9 +1426,10 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   // depth; the orientation is unknown.
   survey_params_ = flipped_params_;
   // The spin scan never sees the patches under the jaw pads (their returns are dropped with the
-  // jaws, 5 cm grown): the holes there, up to ~50 edges at depth 7, are filled; larger ones
+  // jaws, 5 cm grown): the holes there, up to ~50 edges at depth 7 on ODE's bedding ground and
+  // 70-80 on the rigid ground (one stone gripped across a wider part), are filled; larger ones
   // still make the reconstruction fail.
-  reconstruction_params_.max_hole_edges = 64;
+  reconstruction_params_.max_hole_edges = 96;
   // A surface left with a non-manifold edge or an open hole at one depth is usually closed at
   // another (the octree cells fall differently).
   reconstruction_params_.poisson_retry_depths = {8, 6, 9};

@@ -410,6 +410,41 @@ TEST(RuntimeMock, TheEmptyGrappleMeetingAStoneOnItsWayToTheGraspSafeStopsAndTheR
   EXPECT_EQ(rig.runtime->stats().transit_contacts, 1U);
 }
 
+TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyComeOffIt) {
+  // The safe stop holds the arm where the grapple met the stone, so the reset's motion begins
+  // with 2 kN on the wrist. Coming off it (back to zero, the free-air reading) is no obstacle;
+  // pressed harder, or hit from another side, it still is. (A simulated 6-stone run
+  // safe-stopped again 0.2 s after such a reset, the change from the first reading being
+  // the contact released.)
+  Rig rig(1);
+  rig.gm.approach_contact_free_until_s = 0.8;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 300ms; }));
+  rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  rig.ack_all();
+  rig.command("reset");  // the jaws still press on it
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time again = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 200ms; }));
+  rig.machine.set_grapple_load({0.0, 0.0, 0.0});  // off it
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 400ms; }));
+  EXPECT_NE(rig.state(), State::kSafeStop);
+  EXPECT_EQ(rig.runtime->stats().transit_contacts, 1U);
+  rig.machine.set_grapple_load({0.0, 2000.0, 0.0});  // something else, still in the transit
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
+  EXPECT_EQ(rig.runtime->stats().transit_contacts, 2U);
+  rig.machine.set_grapple_load({0.0, 0.0, 0.0});
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
 TEST(RuntimeMock, TheJawsMeetingTheStoneOnTheDescentAroundItDoNotStopTheGrasp) {
   // Past the transit (0.5 s of the 1 s approach), the jaws brush the stone as they come down
   // around it: no stop, the grasp goes on.

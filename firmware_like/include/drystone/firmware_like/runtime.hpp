@@ -144,7 +144,9 @@ struct RuntimeConfig {
   /// before its descent, the scan sweeps): a change of the wrist force reading from the
   /// motion's first reading of at least free_contact_min_N for free_contact_cycles cycles, or
   /// of more than free_contact_hard_N at once, is an obstacle: the arm stops and the work fails
-  /// (SafeStop). An empty grapple reads only its own weight, so the limit is absolute.
+  /// (SafeStop). An empty grapple in free air reads zero, so the limit is absolute; a motion that
+  /// starts pressing on something (after a safe stop) counts the change from the nearer of its
+  /// first reading and zero, so that coming off the contact is no obstacle.
   double free_contact_min_N{1000.0};
   int free_contact_cycles{3};
   double free_contact_hard_N{5000.0};

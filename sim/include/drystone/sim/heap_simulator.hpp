@@ -51,15 +51,10 @@ model::JointVector default_initial_joints();
 
 struct HeapSimConfig {
   hal::Duration control_period{std::chrono::milliseconds(10)};  ///< step() length (CAN cadence)
-  /// Physics sub-step = world.time_step_s (divides the period). The ground is ODE's heightfield
-  /// collider (TerrainContactModel::kOdeHeightfield): stones bed into its bumps by up to 1.5 cm,
-  /// and every simulate figure so far was measured with it. The planner's worlds use the rigid,
-  /// cheaper kHeightFunction (session 28).
-  physics::WorldSettings world{[] {
-    physics::WorldSettings w;
-    w.terrain_contact = physics::TerrainContactModel::kOdeHeightfield;
-    return w;
-  }()};
+  /// Physics sub-step = world.time_step_s (divides the period). The ground is the same rigid
+  /// terrain collider the planner's worlds use (TerrainContactModel::kHeightFunction): a stone
+  /// rests on the ground's high points, as the planner expects.
+  physics::WorldSettings world{};
   bool lidars_enabled{true};
   Vlp16Config lidar{};    ///< range noise and seeds are taken from the site's sensors section
   std::uint64_t seed{0};  ///< mixed into every RNG seed (LiDAR noise, pose noise, solver)
