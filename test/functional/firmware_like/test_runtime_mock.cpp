@@ -381,17 +381,24 @@ TEST(RuntimeMock, AHardHitOnTheCarryStopsItAtTheFirstCycle) {
   EXPECT_EQ(rig.count_log("carry_contact"), 1U);
 }
 
+// Starts the build with a 1 s grasp approach that is a transit for its first 0.8 s and runs
+// until the grapple follows it; returns when it began.
+std::optional<dh::Time> start_grasp_transit(Rig& rig) {
+  rig.gm.approach_contact_free_until_s = 0.8;
+  rig.command("start");
+  if (!rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }))
+    return std::nullopt;
+  return rig.t;
+}
+
 TEST(RuntimeMock, TheEmptyGrappleMeetingAStoneOnItsWayToTheGraspSafeStopsAndTheResetGraspsAgain) {
   // The 1 s approach is a transit for its first 0.8 s. 0.3 s in, the empty grapple runs into
   // something (2 kN on the wrist): the arm stops at once rather than shove it along. After the
   // operator's reset the grasp is planned again from where the arm stopped, and the run ends.
   Rig rig(1);
-  rig.gm.approach_contact_free_until_s = 0.8;
-  rig.command("start");
-  ASSERT_TRUE(
-      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
-  const dh::Time started = rig.t;
-  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 300ms; }));
+  const auto started = start_grasp_transit(rig);
+  ASSERT_TRUE(started.has_value());
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - *started >= 300ms; }));
   rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
   const dh::Time touched = rig.t;
   ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
@@ -417,12 +424,9 @@ TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyCome
   // safe-stopped again 0.2 s after such a reset, the change from the first reading being
   // the contact released.)
   Rig rig(1);
-  rig.gm.approach_contact_free_until_s = 0.8;
-  rig.command("start");
-  ASSERT_TRUE(
-      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
-  const dh::Time started = rig.t;
-  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 300ms; }));
+  const auto started = start_grasp_transit(rig);
+  ASSERT_TRUE(started.has_value());
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - *started >= 300ms; }));
   rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
   ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
   rig.ack_all();
