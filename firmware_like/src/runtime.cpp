@@ -812,7 +812,11 @@ void Runtime::poll_work(hal::Time now) {
           // No motion there is not a reason to plan elsewhere: in the 12-stone run the carry
           // from where the arm had stopped was blocked (the held stone against a wall stone)
           // for seven re-planned targets in a row, while the first target's motion was found on
-          // a later try.
+          // a later try. A set-down blocked at the placement itself is: retried, a 12-stone
+          // run's stone was stopped four times on it, then set down 6 cm high on a neighbour
+          // and fell off the wall.
+          if (r.motion.goal_blocked && job_->acts_as() == fsm::WorkKind::kPlace)
+            remember_failed_target();
           failed(r.motion.status, r.motion.detail);
         } else {
           if (job_->replanning) {

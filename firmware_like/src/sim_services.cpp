@@ -2827,10 +2827,14 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
           if (const auto bad = planner::first_invalid_time(
                   check, seg, settings_.motion.verify_step_m, seg.context.margin, &what)) {
             ++rejected_places_;
-            return fail(tasks::ServiceStatus::kUnreachable,
-                        fmt::format("no collision-free set-down for the measured grasp: the "
-                                    "planned {} is blocked at {:.2f} s ({})",
-                                    seg.name, *bad, what));
+            fail(tasks::ServiceStatus::kUnreachable,
+                 fmt::format("no collision-free set-down for the measured grasp: the "
+                             "planned {} is blocked at {:.2f} s ({})",
+                             seg.name, *bad, what));
+            // The carry depends on where the arm starts; the approach and set-down are the
+            // placement's own.
+            out.goal_blocked = seg.name != "carry";
+            return out;
           }
         }
         spdlog::info("{}: the planned set-down is clear for the measured grasp too",

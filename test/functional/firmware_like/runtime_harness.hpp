@@ -214,6 +214,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
       --place_unreachable;
       p.status = dt::ServiceStatus::kUnreachable;
       p.detail = "no collision-free set-down for the measured grasp";
+      p.goal_blocked = place_goal_blocked;
       return p;
     } else {
       p.trajectory = line(req.start, 0, slew_step, 3.0);
@@ -259,6 +260,7 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// site x axis per rad of slew from the start.
   double place_tilt_per_rad{0.0};
   int place_unreachable{0};  ///< the next this many plan_motion(kPlace) find no motion
+  bool place_goal_blocked{false};  ///< ... because the set-down at the placement is blocked
   /// The grasp approach's transit (tasks::Trajectory::contact_free_until_s; unset: none).
   std::optional<double> approach_contact_free_until_s;
   /// Every plan_motion request, in order (guarded by the world's mutex).

@@ -484,6 +484,24 @@ TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) 
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 0U);
 }
 
+TEST(RuntimeMock, APlaceWhoseSetDownIsBlockedAtItsTargetIsPlannedElsewhereAfterTheReset) {
+  // The set-down itself is blocked for the stone as measured in the jaws (goal_blocked): the
+  // target is what fails, so the reset plans another placement, away from it.
+  Rig rig(1);
+  rig.gm.place_unreachable = 1;
+  rig.gm.place_goal_blocked = true;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s));
+  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+  for (int i = 0; i < 10; ++i) rig.cycle();
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
+  EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);
+}
+
 TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementIsSetAsideWhereItWasPickedUpAndLeftOut) {
   // The set-down meets an obstacle 0.24 m above the release pose; after the reset the planner
   // finds no other placement for the held stone. No second safe stop: SetAside carries it back

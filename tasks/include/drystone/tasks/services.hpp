@@ -226,6 +226,10 @@ struct MotionPlan {
   ServiceStatus status{ServiceStatus::kFailed};
   std::string detail;
   Trajectory trajectory;
+  /// kPlace, kUnreachable: the held stone, as measured in the jaws, cannot go down at its
+  /// placement (its approach or set-down there is blocked), wherever the arm starts from. The
+  /// runtime then plans another placement rather than retry this one.
+  bool goal_blocked{false};
 };
 
 /// Grasp and motion planning (implemented by the grasp/motion planners in planner/).
