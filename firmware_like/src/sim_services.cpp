@@ -2788,13 +2788,18 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
                      : "; the planner's approach and set-down (re-checked for the measured grasp)");
       }
     }
-    if (!corrected && new_goal)  // the cached approach goes to the old goal
-      return fail(
-          tasks::ServiceStatus::kUnreachable,
-          fmt::format("no set-down to {}: {}",
-                      request.goal == tasks::MotionGoal::kSetAside ? "where it was picked up"
-                                                                   : "its new placement",
-                      no_set_down));
+    if (!corrected && new_goal) {  // the cached approach goes to the old goal
+      fail(tasks::ServiceStatus::kUnreachable,
+           fmt::format("no set-down to {}: {}",
+                       request.goal == tasks::MotionGoal::kSetAside ? "where it was picked up"
+                                                                    : "its new placement",
+                       no_set_down));
+      // Unless the carry to it was what failed (that depends on where the arm starts), the new
+      // placement itself is out of reach for the stone as held.
+      out.goal_blocked =
+          request.goal == tasks::MotionGoal::kPlace && !no_set_down.starts_with("carry:");
+      return out;
+    }
     if (!corrected) {
       const auto* carry = find_segment(t, "carry");
       if (carry && max_joint_difference(segment_start(t, *carry), request.start) <=

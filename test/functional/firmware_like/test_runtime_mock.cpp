@@ -486,19 +486,24 @@ TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) 
 
 TEST(RuntimeMock, APlaceWhoseSetDownIsBlockedAtItsTargetIsPlannedElsewhereAfterTheReset) {
   // The set-down itself is blocked for the stone as measured in the jaws (goal_blocked): the
-  // target is what fails, so the reset plans another placement, away from it.
+  // target is what fails, so the reset plans another placement, away from it. That one is
+  // blocked too: the next reset plans a third, away from both (not back to the first).
   Rig rig(1);
-  rig.gm.place_unreachable = 1;
+  rig.gm.place_unreachable = 2;
   rig.gm.place_goal_blocked = true;
   rig.command("start");
-  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s));
-  EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
-  for (int i = 0; i < 10; ++i) rig.cycle();
-  rig.ack_all();
-  rig.command("reset");
+  for (int stop = 0; stop < 2; ++stop) {
+    ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 120s)) << stop;
+    EXPECT_TRUE(rig.machine.grapple().grapple_state().holding);
+    for (int i = 0; i < 10; ++i) rig.cycle();
+    rig.ack_all();
+    rig.command("reset");
+    ASSERT_TRUE(rig.run_until([&] { return rig.state() != State::kSafeStop; }, 1s));
+  }
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
   EXPECT_TRUE(called(rig, "plan_for s1 avoid 1"));
+  EXPECT_TRUE(called(rig, "plan_for s1 avoid 2"));
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);
 }
 
