@@ -1995,8 +1995,20 @@ std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after
   }
   if (!offending) {
     probe.as_points.reset();
-    spdlog::warn("{}: start refused ({}) and no stone's surface explains it: no lift out", stone_id,
-                 scene.check(probe).what);
+    probe.margin = scene.settings().margin_m;
+    const planner::CollisionReport hull = scene.check(probe);
+    // What still refuses it with the named stone as its surface points and no margin (another
+    // stone, the terrain, a joint limit), so that a log tells a wrong stone model from the rest.
+    std::string behind = "nothing named";
+    if (const auto named = scene.stone_index(hull.stone_id)) {
+      probe.as_points = *named;
+      probe.margin = 0.0;
+      behind = scene.check(probe).what;
+    }
+    spdlog::warn(
+        "{}: start refused ({}) and no stone's surface explains it (with that stone as points "
+        "and no margin: {}): no lift out",
+        stone_id, hull.what, behind);
     return std::nullopt;
   }
   probe.as_points = offending;
