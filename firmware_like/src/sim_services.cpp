@@ -450,6 +450,12 @@ namespace {
 /// grasp configuration on the not yet reconstructed stone segments"): the hull of its cluster and
 /// of the cluster's shadow on the ground under it (the side on the ground is never seen).
 /// Returns the stone (canonical frame) and its site pose; nullopt for a cluster with no volume.
+// A put-back fit below this ICP fitness (the share of scene points within the inlier distance)
+// that moved more than these from the set-down is not believed.
+constexpr double kPutBackTrustedFitness = 0.95;
+constexpr double kPutBackAstrayM = 0.03;
+constexpr double kPutBackAstrayDeg = 5.0;
+
 std::optional<std::pair<model::Stone, model::Transform>> survey_proxy(
     const std::string& id, const model::PointCloud& cluster, const model::Heightfield& terrain,
     double density_kg_m3) {
@@ -767,6 +773,23 @@ tasks::ServiceStatus SimWorldService::locate_digitized(const std::string& stone_
   if (!known_ok)
     r = perception::refine_in_map(*model, *prior, cloud, others,
                                   perception::OrientationPrior::kUnknown, flipped_params_);
+  // The set-down is a strong prior (the grasp was measured in the jaws; put-backs land within
+  // 1-2 cm and 2 deg). A poor fit that moved far from it is ICP gone astray, not the stone: a
+  // 12-stone run's put-back, set down 1.1 cm / 1.9 deg from the truth, fitted at 0.88 after
+  // moving 3.7 cm / 8.8 deg, and that stone's grasps and set-downs went wrong from there. A
+  // stone that rolled away fits well where it lies.
+  bool kept_set_down = false;
+  if (known_ok && r.fitness < kPutBackTrustedFitness &&
+      ((r.pose.translation() - prior->translation()).norm() > kPutBackAstrayM ||
+       rotation_deg(r.pose, *prior) > kPutBackAstrayDeg)) {
+    spdlog::warn(
+        "digitize {}: ICP fitted at {:.3f} after moving {:.3f} m / {:.1f} deg from the "
+        "set-down; the set-down pose is kept",
+        stone_id, r.fitness, (r.pose.translation() - prior->translation()).norm(),
+        rotation_deg(r.pose, *prior));
+    r.pose = *prior;
+    kept_set_down = true;
+  }
   const double offset_m = (r.pose.translation() - prior->translation()).head<2>().norm();
   std::string why;
   if (!r.ok())
@@ -795,11 +818,13 @@ tasks::ServiceStatus SimWorldService::locate_digitized(const std::string& stone_
       std::max(figures_.digitize_locate_error_max_deg, error_deg);
   truth_.set_loose_estimate(*i, r.pose);
   spdlog::info(
-      "digitize {}: found where it was set down ({}ICP, fitness {:.3f}, {} points); {:.3f} m / "
-      "{:.1f} deg from the set-down; error {:.3f} m / {:.1f} deg",
-      stone_id, known_ok ? "" : "multi-start ", r.fitness, cloud.size(),
-      (r.pose.translation() - prior->translation()).norm(), rotation_deg(r.pose, *prior), error_m,
-      error_deg);
+      "digitize {}: found where it was set down ({}ICP{}, fitness {:.3f}, {} points); {:.3f} m / "
+      "{:.1f} deg from the set-down; error {:.3f} m / {:.1f} deg (the set-down {:.3f} m / {:.1f} "
+      "deg from the truth)",
+      stone_id, known_ok ? "" : "multi-start ", kept_set_down ? " refused, set-down kept" : "",
+      r.fitness, cloud.size(), (r.pose.translation() - prior->translation()).norm(),
+      rotation_deg(r.pose, *prior), error_m, error_deg,
+      (prior->translation() - truth.translation()).norm(), rotation_deg(*prior, truth));
   return tasks::ServiceStatus::kOk;
 }
 

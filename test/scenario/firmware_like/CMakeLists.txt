@@ -2,8 +2,9 @@
 # wall rescan and the turned stones' multi-start ICP on the simulated VLP-16s). The 6-stone run
 # takes about 6 min on 2 cores (fast set, the CI's small variant; 1468 s of machine time in
 # session 21, 6 of 6 placed; session 23: 5 of 6 in 1308 s, one stone turned three times and
-# left out; session 24, flips asked for the facet a stone rests on: 6 of 6 in 1361 s); the
-# 12-stone run is labelled long. Both
+# left out; session 24, flips asked for the facet a stone rests on: 6 of 6 in 1361 s; session
+# 29, the simulator on the planner's rigid ground: 5 of 6 in 1414 s, 223 s of wall clock, one
+# stone with no grasp at its pick pose left out); the 12-stone run is labelled long. Both
 # check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
 # handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
@@ -28,7 +29,11 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # Session 24 (flips onto resting facets, the wall rescan gated by the rays): 10 placed, no push,
 # wall shift 0.7 cm, release error at most 4.3 cm, 5 of 5 turned stones found, 2775 s.
 # Session 25 (the reconciliation settles the wall again against the stones it holds): PASSES,
-# 11 placed, inventory used, no push, wall shift 1.8 cm, 2733 s simulated, 11 min.
+# 11 placed, inventory used, no push, wall shift 1.8 cm, 2733 s simulated, 11 min. Session 29
+# (the simulator on the planner's rigid ground): first 11 placed but one put-back located 9 deg
+# off and later let go 6 cm high on a neighbour (it fell off the wall, 0.73 m); with the
+# blocked set-down re-planned and the put-back's set-down pose kept over a poor fit: PASSES,
+# 10 placed, one set aside, no push, wall shift 2.4 cm, 2646 s simulated, 495 s wall clock.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
