@@ -446,16 +446,16 @@ tasks::SurveyResult SimWorldService::survey(const tasks::CancellationToken& canc
 
 namespace {
 
-/// What the survey saw of a stone, as a solid to plan its pick-up on (paper 3.2: "an initial
-/// grasp configuration on the not yet reconstructed stone segments"): the hull of its cluster and
-/// of the cluster's shadow on the ground under it (the side on the ground is never seen).
-/// Returns the stone (canonical frame) and its site pose; nullopt for a cluster with no volume.
 // A put-back fit below this ICP fitness (the share of scene points within the inlier distance)
 // that moved more than these from the set-down is not believed.
 constexpr double kPutBackTrustedFitness = 0.95;
 constexpr double kPutBackAstrayM = 0.03;
 constexpr double kPutBackAstrayDeg = 5.0;
 
+/// What the survey saw of a stone, as a solid to plan its pick-up on (paper 3.2: "an initial
+/// grasp configuration on the not yet reconstructed stone segments"): the hull of its cluster and
+/// of the cluster's shadow on the ground under it (the side on the ground is never seen).
+/// Returns the stone (canonical frame) and its site pose; nullopt for a cluster with no volume.
 std::optional<std::pair<model::Stone, model::Transform>> survey_proxy(
     const std::string& id, const model::PointCloud& cluster, const model::Heightfield& terrain,
     double density_kg_m3) {
