@@ -273,7 +273,7 @@ TEST(PhysicsWorld, ABoxOnRoughGroundRestsOnItsHighPointsWithoutSinkingIn) {
   // The paper-wall site's ground (1.5 cm roughness, 2 m wavelength, 10 cm cells). Settled, no
   // terrain sample under a box is more than 2 mm inside it, and the box touches: its lowest
   // corner is within 2 cm of the ground. (ODE's heightfield collider let the faces sink up to
-  // 1.5 cm into the bumps; TerrainContactModel::kOdeHeightfield keeps that for the simulator.)
+  // 1.5 cm into the bumps; TerrainContactModel::kOdeHeightfield still does.)
   const auto terrain = model::Heightfield::rough_plane(Eigen::Vector2d(0, 0),
                                                        Eigen::Vector2d(26, 26), 0.1, 0.015, 2.0, 7);
   const Vector3 half(0.3, 0.25, 0.2);

@@ -65,8 +65,9 @@ enum class TerrainContactModel {
   /// cheaper than ODE's collider for 40 boulders on the paper-wall ground (bench_physics).
   kHeightFunction,
   /// ODE's dHeightfield collider. A flat face sinks into the bumps under it (up to 1.5 cm on the
-  /// paper-wall site's 1.5 cm roughness), much as a boulder beds into soil. The simulated machine
-  /// keeps it: its scenarios were measured with it.
+  /// paper-wall site's 1.5 cm roughness), much as a boulder beds into soil. Used by nothing by
+  /// default since session 29 (the simulated machine moved to kHeightFunction); bench_physics
+  /// compares the two.
   kOdeHeightfield,
 };
 
