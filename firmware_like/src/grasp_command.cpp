@@ -133,7 +133,8 @@ void run_grasp_plan(const GraspPlanOptions& o) {
     const auto t0 = std::chrono::steady_clock::now();
     const planner::PlanningScene scene(machine, std::move(state));
     const auto result = planner::plan_pick_and_place(
-        scene, kinematics, {p.id, p.site_T_stone, start, budget}, {}, motion_settings);
+        scene, kinematics, {p.id, p.site_T_stone, start, budget, std::nullopt}, {},
+        motion_settings);
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     Json r{{"index", k},

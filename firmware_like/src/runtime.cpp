@@ -441,6 +441,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       tasks::MotionRequest req;
       req.goal = tasks::MotionGoal::kSurveySweep;
       req.start = start;
+      req.start_opening_m = measured_opening();
       add_motion_task(g, "plan_survey_sweep", r, gm, req, config_.plan_budget);
       break;
     }
@@ -495,6 +496,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       tasks::GraspRequest req;
       req.stone_id = stone;
       req.start = start;
+      req.start_opening_m = measured_opening();
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
       add_grasp_task(g, r, gm, req, config_.plan_budget);
       break;
@@ -569,6 +571,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.goal = tasks::MotionGoal::kScanSweep;
       req.stone_id = stone;
       req.start = start;
+      req.start_opening_m = measured_opening();
       add_motion_task(g, "plan_scan_sweep", r, gm, req, config_.plan_budget);
       break;
     }
@@ -691,6 +694,7 @@ void Runtime::poll_work(hal::Time now) {
             tasks::GraspRequest req;
             req.stone_id = job_->stone;
             req.start = joints_.position;
+            req.start_opening_m = measured_opening();
             req.put_back = true;
             tasks::TaskGraph g("digitize_grasp");
             add_grasp_task(g, job_->r, grasp_motion_, req, config_.plan_budget);
@@ -1187,6 +1191,11 @@ void Runtime::remember_way_back(hal::Time now) {
   way_back_ = WayBack{j.stone, std::move(path)};
 }
 
+std::optional<double> Runtime::measured_opening() const {
+  if (!grapple_.valid || !std::isfinite(grapple_.opening)) return std::nullopt;
+  return grapple_.opening;
+}
+
 void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name) {
   Job& j = *job_;
   j.phase = Phase::kPlanning;
@@ -1198,6 +1207,7 @@ void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char*
   req.start = last_command_ && last_command_->mode == hal::JointCommandMode::kPosition
                   ? last_command_->setpoint
                   : joints_.position;
+  req.start_opening_m = measured_opening();
   if (j.kind != fsm::WorkKind::kDigitize && j.index < placement_.size())
     req.site_T_stone_goal = placement_[j.index].site_T_stone;
   if (way_back_ && way_back_->stone == j.stone && goal != tasks::MotionGoal::kRetreat)

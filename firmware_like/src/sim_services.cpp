@@ -1826,14 +1826,16 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
-  auto result = planner::plan_pick_and_place(*scene, kinematics_,
-                                             {request.stone_id, goal, start, settings_.budget},
-                                             settings_.grasp, settings_.motion);
+  auto result = planner::plan_pick_and_place(
+      *scene, kinematics_,
+      {request.stone_id, goal, start, settings_.budget, request.start_opening_m}, settings_.grasp,
+      settings_.motion);
   if (result.status == planner::MotionStatus::kInvalidStart) {
     // The empty jaws stand within the collision margin of a stone's hull (hulls bridge a
     // stone's hollows; a retreat with no rescan sweep after it left them 2 cm off the stone just
     // placed, and every grasp after it failed the same way in a 40-stone run).
-    if (auto escaped = plan_after_escape(*scene, request.stone_id, goal, start))
+    if (auto escaped =
+            plan_after_escape(*scene, request.stone_id, goal, start, request.start_opening_m))
       result = std::move(*escaped);
   }
   const double seconds = seconds_since(started);
@@ -2002,13 +2004,13 @@ bool line_segments(const planner::PlanningScene& scene, const std::vector<model:
 
 std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after_escape(
     const planner::PlanningScene& scene, const std::string& stone_id, const model::Transform& goal,
-    const model::JointVector& start) {
+    const model::JointVector& start, std::optional<double> start_opening_m) {
   if (settings_.escape_lift_m <= 0.0) return std::nullopt;
   // Which stone refuses the start: the one that, checked as its surface points, lets it pass;
   // with the planning margin, else with none (the jaws a centimetre off it, not in it).
   planner::ArmQuery probe;
   probe.q = start;
-  probe.opening = 0.0;
+  probe.opening = start_opening_m.value_or(0.0);  // as plan_pick_and_place checks it
   std::optional<std::size_t> offending;
   for (const double margin : {scene.settings().margin_m, 0.0}) {
     probe.margin = margin;
@@ -2045,9 +2047,9 @@ std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after
         stone_id, scene.state().stones[*offending].id, why);
     return std::nullopt;
   }
-  auto result = planner::plan_pick_and_place(scene, kinematics_,
-                                             {stone_id, goal, escape->top, settings_.budget},
-                                             settings_.grasp, settings_.motion);
+  auto result = planner::plan_pick_and_place(
+      scene, kinematics_, {stone_id, goal, escape->top, settings_.budget, start_opening_m},
+      settings_.grasp, settings_.motion);
   if (result.status == planner::MotionStatus::kInvalidStart) return std::nullopt;
   if (result.status == planner::MotionStatus::kExact) {
     const double lifted = escape->lifted_m;
@@ -2247,7 +2249,7 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
   to[slew] = *target + (s0 <= *target ? 1.0 : -1.0) * settings_.stone_sweep_rad;
   planner::ArmQuery context;
   context.q = request.start;
-  context.opening = settings_.stone_sweep_opening_m;
+  context.opening = request.start_opening_m.value_or(settings_.stone_sweep_opening_m);
   const auto scene = make_scene(settings_.transfer_contact_tolerance_m);
   std::string message;
   std::vector<planner::TrajectorySegment> turn;
@@ -2312,7 +2314,7 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   to[slew] += settings_.survey_sweep_rad;
   planner::ArmQuery context;
   context.q = request.start;
-  context.opening = settings_.stone_sweep_opening_m;
+  context.opening = request.start_opening_m.value_or(settings_.stone_sweep_opening_m);
   const auto scene = make_scene(settings_.transfer_contact_tolerance_m, /*with_stones=*/false);
   std::string message;
   std::vector<planner::TrajectorySegment> rise, turn;

@@ -1,5 +1,6 @@
 #include "drystone/planner/motion_planner.hpp"
 
+#include <fmt/format.h>
 #include <ompl/base/MotionValidator.h>
 #include <ompl/base/PlannerTerminationCondition.h>
 #include <ompl/base/ProblemDefinition.h>
@@ -696,7 +697,7 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
   const auto& machine = scene.machine();
   ArmQuery transit_probe;
   transit_probe.q = request.start;
-  transit_probe.opening = 0.0;
+  transit_probe.opening = request.start_opening_m.value_or(0.0);
   transit_probe.as_points = *target;
   transit_probe.margin = scene.settings().margin_m;
   if (auto r = scene.check(transit_probe); r.collision) {
@@ -738,6 +739,25 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
     carry.grapple_T_carried = grapple_T_stone;
     ArmQuery released = open_pick;  // jaws open around the stone where it was put down
     released.site_T_as_points = site_T_place;
+    if (request.start_opening_m) {
+      // The jaws go from where they are to the approach opening before the arm moves; parallel
+      // jaws sweep every opening in between (a start checked closed or at one opening only let
+      // the jaws close into a stone beside them).
+      ArmQuery opening_probe = transit_probe;
+      const double from = *request.start_opening_m;
+      const int steps = static_cast<int>(std::ceil(std::abs(g.open_width - from) / 0.02));
+      std::string blocked;
+      for (int k = 1; k <= steps && blocked.empty(); ++k) {
+        opening_probe.opening = from + (g.open_width - from) * k / steps;
+        if (auto r = scene.check(opening_probe); r.collision)
+          blocked = fmt::format("jaws from {:.2f} to {:.2f} m at the start: {} at {:.2f} m", from,
+                                g.open_width, r.what, opening_probe.opening);
+      }
+      if (!blocked.empty()) {
+        last_error = blocked;
+        continue;
+      }
+    }
 
     const Transform pick_grapple = site_T_pick * g.stone_T_grapple;
     const Transform place_grapple = site_T_place * g.stone_T_grapple;

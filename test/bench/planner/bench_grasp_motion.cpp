@@ -46,10 +46,10 @@ void BM_PaperWallPickAndPlace(benchmark::State& state) {
       const auto grasps =
           planner::plan_grasps(scene, kin, {job().stones[i].id, job().place[i], start, true});
       const auto t2 = Clock::now();
-      const auto result =
-          planner::plan_pick_and_place(scene, kin,
-                                       {job().stones[i].id, job().place[i], start,
-                                        planner::PlanningBudget::of_iterations(20000)});
+      const auto result = planner::plan_pick_and_place(
+          scene, kin,
+          {job().stones[i].id, job().place[i], start, planner::PlanningBudget::of_iterations(20000),
+           std::nullopt});
       const auto t3 = Clock::now();
       benchmark::DoNotOptimize(grasps.grasps.size());
       const double g = std::chrono::duration<double>(t2 - t1).count();

@@ -24,7 +24,7 @@ TEST(PickAndPlaceLong,
     const auto result =
         plan_pick_and_place(scene, kin,
                             {rs.target, rs.site_T_place, default_start_configuration(machine()),
-                             PlanningBudget::of_iterations(20000)},
+                             PlanningBudget::of_iterations(20000), std::nullopt},
                             {}, settings);
     if (result.status == MotionStatus::kExact) {
       ++exact;
@@ -57,7 +57,7 @@ TEST(PickAndPlaceLong, PaperWallFortyPlacementsSucceedOrNeedAFlipThatResolvesThe
     auto state = job.state_before(k);
     const PlanningScene scene(machine(), state);
     const PickAndPlaceRequest request{id, job.place[i], testing::PaperWallJob::start(),
-                                      PlanningBudget::of_iterations(20000)};
+                                      PlanningBudget::of_iterations(20000), std::nullopt};
     const auto result = plan_pick_and_place(scene, kin, request);
     if (result.status == MotionStatus::kExact) {
       ++exact;

@@ -143,7 +143,7 @@ TEST(PickAndPlace, SeededScenesGiveDenselyCollisionFreeTrajectoriesWithinLimits)
     const auto rs = testing::random_scene(seed);
     const PlanningScene scene(machine(), rs.state);
     PickAndPlaceRequest req{rs.target, rs.site_T_place, default_start_configuration(machine()),
-                            PlanningBudget::of_iterations(5000)};
+                            PlanningBudget::of_iterations(5000), std::nullopt};
     const auto result = plan_pick_and_place(scene, kin, req);
     if (result.status != MotionStatus::kExact) {
       std::cout << "seed " << seed << ": " << result.message << "\n";
@@ -181,6 +181,55 @@ TEST(PickAndPlace, SeededScenesGiveDenselyCollisionFreeTrajectoriesWithinLimits)
   EXPECT_GE(opened_wider, 1);
 }
 
+/// A seeded scene plus a post of `half_width_m` (across the jaws) standing between the jaws of
+/// the arm at its start, at the jaws' mid-depth.
+SiteState with_post_between_the_jaws(SiteState state, double half_width_m) {
+  const auto start = default_start_configuration(machine());
+  const auto jaws = machine().jaws(0.0);
+  double z_low = 1e9, z_high = -1e9;
+  for (const auto& v : jaws.left.vertices) {
+    z_low = std::min(z_low, v.z());
+    z_high = std::max(z_high, v.z());
+  }
+  SceneStone post;
+  post.id = "post";
+  post.mesh = testing::subdivided_box(0.2, 2.0 * half_width_m, 0.5 * (z_high - z_low), 0);
+  model::Transform grapple_T_post = model::Transform::Identity();
+  grapple_T_post.translation() = model::Vector3(0.0, 0.0, 0.5 * (z_low + z_high));
+  post.site_T_stone = state.site_T_base * machine().base_T_grapple(start) * grapple_T_post;
+  state.stones.push_back(post);
+  return state;
+}
+
+TEST(PickAndPlace, TheStartIsCheckedWithTheJawsAsMeasuredAndEveryOpeningToTheApproach) {
+  const ArmKinematics kin(machine());
+  const auto rs = testing::random_scene(1);
+  const auto start = default_start_configuration(machine());
+  // A thin post between the open jaws: the start is refused as if the jaws were closed (an
+  // unknown opening), and planned from where the jaws measure 1 m apart.
+  {
+    const PlanningScene scene(machine(), with_post_between_the_jaws(rs.state, 0.1));
+    PickAndPlaceRequest req{rs.target, rs.site_T_place, start, PlanningBudget::of_iterations(5000),
+                            std::nullopt};
+    EXPECT_EQ(plan_pick_and_place(scene, kin, req).status, MotionStatus::kInvalidStart);
+    req.start_opening_m = 1.0;
+    const auto result = plan_pick_and_place(scene, kin, req);
+    ASSERT_EQ(result.status, MotionStatus::kExact) << result.message;
+    ASSERT_TRUE(result.grasp.has_value());
+    const double approach_opening = result.grasps.grasps[*result.grasp].open_width;
+    ASSERT_LT(approach_opening, 0.85) << "the scene's grasp no longer closes in from 1 m";
+  }
+  // A post that just fits between the jaws 1 m apart: closing them to the approach opening
+  // would press them into it, so no grasp is planned from there.
+  const PlanningScene scene(machine(), with_post_between_the_jaws(rs.state, 0.46));
+  PickAndPlaceRequest req{rs.target, rs.site_T_place, start, PlanningBudget::of_iterations(5000),
+                          1.0};
+  const auto result = plan_pick_and_place(scene, kin, req);
+  EXPECT_NE(result.status, MotionStatus::kExact);
+  EXPECT_NE(result.status, MotionStatus::kInvalidStart) << result.message;
+  EXPECT_NE(result.message.find("at the start"), std::string::npos) << result.message;
+}
+
 TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {
   auto state = empty_state();
   SceneStone big;
@@ -194,9 +243,9 @@ TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {
   const ArmKinematics kin(machine());
   const auto place =
       testing::set_down(big.mesh, testing::yaw_rotation(0.0), 5.0, 0.0, state.terrain, {});
-  const auto result = plan_pick_and_place(
-      scene, kin,
-      {"big", place, default_start_configuration(machine()), PlanningBudget::of_iterations(100)});
+  const auto result = plan_pick_and_place(scene, kin,
+                                          {"big", place, default_start_configuration(machine()),
+                                           PlanningBudget::of_iterations(100), std::nullopt});
   EXPECT_EQ(result.status, MotionStatus::kInfeasible);
   EXPECT_EQ(result.grasps.status, GraspStatus::kTooWide);
 }
@@ -213,7 +262,7 @@ TEST(PickAndPlace, ConcurrentCallsOnOneSceneGiveTheSerialResults) {
   const ArmKinematics kin(testing::machine());
   const PickAndPlaceRequest req{rs.target, rs.site_T_place,
                                 default_start_configuration(testing::machine()),
-                                PlanningBudget::of_iterations(5000)};
+                                PlanningBudget::of_iterations(5000), std::nullopt};
   const auto serial = plan_pick_and_place(scene, kin, req);
   ASSERT_EQ(serial.status, MotionStatus::kExact) << serial.message;
   std::vector<PickAndPlaceResult> results(2);

@@ -221,6 +221,8 @@ class Runtime {
   /// Submits the planning of the job's next motion (phase kPlanning): Place's retreat, and
   /// Digitize's lift, spin, put-back and scan sweep (see poll_work).
   void plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char* graph_name);
+  /// The jaws' opening as the grapple last reported it, m; nullopt when it has not.
+  std::optional<double> measured_opening() const;
   /// Digitize: reconstruct_held (true) or locate_digitized (phase kLocalizing).
   void digitize_localize(hal::Time now, bool reconstruct);
   /// After the sweep (or without one): Survey submits survey, RelocalizeFlipped

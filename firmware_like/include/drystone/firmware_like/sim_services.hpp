@@ -552,8 +552,8 @@ struct GraspMotionSettings {
   /// slew at which lidar_right's vertical fan passes through the turned stone's last known
   /// centre, on to stone_sweep_rad past it (rad; 0: no sweep, a fixed scan from where it stands).
   double stone_sweep_rad{0.35};
-  /// Jaw opening assumed for the sweep's collision checks (the jaws stay as the last release
-  /// left them), m.
+  /// Jaw opening assumed for the sweeps' collision checks when the request carries no measured
+  /// one (MotionRequest::start_opening_m; the jaws stay as the last release left them), m.
   double stone_sweep_opening_m{1.0};
   /// Survey's sweep (MotionGoal::kSurveySweep): the cabin alone turns this far from where it
   /// stands (rad; 2 pi: one full turn, so that lidar_right's vertical fan passes over the whole
@@ -682,10 +682,10 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
                                                const planner::ArmQuery& context,
                                                const std::string& name, double min_fraction,
                                                std::string& why) const;
-  std::optional<planner::PickAndPlaceResult> plan_after_escape(const planner::PlanningScene& scene,
-                                                               const std::string& stone_id,
-                                                               const model::Transform& goal,
-                                                               const model::JointVector& start);
+  std::optional<planner::PickAndPlaceResult> plan_after_escape(
+      const planner::PlanningScene& scene, const std::string& stone_id,
+      const model::Transform& goal, const model::JointVector& start,
+      std::optional<double> start_opening_m);
 
   SimGroundTruth& truth_;
   const model::MachineModel& machine_;

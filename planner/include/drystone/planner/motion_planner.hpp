@@ -174,6 +174,10 @@ struct PickAndPlaceRequest {
   model::Transform site_T_place{model::Transform::Identity()};
   model::JointVector start{};  ///< the arm's current configuration
   PlanningBudget budget;       ///< per OMPL query (transit, carry)
+  /// The jaws' opening at `start` as measured, m. The start is checked with it, and so is every
+  /// opening between it and the grasp's approach opening (the jaws open or close to that before
+  /// the arm moves). nullopt: unknown, the start is checked with the jaws closed.
+  std::optional<double> start_opening_m;
 };
 
 struct PickAndPlaceResult {

@@ -170,6 +170,8 @@ struct GraspRequest {
   model::Transform site_T_stone_now{model::Transform::Identity()};   ///< where it lies
   model::Transform site_T_stone_goal{model::Transform::Identity()};  ///< the chosen placement
   model::JointVector start{};                                        ///< current joints
+  /// The jaws' measured opening at `start`, m; nullopt: unknown (planned as if closed).
+  std::optional<double> start_opening_m;
   /// Digitize: the stone is picked up to be scanned and set back down where it lies; the goal is
   /// that (site_T_stone_goal is ignored).
   bool put_back{false};
@@ -216,6 +218,9 @@ struct MotionRequest {
   /// set-down is planned to it, not to the one the grasp was planned for).
   model::Transform site_T_stone_goal{model::Transform::Identity()};
   model::JointVector start{};
+  /// The jaws' measured opening at `start`, m (the empty grapple's sweeps are checked with it);
+  /// nullopt: unknown (GraspMotionSettings::stone_sweep_opening_m).
+  std::optional<double> start_opening_m;
   /// The way the arm came to `start`, most recent first (Trajectory::path_back_from), when a
   /// contact stopped it there with the stone held: the held stone may still touch what it met,
   /// so the motion first goes back along this path to where the stone is clear. Empty: none.
