@@ -493,6 +493,7 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
     case fsm::WorkKind::kGrasp: {
       grasp_open_m_.reset();
       release_open_m_.reset();
+      grasp_closed_short_.reset();
       tasks::GraspRequest req;
       req.stone_id = stone;
       req.start = start;
@@ -511,6 +512,9 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       if (a.index < placement_.size()) req.site_T_stone_goal = placement_[a.index].site_T_stone;
       // Back from a contact stop with this stone held: out along the way the arm came first.
       if (way_back_ && way_back_->stone == stone) req.back_out = way_back_->path;
+      if (a.work == fsm::WorkKind::kLift && grasp_closed_short_ &&
+          grasp_closed_short_->stone == stone)
+        req.grasp_closed_at = grasp_closed_short_->joints;
       if (a.work == fsm::WorkKind::kPlace && replan_held_ == stone) {
         // The held stone's last place met an obstacle at its target: plan it a new placement
         // (not within the planner's avoid radius of the targets that failed), then the motion
@@ -691,6 +695,7 @@ void Runtime::poll_work(hal::Time now) {
                     std::to_string(r.digitize.remaining) + " more to go)");
             grasp_open_m_.reset();
             release_open_m_.reset();
+            grasp_closed_short_.reset();
             tasks::GraspRequest req;
             req.stone_id = job_->stone;
             req.start = joints_.position;
@@ -960,6 +965,38 @@ void Runtime::advance_job(hal::Time now) {
                 " N); releasing there");
         follow_.reset();
         stopping_ = true;  // ramp to a stop and hold: no further push on the support
+      } else if (j.acts_as() == fsm::WorkKind::kGrasp && grasp_descent_contact(now)) {
+        // The open jaws met the stone (or the ground) on their way down around it: the stone is
+        // not quite where its model has it (a survey hull is one side seen, extruded to the
+        // ground). Streamed on, they shove it along; stopped near the grasp pose, they close
+        // there and the Lift measures the grasp they got.
+        const std::optional<double> measured =
+            joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
+        const double from = *t.guarded_from_s;
+        const double progress = t.duration_s() > from
+                                    ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0)
+                                    : 1.0;
+        const double remaining_m = measured ? *measured : (1.0 - progress) * t.guarded_length_m;
+        const double change_N =
+            load_change(guard_load(now), *follow_->guarded_tare_N, Eigen::Vector3d::Zero());
+        log_.write(now, "runtime",
+                   "\"event\":\"grasp_contact\",\"stone\":" + json_string(j.stone) +
+                       ",\"force_change_N\":" + num(change_N) +
+                       ",\"above_grasp_m\":" + num(remaining_m) +
+                       ",\"height_from\":" + json_string(measured ? "joints" : "time"));
+        if (remaining_m > config_.grasp_contact_early_m) {
+          ++stats_.transit_contacts;
+          fail("the pick-up descent met an obstacle " + fixed(remaining_m, 3) +
+               " m above the grasp pose (wrist force changed by " + fixed(change_N, 0) + " N)");
+          return;
+        }
+        ++stats_.grasp_contacts;
+        console("pick-up of " + j.stone + ": contact " + fixed(remaining_m, 3) +
+                " m above the grasp pose (wrist force changed by " + fixed(change_N, 0) +
+                " N); closing there");
+        if (joints_.valid) grasp_closed_short_ = ClosedShort{j.stone, joints_.position};
+        follow_.reset();
+        stopping_ = true;  // ramp to a stop and hold: no further push on the stone
       } else {
         if (ts < t.duration_s()) return;
         const model::JointVector& goal = t.points.back().position;
@@ -1095,6 +1132,22 @@ bool contact_seen(const Eigen::Vector3d& load, std::optional<Eigen::Vector3d>& t
 }
 }  // namespace
 
+bool Runtime::grasp_descent_contact(hal::Time now) {
+  Follow& f = *follow_;
+  const tasks::Trajectory& t = f.trajectory;
+  if (!t.guarded_from_s || secs(now - f.start) < *t.guarded_from_s) return false;
+  if (expect_holding_ || !grapple_.valid || !grapple_.load_valid) {
+    f.contact_cycles = 0;  // no reading: the descent runs to its planned end
+    return false;
+  }
+  // The empty grapple's rule (absolute, from the nearer of the descent's first reading and
+  // zero), as on the transit before it.
+  return contact_seen(
+      guard_load(now), f.guarded_tare_N, f.contact_cycles,
+      {0.0, config_.free_contact_min_N, config_.free_contact_cycles, config_.free_contact_hard_N},
+      Eigen::Vector3d::Zero());
+}
+
 bool Runtime::set_down_contact(hal::Time now) {
   Follow& f = *follow_;
   const tasks::Trajectory& t = f.trajectory;
@@ -1208,6 +1261,9 @@ void Runtime::plan_job_motion(hal::Time now, tasks::MotionGoal goal, const char*
                   ? last_command_->setpoint
                   : joints_.position;
   req.start_opening_m = measured_opening();
+  if (goal == tasks::MotionGoal::kLift && grasp_closed_short_ &&
+      grasp_closed_short_->stone == j.stone)
+    req.grasp_closed_at = grasp_closed_short_->joints;
   if (j.kind != fsm::WorkKind::kDigitize && j.index < placement_.size())
     req.site_T_stone_goal = placement_[j.index].site_T_stone;
   if (way_back_ && way_back_->stone == j.stone && goal != tasks::MotionGoal::kRetreat)

@@ -1697,8 +1697,11 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
     if (seg.name == "escape") escaped = true;
     if (seg.name == "descend" && !escaped && !out.contact_free_until_s)
       out.contact_free_until_s = out.points.empty() ? 0.0 : t_out;
-    if (seg.name == "set_down") {
-      // The set-down is a guarded move: the runtime ends it at the first contact.
+    if (seg.name == "set_down" || seg.name == "descend") {
+      // The set-down is a guarded move: the runtime ends it at the first contact. So is the
+      // grasp's descent around the stone: a stone planned on its survey hull (one side seen,
+      // extruded to the ground) was pushed up to 16 cm at 0.8 MN by jaws streamed on to the pick
+      // pose in a 40-stone run.
       if (!out.guarded_from_s) out.guarded_from_s = out.points.empty() ? 0.0 : t_out;
       out.guarded_length_m +=
           (kinematics_.forward(t.sample(seg.t0 + seg.duration).q).translation() -
@@ -1732,7 +1735,7 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
       t_out += dt;
       out.points.push_back({t_out, q});
     }
-    if (seg.name == "set_down") guarded_end = out.points.size() - 1;
+    if (seg.name == "set_down" || seg.name == "descend") guarded_end = out.points.size() - 1;
   }
   // The grapple's orientation along the path: the runtime reads the wrist force in the site
   // frame with it (the carry tilts and turns the grapple; the stone's weight does not change).
@@ -1740,8 +1743,9 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
   for (const auto& p : out.points)
     out.site_R_grapple.emplace_back((site_T_base_ * kinematics_.forward(p.position)).linear());
   if (out.guarded_from_s && guarded_end) {
-    // How far each point of the guarded part is from the release pose (the set-down's end):
-    // the runtime reads it at the measured joints where a contact stops the descent.
+    // How far each point of the guarded part is from the release pose (the set-down's end; a
+    // grasp approach: the pick pose): the runtime reads it at the measured joints where a contact
+    // stops the descent.
     const model::Vector3 release =
         kinematics_.forward(out.points[*guarded_end].position).translation();
     out.guarded_remaining_m.assign(out.points.size(), 0.0);
@@ -2631,7 +2635,53 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
     if (const auto* s = find_segment(t, name)) segs.push_back(*s);
   };
 
-  if (request.goal == tasks::MotionGoal::kLift) {
+  if (request.goal == tasks::MotionGoal::kLift && request.grasp_closed_at &&
+      find_segment(t, "lift")) {
+    // A contact stopped the grasp's descent and the jaws closed short of the pick pose: the
+    // stone (where it lay when the pick was planned) sits deeper in them than planned. The plan's
+    // held-stone contexts and the grasp the set-down and the in-grapple ICP start from move with
+    // the grapple, and the lift rises from here (the planned one starts at the pick pose, below).
+    const model::Transform site_T_grapple =
+        site_T_base_ * kinematics_.forward(*request.grasp_closed_at);
+    const model::Transform grapple_T_stone =
+        site_T_grapple.inverse(Eigen::Isometry) * cached.site_T_stone_picked;
+    const auto planned = truth_.planned_grasp(request.stone_id);
+    const auto target = truth_.target(request.stone_id);
+    if (planned && target) {
+      spdlog::info(
+          "{}: the jaws closed {:.3f} m / {:.1f} deg from the planned grasp; the grasp "
+          "moves with them",
+          request.stone_id, (grapple_T_stone.translation() - planned->translation()).norm(),
+          rotation_deg(grapple_T_stone, *planned));
+      truth_.set_plan(request.stone_id, grapple_T_stone, *target);
+    }
+    for (auto& seg : cached.trajectory.segments)
+      if (seg.context.carried) seg.context.grapple_T_carried = grapple_T_stone;
+    planner::ArmQuery carry = find_segment(t, "lift")->context;
+    if (const auto measured = truth_.measured_grasp(request.stone_id))
+      carry.grapple_T_carried = *measured;
+    // Off the ground in the planner's scene (its contact allowance lets the stone leave its
+    // support), as the planned lift is.
+    std::string why;
+    auto up = lift_straight_up(*scene, request.start, carry, "lift", 0.3, why);
+    if (!up)
+      return fail(tasks::ServiceStatus::kUnreachable, "no lift from where the jaws closed: " + why);
+    segs = std::move(up->segments);
+    if (settings_.scan_station) {
+      auto to_scan = to_scan_station(*transfer, up->top, carry, why);
+      if (!to_scan && touch_free()) to_scan = to_scan_station(*touch_free(), up->top, carry, why);
+      if (!to_scan) {
+        spdlog::warn("{}: {}; with the contact allowance", request.stone_id, why);
+        ++contact_transfers_;
+        to_scan = to_scan_station(*scene, up->top, carry, why);
+      }
+      if (to_scan)
+        for (auto& seg : *to_scan) segs.push_back(std::move(seg));
+      else
+        spdlog::warn("{}: {}; the in-grapple scan is taken where the lift ends", request.stone_id,
+                     why);
+    }
+  } else if (request.goal == tasks::MotionGoal::kLift) {
     const auto* lift = find_segment(t, "lift");
     if (lift && settings_.scan_station &&
         max_joint_difference(segment_start(t, *lift), request.start) > settings_.start_tolerance) {

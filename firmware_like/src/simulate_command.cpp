@@ -875,6 +875,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
            {"set_downs_ended_by_contact", runtime.stats().set_down_contacts},
            {"obstacle_contacts", runtime.stats().obstacle_contacts},
            {"transit_contacts", runtime.stats().transit_contacts},
+           {"grasps_closed_at_contact", runtime.stats().grasp_contacts},
            {"placements_replanned", runtime.stats().placements_replanned},
            {"stones_set_aside", runtime.stats().stones_set_aside},
            {"mode", o.mode},

@@ -165,6 +165,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
     p.release_open_m = release_open_m;
     p.approach = line(req.start, 1, -0.05, 1.0);
     p.approach.contact_free_until_s = approach_contact_free_until_s;
+    if (approach_guarded_from_s) {
+      p.approach.guarded_from_s = approach_guarded_from_s;
+      p.approach.guarded_length_m = approach_guarded_length_m;
+    }
     return p;
   }
   dt::MotionPlan plan_motion(const dt::MotionRequest& req, const dt::CancellationToken&) override {
@@ -263,6 +267,10 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   bool place_goal_blocked{false};  ///< ... because the set-down at the placement is blocked
   /// The grasp approach's transit (tasks::Trajectory::contact_free_until_s; unset: none).
   std::optional<double> approach_contact_free_until_s;
+  /// The grasp approach's guarded descent (tasks::Trajectory::guarded_from_s; unset: none), and
+  /// its length (the runtime estimates the height above the grasp pose from the time).
+  std::optional<double> approach_guarded_from_s;
+  double approach_guarded_length_m{0.3};
   /// Every plan_motion request, in order (guarded by the world's mutex).
   std::vector<dt::MotionRequest> motion_requests;
 

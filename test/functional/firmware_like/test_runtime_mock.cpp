@@ -449,9 +449,9 @@ TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyCome
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
 }
 
-TEST(RuntimeMock, TheJawsMeetingTheStoneOnTheDescentAroundItDoNotStopTheGrasp) {
+TEST(RuntimeMock, TheJawsMeetingTheStoneOnAnUnguardedDescentAroundItDoNotStopTheGrasp) {
   // Past the transit (0.5 s of the 1 s approach), the jaws brush the stone as they come down
-  // around it: no stop, the grasp goes on.
+  // around it on a descent the motion service does not guard: no stop, the grasp goes on.
   Rig rig(1);
   rig.gm.approach_contact_free_until_s = 0.5;
   rig.command("start");
@@ -465,6 +465,62 @@ TEST(RuntimeMock, TheJawsMeetingTheStoneOnTheDescentAroundItDoNotStopTheGrasp) {
   rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
   ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
   EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+}
+
+TEST(RuntimeMock, AContactNearTheEndOfTheGuardedGraspDescentClosesTheJawsThere) {
+  // The last 0.5 s of the 1 s approach is the guarded descent around the stone (0.3 m). 0.8 s
+  // in, 0.12 m above the grasp pose, the jaws meet the stone's unseen side (3 kN): the arm stops
+  // there and the jaws close on it, and the Lift is planned from where they closed.
+  Rig rig(1);
+  rig.gm.approach_contact_free_until_s = 0.5;
+  rig.gm.approach_guarded_from_s = 0.5;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time started = rig.t;
+  const double boom_start = rig.machine.true_position()[1];
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 800ms; }));
+  EXPECT_EQ(rig.count_log("grasp_contact"), 0U);
+  rig.machine.set_grapple_load({3000.0, 0.0, 0.0});
+  ASSERT_TRUE(rig.run_until([&] { return rig.count_log("grasp_contact") > 0; }, 200ms));
+  EXPECT_FALSE(rig.runtime->following());  // stopped, not streamed on to the grasp pose
+  EXPECT_EQ(rig.runtime->stats().grasp_contacts, 1U);
+  EXPECT_EQ(rig.runtime->stats().transit_contacts, 0U);
+  ASSERT_TRUE(rig.run_until([&] { return rig.state() == State::kLift; }, 30s));
+  EXPECT_GT(rig.machine.true_position()[1] - boom_start, -0.05 + 0.005);  // short of the end
+  rig.machine.set_grapple_load({0.0, 0.0, -9810.0});
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  std::lock_guard l(rig.world.m);
+  const auto lift = std::find_if(rig.gm.motion_requests.begin(), rig.gm.motion_requests.end(),
+                                 [](const auto& r) { return r.goal == dt::MotionGoal::kLift; });
+  ASSERT_NE(lift, rig.gm.motion_requests.end());
+  ASSERT_TRUE(lift->grasp_closed_at.has_value());
+  EXPECT_NEAR((*lift->grasp_closed_at)[1], lift->start[1], 0.01);  // where the jaws closed
+  for (const auto& r : rig.gm.motion_requests)
+    if (r.goal != dt::MotionGoal::kLift) {
+      EXPECT_FALSE(r.grasp_closed_at.has_value());
+    }
+}
+
+TEST(RuntimeMock, AContactHighOnTheGuardedGraspDescentIsAnObstacleAndSafeStops) {
+  // 0.55 s in, 0.27 m above the grasp pose (over grasp_contact_early_m): the jaws' tips landed
+  // on something, not around the stone. The arm stops, the work fails, the jaws stay open.
+  Rig rig(1);
+  rig.gm.approach_guarded_from_s = 0.5;
+  rig.command("start");
+  ASSERT_TRUE(
+      rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 550ms; }));
+  rig.machine.set_grapple_load({0.0, 0.0, 6000.0});  // pushed up: a hard hit, the first cycle
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 100ms));
+  EXPECT_NE(rig.runtime->machine().stop_reason().find("the pick-up descent met an obstacle"),
+            std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_EQ(rig.count_log("grasp_contact"), 1U);
+  EXPECT_EQ(rig.runtime->stats().grasp_contacts, 0U);
+  EXPECT_FALSE(rig.machine.grapple().grapple_state().holding);
 }
 
 TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) {

@@ -150,6 +150,12 @@ struct RuntimeConfig {
   double free_contact_min_N{1000.0};
   int free_contact_cycles{3};
   double free_contact_hard_N{5000.0};
+  /// A grasp approach's guarded descent around the stone (tasks::Trajectory::guarded_from_s of
+  /// GraspPlan::approach): a contact by the free_contact rule stops the arm. Within this
+  /// distance of the grasp pose (m) the jaws close there (the stone's unseen side, or the
+  /// ground, is a little off its model); farther up it is an obstacle: the work fails
+  /// (SafeStop).
+  double grasp_contact_early_m{0.2};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
@@ -164,6 +170,7 @@ struct RuntimeStats {
   std::uint64_t set_down_contacts{0};     ///< guarded set-downs ended by contact before their end
   std::uint64_t obstacle_contacts{0};     ///< carries and set-downs stopped on an obstacle
   std::uint64_t transit_contacts{0};      ///< empty-grapple motions stopped on an obstacle
+  std::uint64_t grasp_contacts{0};        ///< grasp descents ended by contact, jaws closed there
   std::uint64_t placements_replanned{0};  ///< held stones given a new placement after one failed
   std::uint64_t stones_set_aside{0};      ///< held stones set back down where picked up (SetAside)
   hal::CommandStatus last_refusal{hal::CommandStatus::kAccepted};
@@ -248,6 +255,9 @@ class Runtime {
   bool carry_contact(hal::Time now);
   /// The empty grapple's transit: true once an obstacle contact stops it (see RuntimeConfig).
   bool free_contact(hal::Time now);
+  /// A grasp's guarded descent around the stone: true once a contact stops it (see
+  /// RuntimeConfig::grasp_contact_early_m).
+  bool grasp_descent_contact(hal::Time now);
   /// The wrist force reading the guards compare (see carry_contact).
   Eigen::Vector3d guard_load(hal::Time now) const;
   /// A build Place that met an obstacle with the stone held (on the carry, or the set-down far
@@ -314,6 +324,13 @@ class Runtime {
     std::vector<model::JointVector> path;
   };
   std::optional<WayBack> way_back_;
+  /// Where the jaws closed on a stone after a contact stopped the grasp's descent short of the
+  /// pick pose (MotionRequest::grasp_closed_at of its Lift), until the next grasp.
+  struct ClosedShort {
+    std::string stone;
+    model::JointVector joints;
+  };
+  std::optional<ClosedShort> grasp_closed_short_;
   int tracking_over_{0};
   fsm::FaultFlags flags_;
   hal::JointState joints_;

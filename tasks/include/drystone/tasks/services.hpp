@@ -32,7 +32,10 @@ struct Trajectory {
   /// A place's set-down is a guarded move ("descend until contact"): from guarded_from_s to the
   /// end the grapple descends guarded_length_m (straight-line distance of the grapple, m), and a
   /// contact on the wrist force sensor ends the motion where it is met (the runtime stops the
-  /// arm and releases there). Unset: no guarded part, the motion runs to its end.
+  /// arm and releases there). A grasp approach's descent around the stone is guarded the same
+  /// way: a contact stops the empty jaws where they meet the stone (or the ground) and they close
+  /// there (the stone's unseen side is not where its model has it). Unset: no guarded part, the
+  /// motion runs to its end.
   std::optional<double> guarded_from_s;
   double guarded_length_m{0.0};
   /// The empty grapple's transit (the grasp approach before its descent, a scan sweep): from
@@ -43,6 +46,7 @@ struct Trajectory {
   /// straight-line distance from that point's pose to the release pose (the guarded part's
   /// end), m; 0 elsewhere. The runtime reads it at the measured joints where a contact stops
   /// the descent (without it, it estimates the height from the time into the guarded part).
+  /// A grasp approach: the distance to the grasp pose (the descent's end).
   std::vector<double> guarded_remaining_m;
   /// The height above the release pose at measured joints `q`: guarded_remaining_m
   /// interpolated at the point of the guarded part's joint path nearest to q (joint-space
@@ -225,6 +229,12 @@ struct MotionRequest {
   /// contact stopped it there with the stone held: the held stone may still touch what it met,
   /// so the motion first goes back along this path to where the stone is clear. Empty: none.
   std::vector<model::JointVector> back_out;
+  /// kLift: a contact stopped the grasp's guarded descent and the jaws closed with the arm at
+  /// these joints, short of the planned pick pose. The stone sits that much deeper in the jaws
+  /// than planned (the grasp, and so the in-grapple prior, moves with the grapple), and the lift
+  /// rises from `start`, not along the planned lift from the pick pose. nullopt: the jaws closed
+  /// at the pick pose.
+  std::optional<model::JointVector> grasp_closed_at;
 };
 
 struct MotionPlan {
