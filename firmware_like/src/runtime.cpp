@@ -17,12 +17,16 @@
 namespace drystone::firmware_like {
 namespace {
 
-// The change of a reading from the reference; with `free_air`, from whichever of the reference
-// and `*free_air` it is nearer.
+// The change of a reading from the reference; with `free_air`, from the nearest reading on the
+// way from the reference to `*free_air` (a grapple coming off what it pressed on passes through
+// them: a reset's survey sweep that began at 40 kN on a stone was stopped at 10 kN on its way off).
 double load_change(const Eigen::Vector3d& load, const Eigen::Vector3d& tare,
                    const std::optional<Eigen::Vector3d>& free_air) {
-  const double change = (load - tare).norm();
-  return free_air ? std::min(change, (load - *free_air).norm()) : change;
+  if (!free_air) return (load - tare).norm();
+  const Eigen::Vector3d way = *free_air - tare;
+  const double squared = way.squaredNorm();
+  const double along = squared > 0.0 ? std::clamp((load - tare).dot(way) / squared, 0.0, 1.0) : 0.0;
+  return (load - (tare + along * way)).norm();
 }
 
 std::atomic<bool> g_internal_error{false};

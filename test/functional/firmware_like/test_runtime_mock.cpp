@@ -419,22 +419,25 @@ TEST(RuntimeMock, TheEmptyGrappleMeetingAStoneOnItsWayToTheGraspSafeStopsAndTheR
 
 TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyComeOffIt) {
   // The safe stop holds the arm where the grapple met the stone, so the reset's motion begins
-  // with 2 kN on the wrist. Coming off it (back to zero, the free-air reading) is no obstacle;
-  // pressed harder, or hit from another side, it still is. (A simulated 6-stone run
+  // with 12 kN on the wrist. Coming off it (through 6 kN back to zero, the free-air reading) is
+  // no obstacle; pressed harder, or hit from another side, it still is. (A simulated 6-stone run
   // safe-stopped again 0.2 s after such a reset, the change from the first reading being
-  // the contact released.)
+  // the contact released; a 40-stone run's survey sweep at 10 kN on its way off the stone.)
   Rig rig(1);
   const auto started = start_grasp_transit(rig);
   ASSERT_TRUE(started.has_value());
   ASSERT_TRUE(rig.run_until([&] { return rig.t - *started >= 300ms; }));
-  rig.machine.set_grapple_load({2000.0, 0.0, 0.0});
+  rig.machine.set_grapple_load({12000.0, 0.0, 0.0});
   ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 200ms));
   rig.ack_all();
   rig.command("reset");  // the jaws still press on it
   ASSERT_TRUE(
       rig.run_until([&] { return rig.state() == State::kGrasp && rig.runtime->following(); }));
   const dh::Time again = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 100ms; }));
+  rig.machine.set_grapple_load({6000.0, 300.0, 0.0});  // coming off it
   ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 200ms; }));
+  EXPECT_NE(rig.state(), State::kSafeStop);
   rig.machine.set_grapple_load({0.0, 0.0, 0.0});  // off it
   ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 400ms; }));
   EXPECT_NE(rig.state(), State::kSafeStop);
