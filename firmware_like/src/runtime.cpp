@@ -477,8 +477,8 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
     case fsm::WorkKind::kPlan:
       g.add(
           "plan_placement",
-          [r, &world, top_k](tasks::TaskContext& ctx) {
-            r->placement = world.plan_placement(top_k, ctx.token());
+          [r, &world, top_k, avoid = failed_targets_](tasks::TaskContext& ctx) {
+            r->placement = world.plan_placement(top_k, avoid, ctx.token());
             return tasks::TaskResult::ok();
           },
           {}, config_.plan_budget);
@@ -776,6 +776,27 @@ void Runtime::poll_work(hal::Time now) {
           e.kind = fsm::EventKind::kFlipRequired;
           e.detail = r.grasp.detail;
           complete_job(now, std::move(e));
+        } else if (r.grasp.goal_blocked && job_->kind == fsm::WorkKind::kGrasp &&
+                   job_->index < placement_.size()) {
+          // No grasp of the stone works at its placement: plan the build again without that
+          // placement for it (Select), rather than stop and have it left out.
+          const std::string stone = job_->stone;
+          auto& failed_here = failed_targets_[stone];
+          failed_here.push_back(placement_[job_->index].site_T_stone.translation());
+          log_.write(now, "work",
+                     "\"event\":\"grasp_blocked_at_placement\",\"stone\":" + json_string(stone) +
+                         ",\"failed_targets\":" + std::to_string(failed_here.size()));
+          if (failed_here.size() >= config_.blocked_placements_max) {
+            world_.exclude_stone(stone);
+            console("grasp " + stone + ": no grasp works at " + std::to_string(failed_here.size()) +
+                    " of its placements; left out");
+          } else {
+            console("grasp " + stone + ": no grasp works at its placement (" + r.grasp.detail +
+                    "); planning again without it");
+          }
+          e.kind = fsm::EventKind::kNoSolution;
+          e.detail = "no grasp of " + stone + " at its placement";
+          complete_job(now, std::move(e));
         } else if (r.grasp.status != tasks::ServiceStatus::kOk || r.grasp.approach.points.empty()) {
           failed(r.grasp.status, r.grasp.detail);
         } else {
@@ -1067,6 +1088,11 @@ void Runtime::advance_job(hal::Time now) {
       return;
     }
     case Phase::kClosing:
+      if (grapple_.valid && grapple_.holding && grasp_closed_short_ &&
+          grasp_closed_short_->stone == j.stone && joints_.valid)
+        // Where the arm came to rest as the jaws took hold (the joints read at the contact lag
+        // the setpoints; a stone placed from them sat in the ground below the lift's start).
+        grasp_closed_short_->joints = joints_.position;
       if (grapple_.valid && grapple_.holding && j.kind == fsm::WorkKind::kDigitize) {
         expect_holding_ = true;
         grapple_command_ = hal::GrappleCommand{};  // hold the grip

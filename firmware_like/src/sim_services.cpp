@@ -887,8 +887,9 @@ void SimWorldService::localize_surveyed(std::size_t index, const tasks::Cancella
 }
 
 tasks::PlacementResult SimWorldService::plan_placement(std::size_t top_k,
+                                                       const tasks::AvoidByStone& avoid_for_stone,
                                                        const tasks::CancellationToken& cancel) {
-  return plan_among({}, {}, top_k, cancel);
+  return plan_among({}, {}, top_k, cancel, avoid_for_stone);
 }
 
 tasks::PlacementResult SimWorldService::plan_placement_for(
@@ -900,7 +901,8 @@ tasks::PlacementResult SimWorldService::plan_placement_for(
 tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
                                                    const std::vector<model::Vector3>& avoid_m,
                                                    std::size_t top_k,
-                                                   const tasks::CancellationToken& cancel) {
+                                                   const tasks::CancellationToken& cancel,
+                                                   const tasks::AvoidByStone& avoid_for_stone) {
   if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
   const auto& stones = truth_.stones();
   // plan() takes one attributes list; stones not digitized yet are simply not available.
@@ -935,7 +937,12 @@ tasks::PlacementResult SimWorldService::plan_among(const std::string& only,
   }
 
   const auto started = std::chrono::steady_clock::now();
-  const planner::PlanResult result = planner_.plan(attributes, available, placed, avoid_m);
+  std::vector<planner::StoneAvoid> stone_avoid;
+  for (const auto& [id, targets] : avoid_for_stone)
+    if (const auto i = truth_.index_of(id))
+      for (const auto& target : targets) stone_avoid.push_back({*i, target});
+  const planner::PlanResult result =
+      planner_.plan(attributes, available, placed, avoid_m, stone_avoid);
   const double planning_s = seconds_since(started);
   if (cancel.cancelled()) return {tasks::ServiceStatus::kCancelled, {}, {}};
 
@@ -1870,6 +1877,11 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     out.status = tasks::ServiceStatus::kUnreachable;
     out.detail = std::string(planner::to_string(result.status)) + " (grasp " +
                  planner::to_string(result.grasps.status) + "): " + result.message;
+    // No grasp works at the placement itself: another placement may (a 40-stone run left out
+    // two stones whose chosen placements no grasp could reach).
+    out.goal_blocked = !request.put_back &&
+                       result.grasps.status == planner::GraspStatus::kUnreachable &&
+                       result.grasps.place_blocked;
     return out;
   }
   tasks::Trajectory approach = extract(result.trajectory, {"escape", "transit", "descend"});
@@ -1903,7 +1915,7 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   out.detail = fmt::format("grasp planned in {:.2f} s, motion {:.1f} s", seconds,
                            result.trajectory.duration());
   std::lock_guard lock(mutex_);
-  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt, picked, goal};
+  plans_[request.stone_id] = Cached{result.trajectory, std::nullopt, picked, goal, std::nullopt};
   return out;
 }
 
@@ -2636,7 +2648,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
   };
 
   if (request.goal == tasks::MotionGoal::kLift && request.grasp_closed_at &&
-      find_segment(t, "lift")) {
+      find_segment(t, "lift") &&
+      max_joint_difference(*request.grasp_closed_at, request.start) <= settings_.start_tolerance) {
     // A contact stopped the grasp's descent and the jaws closed short of the pick pose: the
     // stone (where it lay when the pick was planned) sits deeper in them than planned. The plan's
     // held-stone contexts and the grasp the set-down and the in-grapple ICP start from move with
@@ -2645,27 +2658,45 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
         site_T_base_ * kinematics_.forward(*request.grasp_closed_at);
     const model::Transform grapple_T_stone =
         site_T_grapple.inverse(Eigen::Isometry) * cached.site_T_stone_picked;
-    const auto planned = truth_.planned_grasp(request.stone_id);
     const auto target = truth_.target(request.stone_id);
-    if (planned && target) {
+    planner::ArmQuery carry = find_segment(t, "lift")->context;
+    // The grasp as the pick-and-place planned it (kept from the first time: a retry after a safe
+    // stop finds the plan's contexts moved already).
+    if (!cached.grasp_as_planned) cached.grasp_as_planned = carry.grapple_T_carried;
+    planner::ArmQuery as_planned = carry;
+    as_planned.grapple_T_carried = *cached.grasp_as_planned;
+    carry.grapple_T_carried = grapple_T_stone;
+    // Off the ground in the planner's scene (its contact allowance lets the stone leave its
+    // support), as the planned lift is. A model that reaches into the ground under the moved
+    // grasp (a survey hull extruded to it) is lifted with the planned grasp instead: the lift
+    // is straight up from here either way.
+    std::string why;
+    auto up = lift_straight_up(*scene, request.start, carry, "lift", 0.3, why);
+    if (up && target) {
       spdlog::info(
           "{}: the jaws closed {:.3f} m / {:.1f} deg from the planned grasp; the grasp "
           "moves with them",
-          request.stone_id, (grapple_T_stone.translation() - planned->translation()).norm(),
-          rotation_deg(grapple_T_stone, *planned));
+          request.stone_id,
+          (grapple_T_stone.translation() - cached.grasp_as_planned->translation()).norm(),
+          rotation_deg(grapple_T_stone, *cached.grasp_as_planned));
       truth_.set_plan(request.stone_id, grapple_T_stone, *target);
+      for (auto& seg : cached.trajectory.segments)
+        if (seg.context.carried) seg.context.grapple_T_carried = grapple_T_stone;
+    } else {
+      std::string planned_why;
+      up = lift_straight_up(*scene, request.start, as_planned, "lift", 0.3, planned_why);
+      if (!up)
+        return fail(tasks::ServiceStatus::kUnreachable,
+                    "no lift from where the jaws closed: " + why +
+                        "; with the planned grasp: " + planned_why);
+      spdlog::warn(
+          "{}: no lift with the grasp moved to where the jaws closed ({}); lifted with the "
+          "planned one",
+          request.stone_id, why);
+      carry = as_planned;
     }
-    for (auto& seg : cached.trajectory.segments)
-      if (seg.context.carried) seg.context.grapple_T_carried = grapple_T_stone;
-    planner::ArmQuery carry = find_segment(t, "lift")->context;
     if (const auto measured = truth_.measured_grasp(request.stone_id))
       carry.grapple_T_carried = *measured;
-    // Off the ground in the planner's scene (its contact allowance lets the stone leave its
-    // support), as the planned lift is.
-    std::string why;
-    auto up = lift_straight_up(*scene, request.start, carry, "lift", 0.3, why);
-    if (!up)
-      return fail(tasks::ServiceStatus::kUnreachable, "no lift from where the jaws closed: " + why);
     segs = std::move(up->segments);
     if (settings_.scan_station) {
       auto to_scan = to_scan_station(*transfer, up->top, carry, why);

@@ -438,6 +438,7 @@ GraspResult plan_grasps(const PlanningScene& scene, const ArmKinematics& kinemat
   }
   if (place_ok.empty() || !request.try_flip) {
     result.status = GraspStatus::kUnreachable;
+    result.place_blocked = place_ok.empty();
     result.message = place_ok.empty() ? "no grasp of stone '" + stone.id +
                                             "' is collision-free and reachable at the place pose"
                                       : "grasps work at the place pose but none at the pick pose";

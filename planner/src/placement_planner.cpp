@@ -590,7 +590,8 @@ struct PoseChecks {
 PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes,
                                   std::span<const std::size_t> available,
                                   std::span<const physics::PlacedStone> placed,
-                                  std::span<const Vector3> avoid_positions) const {
+                                  std::span<const Vector3> avoid_positions,
+                                  std::span<const StoneAvoid> avoid_for_stone) const {
   const auto& s = settings_;
   PlanResult result;
   if (available.empty()) {
@@ -618,8 +619,8 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     if (search.low_band_m <= last_band + 1e-9) break;
     last_band = search.low_band_m;
     const SearchSpace space = build_search_space(wall_, rim_surface, search, s.fpfh_radius_m);
-    PlanResult attempt =
-        plan_in_band(space, surface, attributes, available, placed, avoid_positions, baseline);
+    PlanResult attempt = plan_in_band(space, surface, attributes, available, placed,
+                                      avoid_positions, avoid_for_stone, baseline);
     // Where the band starts: the lowest rim point, its height above the wall's base and its
     // distance along the wall (cm), so that a log shows which low place holds the band down.
     std::size_t lowest_height_cm = 0, lowest_at_cm = 0;
@@ -644,7 +645,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   auto relaxed_plan = [&](const PlannerSettings& relaxed, const char* stage,
                           const char* without) -> std::optional<PlanResult> {
     PlanResult again = PlacementPlanner(wall_, terrain_, relaxed)
-                           .plan(attributes, available, placed, avoid_positions);
+                           .plan(attributes, available, placed, avoid_positions, avoid_for_stone);
     if (again.status == PlanStatus::kPlaced) {
       again.stage_counts.insert(again.stage_counts.begin(), {stage, 1});
       return again;
@@ -772,6 +773,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                                           std::span<const std::size_t> available,
                                           std::span<const physics::PlacedStone> measured_placed,
                                           std::span<const Vector3> avoid_positions,
+                                          std::span<const StoneAvoid> avoid_for_stone,
                                           std::optional<PhysicsBaseline>& baseline_cache) const {
   const auto& s = settings_;
   PlanResult result;
@@ -1041,16 +1043,19 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   std::vector<PoseCandidate> survivors;
   // A place that failed on the machine (the held stone met an obstacle there) is not proposed
   // again: the same plan would only repeat the contact.
-  const auto avoided = [&](const Transform& pose) {
-    return std::any_of(avoid_positions.begin(), avoid_positions.end(), [&](const Vector3& p) {
-      return (pose.translation() - p).norm() < s.avoid_radius_m;
-    });
+  const auto avoided = [&](const PoseCandidate& candidate) {
+    const Vector3 at = candidate.pose.translation();
+    return std::any_of(avoid_positions.begin(), avoid_positions.end(),
+                       [&](const Vector3& p) { return (at - p).norm() < s.avoid_radius_m; }) ||
+           std::any_of(avoid_for_stone.begin(), avoid_for_stone.end(), [&](const StoneAvoid& a) {
+             return a.stone == candidate.stone && (at - a.position).norm() < s.avoid_radius_m;
+           });
   };
   std::size_t avoided_count = 0;
   for (std::size_t i = 0; i < poses.size(); ++i) {
     if (verdicts[i] != kPass)
       ++result.rejections[kVerdictNames[int(verdicts[i])]];
-    else if (avoided(poses[i].pose))
+    else if (avoided(poses[i]))
       ++avoided_count;
     else
       survivors.push_back(poses[i]);

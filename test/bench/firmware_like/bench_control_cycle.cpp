@@ -39,7 +39,8 @@ class World final : public dt::WorldService {
   dt::ServiceStatus locate_digitized(const std::string&, const dt::CancellationToken&) override {
     return dt::ServiceStatus::kOk;
   }
-  dt::PlacementResult plan_placement(std::size_t, const dt::CancellationToken&) override {
+  dt::PlacementResult plan_placement(std::size_t, const dt::AvoidByStone&,
+                                     const dt::CancellationToken&) override {
     dt::PlacementResult r;
     r.status = dt::ServiceStatus::kOk;
     r.ranked.push_back({"s1", drystone::model::Transform::Identity(), 0.1, ""});

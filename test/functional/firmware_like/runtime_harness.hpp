@@ -73,8 +73,13 @@ class FakeWorld final : public dt::WorldService {
   bool spin_scan{false};  // Digitize picks each stone up, spin-scans and puts it back
   bool first_scores_worst{false};
   dt::ServiceStatus reconstruct_status{dt::ServiceStatus::kOk};
-  dt::PlacementResult plan_placement(std::size_t top_k, const dt::CancellationToken& c) override {
+  dt::PlacementResult plan_placement(std::size_t top_k, const dt::AvoidByStone& avoid,
+                                     const dt::CancellationToken& c) override {
     log("plan");
+    {
+      std::lock_guard l(m);
+      last_plan_avoid = avoid;
+    }
     ++plans;
     if (block_planning) {
       // A long planner stage: checks the token once per granule.
@@ -100,6 +105,7 @@ class FakeWorld final : public dt::WorldService {
     if (r.ranked.size() > top_k) r.ranked.resize(top_k);
     return r;
   }
+  dt::AvoidByStone last_plan_avoid;  ///< what the last plan_placement was asked to avoid
   bool no_replacement{false};  ///< plan_placement_for finds no other placement
   dt::PlacementResult plan_placement_for(const std::string& id,
                                          const std::vector<model::Vector3>& avoid, std::size_t,
@@ -159,6 +165,13 @@ class FakeGraspMotion final : public dt::GraspMotionService {
         p.detail = "face 2 down";
         return p;
       }
+    }
+    if (grasp_goal_blocked > 0) {
+      --grasp_goal_blocked;
+      p.status = dt::ServiceStatus::kUnreachable;
+      p.detail = "no grasp of stone '" + req.stone_id + "' is collision-free at the place pose";
+      p.goal_blocked = true;
+      return p;
     }
     p.status = dt::ServiceStatus::kOk;
     p.open_m = 1.0;
@@ -264,6 +277,8 @@ class FakeGraspMotion final : public dt::GraspMotionService {
   /// site x axis per rad of slew from the start.
   double place_tilt_per_rad{0.0};
   int place_unreachable{0};  ///< the next this many plan_motion(kPlace) find no motion
+  /// The next this many plan_grasp find no grasp at the placement (GraspPlan::goal_blocked).
+  int grasp_goal_blocked{0};
   bool place_goal_blocked{false};  ///< ... because the set-down at the placement is blocked
   /// The grasp approach's transit (tasks::Trajectory::contact_free_until_s; unset: none).
   std::optional<double> approach_contact_free_until_s;

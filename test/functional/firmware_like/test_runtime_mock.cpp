@@ -566,6 +566,37 @@ TEST(RuntimeMock, APlaceWhoseSetDownIsBlockedAtItsTargetIsPlannedElsewhereAfterT
   EXPECT_EQ(rig.runtime->stats().placements_replanned, 1U);
 }
 
+TEST(RuntimeMock, AGraspBlockedAtItsPlacementPlansAgainWithoutItAndDoesNotStop) {
+  // No grasp of s1 works at its chosen placement (GraspPlan::goal_blocked): Select plans again,
+  // asked to avoid that placement for s1, and the build goes on with no safe stop.
+  Rig rig(1);
+  rig.gm.grasp_goal_blocked = 1;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_EQ(rig.count_log("grasp_blocked_at_placement"), 1U);
+  EXPECT_EQ(rig.runtime->stats().alerts, 0U) << "no safe stop, no alert";
+  std::lock_guard l(rig.world.m);
+  ASSERT_EQ(rig.world.last_plan_avoid.count("s1"), 1U);
+  EXPECT_EQ(rig.world.last_plan_avoid.at("s1").size(), 1U);
+  // The blocked one, the one placed, and the last (nothing left).
+  EXPECT_EQ(std::count(rig.world.calls.begin(), rig.world.calls.end(), "plan"), 3);
+}
+
+TEST(RuntimeMock, AStoneWhoseGraspIsBlockedAtThreePlacementsIsLeftOut) {
+  // Blocked at three placements in a row: s1 is left out, and with nothing else to place the
+  // build ends ("inventory used").
+  Rig rig(1);
+  rig.gm.grasp_goal_blocked = 3;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 0U);
+  EXPECT_EQ(rig.count_log("grasp_blocked_at_placement"), 3U);
+  EXPECT_EQ(rig.runtime->stats().alerts, 0U);
+  std::lock_guard l(rig.world.m);
+  EXPECT_EQ(rig.world.excluded.count("s1"), 1U);
+}
+
 TEST(RuntimeMock, AHeldStoneWithNoOtherPlacementIsSetAsideWhereItWasPickedUpAndLeftOut) {
   // The set-down meets an obstacle 0.24 m above the release pose; after the reset the planner
   // finds no other placement for the held stone. No second safe stop: SetAside carries it back

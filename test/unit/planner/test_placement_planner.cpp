@@ -187,6 +187,34 @@ TEST(PlacementPlanner, APlaceThatFailedOnTheMachineIsNotProposedAgain) {
             settings.avoid_radius_m);
 }
 
+TEST(PlacementPlanner, APlaceThatFailedForOneStoneIsAvoidedForThatStoneOnly) {
+  // No grasp of the chosen stone worked at its placement: planned again, that stone is not
+  // proposed there, while the other stone still may be.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(2);
+  PlannerSettings settings;
+  settings.threads = 2;
+  const PlacementPlanner planner(wall, terrain, settings);
+  const std::vector<std::size_t> both = {0, 1};
+  const auto first = planner.plan(inventory.attributes, both, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  const std::size_t stone = first.ranked.front().stone_index;
+  const Vector3 failed = first.ranked.front().site_T_stone.translation();
+  const std::vector<StoneAvoid> avoid = {{stone, failed}};
+  const auto again = planner.plan(inventory.attributes, both, {}, {}, avoid);
+  EXPECT_GT(again.rejections.count("avoided") ? again.rejections.at("avoided") : 0U, 0U);
+  ASSERT_EQ(again.status, PlanStatus::kPlaced) << again.reason;
+  for (const auto& p : again.ranked)
+    if (p.stone_index == stone) {
+      EXPECT_GE((p.site_T_stone.translation() - failed).norm(), settings.avoid_radius_m - 0.1)
+          << "ICP may move a pose a little after the check";
+    }
+  const auto& best = again.ranked.front();
+  EXPECT_TRUE(best.stone_index != stone ||
+              (best.site_T_stone.translation() - failed).norm() >= settings.avoid_radius_m);
+}
+
 TEST(PlacementPlanner, CoursePosesLayABlockFlatWithItsFaceOnTheTargetFace) {
   // Course poses only (no descriptor matches): a 0.8 x 0.45 x 0.3 block on empty ground.
   OneBoxOnTheWall box("block", 0.8, 0.45, 0.3);

@@ -156,6 +156,9 @@ struct RuntimeConfig {
   /// ground, is a little off its model); farther up it is an obstacle: the work fails
   /// (SafeStop).
   double grasp_contact_early_m{0.2};
+  /// A stone whose grasp was found blocked at this many of its placements (GraspPlan::
+  /// goal_blocked; each is avoided for it when Select plans again) is left out of the build.
+  std::size_t blocked_placements_max{3};
   /// Reads DrystoneDeadmanTimeMs and ARM_CMD_1's GenMsgCycleTime; throws hal::DbcError.
   static RuntimeConfig from_dbc(const hal::Dbc& dbc);
 };
@@ -313,8 +316,9 @@ class Runtime {
     bool reconstructed{false};
   };
   std::optional<DigitizeHeld> digitize_held_;
-  /// Per stone, the targets (site frame, m) where its place met an obstacle; and the held stone
-  /// whose next Place re-plans its placement (plan_placement_for, avoiding those).
+  /// Per stone, the targets (site frame, m) where its place met an obstacle or no grasp of it
+  /// worked (Select's plans avoid them for it); and the held stone whose next Place re-plans its
+  /// placement (plan_placement_for, avoiding those).
   std::map<std::string, std::vector<model::Vector3>> failed_targets_;
   std::optional<std::string> replan_held_;
   /// The way back from a contact stop with the stone held (MotionRequest::back_out), until the

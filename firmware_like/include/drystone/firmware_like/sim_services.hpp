@@ -355,6 +355,7 @@ class SimWorldService final : public tasks::WorldService {
   tasks::ServiceStatus locate_digitized(const std::string& stone_id,
                                         const tasks::CancellationToken& cancel) override;
   tasks::PlacementResult plan_placement(std::size_t top_k,
+                                        const tasks::AvoidByStone& avoid_for_stone,
                                         const tasks::CancellationToken& cancel) override;
   tasks::PlacementResult plan_placement_for(const std::string& stone_id,
                                             const std::vector<model::Vector3>& avoid_m,
@@ -414,10 +415,11 @@ class SimWorldService final : public tasks::WorldService {
   /// The survey's cluster of each stone it detected (simulator index), site frame, with the
   /// points around it that lie on no detection (the ground), for the ICP's own ground fit.
   /// plan_placement and plan_placement_for: `only` empty plans among every stone not placed or
-  /// excluded, else that stone alone.
+  /// excluded, else that stone alone; `avoid_for_stone`: targets avoided for one stone each.
   tasks::PlacementResult plan_among(const std::string& only,
                                     const std::vector<model::Vector3>& avoid_m, std::size_t top_k,
-                                    const tasks::CancellationToken& cancel);
+                                    const tasks::CancellationToken& cancel,
+                                    const tasks::AvoidByStone& avoid_for_stone = {});
   struct SurveyedStone {
     model::PointCloud cluster;  ///< the detection's own points
     model::PointCloud points;
@@ -646,6 +648,9 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
     model::Transform site_T_stone_picked{model::Transform::Identity()};
     /// The placement `trajectory` sets the stone down at (model frame).
     model::Transform site_T_stone_goal{model::Transform::Identity()};
+    /// The held stone's pose in the grapple as planned, before a grasp that closed short of the
+    /// pick pose moved it (MotionRequest::grasp_closed_at).
+    std::optional<model::Transform> grasp_as_planned;
   };
   tasks::MotionPlan scan_sweep(const tasks::MotionRequest& request) const;
   tasks::MotionPlan survey_sweep(const tasks::MotionRequest& request) const;

@@ -33,7 +33,8 @@ enum class EventKind : std::uint8_t {
   kDigitizeDone,    ///< one stone digitized; `index` = stones still to digitize
   kPlanReady,       ///< `solutions` = the top-k placements, best first (non-empty)
   kNoSolution,      ///< nothing fits; `detail` says why (planner status and reason). In Place:
-                    ///< no other placement for the held stone after its place failed
+                    ///< no other placement for the held stone after its place failed. In
+                    ///< Grasp: no grasp of the stone works at its chosen placement
   kInventoryEmpty,  ///< no stone left to place
   kGraspDone,       ///< stone gripped
   kFlipRequired,    ///< the solution cannot be grasped as the stone lies; `detail` = face down

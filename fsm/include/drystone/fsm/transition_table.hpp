@@ -57,7 +57,7 @@ inline constexpr Gate kNow = Gate::kImmediate;
 inline constexpr Gate kStep = Gate::kStep;
 
 // clang-format off
-inline constexpr std::array<Transition, 41> kTransitions = {{
+inline constexpr std::array<Transition, 42> kTransitions = {{
 //  from                  event               guard                   to                    gate   internal reason
   {S::kIdle,              E::kStart,          G::kAlways,             S::kOperational,      kNow,  false, "operator start"},
   {S::kSurvey,            E::kSurveyDone,     G::kStonesFound,        S::kDigitize,         kStep, false, "site scanned, stones detected"},
@@ -70,6 +70,7 @@ inline constexpr std::array<Transition, 41> kTransitions = {{
   {S::kSelect,            E::kInventoryEmpty, G::kAlways,             S::kDone,             kStep, false, "inventory used"},
   {S::kGrasp,             E::kGraspDone,      G::kAlways,             S::kLift,             kStep, false, "stone gripped"},
   {S::kGrasp,             E::kFlipRequired,   G::kAlways,             S::kAlertForFlip,     kNow,  false, "stone must be turned over"},
+  {S::kGrasp,             E::kNoSolution,     G::kAlways,             S::kSelect,           kStep, false, "no grasp at the placement: plan again without it"},
   {S::kLift,              E::kLiftDone,       G::kAlways,             S::kPlace,            kStep, false, "stone lifted and re-localised in the grapple"},
   {S::kPlace,             E::kPlaceDone,      G::kAlways,             S::kRelocalize,       kStep, false, "stone released at its place"},
   {S::kRelocalize,        E::kRelocalizeDone, G::kAlways,             S::kSelect,           kStep, false, "as-built model updated"},

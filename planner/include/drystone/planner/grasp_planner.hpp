@@ -108,6 +108,9 @@ struct GraspResult {
   std::string message;
   std::vector<Grasp> grasps;  ///< ranked, best first (kOk)
   std::optional<FlipAdvice> flip;
+  /// kUnreachable: no hypothesis works at the place pose (tilt, collision or reach there), so
+  /// the placement, not the way the stone lies, is what fails.
+  bool place_blocked{false};
   std::size_t hypotheses{0};
   std::map<std::string, std::size_t> rejections;
 };

@@ -277,6 +277,14 @@ struct Placement {
   CandidateMetrics metrics;
 };
 
+/// A place that failed on the machine for one stone only (no grasp of it works there): that
+/// stone is not proposed within avoid_radius_m of `position` (site frame, m) again; other
+/// stones may be.
+struct StoneAvoid {
+  std::size_t stone{0};  ///< index into the attributes
+  model::Vector3 position{model::Vector3::Zero()};
+};
+
 struct PlanResult {
   PlanStatus status{PlanStatus::kNoCandidate};
   std::vector<Placement> ranked;  ///< best first; empty unless kPlaced
@@ -318,10 +326,12 @@ class PlacementPlanner {
   /// Plans the next stone among `available` (indices into `attributes`) given the as-built wall.
   /// `avoid_positions` (site frame, m): places already tried that failed on the machine (a held
   /// stone met an obstacle there); no pose within avoid_radius_m of one is proposed again.
+  /// `avoid_for_stone`: the same for one stone each.
   PlanResult plan(const std::vector<StoneAttributes>& attributes,
                   std::span<const std::size_t> available,
                   std::span<const physics::PlacedStone> placed,
-                  std::span<const model::Vector3> avoid_positions = {}) const;
+                  std::span<const model::Vector3> avoid_positions = {},
+                  std::span<const StoneAvoid> avoid_for_stone = {}) const;
 
   /// Runs the stability and fit heuristics and the scoring on a pose exactly as given (no
   /// adjustment, ICP or physics), against the rim point on the nearer face at the stone's
@@ -352,6 +362,7 @@ class PlacementPlanner {
                           std::span<const std::size_t> available,
                           std::span<const physics::PlacedStone> placed,
                           std::span<const model::Vector3> avoid_positions,
+                          std::span<const StoneAvoid> avoid_for_stone,
                           std::optional<PhysicsBaseline>& baseline) const;
 
   const WallGeometry& wall_;

@@ -12,6 +12,7 @@
 /// exception is caught at the task boundary and reported as a failed task).
 /// Frames: site (ENU); units SI; joint vectors in model::JointId order.
 
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -126,6 +127,9 @@ struct SurveyResult {
   std::string detail;
 };
 
+/// Per stone id, placements that failed for it (site frame, m).
+using AvoidByStone = std::map<std::string, std::vector<model::Vector3>>;
+
 /// World-model work: perception and the placement planner.
 class WorldService {
  public:
@@ -146,8 +150,11 @@ class WorldService {
   /// on the returns of the retreat, else a scan from here). kNotFound: left out of the build.
   virtual ServiceStatus locate_digitized(const std::string& stone_id,
                                          const CancellationToken& cancel) = 0;
-  /// Plans the next placement (top_k best solutions), leaving out excluded stones.
-  virtual PlacementResult plan_placement(std::size_t top_k, const CancellationToken& cancel) = 0;
+  /// Plans the next placement (top_k best solutions), leaving out excluded stones. No stone is
+  /// proposed within the planner's avoid radius of the targets `avoid_for_stone` lists for it
+  /// (site frame, m; placements where no grasp of it worked).
+  virtual PlacementResult plan_placement(std::size_t top_k, const AvoidByStone& avoid_for_stone,
+                                         const CancellationToken& cancel) = 0;
   /// Plans a new placement for one stone only, the one in the grapple, after its place failed
   /// on the machine: no solution within the planner's avoid radius of any of `avoid_m` (site
   /// frame, m; the targets that failed) is proposed. Same statuses as plan_placement.
@@ -190,6 +197,10 @@ struct GraspPlan {
   /// at least open_m); 0: open_m.
   double release_open_m{0.0};
   double close_pressure_pa{25e6};
+  /// kUnreachable: no grasp of the stone works at the placement (collision, tilt or reach
+  /// there), however the stone lies. The runtime plans again without that placement for this
+  /// stone rather than stop.
+  bool goal_blocked{false};
 };
 
 /// kScanSweep: before the turned stone is found again (RelocalizeFlipped), or a digitized one
