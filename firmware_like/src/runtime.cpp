@@ -959,16 +959,8 @@ void Runtime::advance_job(hal::Time now) {
         // Descend until contact: the stone has met its support. Stop the arm where it is and
         // let go there, rather than force the held stone on to the planned pose (a kinematically
         // held stone pushed a wall stone 4.4 cm aside that way in the simulated 12-stone run).
-        // The height above the release pose where the arm is (the measured joints on the
-        // planned path); without the motion service's distances, from the time into the guarded
-        // part (overstated early in a trapezoidal descent).
-        const double from = *t.guarded_from_s;
-        const double progress = t.duration_s() > from
-                                    ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0)
-                                    : 1.0;
-        const std::optional<double> measured =
-            joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
-        const double remaining_m = measured ? *measured : (1.0 - progress) * t.guarded_length_m;
+        bool measured = false;
+        const double remaining_m = guarded_remaining_m(ts, measured);
         const double change_N = (guard_load(now) - *follow_->guarded_tare_N).norm();
         log_.write(now, "runtime",
                    "\"event\":\"set_down_contact\",\"stone\":" + json_string(j.stone) +
@@ -995,13 +987,8 @@ void Runtime::advance_job(hal::Time now) {
         // not quite where its model has it (a survey hull is one side seen, extruded to the
         // ground). Streamed on, they shove it along; stopped near the grasp pose, they close
         // there and the Lift measures the grasp they got.
-        const std::optional<double> measured =
-            joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
-        const double from = *t.guarded_from_s;
-        const double progress = t.duration_s() > from
-                                    ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0)
-                                    : 1.0;
-        const double remaining_m = measured ? *measured : (1.0 - progress) * t.guarded_length_m;
+        bool measured = false;
+        const double remaining_m = guarded_remaining_m(ts, measured);
         const double change_N =
             load_change(guard_load(now), *follow_->guarded_tare_N, Eigen::Vector3d::Zero());
         log_.write(now, "runtime",
@@ -1161,6 +1148,20 @@ bool contact_seen(const Eigen::Vector3d& load, std::optional<Eigen::Vector3d>& t
   return seen >= rule.cycles || change > std::max(limit, rule.hard_N);
 }
 }  // namespace
+
+double Runtime::guarded_remaining_m(double ts, bool& from_joints) const {
+  // The measured joints on the planned path; without the motion service's distances, from the
+  // time into the guarded part (overstated early in a trapezoidal descent).
+  const tasks::Trajectory& t = follow_->trajectory;
+  const std::optional<double> measured =
+      joints_.valid ? t.guarded_remaining_at(joints_.position) : std::nullopt;
+  from_joints = measured.has_value();
+  if (measured) return *measured;
+  const double from = t.guarded_from_s.value_or(0.0);
+  const double progress =
+      t.duration_s() > from ? std::clamp((ts - from) / (t.duration_s() - from), 0.0, 1.0) : 1.0;
+  return (1.0 - progress) * t.guarded_length_m;
+}
 
 bool Runtime::grasp_descent_contact(hal::Time now) {
   Follow& f = *follow_;

@@ -261,6 +261,9 @@ class Runtime {
   /// A grasp's guarded descent around the stone: true once a contact stops it (see
   /// RuntimeConfig::grasp_contact_early_m).
   bool grasp_descent_contact(hal::Time now);
+  /// How far the followed motion's guarded part still has to go where the arm is, m, at `ts`
+  /// s into the motion; `from_joints` says whether the measured joints gave it (else the time).
+  double guarded_remaining_m(double ts, bool& from_joints) const;
   /// The wrist force reading the guards compare (see carry_contact).
   Eigen::Vector3d guard_load(hal::Time now) const;
   /// A build Place that met an obstacle with the stone held (on the carry, or the set-down far
