@@ -2274,12 +2274,38 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
     turn.clear();
     const auto r = planner::plan_joint_motion(
         *scene, {request.start, to, context, settings_.budget, "scan_sweep"}, settings_.motion);
-    if (r.status != planner::MotionStatus::kExact) {
-      out.detail = fmt::format("no cabin turn to {:.2f} rad ({}; {}: {})", to[slew], message,
-                               planner::to_string(r.status), r.message);
-      return out;
+    if (r.status == planner::MotionStatus::kExact) {
+      turn = r.segments;
+    } else {
+      // The open jaws (as they measure, often wider than at the pick) swing into a stone beside
+      // them: straight up first, as the rescan sweep does, then the turn from there (the fan is
+      // the cabin's; the arm's height does not move it). A 40-stone run lost two turned stones
+      // that were scanned from where the machine stood instead.
+      std::string why;
+      auto up = settings_.escape_lift_m > 0.0
+                    ? lift_straight_up(*scene, request.start, context, "scan_sweep", 0.3, why)
+                    : std::nullopt;
+      std::vector<planner::TrajectorySegment> high;
+      if (up) {
+        model::JointVector high_to = up->top;
+        high_to[slew] = to[slew];
+        planner::ArmQuery raised = context;
+        raised.q = up->top;
+        if (planner::make_segments(*scene, {up->top, high_to}, raised, "scan_sweep",
+                                   settings_.motion, high, why)) {
+          turn = std::move(up->segments);
+          for (auto& seg : high) turn.push_back(std::move(seg));
+          spdlog::info("{}: scan sweep after a {:.2f} m lift ({})", request.stone_id, up->lifted_m,
+                       message);
+        }
+      }
+      if (turn.empty()) {
+        out.detail = fmt::format("no cabin turn to {:.2f} rad ({}; {}: {}; lifted first: {})",
+                                 to[slew], message, planner::to_string(r.status), r.message,
+                                 why.empty() ? "no lift" : why);
+        return out;
+      }
     }
-    turn = r.segments;
   }
   const planner::Trajectory plan = chain(std::move(turn));
   std::set<std::string> names;
