@@ -9,11 +9,13 @@
 
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/registration/icp.h>
+#include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <memory>
 #include <tuple>
 
 namespace drystone::perception {
@@ -51,6 +53,50 @@ namespace {
 
 using NormalCloud = pcl::PointCloud<pcl::PointNormal>;
 using Icp = pcl::IterativeClosestPointWithNormals<pcl::PointNormal, pcl::PointNormal, double>;
+
+// PCL's point-to-plane step solves its 6 x 6 normal equations with an inverse: on a view that
+// leaves a direction unconstrained (a box's top and one side: the slide along both) the matrix is
+// singular, the step is NaN, and the next correspondence search aborts in PCL's k-d tree. Here
+// the step is the minimum-norm least-squares solution (eigen-decomposition, directions with a
+// negligible eigenvalue dropped): no motion along what the points do not constrain.
+class PointToPlaneMinimumNorm final
+    : public pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
+                                                                        pcl::PointNormal, double> {
+ public:
+  using Base = pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
+                                                                          pcl::PointNormal, double>;
+  using Base::estimateRigidTransformation;
+
+  void estimateRigidTransformation(const pcl::PointCloud<pcl::PointNormal>& source,
+                                   const pcl::PointCloud<pcl::PointNormal>& target,
+                                   const pcl::Correspondences& correspondences,
+                                   Matrix4& transformation) const override {
+    using Vector6 = Eigen::Matrix<double, 6, 1>;
+    using Matrix6 = Eigen::Matrix<double, 6, 6>;
+    Matrix6 ata = Matrix6::Zero();
+    Vector6 atb = Vector6::Zero();
+    for (const auto& c : correspondences) {
+      const Eigen::Vector3d p = source[c.index_query].getVector3fMap().cast<double>();
+      const Eigen::Vector3d q = target[c.index_match].getVector3fMap().cast<double>();
+      const Eigen::Vector3d n = target[c.index_match].getNormalVector3fMap().cast<double>();
+      if (!p.allFinite() || !q.allFinite() || !n.allFinite()) continue;
+      Vector6 a;
+      a << p.cross(n), n;  // d(residual) / d(alpha, beta, gamma, tx, ty, tz)
+      ata.noalias() += a * a.transpose();
+      atb.noalias() += a * n.dot(q - p);
+    }
+    Vector6 x = Vector6::Zero();
+    const Eigen::SelfAdjointEigenSolver<Matrix6> eigen(ata);
+    const double largest = eigen.eigenvalues().maxCoeff();
+    for (int i = 0; i < 6 && largest > 0.0; ++i) {
+      const double lambda = eigen.eigenvalues()(i);
+      if (lambda <= 1e-10 * largest) continue;
+      const Vector6 v = eigen.eigenvectors().col(i);
+      x += v * (v.dot(atb) / lambda);
+    }
+    constructTransformationMatrix(x(0), x(1), x(2), x(3), x(4), x(5), transformation);
+  }
+};
 
 struct Model {
   NormalCloud::Ptr cloud;  // canonical frame, with face normals
@@ -225,12 +271,17 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior,
     return r;
   }
   Icp icp;
+  icp.setTransformationEstimation(std::make_shared<PointToPlaneMinimumNorm>());
   icp.setInputTarget(m.cloud);
   icp.setTransformationEpsilon(1e-10);
   icp.setEuclideanFitnessEpsilon(1e-12);
 
   std::vector<Fit> fits;
   if (orientation == OrientationPrior::kKnown) {
+    Fit at_prior;
+    at_prior.pose = prior;
+    score(m, scene, p.inlier_distance_m, at_prior);
+    r.prior_fitness = at_prior.fitness;
     Fit f;
     f.pose = run_icp(icp, scene, prior, p.correspondence_schedule_m, p.max_iterations_per_stage);
     if (p.degenerate_min_eigenvalue > 0.0) {

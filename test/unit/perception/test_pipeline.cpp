@@ -164,5 +164,53 @@ TEST(Refinement, AOneSidedViewOfAFlatFaceLeavesItsSlideAndTurnAtThePrior) {
   EXPECT_EQ(plain.degenerate_directions, 0);
 }
 
+// The prior's own fitness comes with the fit: a prior at the truth fits as well as ICP's
+// answer, a prior 6 cm off fits the points clearly worse (what the in-grapple gate compares).
+TEST(Refinement, TheResultCarriesThePriorsOwnFitness) {
+  const model::Stone block =
+      model::make_stone("block", model::box_mesh(model::Vector3(0.2, 0.15, 0.1)));
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.002);
+  model::PointCloud seen;  // the top and one long side
+  for (int i = 0; i < 1000; ++i)
+    seen.push_back(model::Vector3(0.19 * u(rng), 0.14 * u(rng), 0.1 + noise(rng)));
+  for (int i = 0; i < 600; ++i)
+    seen.push_back(model::Vector3(0.19 * u(rng), -0.15 + noise(rng), 0.09 * u(rng)));
+  const auto at_truth =
+      refine_in_cloud(block, model::Transform::Identity(), seen, OrientationPrior::kKnown);
+  ASSERT_TRUE(at_truth.ok()) << at_truth.message;
+  EXPECT_GT(at_truth.prior_fitness, 0.95);
+  EXPECT_NEAR(at_truth.prior_fitness, at_truth.fitness, 0.02);
+
+  model::Transform off = model::Transform::Identity();
+  off.translation() = model::Vector3(0.0, 0.06, 0.0);
+  const auto from_off = refine_in_cloud(block, off, seen, OrientationPrior::kKnown);
+  ASSERT_TRUE(from_off.ok()) << from_off.message;
+  EXPECT_LT(from_off.prior_fitness, 0.8);
+  EXPECT_GT(from_off.fitness, from_off.prior_fitness + 0.1);
+}
+
+// A box's top and one long side constrain everything but the slide along the box: PCL's own
+// point-to-plane step inverted the singular normal equations there (a NaN pose, then an abort in
+// the k-d tree). The slide stays at the prior; the offset across the side is corrected.
+TEST(Refinement, AViewThatLeavesASlideUnconstrainedDoesNotMoveAlongIt) {
+  const model::Stone block =
+      model::make_stone("block", model::box_mesh(model::Vector3(0.2, 0.15, 0.1)));
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  model::PointCloud seen;  // exact points: no noise to regularise the slide
+  for (int i = 0; i < 800; ++i) seen.push_back(model::Vector3(0.15 * u(rng), 0.12 * u(rng), 0.1));
+  for (int i = 0; i < 500; ++i) seen.push_back(model::Vector3(0.15 * u(rng), -0.15, 0.08 * u(rng)));
+  model::Transform prior = model::Transform::Identity();
+  prior.translation() = model::Vector3(0.03, 0.02, 0.0);
+  const auto r = refine_in_cloud(block, prior, seen, OrientationPrior::kKnown);
+  ASSERT_TRUE(r.ok()) << r.message;
+  ASSERT_TRUE(r.pose.matrix().allFinite());
+  EXPECT_NEAR(r.pose.translation().x(), 0.03, 0.003);  // the slide: the prior's
+  EXPECT_NEAR(r.pose.translation().y(), 0.0, 0.003);   // across the side: corrected
+  EXPECT_NEAR(r.pose.translation().z(), 0.0, 0.003);
+}
+
 }  // namespace
 }  // namespace drystone::perception

@@ -50,6 +50,9 @@ struct RefinementResult {
   double fitness{0.0};  ///< share of scene points within inlier_distance_m of the model, [0, 1]
   double rmse_m{0.0};   ///< RMS point-to-model distance of those inliers
   double runner_up_fitness{0.0};  ///< best distinct alternative (multi-start), else 0
+  /// Known orientation: the fitness of the prior itself on the same scene points (before ICP),
+  /// so that a caller can tell a fit that explains the points better from one that only moved.
+  double prior_fitness{0.0};
   std::size_t scene_points{0};    ///< points left after cropping, ground and cluster filtering
   std::size_t starts{0};          ///< ICP starts tried
   /// Known orientation with degenerate_min_eigenvalue > 0: pose directions the observed surface
