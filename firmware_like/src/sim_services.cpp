@@ -1534,6 +1534,7 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
   // fitness 0.976, was accepted once). Rejected: ICP again from starts turned about the grapple
   // axes; then a longer rescan; then the planned grasp is kept (counted as rejected).
   bool seen = false;  // some ICP start converged: the stone is in view
+  double planned_fitness = 0.0;  // the planned grasp's own fitness on the latest cloud
   const auto offset_m = [&](const model::Transform& p) {
     return (p.translation() - prior->translation()).norm();
   };
@@ -1568,6 +1569,7 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
     for (const auto& st : starts) {
       auto f = perception::refine_in_cloud(stone, st, pts, perception::OrientationPrior::kKnown,
                                            in_grapple_params_);
+      if (&st == &starts.front()) planned_fitness = f.prior_fitness;
       if (f.ok()) seen = true;
       const std::string w = why_rejected(f);
       if (!w.empty()) {
@@ -1618,6 +1620,19 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
     }
     r = fit(cloud, true, why);
   }
+  // A fit that puts no more of the points on the model than the planned grasp does is not
+  // evidence that the stone moved in the jaws: keep the planned grasp (see InGrappleGate).
+  bool no_better = false;
+  if (r && r->fitness < planned_fitness + in_grapple_gate_.min_fitness_gain) {
+    spdlog::info(
+        "in-grapple ICP {}: the fit ({:.3f} m / {:.1f} deg from the planned grasp, fitness {:.3f}) "
+        "is no better than the planned grasp (fitness {:.3f}); keeping the planned grasp",
+        stone_id, offset_m(r->pose), rotation_deg(r->pose, *prior), r->fitness, planned_fitness);
+    no_better = true;
+    r->pose = *prior;
+    r->fitness = planned_fitness;
+    r->message = fmt::format("the planned grasp (fitness {:.3f})", planned_fitness);
+  }
   // Error figures against the simulator's truth (read for the report only).
   const auto snap = truth_.snapshot();
   const model::Transform true_grasp =
@@ -1630,6 +1645,7 @@ tasks::ServiceStatus SimWorldService::localize_in_grapple(const std::string& sto
                                          (prior->translation() - true_grasp.translation()).norm());
   figures_.grasp_offset_max_deg =
       std::max(figures_.grasp_offset_max_deg, rotation_deg(*prior, true_grasp));
+  if (no_better) ++figures_.in_grapple_no_better;
   if (r) {
     ++figures_.in_grapple_found;
     figures_.in_grapple_points_min =
@@ -2151,6 +2167,37 @@ std::optional<PlannerGraspMotionService::StraightLift> PlannerGraspMotionService
   return lift;
 }
 
+std::optional<PlannerGraspMotionService::StraightLift> PlannerGraspMotionService::raise_boom(
+    const planner::PlanningScene& scene, const model::JointVector& from,
+    const planner::ArmQuery& context, const std::string& name, double max_rad,
+    std::string& why) const {
+  const std::size_t boom = model::index(model::JointId::kBoom);
+  const model::JointLimit& limit = machine_.joint_limit(model::JointId::kBoom);
+  const auto height = [&](const model::JointVector& q) {
+    return (site_T_base_ * kinematics_.forward(q)).translation().z();
+  };
+  const double z0 = height(from);
+  // Larger raises first: the turn after it wants the grapple clear of the stones around.
+  for (double rad = max_rad; rad > 0.049; rad -= 0.1)
+    for (double sign : {1.0, -1.0}) {
+      model::JointVector top = from;
+      top[boom] = std::clamp(from[boom] + sign * rad, limit.lower, limit.upper);
+      if (height(top) < z0 + 0.05) continue;  // that way lowers the grapple, or the limit is near
+      StraightLift lift;
+      std::string failed;
+      if (!planner::make_segments(scene, {from, top}, context, name, settings_.motion,
+                                  lift.segments, failed)) {
+        why = fmt::format("boom up {:.2f} rad: {}", std::abs(top[boom] - from[boom]), failed);
+        continue;
+      }
+      lift.top = top;
+      lift.lifted_m = height(top) - z0;
+      return lift;
+    }
+  if (why.empty()) why = "the boom cannot raise the grapple from here (limit)";
+  return std::nullopt;
+}
+
 std::size_t PlannerGraspMotionService::retreat_lifts() const {
   return retreat_lifts_;
 }
@@ -2285,6 +2332,13 @@ tasks::MotionPlan PlannerGraspMotionService::scan_sweep(const tasks::MotionReque
       auto up = settings_.escape_lift_m > 0.0
                     ? lift_straight_up(*scene, request.start, context, "scan_sweep", 0.3, why)
                     : std::nullopt;
+      // No straight lift (a 40-stone run's two blocked sweeps both had no continuous IK 3 cm
+      // up): the boom up in joint space; the grapple tilts a little, which a scan does not mind.
+      if (!up && settings_.escape_lift_m > 0.0) {
+        std::string boom_why;
+        up = raise_boom(*scene, request.start, context, "scan_sweep", 0.3, boom_why);
+        why += "; " + boom_why;
+      }
       std::vector<planner::TrajectorySegment> high;
       if (up) {
         model::JointVector high_to = up->top;

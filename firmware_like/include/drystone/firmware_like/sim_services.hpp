@@ -223,9 +223,10 @@ class SimGroundTruth {
 /// the simulator's truth, which only these figures read.
 struct PerceptionFigures {
   std::size_t in_grapple_attempts{0};
-  std::size_t in_grapple_found{0};       ///< ICP converged (or ambiguous) in the grapple cloud
+  std::size_t in_grapple_found{0};  ///< ICP converged (or ambiguous); counts in_grapple_no_better
   std::size_t in_grapple_not_seen{0};    ///< too few points or no fit: the planned grasp is kept
   std::size_t in_grapple_rejected{0};    ///< fits outside InGrappleGate only: planned grasp kept
+  std::size_t in_grapple_no_better{0};   ///< fits no better than the planned grasp: it is kept
   std::size_t in_grapple_retried{0};     ///< first fit rejected: ICP from several starts
   std::size_t in_grapple_rescanned{0};   ///< those rejected too: a longer second scan
   std::size_t in_grapple_points_min{0};  ///< scene points of the smallest successful fit
@@ -331,6 +332,11 @@ struct InGrappleGate {
   double max_offset_m{0.15};
   double max_offset_deg{15.0};
   double min_fitness{0.90};
+  /// A fit must put this much more of the points on the model than the planned grasp does, else
+  /// the planned grasp is kept: ICP minimises distances, not the inlier share, and on a one-sided
+  /// view it slid a stone held within 0.8 deg to 11.4 deg off (fitness 0.900), whose set-down
+  /// then met its support 2 cm early and fell off the wall (a 40-stone run).
+  double min_fitness_gain{0.02};
 };
 
 /// What the last placement plan of a stone looked like (for report.json).
@@ -687,6 +693,13 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
                                                const planner::ArmQuery& context,
                                                const std::string& name, double min_fraction,
                                                std::string& why) const;
+  /// The boom raised in joint space (the other joints held) by up to max_rad, in the direction
+  /// that lifts the grapple, within its limits and collision-free in `context`: where the
+  /// straight lift has no continuous IK (a wrist at its limit). nullopt with `why` when blocked.
+  std::optional<StraightLift> raise_boom(const planner::PlanningScene& scene,
+                                         const model::JointVector& from,
+                                         const planner::ArmQuery& context, const std::string& name,
+                                         double max_rad, std::string& why) const;
   std::optional<planner::PickAndPlaceResult> plan_after_escape(
       const planner::PlanningScene& scene, const std::string& stone_id,
       const model::Transform& goal, const model::JointVector& start,
