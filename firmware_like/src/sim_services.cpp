@@ -1301,6 +1301,43 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
   const auto started = std::chrono::steady_clock::now();
   auto r = perception::refine_in_map(stone, prior, cloud, others,
                                      perception::OrientationPrior::kUnknown, flipped_params_);
+  // Two distinct poses that fit almost equally well (a 40-stone run lost turned stones at fitness
+  // 0.943 vs 0.926) are settled by what the points alone do not say: the rays (a pose they do not
+  // confirm is out) and the side the operator was asked to put down (within 45 deg of straight
+  // down). Taken only when exactly one of the two passes both.
+  bool settled = false;
+  if (r.status == perception::RefinementStatus::kAmbiguous && r.runner_up_fitness > 0.0) {
+    const auto plausible = [&](const model::Transform& pose, std::string& text) {
+      const auto e = perception::view_evidence(stone, pose, scan->site_points, scan->ray_origins,
+                                               view_params_);
+      double down_deg = 0.0;
+      if (request && request->face_down.norm() > 1e-9) {
+        const model::Vector3 d = (pose.linear() * request->face_down.normalized()).normalized();
+        down_deg = std::acos(std::clamp(-d.z(), -1.0, 1.0)) * 180.0 / M_PI;
+      }
+      text = fmt::format("rays {} ({} on it, {} through), the side asked for {:.0f} deg from down",
+                         perception::to_string(e.verdict), e.rays_on_surface, e.rays_through,
+                         down_deg);
+      return rays_confirm(e) && down_deg <= 45.0;
+    };
+    std::string best_text, other_text;
+    const bool best_ok = plausible(r.pose, best_text);
+    const bool other_ok = plausible(r.runner_up_pose, other_text);
+    spdlog::info(
+        "relocalize_stone {}: ambiguous fit (fitness {:.3f} vs {:.3f}): best: {}; other: "
+        "{}{}",
+        stone_id, r.fitness, r.runner_up_fitness, best_text, other_text,
+        best_ok != other_ok ? (best_ok ? "; the best is taken" : "; the other is taken")
+                            : "; neither is taken");
+    if (best_ok != other_ok) {
+      if (other_ok) {
+        std::swap(r.pose, r.runner_up_pose);
+        std::swap(r.fitness, r.runner_up_fitness);
+      }
+      r.status = perception::RefinementStatus::kConverged;
+      settled = true;
+    }
+  }
   double offset_m = (r.pose.translation() - prior.translation()).head<2>().norm();
   std::string why;
   if (r.status != perception::RefinementStatus::kConverged)
@@ -1346,6 +1383,7 @@ tasks::ServiceStatus SimWorldService::relocalize_stone(const std::string& stone_
     if (from_sweep) ++figures_.flipped_from_sweep;
     if (wide_search) ++figures_.flipped_wide_searched;
     if (wide_search && why.empty()) ++figures_.flipped_wide_found;
+    if (settled && why.empty()) ++figures_.flipped_ambiguity_settled;
     figures_.flipped_starts = r.starts;
     figures_.flipped_icp_s_max = std::max(figures_.flipped_icp_s_max, icp_s);
     if (why.empty()) {

@@ -343,8 +343,10 @@ RefinementResult register_stone(const Model& m, const model::Transform& prior,
   r.fitness = best.fitness;
   r.rmse_m = best.rmse;
   for (std::size_t i = 1; i < fits.size(); ++i)
-    if (distinct(fits[i].pose, best.pose, p))
-      r.runner_up_fitness = std::max(r.runner_up_fitness, fits[i].fitness);
+    if (distinct(fits[i].pose, best.pose, p) && fits[i].fitness > r.runner_up_fitness) {
+      r.runner_up_fitness = fits[i].fitness;
+      r.runner_up_pose = fits[i].pose;
+    }
   char buf[160];
   if (best.fitness < p.min_fitness) {
     r.status = RefinementStatus::kNotFound;

@@ -212,5 +212,26 @@ TEST(Refinement, AViewThatLeavesASlideUnconstrainedDoesNotMoveAlongIt) {
   EXPECT_NEAR(r.pose.translation().z(), 0.0, 0.003);
 }
 
+// A box seen from above fits as well turned end for end: the orientation-free search says
+// kAmbiguous and hands back the distinct runner-up pose with it (relocalize_stone settles it with
+// the rays and the side asked to be down).
+TEST(Refinement, AnAmbiguousFitCarriesTheRunnerUpPose) {
+  const model::Stone block =
+      model::make_stone("block", model::box_mesh(model::Vector3(0.3, 0.2, 0.12)));
+  std::mt19937_64 rng(13);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  model::PointCloud top;
+  for (int i = 0; i < 1500; ++i) top.push_back(model::Vector3(0.28 * u(rng), 0.18 * u(rng), 0.12));
+  const auto r =
+      refine_in_cloud(block, model::Transform::Identity(), top, OrientationPrior::kUnknown);
+  ASSERT_EQ(r.status, RefinementStatus::kAmbiguous) << r.message;
+  EXPECT_GT(r.runner_up_fitness, r.fitness - 0.03);
+  const double apart_deg =
+      Eigen::AngleAxisd(r.pose.linear().transpose() * r.runner_up_pose.linear()).angle() * 180.0 /
+      M_PI;
+  EXPECT_GT(apart_deg, 10.0);
+  EXPECT_TRUE(r.runner_up_pose.matrix().allFinite());
+}
+
 }  // namespace
 }  // namespace drystone::perception

@@ -260,6 +260,7 @@ struct PerceptionFigures {
   std::size_t flipped_from_sweep{0};  ///< attempts on a scan sweep's returns (else a fixed scan)
   std::size_t flipped_wide_searched{0};  ///< not found where it lay: searched among the detections
   std::size_t flipped_wide_found{0};     ///< ... and found there (counted in flipped_found too)
+  std::size_t flipped_ambiguity_settled{0};  ///< ambiguous fits settled by the rays and the side
   std::size_t flipped_starts{0};         ///< ICP starts of the last attempt
   std::size_t flip_neighbours_refined{0};  ///< loose stones refined after a turn near them
   std::size_t flip_neighbours_moved{0};    ///< ... found moved (>= 1 cm or 1 deg), rays agreeing

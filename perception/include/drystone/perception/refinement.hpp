@@ -50,6 +50,9 @@ struct RefinementResult {
   double fitness{0.0};  ///< share of scene points within inlier_distance_m of the model, [0, 1]
   double rmse_m{0.0};   ///< RMS point-to-model distance of those inliers
   double runner_up_fitness{0.0};  ///< best distinct alternative (multi-start), else 0
+  /// That alternative's pose (meaningful when runner_up_fitness > 0): a caller with other
+  /// evidence (the rays, the side asked to be down) can settle a kAmbiguous result.
+  model::Transform runner_up_pose{model::Transform::Identity()};
   /// Known orientation: the fitness of the prior itself on the same scene points (before ICP),
   /// so that a caller can tell a fit that explains the points better from one that only moved.
   double prior_fitness{0.0};
