@@ -977,8 +977,9 @@ void Runtime::advance_job(hal::Time now) {
           return;
         }
         ++stats_.set_down_contacts;
-        console("set-down of " + j.stone + ": contact " + fixed(remaining_m, 3) +
-                " m above the release pose (wrist force changed by " + fixed(change_N, 0) +
+        console("set-down of " + j.stone + ": contact " + fixed(std::abs(remaining_m), 3) +
+                (remaining_m >= 0.0 ? " m above" : " m below") +
+                " the release pose (wrist force changed by " + fixed(change_N, 0) +
                 " N); releasing there");
         follow_.reset();
         stopping_ = true;  // ramp to a stop and hold: no further push on the support

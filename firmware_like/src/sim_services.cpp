@@ -1758,7 +1758,8 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
     if (seg.name == "escape") escaped = true;
     if (seg.name == "descend" && !escaped && !out.contact_free_until_s)
       out.contact_free_until_s = out.points.empty() ? 0.0 : t_out;
-    if (seg.name == "set_down" || seg.name == "descend") {
+    const bool overtravel = seg.name == "set_down_overtravel";
+    if (seg.name == "set_down" || seg.name == "descend" || overtravel) {
       // The set-down is a guarded move: the runtime ends it at the first contact. So is the
       // grasp's descent around the stone: a stone planned on its survey hull (one side seen,
       // extruded to the ground) was pushed up to 16 cm at 0.8 MN by jaws streamed on to the pick
@@ -1793,11 +1794,17 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
         dt = needed;
         ++retimed_intervals_;
       }
+      if (overtravel)  // slow: the first contact stops it within a few millimetres
+        dt = std::max(
+            dt, (kinematics_.forward(q).translation() - kinematics_.forward(prev).translation())
+                        .norm() /
+                    settings_.set_down_overtravel_speed_m_s);
       t_out += dt;
       out.points.push_back({t_out, q});
     }
     if (seg.name == "set_down" || seg.name == "descend") guarded_end = out.points.size() - 1;
   }
+  const std::size_t guarded_last = out.points.empty() ? 0 : out.points.size() - 1;
   // The grapple's orientation along the path: the runtime reads the wrist force in the site
   // frame with it (the carry tilts and turns the grapple; the stone's weight does not change).
   out.site_R_grapple.reserve(out.points.size());
@@ -1814,6 +1821,11 @@ tasks::Trajectory PlannerGraspMotionService::extract(const planner::Trajectory& 
       if (out.points[k].t_s >= *out.guarded_from_s - 1e-9)
         out.guarded_remaining_m[k] =
             (kinematics_.forward(out.points[k].position).translation() - release).norm();
+    // The set-down's overtravel below the release pose (it ends the trajectory): negative.
+    if (names.count("set_down_overtravel"))
+      for (std::size_t k = *guarded_end + 1; k <= guarded_last; ++k)
+        out.guarded_remaining_m[k] =
+            -(kinematics_.forward(out.points[k].position).translation() - release).norm();
   }
   if (worst > 0.0)
     spdlog::warn(
@@ -2203,6 +2215,37 @@ std::optional<PlannerGraspMotionService::StraightLift> PlannerGraspMotionService
   lift.lifted_m =
       (site_T_base_ * kinematics_.forward(lift.top)).translation().z() - at.translation().z();
   return lift;
+}
+
+void PlannerGraspMotionService::add_set_down_overtravel(
+    const model::Transform& base_T_site, const planner::ArmQuery& carry,
+    const model::JointVector& at_release, const model::Transform& release,
+    std::vector<planner::TrajectorySegment>& segments) const {
+  if (settings_.set_down_overtravel_m <= 0.0) return;
+  // The arm alone (no held stone, no margin) against the terrain: the held stone meeting its
+  // support, or the jaws a neighbour, is the contact the guard ends it at.
+  const auto ground = make_scene(std::nullopt, /*with_stones=*/false);
+  planner::ArmQuery arm = carry;
+  arm.carried.reset();
+  arm.as_points.reset();
+  arm.site_T_as_points.reset();
+  arm.margin = 0.0;
+  model::Transform deeper = release;
+  deeper.translation().z() -= settings_.set_down_overtravel_m;
+  std::string why;
+  const auto line =
+      ik_line(*ground, kinematics_, base_T_site, arm, at_release, release, deeper, 0.2, why);
+  std::vector<planner::TrajectorySegment> below;
+  if (line.size() < 2 ||
+      !line_segments(*ground, line, arm, "set_down_overtravel", settings_.motion, below, why)) {
+    spdlog::debug("set-down: no overtravel below the release pose ({})", why);
+    return;
+  }
+  // Valid in the carry's context for everything that reads it (the held stone in the jaws).
+  for (auto& seg : below) {
+    seg.context = carry;
+    segments.push_back(std::move(seg));
+  }
 }
 
 std::optional<PlannerGraspMotionService::StraightLift> PlannerGraspMotionService::raise_boom(
@@ -2987,6 +3030,8 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
           if (!line_segments(*scene, down, carry, "set_down", settings_.motion, place_segs,
                              message))
             place_segs.clear();
+          else
+            add_set_down_overtravel(base_T_site, carry, down.back(), place, place_segs);
         } else {
           message = std::string("carry: ") + planner::to_string(to_hover.status) + ": " +
                     to_hover.message;
@@ -3098,7 +3143,12 @@ tasks::MotionPlan PlannerGraspMotionService::plan_motion(const tasks::MotionRequ
       model::Transform away = from;
       away.translation() -= settings_.motion.retreat_m * from.linear().col(2);
       std::string why, message;
-      const planner::ArmQuery released = segs.front().context;
+      planner::ArmQuery released = segs.front().context;
+      // The stone lies where the jaws let it go, not at its target: higher after an early
+      // contact, lower after the overtravel.
+      const auto measured = truth_.measured_grasp(request.stone_id);
+      const auto held = measured ? measured : truth_.planned_grasp(request.stone_id);
+      if (held && released.as_points) released.site_T_as_points = from * *held;
       const auto line =
           ik_line(*scene, kinematics_, base_T_site, released, request.start, from, away, 0.4, why);
       std::vector<planner::TrajectorySegment> from_here;

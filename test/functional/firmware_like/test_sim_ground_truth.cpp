@@ -50,6 +50,15 @@ model::Transform lying_on(const model::Stone& stone, const model::Heightfield& t
   return pose(x, y, terrain.height_at(x, y) - bottom + 0.005, 0.0);
 }
 
+// The joints where a place's set-down reaches its release pose: the end of the trajectory but
+// for the guarded overtravel below it (GraspMotionSettings::set_down_overtravel_m, marked by
+// negative guarded_remaining_m).
+model::JointVector release_joints(const drystone::tasks::Trajectory& t) {
+  std::size_t k = t.points.size() - 1;
+  while (k > 0 && k < t.guarded_remaining_m.size() && t.guarded_remaining_m[k] < 0.0) --k;
+  return t.points[k].position;
+}
+
 // Plans the stone's pick (for a placement at `goal`, or a put-back without one) from the default
 // start and the lift after it; the lift's end is where a place starts. nullopt, with the failure
 // reported, when either is not planned.
@@ -367,8 +376,8 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
     raise_m = service.raised_release_max_m();
     released_at = model::Vector3::Constant(std::nan(""));
     if (placed.status == drystone::tasks::ServiceStatus::kOk && !placed.trajectory.points.empty())
-      released_at = (site_T_base * kinematics.forward(placed.trajectory.points.back().position))
-                        .translation();
+      released_at =
+          (site_T_base * kinematics.forward(release_joints(placed.trajectory))).translation();
   };
   std::size_t raised = 0;
   double raise_m = 0.0;
@@ -417,7 +426,7 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
     ASSERT_EQ(motion.status, drystone::tasks::ServiceStatus::kOk) << what << ": " << motion.detail;
     ASSERT_FALSE(motion.trajectory.points.empty()) << what;
     const model::Vector3 released =
-        (site_T_base * kinematics.forward(motion.trajectory.points.back().position)).translation();
+        (site_T_base * kinematics.forward(release_joints(motion.trajectory))).translation();
     const model::Vector3 aimed = (goal * held->inverse(Eigen::Isometry)).translation();
     EXPECT_NEAR(released.x(), aimed.x(), 0.01) << what;
     EXPECT_NEAR(released.y(), aimed.y(), 0.01) << what;
@@ -450,6 +459,60 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   aside.stone_id = a.id;
   aside.start = lifted->trajectory.points.back().position;
   expect_released_above(service.plan_motion(aside, cancel), lying, "set-aside");
+}
+
+// Descend until contact: a place's guarded set-down goes on past its release pose, straight
+// down, set_down_overtravel_m at most and no faster than set_down_overtravel_speed_m_s, with the
+// distance below the release pose as negative guarded_remaining_m (the runtime releases at the
+// first contact there too). With set_down_overtravel_m 0 the set-down ends at the release pose.
+TEST(PlannerGraspMotionService, TheSetDownGoesOnSlowlyBelowTheReleasePoseUntilContact) {
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const model::Stone a = generated_stone();
+  const model::Transform lying = lying_on(a, terrain, 4.5, -1.5);
+  const model::Transform goal = lying_on(a, terrain, 4.0, -0.8);
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  for (const double overtravel_m : {0.05, 0.0}) {
+    SCOPED_TRACE(overtravel_m);
+    dfl::SimGroundTruth truth({a});
+    dfl::SimGroundTruth::Snapshot snap;
+    snap.site_T_stone = {lying};
+    truth.publish(snap);
+    dfl::GraspMotionSettings settings;
+    settings.set_down_overtravel_m = overtravel_m;
+    dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
+    drystone::tasks::CancellationToken cancel;
+    const auto lifted = pick_and_lift(service, a, machine, goal);
+    ASSERT_TRUE(lifted.has_value());
+    drystone::tasks::MotionRequest place;
+    place.goal = drystone::tasks::MotionGoal::kPlace;
+    place.stone_id = a.id;
+    place.start = lifted->trajectory.points.back().position;
+    const auto placed = service.plan_motion(place, cancel);
+    ASSERT_EQ(placed.status, drystone::tasks::ServiceStatus::kOk) << placed.detail;
+    const auto& t = placed.trajectory;
+    ASSERT_EQ(t.guarded_remaining_m.size(), t.points.size());
+    const auto at = [&](const model::JointVector& q) {
+      return (site_T_base * kinematics.forward(q)).translation();
+    };
+    const model::Vector3 release = at(release_joints(t));
+    const model::Vector3 end = at(t.points.back().position);
+    if (overtravel_m == 0.0) {
+      EXPECT_LT((end - release).norm(), 1e-9);
+      continue;
+    }
+    EXPECT_NEAR(end.x(), release.x(), 0.005);
+    EXPECT_NEAR(end.y(), release.y(), 0.005);
+    EXPECT_NEAR(release.z() - end.z(), overtravel_m, 0.005);
+    EXPECT_NEAR(t.guarded_remaining_m.back(), -(release - end).norm(), 1e-6);
+    for (std::size_t k = 1; k < t.points.size(); ++k) {
+      if (t.guarded_remaining_m[k] >= 0.0) continue;
+      const double speed = (at(t.points[k].position) - at(t.points[k - 1].position)).norm() /
+                           (t.points[k].t_s - t.points[k - 1].t_s);
+      EXPECT_LE(speed, settings.set_down_overtravel_speed_m_s + 1e-6) << k;
+    }
+  }
 }
 
 // `drystone simulate --motion-set KEY=VALUE`: numeric GraspMotionSettings fields by name, in
@@ -487,5 +550,5 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
   EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
-  EXPECT_EQ(dfl::motion_setting_keys().size(), 19u);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 21u);
 }

@@ -540,6 +540,13 @@ struct GraspMotionSettings {
   /// The corrected set-down is a vertical line from this high above the release pose (the carry
   /// ends there, clear of the neighbours; the planner's approach ends 0.1 m above).
   double set_down_from_m{0.3};
+  /// Descend until contact: the guarded set-down goes on this far (m; 0: never) below the release
+  /// pose, at most set_down_overtravel_speed_m_s, and the first contact ends it there. A stone
+  /// whose support lies lower than its models have it was let go in the air otherwise (a 40-stone
+  /// run's releases were held 1.4-3.0 cm above their targets and dropped 3-4 cm as the jaws
+  /// opened). Checked against the terrain and joint limits only: touching is what it is for.
+  double set_down_overtravel_m{0.05};
+  double set_down_overtravel_speed_m_s{0.05};
   /// A digitize put-back's release pose where the held stone's hull (or the opened jaws) cuts the
   /// ground or a stone beyond the planner's contact allowance is raised in 1 cm steps up to this
   /// far (m; 0: never) until it is clear; the guarded set-down ends at the first contact and the
@@ -694,6 +701,13 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
                                                const planner::ArmQuery& context,
                                                const std::string& name, double min_fraction,
                                                std::string& why) const;
+  /// Appends the set-down's overtravel (set_down_overtravel_m straight down from `release`, the
+  /// arm at `at_release`) to `segments`, if the arm alone clears the terrain there (a shorter
+  /// prefix of at least a fifth counts); nothing when it does not.
+  void add_set_down_overtravel(const model::Transform& base_T_site, const planner::ArmQuery& carry,
+                               const model::JointVector& at_release,
+                               const model::Transform& release,
+                               std::vector<planner::TrajectorySegment>& segments) const;
   /// The boom raised in joint space (the other joints held) by up to max_rad, in the direction
   /// that lifts the grapple, within its limits and collision-free in `context`: where the
   /// straight lift has no continuous IK (a wrist at its limit). nullopt with `why` when blocked.
