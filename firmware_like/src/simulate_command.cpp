@@ -217,10 +217,14 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // 1.17 m off the wall in the 12-stone run (docs/status.md, session 21). The check also tilts
   // the stone by 2 deg: the planner sees the stone's reconstruction and the machine holds it to
   // a degree or two; a stone whose model tipped from every 2 deg tilt tipped 28 deg and slid
-  // 0.35 m as the real stone. `drystone plan` places exactly and keeps both off.
+  // 0.35 m as the real stone. A fragile placement (no candidate of any round robust) is taken
+  // only where at least 6 of its 8 shifted and tilted starts came to rest: a 40-stone run's
+  // upper courses took ones with 1-3 of 8, each fell as the jaws opened and brought others down.
+  // `drystone plan` places exactly and keeps all three off.
   planner::PlannerSettings planner_settings;
   planner_settings.robust_offset_m = 0.03;
   planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
+  planner_settings.robust_min_stable_share = 0.75;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
   GraspMotionSettings gm_settings;
@@ -962,11 +966,12 @@ void add_simulate_command(CLI::App& app) {
       ->capture_default_str();
   std::string keys;
   for (const auto& key : planner::planner_setting_keys()) keys += (keys.empty() ? "" : ", ") + key;
-  cmd->add_option("--planner-set", o->planner_set,
-                  "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
-                  "planner: section; the controller's default differs from `plan` in "
-                  "robust_offset_m=0.03 and robust_tilt_deg=2). Keys: " +
-                      keys);
+  cmd->add_option(
+      "--planner-set", o->planner_set,
+      "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
+      "planner: section; the controller's default differs from `plan` in "
+      "robust_offset_m=0.03, robust_tilt_deg=2 and robust_min_stable_share=0.75). Keys: " +
+          keys);
   std::string motion_keys;
   for (const auto& key : motion_setting_keys())
     motion_keys += (motion_keys.empty() ? "" : ", ") + key;

@@ -1237,7 +1237,10 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // round whose stable candidates all fail them lets the next round try (before, the step
   // ended there: paper-wall seed 1 stopped at 16 stones with one stable candidate rejected).
   std::size_t robust_checked = 0, whole_wall_checked = 0;
+  // The share of the last robust() call's starts that came to rest.
+  double last_stable_share = 1.0;
   auto robust = [&](const Placement& candidate) {
+    last_stable_share = 1.0;
     if (s.robust_offset_m <= 0.0) return true;
     const double d = s.robust_offset_m;
     const auto& a = attributes[candidate.stone_index];
@@ -1284,6 +1287,8 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     const auto is_stable = [](const physics::SettleResult& o) {
       return o.status == physics::SettleStatus::kStable;
     };
+    last_stable_share = double(std::count_if(outcomes.begin(), outcomes.end(), is_stable)) /
+                        double(outcomes.size());
     const bool ok = std::all_of(outcomes.begin(), outcomes.end(), is_stable);
     const bool shifts_ok = std::all_of(outcomes.begin(), outcomes.begin() + 4, is_stable);
     if (!ok) ++result.rejections[shifts_ok ? "robustness_failed_tilted" : "robustness_failed"];
@@ -1313,22 +1318,38 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   };
   std::vector<Placement> alternatives;  // stable, passed or not checked, best score first
   std::vector<Placement> fragile;       // stable only where planned
+  std::vector<double> fragile_share;    // ... and the share of their robustness starts at rest
   std::optional<Placement> accepted;
   bool accepted_robust = false;
-  // None of a round's stable candidates is robust: the best fragile one that keeps the wall
-  // standing is placed all the same (the wall would end here otherwise), unless
-  // robust_required. Those that move the wall are dropped.
+  // No round's stable candidate is robust: the most robust fragile one (the largest share of
+  // its starts at rest, at least robust_min_stable_share; then the best score) that keeps the
+  // wall standing is placed all the same (the wall would end here otherwise), unless
+  // robust_required. Those that move the wall are dropped. Only after every round: a fragile
+  // first round's best was placed before the next round's robust candidates were looked at.
+  std::size_t fragile_refused = 0;
   auto fall_back_to_fragile = [&]() {
     if (s.robust_required) return;
-    std::stable_sort(fragile.begin(), fragile.end(), by_score);
+    std::vector<std::size_t> order(fragile.size());
+    for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+      if (fragile_share[a] != fragile_share[b]) return fragile_share[a] > fragile_share[b];
+      return fragile[a].metrics.score < fragile[b].metrics.score;
+    });
     std::vector<Placement> kept;
-    for (auto& candidate : fragile) {
+    for (std::size_t i : order) {
+      Placement& candidate = fragile[i];
+      if (fragile_share[i] + 1e-9 < s.robust_min_stable_share) {
+        ++fragile_refused;
+        ++result.rejections["robustness_share_too_low"];
+        continue;
+      }
       if (!accepted && keeps_wall_standing(candidate))
         accepted = std::move(candidate);
       else if (accepted)
         kept.push_back(std::move(candidate));
     }
     fragile = std::move(kept);
+    fragile_share.clear();
   };
   std::size_t stable_count = 0;
 
@@ -1401,6 +1422,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       Placement& candidate = stable_now[k];
       if (!robust(candidate)) {
         fragile.push_back(std::move(candidate));
+        fragile_share.push_back(last_stable_share);
         continue;
       }
       if (!keeps_wall_standing(candidate)) continue;
@@ -1411,9 +1433,10 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
         alternatives.push_back(std::move(stable_now[j]));
       break;
     }
-    if (!accepted && !fragile.empty()) fall_back_to_fragile();
     if (accepted || (!chunks_left && pending.empty())) break;
   }
+  const bool had_fragile = !fragile.empty();
+  if (!accepted && had_fragile) fall_back_to_fragile();
   stage("preranked", preranked_count);
   stage("icp", icp_count);
   stage("physics_input", physics_count);
@@ -1453,9 +1476,14 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
   if (!accepted) {
     result.status = PlanStatus::kAllUnstable;
-    result.reason = fragile.empty()
+    result.reason = !had_fragile
                         ? "every stable candidate moved the wall in the whole-wall check"
                         : "every stable candidate rolled off from a start a little off its pose";
+    if (fragile_refused > 0)
+      result.reason +=
+          " (" + std::to_string(fragile_refused) + " came to rest from fewer than " +
+          std::to_string(static_cast<int>(std::lround(100 * s.robust_min_stable_share))) +
+          " % of those starts)";
     return result;
   }
   // The accepted one first, then the other stable ones as alternatives (the supervised mode

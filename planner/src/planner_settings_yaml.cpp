@@ -124,6 +124,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("robust_drop_m", s.robust_drop_m, kNonNegative);
   degrees("robust_tilt_deg", s.robust_tilt_rad, kNonNegative);
   flag("robust_required", s.robust_required);
+  real("robust_min_stable_share", s.robust_min_stable_share, kFraction);
   real("max_reseat_translation_m", s.max_reseat_translation_m, kNonNegative);
   degrees("max_reseat_rotation_deg", s.max_reseat_rotation_rad, kNonNegative);
   real("weight_under_gap", s.weight_under_gap, kNonNegative);

@@ -571,6 +571,17 @@ TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedO
   EXPECT_EQ(stage_count(tipped, "robust"), 0u);
   EXPECT_GE(tipped.rejections.at("robustness_failed_tilted"), 1u);
   EXPECT_EQ(tipped.rejections.count("robustness_failed"), 0u);
+  // Its 4 shifted starts came to rest and its 4 tilted ones did not: a share of 0.5, enough for
+  // a fragile placement at robust_min_stable_share 0.5, not at 0.75 (nothing is placed).
+  settings.robust_min_stable_share = 0.5;
+  const auto half = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  EXPECT_EQ(half.status, PlanStatus::kPlaced) << half.reason;
+  settings.robust_min_stable_share = 0.75;
+  const auto refused = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  EXPECT_EQ(refused.status, PlanStatus::kAllUnstable);
+  EXPECT_GE(refused.rejections.count("robustness_share_too_low"), 1u);
+  EXPECT_NE(refused.reason.find("fewer than 75 %"), std::string::npos) << refused.reason;
+  settings.robust_min_stable_share = 0.0;
   settings.robust_tilt_rad = 0.0;
   // Shifted by 0.6 m, a start beside the first stone lies inside it: the stones fly apart, so
   // the candidate next to it fails and a later one is taken (or none).

@@ -200,8 +200,9 @@ struct PlannerSettings {
   /// machine lets it go; not the settled one) shifted by robust_offset_m along +-x and +-y of the
   /// site and lifted by robust_drop_m (so that the shift does not push it into a neighbour); unless
   /// all four come to rest within the settle limits (and the tilted starts of robust_tilt_rad), the
-  /// next best is checked. When none passes, the best stable one is placed all the same (stage
-  /// `robust` 0), unless robust_required (then kAllUnstable). 0 m: off (default).
+  /// next best is checked, then the next rounds' candidates. When none passes, the most robust
+  /// stable one is placed all the same (stage `robust` 0; see robust_min_stable_share), unless
+  /// robust_required (then kAllUnstable). 0 m: off (default).
   double robust_offset_m{0.0};
   double robust_drop_m{0.02};
   /// With the robustness check on, the planned pose is also tilted by this much about the site's
@@ -212,6 +213,12 @@ struct PlannerSettings {
   /// there tipped 28 deg and slid 0.35 m (its shifted starts failed too). 0: off.
   double robust_tilt_rad{0.0};  ///< site-file key robust_tilt_deg
   bool robust_required{false};
+  /// When no candidate of any round is robust, a fragile one is placed only if at least this
+  /// share of its shifted and tilted starts came to rest; the one with the largest share wins,
+  /// then the best score. 0: any (the best score). A 40-stone simulate placed fragile stones
+  /// with 1-3 of 8 starts at rest on its upper courses: each fell as the jaws opened, and the
+  /// wall came down around them.
+  double robust_min_stable_share{0.0};
   bool reseat_in_physics{true};
   double max_reseat_translation_m{0.25};
   double max_reseat_rotation_rad{0.45};
