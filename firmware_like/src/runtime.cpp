@@ -1241,10 +1241,30 @@ bool Runtime::free_contact(hal::Time now) {
   // The reference is the first reading of the motion (zero in free air: the sensor compensates
   // the grapple's weight); the limit is absolute (fraction 0). A motion may begin with the jaws
   // pressing on a stone: a safe stop holds the arm where it met it, and the next motion starts
-  // from there. Coming off that stone brings the reading back to zero, which is no obstacle, so
-  // the change counts from the nearer of the first reading and zero.
+  // from there. Coming off that stone the reading shrinks, and turns as the contact slides and
+  // lets go (a 40-stone run's reset survey sweep was stopped 170 times in a row, 1-21 kN, on its
+  // way off a stone): until it is back near free air only a reading larger than the first one
+  // counts; from there on, any change from zero.
+  const Eigen::Vector3d load = guard_load(now);
+  if (!f.free_tare_N) {
+    f.free_tare_N = load;
+    f.free_coming_off = load.norm() >= config_.free_contact_min_N;
+    return false;
+  }
+  if (f.free_coming_off) {
+    if (load.norm() < config_.free_contact_min_N) {
+      f.free_coming_off = false;
+      f.free_tare_N = Eigen::Vector3d::Zero();
+      f.free_contact_cycles = 0;
+      return false;
+    }
+    const double growth = load.norm() - f.free_tare_N->norm();
+    f.free_contact_cycles = growth > config_.free_contact_min_N ? f.free_contact_cycles + 1 : 0;
+    return f.free_contact_cycles >= config_.free_contact_cycles ||
+           growth > config_.free_contact_hard_N;
+  }
   return contact_seen(
-      guard_load(now), f.free_tare_N, f.free_contact_cycles,
+      load, f.free_tare_N, f.free_contact_cycles,
       {0.0, config_.free_contact_min_N, config_.free_contact_cycles, config_.free_contact_hard_N},
       Eigen::Vector3d::Zero());
 }

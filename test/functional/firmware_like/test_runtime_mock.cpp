@@ -419,10 +419,11 @@ TEST(RuntimeMock, TheEmptyGrappleMeetingAStoneOnItsWayToTheGraspSafeStopsAndTheR
 
 TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyComeOffIt) {
   // The safe stop holds the arm where the grapple met the stone, so the reset's motion begins
-  // with 12 kN on the wrist. Coming off it (through 6 kN back to zero, the free-air reading) is
-  // no obstacle; pressed harder, or hit from another side, it still is. (A simulated 6-stone run
-  // safe-stopped again 0.2 s after such a reset, the change from the first reading being
-  // the contact released; a 40-stone run's survey sweep at 10 kN on its way off the stone.)
+  // with 12 kN on the wrist. Coming off it (through 6 kN, then 5 kN turned by 50 deg, back to
+  // zero, the free-air reading) is no obstacle; pressed harder, or hit from another side, it still
+  // is. (A simulated 6-stone run safe-stopped again 0.2 s after such a reset, the change from the
+  // first reading being the contact released; a 40-stone run's survey sweep at 10 kN on its way off
+  // the stone.)
   Rig rig(1);
   const auto started = start_grasp_transit(rig);
   ASSERT_TRUE(started.has_value());
@@ -438,8 +439,11 @@ TEST(RuntimeMock, AResetWhileTheJawsStillPressOnTheStoneIsNoObstacleWhenTheyCome
   rig.machine.set_grapple_load({6000.0, 300.0, 0.0});  // coming off it
   ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 200ms; }));
   EXPECT_NE(rig.state(), State::kSafeStop);
+  rig.machine.set_grapple_load({3000.0, 4000.0, 0.0});  // smaller, turned as the contact slides
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 300ms; }));
+  EXPECT_NE(rig.state(), State::kSafeStop);
   rig.machine.set_grapple_load({0.0, 0.0, 0.0});  // off it
-  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 400ms; }));
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - again >= 500ms; }));
   EXPECT_NE(rig.state(), State::kSafeStop);
   EXPECT_EQ(rig.runtime->stats().transit_contacts, 1U);
   rig.machine.set_grapple_load({0.0, 2000.0, 0.0});  // something else, still in the transit

@@ -250,6 +250,7 @@ class Runtime {
     int carry_contact_cycles{0};
     /// The same for the empty grapple's transit.
     std::optional<Eigen::Vector3d> free_tare_N;
+    bool free_coming_off{false};  ///< began with a load on the jaws, not yet back to free air
     int free_contact_cycles{0};
   };
   /// Place's guarded set-down: true once a contact ends it (see RuntimeConfig).
