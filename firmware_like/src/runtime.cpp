@@ -446,6 +446,9 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.goal = tasks::MotionGoal::kSurveySweep;
       req.start = start;
       req.start_opening_m = measured_opening();
+      // After a safe stop with the open jaws on a stone (a pick-up descent that met it high):
+      // first back up the way the descent came.
+      if (way_back_) req.back_out = way_back_->path;
       add_motion_task(g, "plan_survey_sweep", r, gm, req, config_.plan_budget);
       break;
     }
@@ -999,6 +1002,7 @@ void Runtime::advance_job(hal::Time now) {
                        ",\"height_from\":" + json_string(measured ? "joints" : "time"));
         if (remaining_m > config_.grasp_contact_early_m) {
           ++stats_.transit_contacts;
+          remember_way_back(now);  // the reset's first motion comes off it the way it came
           fail("the pick-up descent met an obstacle " + fixed(remaining_m, 3) +
                " m above the grasp pose (wrist force changed by " + fixed(change_N, 0) + " N)");
           return;

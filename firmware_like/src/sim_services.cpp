@@ -2495,17 +2495,53 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   const auto scene = make_scene(settings_.transfer_contact_tolerance_m, /*with_stones=*/false);
   std::string message;
   std::vector<planner::TrajectorySegment> rise, turn;
-  if (!planner::make_segments(*scene, {request.start, *raised}, context, "survey_rise",
-                              settings_.motion, rise, message)) {
+  // The open jaws on a stone (a safe stop on a pick-up descent that met it high): back up the
+  // way the descent came until they clear the stones, then rise from there. Checked against the
+  // terrain only, as the rest of the survey; a 40-stone run's survey rose straight from there,
+  // dragged the stone 0.11 m and was stopped 44 times.
+  model::JointVector from = request.start;
+  if (!request.back_out.empty()) {
+    const auto with_stones = make_scene(std::nullopt);
+    planner::ArmQuery clear = context;
+    clear.margin = std::max(context.margin, 0.05);
+    std::vector<model::JointVector> way{from};
+    bool freed = !with_stones->check(clear).collision;
+    for (const model::JointVector& point : request.back_out) {
+      if (freed) break;
+      const model::JointVector q = model::unwrapped_near(way.back(), point);
+      if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
+      clear.q = q;
+      freed = !with_stones->check(clear).collision;
+    }
+    std::vector<planner::TrajectorySegment> back;
+    std::string why;
+    if (way.size() > 1 && freed &&
+        planner::make_segments(*scene, way, context, "back_out", settings_.motion, back, why)) {
+      spdlog::info(
+          "survey sweep: the open jaws touch a stone here; backing out {} points along "
+          "the way the arm came first",
+          way.size() - 1);
+      rise = std::move(back);
+      from = way.back();
+      context.q = from;
+    } else if (way.size() > 1) {
+      spdlog::warn("survey sweep: the jaws touch a stone here and the way back {}",
+                   freed ? "cannot be timed (" + why + ")" : "does not clear it");
+    }
+  }
+  std::vector<planner::TrajectorySegment> up;
+  if (planner::make_segments(*scene, {from, *raised}, context, "survey_rise", settings_.motion, up,
+                             message)) {
+    for (auto& seg : up) rise.push_back(std::move(seg));
+  } else {
     const auto r = planner::plan_joint_motion(
-        *scene, {request.start, *raised, context, settings_.budget, "survey_rise"},
-        settings_.motion);
+        *scene, {from, *raised, context, settings_.budget, "survey_rise"}, settings_.motion);
     if (r.status != planner::MotionStatus::kExact) {
       out.detail = fmt::format("no motion to the survey pose ({}; {}: {})", message,
                                planner::to_string(r.status), r.message);
       return out;
     }
-    rise = r.segments;
+    for (const auto& seg : r.segments) rise.push_back(seg);
   }
   context.q = *raised;
   if (!planner::make_segments(*scene, {*raised, to}, context, "survey_sweep", settings_.motion,
@@ -2515,7 +2551,7 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   }
   rise.insert(rise.end(), turn.begin(), turn.end());
   const planner::Trajectory plan = chain(std::move(rise));
-  out.trajectory = extract(plan, {"survey_rise", "survey_sweep"});
+  out.trajectory = extract(plan, {"back_out", "survey_rise", "survey_sweep"});
   if (out.trajectory.points.size() < 2) {
     out.detail = "empty survey sweep";
     return out;
