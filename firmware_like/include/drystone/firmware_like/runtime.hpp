@@ -145,8 +145,10 @@ struct RuntimeConfig {
   /// motion's first reading of at least free_contact_min_N for free_contact_cycles cycles, or
   /// of more than free_contact_hard_N at once, is an obstacle: the arm stops and the work fails
   /// (SafeStop). An empty grapple in free air reads zero, so the limit is absolute; a motion that
-  /// starts pressing on something (after a safe stop) counts the change from the nearer of its
-  /// first reading and zero, so that coming off the contact is no obstacle.
+  /// starts pressing on something (a first reading of free_contact_min_N or more, after a safe
+  /// stop) counts only a reading that much larger than its first one until the reading is back
+  /// below free_contact_min_N, then any change from zero: coming off the contact (the reading
+  /// shrinks and turns) is no obstacle.
   double free_contact_min_N{1000.0};
   int free_contact_cycles{3};
   double free_contact_hard_N{5000.0};
