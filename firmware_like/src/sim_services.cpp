@@ -2082,6 +2082,26 @@ bool line_segments(const planner::PlanningScene& scene, const std::vector<model:
   return planner::make_segments(scene, line, context, name, settings, out, message);
 }
 
+// The way back from `start` along `path` (a contact stop's way the arm came, nearest first) to
+// its first point where `clear` (its q set there) is free in `scene`: {start} when start already
+// is, nullopt when no point is. Each point is unwrapped next to the one before (the path may be
+// written a turn away from the held setpoint: the first 12-stone run with the back-out turned
+// the cabin a full circle and shoved three stones up to 1 m).
+std::optional<std::vector<model::JointVector>> way_back_until_clear(
+    const planner::PlanningScene& scene, planner::ArmQuery clear, const model::JointVector& start,
+    const std::vector<model::JointVector>& path) {
+  std::vector<model::JointVector> way{start};
+  clear.q = start;
+  if (!scene.check(clear).collision) return way;
+  for (const model::JointVector& point : path) {
+    const model::JointVector q = model::unwrapped_near(way.back(), point);
+    if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
+    clear.q = q;
+    if (!scene.check(clear).collision) return way;
+  }
+  return std::nullopt;
+}
+
 }  // namespace
 
 std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after_escape(
@@ -2501,32 +2521,23 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   // dragged the stone 0.11 m and was stopped 44 times.
   model::JointVector from = request.start;
   if (!request.back_out.empty()) {
-    const auto with_stones = make_scene(std::nullopt);
     planner::ArmQuery clear = context;
     clear.margin = std::max(context.margin, 0.05);
-    std::vector<model::JointVector> way{from};
-    bool freed = !with_stones->check(clear).collision;
-    for (const model::JointVector& point : request.back_out) {
-      if (freed) break;
-      const model::JointVector q = model::unwrapped_near(way.back(), point);
-      if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
-      clear.q = q;
-      freed = !with_stones->check(clear).collision;
-    }
+    const auto way = way_back_until_clear(*make_scene(std::nullopt), clear, from, request.back_out);
     std::vector<planner::TrajectorySegment> back;
     std::string why;
-    if (way.size() > 1 && freed &&
-        planner::make_segments(*scene, way, context, "back_out", settings_.motion, back, why)) {
+    if (way && way->size() > 1 &&
+        planner::make_segments(*scene, *way, context, "back_out", settings_.motion, back, why)) {
       spdlog::info(
           "survey sweep: the open jaws touch a stone here; backing out {} points along "
           "the way the arm came first",
-          way.size() - 1);
+          way->size() - 1);
       rise = std::move(back);
-      from = way.back();
+      from = way->back();
       context.q = from;
-    } else if (way.size() > 1) {
+    } else if (!way || way->size() > 1) {
       spdlog::warn("survey sweep: the jaws touch a stone here and the way back {}",
-                   freed ? "cannot be timed (" + why + ")" : "does not clear it");
+                   way ? "cannot be timed (" + why + ")" : "does not clear it");
     }
   }
   std::vector<planner::TrajectorySegment> up;
@@ -2704,41 +2715,26 @@ std::vector<planner::TrajectorySegment> PlannerGraspMotionService::back_out(
     held.grapple_T_carried = *measured;
   planner::ArmQuery clear = held;
   clear.margin = std::max(held.margin, 0.05);
-  clear.q = request.start;
-  if (!transfer.check(clear).collision) return segments;
-  std::vector<model::JointVector> way{request.start};
-  std::optional<std::size_t> free;
-  for (const model::JointVector& point : request.back_out) {
-    // Unwrapped next to the point before (the path may be written a turn away from the held
-    // setpoint: the first 12-stone run with the back-out turned the cabin a full circle and
-    // shoved three stones up to 1 m).
-    const model::JointVector q = model::unwrapped_near(way.back(), point);
-    if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
-    clear.q = q;
-    if (!transfer.check(clear).collision) {
-      free = way.size() - 1;
-      break;
-    }
-  }
+  const auto way = way_back_until_clear(transfer, clear, request.start, request.back_out);
+  if (way && way->size() == 1) return segments;  // clear where it stands
   std::string message;
   // The terrain-only scene has no stones to carry: the arm alone is checked on the way.
   const auto terrain_only = make_scene(std::nullopt, false);
   planner::ArmQuery arm = held;
   arm.carried.reset();
   arm.as_points.reset();
-  if (free && *free > 0 &&
-      planner::make_segments(*terrain_only, way, arm, "back_out", settings_.motion, segments,
-                             message)) {
+  if (way && planner::make_segments(*terrain_only, *way, arm, "back_out", settings_.motion,
+                                    segments, message)) {
     spdlog::info(
         "{}: the held stone touches something here; backing out {} points along the way "
         "the arm came first",
-        request.stone_id, way.size() - 1);
-    request.start = way.back();
+        request.stone_id, way->size() - 1);
+    request.start = way->back();
     ++back_outs_;
     return segments;
   }
   spdlog::warn("{}: the held stone touches something here and the way back {}", request.stone_id,
-               free ? "cannot be timed (" + message + ")" : "does not clear it");
+               way ? "cannot be timed (" + message + ")" : "does not clear it");
   return {};
 }
 

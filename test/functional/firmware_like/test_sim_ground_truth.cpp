@@ -50,6 +50,13 @@ model::Transform lying_on(const model::Stone& stone, const model::Heightfield& t
   return pose(x, y, terrain.height_at(x, y) - bottom + 0.005, 0.0);
 }
 
+// The simulator's snapshot with the one stone lying at `pose`, published to `truth`.
+void publish_lying(dfl::SimGroundTruth& truth, const model::Transform& pose) {
+  dfl::SimGroundTruth::Snapshot snap;
+  snap.site_T_stone = {pose};
+  truth.publish(snap);
+}
+
 // The joints where a place's set-down reaches its release pose: the end of the trajectory but
 // for the guarded overtravel below it (GraspMotionSettings::set_down_overtravel_m, marked by
 // negative guarded_remaining_m).
@@ -350,9 +357,7 @@ TEST(PlannerGraspMotionService, AReleasePoseWhereTheHeldStoneCutsTheGroundIsRais
   const auto run = [&](double raise_max_m, std::size_t& raised, double& raise_m,
                        model::Vector3& released_at, model::Vector3& aimed_at) {
     dfl::SimGroundTruth truth({a});
-    dfl::SimGroundTruth::Snapshot snap;
-    snap.site_T_stone = {lying};
-    truth.publish(snap);
+    publish_lying(truth, lying);
     dfl::GraspMotionSettings settings;
     settings.set_down_raise_max_m = raise_max_m;
     dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
@@ -411,9 +416,7 @@ TEST(PlannerGraspMotionService, ARePlannedPlaceGoesToItsNewGoalAndASetAsideToWhe
   const drystone::planner::ArmKinematics kinematics(machine);
   const model::Transform site_T_base = site.machine.site_T_base();
   dfl::SimGroundTruth truth({a});
-  dfl::SimGroundTruth::Snapshot snap;
-  snap.site_T_stone = {lying};
-  truth.publish(snap);
+  publish_lying(truth, lying);
   dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
   drystone::tasks::CancellationToken cancel;
   const auto lifted = pick_and_lift(service, a, machine, first_goal);
@@ -476,9 +479,7 @@ TEST(PlannerGraspMotionService, TheSetDownGoesOnSlowlyBelowTheReleasePoseUntilCo
   for (const double overtravel_m : {0.05, 0.0}) {
     SCOPED_TRACE(overtravel_m);
     dfl::SimGroundTruth truth({a});
-    dfl::SimGroundTruth::Snapshot snap;
-    snap.site_T_stone = {lying};
-    truth.publish(snap);
+    publish_lying(truth, lying);
     dfl::GraspMotionSettings settings;
     settings.set_down_overtravel_m = overtravel_m;
     dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
