@@ -311,6 +311,107 @@ TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsThe
   EXPECT_TRUE(blocked) << "no pose over b whose rescan sweep the two blocks stop";
 }
 
+// PlannerGraspMotionService survey sweep (MotionRequest::back_out): a pick-up descent stopped
+// with the open jaws 3 cm either side of a stone's top (the reset after a safe stop starts a
+// survey from there). Risen straight to the survey pose, the jaws move sideways while still
+// within 5 cm of the stone, and they drag it along (a 40-stone run was stopped 44 times so). With
+// the way the descent came, the sweep first backs out along it, straight up, until the jaws clear
+// the stone by 5 cm, and never cuts it.
+TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayTheyCameFirst) {
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  // b: a 0.5 x 0.5 x 0.8 m block standing on the ground.
+  const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
+  const double x = 4.5, y = 1.5;
+  const model::Transform site_T_b = pose(x, y, terrain.height_at(x, y) + 0.4, 0.0);
+  dfl::SimGroundTruth truth({b});
+  publish_lying(truth, site_T_b);
+  drystone::planner::SiteState state;
+  state.site_T_base = site_T_base;
+  state.terrain = terrain;
+  state.stones.push_back({b.id, b.mesh, site_T_b, b.density_kg_m3, true});
+  const drystone::planner::PlanningScene scene(machine, state);
+  drystone::planner::ArmQuery open;  // the open jaws, b as its surface points
+  open.opening = std::min(0.56, machine.grapple().max_opening);
+  open.as_points = 0;
+  open.site_T_as_points = site_T_b;
+  const auto over_b = [&](double z, const model::JointVector& seed) {
+    model::Transform grapple = model::Transform::Identity();
+    grapple.linear() = model::Vector3(1.0, -1.0, -1.0).asDiagonal();
+    grapple.translation() = model::Vector3(x, y, z);
+    return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, seed);
+  };
+  const auto grapple_at = [&](const model::JointVector& q) {
+    return (site_T_base * kinematics.forward(q)).translation();
+  };
+  const auto clears_by = [&](const model::JointVector& q, double margin) {
+    drystone::planner::ArmQuery probe = open;
+    probe.q = q;
+    probe.margin = margin;
+    return !scene.check(probe).collision;
+  };
+  // The descent, in 2 cm steps from 1.2 m above b's top until the jaw tips are 20 cm below it.
+  const double top = site_T_b.translation().z() + 0.4;
+  const auto high = over_b(top + 1.2, model::JointVector{});
+  ASSERT_TRUE(high.has_value());
+  double lowest = 1e9;
+  for (const auto& solid : machine.posed_collisions(*high, open.opening))
+    if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
+      for (const auto& v : solid.polytope.vertices)
+        lowest = std::min(lowest, (site_T_base * v).z());
+  const double reach_below = top + 1.2 - lowest;
+  std::vector<model::JointVector> descent{*high};
+  for (double z = top + 1.18; z > top - 0.2 + reach_below - 1e-9; z -= 0.02) {
+    const auto q = over_b(z, descent.back());
+    ASSERT_TRUE(q.has_value()) << "no IK over b at " << z;
+    descent.push_back(*q);
+  }
+  const model::JointVector start = descent.back();
+  ASSERT_TRUE(clears_by(start, 0.0)) << "the jaws cut b where the descent stopped";
+  ASSERT_FALSE(clears_by(start, 0.05)) << "the jaws clear b by 5 cm already";
+  // Most recent first, as Trajectory::path_back_from gives it.
+  const std::vector<model::JointVector> way_back(descent.rbegin() + 1, descent.rend());
+
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  drystone::tasks::CancellationToken cancel;
+  drystone::tasks::MotionRequest request;
+  request.goal = drystone::tasks::MotionGoal::kSurveySweep;
+  request.start = start;
+  request.start_opening_m = open.opening;
+  // The first point at which the grapple has moved 1 cm sideways off the stone.
+  const auto first_sideways = [&](const drystone::tasks::Trajectory& t) {
+    for (std::size_t k = 0; k < t.points.size(); ++k)
+      if ((grapple_at(t.points[k].position) - model::Vector3(x, y, 0)).head<2>().norm() > 0.01)
+        return k;
+    return t.points.size();
+  };
+
+  const auto direct = service.plan_motion(request, cancel);
+  ASSERT_EQ(direct.status, drystone::tasks::ServiceStatus::kOk) << direct.detail;
+  const std::size_t k_direct = first_sideways(direct.trajectory);
+  ASSERT_LT(k_direct, direct.trajectory.points.size());
+  EXPECT_FALSE(clears_by(direct.trajectory.points[k_direct].position, 0.05))
+      << "the direct rise already clears b when it turns sideways";
+
+  request.back_out = way_back;
+  const auto backed = service.plan_motion(request, cancel);
+  ASSERT_EQ(backed.status, drystone::tasks::ServiceStatus::kOk) << backed.detail;
+  const auto& points = backed.trajectory.points;
+  ASSERT_GE(points.size(), 2u);
+  for (std::size_t j = 0; j < model::kJointCount; ++j)
+    EXPECT_NEAR(points.front().position[j], start[j], 1e-6) << j;
+  const std::size_t k_backed = first_sideways(backed.trajectory);
+  ASSERT_LT(k_backed, points.size());
+  EXPECT_TRUE(clears_by(points[k_backed].position, 0.05))
+      << "the back-out turned sideways " << grapple_at(points[k_backed].position).z() - top
+      << " m above b's top, within 5 cm of it";
+  EXPECT_GT(grapple_at(points[k_backed].position).z(), grapple_at(start).z() + 0.1);
+  for (std::size_t k = 0; k < points.size(); ++k)
+    ASSERT_TRUE(clears_by(points[k].position, 0.0)) << "the jaws cut b at point " << k;
+}
+
 // PlannerGraspMotionService: an arm standing a little beyond a joint limit (the free-swinging
 // grapple pitch after a fast turn) is planned from that limit, and the approach starts there; far
 // beyond it (more than start_tolerance) the start is refused as before.
