@@ -93,10 +93,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   // Session 17: the push onto the face measures the rim's own face (a bug fix); seeds 1-3
   // placed exactly the same walls with it.
   settings.push_by_near_face = true;
-  // Session 32: and, when even that finds nothing, once more accepting a placement that
-  // settles the wall by up to 5 cm (the 3 cm limit ended greedy seeds 1 and 2 on candidates that
-  // all "disturbed" a loosely seated top): greedy seed 2 placed 29 (27 without), seed 1 28 (28).
-  settings.relax_disturbance_when_stuck_m = 0.05;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);
@@ -280,8 +276,8 @@ void add_plan_command(CLI::App& app) {
                    "planner: section; plan's defaults differ from the library's in "
                    "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
                    "min_joint_slot_m=0.45, weight_face_cover=0.5, "
-                   "relax_joint_rules_when_stuck=true, relax_slot_rule_when_stuck=true, "
-                   "relax_disturbance_when_stuck_m=0.05 and push_by_near_face=true). "
+                   "relax_joint_rules_when_stuck=true, relax_slot_rule_when_stuck=true and "
+                   "push_by_near_face=true). "
                    "Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });

@@ -660,7 +660,6 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     relaxed.min_joint_slot_m = 0.0;
     relaxed.snug_joint_max_m = 0.0;
     relaxed.relax_joint_rules_when_stuck = false;
-    relaxed.relax_disturbance_when_stuck_m = 0.0;  // once, below, after every rule
     if (auto again = relaxed_plan(relaxed, "relaxed_joint_rules", "the joint rules")) return *again;
   }
   if (s.relax_slot_rule_when_stuck && s.min_opposite_slot_m > s.through_stone_tolerance_m) {
@@ -669,35 +668,10 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     PlannerSettings relaxed = s;
     relaxed.min_opposite_slot_m = 0.0;
     relaxed.relax_slot_rule_when_stuck = false;
-    relaxed.relax_disturbance_when_stuck_m = 0.0;
     // Without both rules was already tried inside the joint-rule relaxation above (it relaxes
     // the slot rule in turn); the same plan again would fail the same way.
     if (s.relax_joint_rules_when_stuck && joint_rules) relaxed.relax_joint_rules_when_stuck = false;
     if (auto again = relaxed_plan(relaxed, "relaxed_slot_rule", "the slot rule")) return *again;
-  }
-  if (s.relax_disturbance_when_stuck_m >
-      std::max(s.settle.max_placed_translation_m, s.whole_wall_max_translation_m)) {
-    // After every rule: a wall that stops here stops with stones left, and the stones its
-    // last candidates "disturb" are mostly loosely seated tops that settle a few centimetres
-    // under the new stone and stand again (paper-wall seed 1 stopped that way at 28 stones).
-    PlannerSettings relaxed = s;
-    if (s.relax_joint_rules_when_stuck) relaxed.min_joint_slot_m = relaxed.snug_joint_max_m = 0.0;
-    if (s.relax_slot_rule_when_stuck) relaxed.min_opposite_slot_m = 0.0;
-    relaxed.relax_joint_rules_when_stuck = relaxed.relax_slot_rule_when_stuck = false;
-    relaxed.settle.max_placed_translation_m = s.relax_disturbance_when_stuck_m;
-    relaxed.whole_wall_max_translation_m = s.relax_disturbance_when_stuck_m;
-    relaxed.relax_disturbance_when_stuck_m = 0.0;
-    if (auto again = relaxed_plan(
-            relaxed, "relaxed_disturbance",
-            fmt::format("the {:g} mm disturbance limit", 1e3 * s.settle.max_placed_translation_m)
-                .c_str())) {
-      // How far the accepted placement moved the wall, for the log and the report.
-      again->stage_counts.insert(
-          again->stage_counts.begin() + 1,
-          {"disturbance_mm", static_cast<std::size_t>(std::lround(
-                                 1e3 * again->ranked.front().metrics.placed_disturbance_m))});
-      return *again;
-    }
   }
   return last;
 }
@@ -1439,7 +1413,6 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
       placement.rim_index = c.rim;
       placement.metrics.icp_fitness_m2 = c.icp_fitness;
       placement.metrics.settle = settled[i].status;
-      placement.metrics.placed_disturbance_m = settled[i].max_placed_translation_m;
       score(c, placement.settled_site_T_stone, placement.metrics);
       stable_now.push_back(placement);
     }

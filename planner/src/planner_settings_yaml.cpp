@@ -101,7 +101,6 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("push_by_near_face", s.push_by_near_face);
   flag("relax_joint_rules_when_stuck", s.relax_joint_rules_when_stuck);
   flag("relax_slot_rule_when_stuck", s.relax_slot_rule_when_stuck);
-  real("relax_disturbance_when_stuck_m", s.relax_disturbance_when_stuck_m, kNonNegative);
   real("centred_through_max_gap_m", s.centred_through_max_gap_m, kNonNegative);
   real("snug_tolerance_m", s.snug_tolerance_m, kNonNegative);
   real("contact_band_m", s.contact_band_m, kNonNegative);

@@ -480,46 +480,6 @@ TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidate
   EXPECT_EQ(settled.rejections.count("physics_disturbed_placed"), 0u);
 }
 
-TEST(PlacementPlanner,
-     AStepStuckOnTheDisturbanceLimitAcceptsAWallThatSettlesALittleAndSaysHowMuch) {
-  // With a disturbance limit of 0.1 mm (in the settle validation and the whole-wall check) every
-  // candidate "disturbs" the first stone: the step is stuck. Planned again with
-  // relax_disturbance_when_stuck_m it places a stone that moved the first one by more than the
-  // old limit but within the new one, and says so.
-  const FirstStoneOnTheWall w;
-  ASSERT_EQ(w.first.status, PlanStatus::kPlaced) << w.first.reason;
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.physics_rounds = 1;  // one round of 4 candidates is enough to be stuck (and fast)
-  settings.max_physics_candidates = 4;
-  settings.settle.max_placed_translation_m = 1e-4;
-  settings.whole_wall_max_translation_m = 1e-4;
-  settings.whole_wall_check_s = 0.5;
-  const std::vector<physics::PlacedStone> placed = {w.first_stone()};
-  const auto stuck = w.plan(settings, placed);
-  ASSERT_NE(stuck.status, PlanStatus::kPlaced) << rejections_text(stuck);
-  EXPECT_GE(stuck.rejections.count("physics_disturbed_placed") +
-                stuck.rejections.count("whole_wall_moved"),
-            1u)
-      << rejections_text(stuck);
-
-  settings.relax_disturbance_when_stuck_m = 0.03;
-  const auto relaxed = w.plan(settings, placed);
-  ASSERT_EQ(relaxed.status, PlanStatus::kPlaced) << relaxed.reason;
-  EXPECT_EQ(stage_count(relaxed, "relaxed_disturbance"), 1u);
-  const double disturbance_m = relaxed.ranked.front().metrics.placed_disturbance_m;
-  EXPECT_LE(disturbance_m, 0.03);
-  EXPECT_NEAR(static_cast<double>(stage_count(relaxed, "disturbance_mm")), 1e3 * disturbance_m,
-              0.5);
-  // The reason a step that stays stuck gives names the limit it relaxed.
-  settings.relax_disturbance_when_stuck_m = 2e-4;
-  settings.settle.max_candidate_translation_m = 0.0;  // nothing can pass now
-  const auto still_stuck = w.plan(settings, placed);
-  ASSERT_NE(still_stuck.status, PlanStatus::kPlaced);
-  EXPECT_NE(still_stuck.reason.find("without the 0.1 mm disturbance limit"), std::string::npos)
-      << still_stuck.reason;
-}
-
 TEST(PlacementPlanner, AStoneStillMovingAfterTheReconciliationIsHeldFixedNotBlamedOnTheCandidates) {
   // A reconciliation too short for a stone to come to rest (here 0.05 s for one measured 10 cm
   // above its bed: it has dropped about a centimetre, within reconcile_hold_beyond_m) leaves it

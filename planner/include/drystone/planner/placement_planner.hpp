@@ -89,14 +89,6 @@ struct PlannerSettings {
   /// slot no stone fills still covers its own face, where the alternative is to stop the
   /// wall with stones left. Off by default.
   bool relax_slot_rule_when_stuck{false};
-  /// When a step finds nothing even with the rules above relaxed, it is planned once more, with
-  /// them relaxed, accepting a placement that moves placed stones up to this far, m (the settle
-  /// validation's max_placed_translation_m and whole_wall_max_translation_m; stage count
-  /// relaxed_disturbance 1): a tonne set on a loosely seated top settles it by a few
-  /// centimetres, and the wall is whole again once everything has come to rest (a stone still
-  /// moving, or the new one moving beyond its limits, still fails). The disturbed stones' new
-  /// poses come from the next as-built update. 0: off (the default).
-  double relax_disturbance_when_stuck_m{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
   /// Stones are posed with their most outward point this far inside the face; negative: proud of
@@ -279,8 +271,6 @@ struct CandidateMetrics {
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
   double pair_depth_mismatch_m{0.0};
-  /// Largest movement of a placed stone in the settle validation, m (not part of the score).
-  double placed_disturbance_m{0.0};
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
