@@ -215,15 +215,16 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // rolled 0.47 m off right after its release. The set-down itself lands 0.7-1.7 cm off, but the
   // in-grapple ICP is off by up to 3 cm: at 1.5 cm, a stone held 2.6 cm off its target rolled
   // 1.17 m off the wall in the 12-stone run (docs/status.md, session 21). The check also tilts
-  // the stone by 2 deg: the planner sees the stone's reconstruction and the machine holds it to
-  // a degree or two; a stone whose model tipped from every 2 deg tilt tipped 28 deg and slid
-  // 0.35 m as the real stone. A fragile placement (no candidate of any round robust) is taken
-  // only where at least 6 of its 8 shifted and tilted starts came to rest: a 40-stone run's
-  // upper courses took ones with 1-3 of 8, each fell as the jaws opened and brought others down.
-  // `drystone plan` places exactly and keeps all three off.
+  // the stone by 4 deg: the machine holds it to 2 deg, and the as-built model its supports are
+  // seen in is 1.5-6 deg off the true stones; a stone whose model tipped from every 2 deg tilt
+  // tipped 28 deg and slid 0.35 m as the real stone, and with 2 deg a 40-stone run lost 6 of 20
+  // stones set down after their release (with 4 deg: 0 of 17; session 32). A fragile placement (no
+  // candidate of any round robust) is taken only where at least 6 of its 8 shifted and tilted
+  // starts came to rest: a 40-stone run's upper courses took ones with 1-3 of 8, each fell as the
+  // jaws opened and brought others down. `drystone plan` places exactly and keeps all three off.
   planner::PlannerSettings planner_settings;
   planner_settings.robust_offset_m = 0.03;
-  planner_settings.robust_tilt_rad = 2.0 * M_PI / 180.0;
+  planner_settings.robust_tilt_rad = 4.0 * M_PI / 180.0;
   planner_settings.robust_min_stable_share = 0.75;
   planner::apply_planner_yaml(site.planner_yaml, site.source, planner_settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", planner_settings);
@@ -970,7 +971,7 @@ void add_simulate_command(CLI::App& app) {
       "--planner-set", o->planner_set,
       "Override a planner setting, KEY=VALUE (repeatable; after the site file's "
       "planner: section; the controller's default differs from `plan` in "
-      "robust_offset_m=0.03, robust_tilt_deg=2 and robust_min_stable_share=0.75). Keys: " +
+      "robust_offset_m=0.03, robust_tilt_deg=4 and robust_min_stable_share=0.75). Keys: " +
           keys);
   std::string motion_keys;
   for (const auto& key : motion_setting_keys())
