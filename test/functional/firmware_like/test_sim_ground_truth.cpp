@@ -66,6 +66,18 @@ model::JointVector release_joints(const drystone::tasks::Trajectory& t) {
   return t.points[k].position;
 }
 
+// The lowest point of the open jaws at joints `q` (site frame z), m: how far they reach below
+// the grapple frame.
+double lowest_jaw_z(const model::MachineModel& machine, const model::Transform& site_T_base,
+                    const model::JointVector& q, double opening) {
+  double lowest = 1e9;
+  for (const auto& solid : machine.posed_collisions(q, opening))
+    if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
+      for (const auto& v : solid.polytope.vertices)
+        lowest = std::min(lowest, (site_T_base * v).z());
+  return lowest;
+}
+
 // Plans the stone's pick (for a placement at `goal`, or a put-back without one) from the default
 // start and the lift after it; the lift's end is where a place starts. nullopt, with the failure
 // reported, when either is not planned.
@@ -265,11 +277,7 @@ TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsThe
     // The jaw tips 20 cm below b's top: how far the jaws reach below the grapple frame.
     const auto high = over_b(yaw, top + 1.2);
     ASSERT_TRUE(high.has_value());
-    double lowest = 1e9;
-    for (const auto& solid : machine.posed_collisions(*high, released.opening))
-      if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
-        for (const auto& v : solid.polytope.vertices)
-          lowest = std::min(lowest, (site_T_base * v).z());
+    const double lowest = lowest_jaw_z(machine, site_T_base, *high, released.opening);
     const auto low = over_b(yaw, top - 0.2 + (top + 1.2 - lowest));
     released.q = low ? *low : released.q;
     if (!low || !scene_b->valid(released)) continue;
@@ -356,12 +364,7 @@ TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayThe
   const double top = site_T_b.translation().z() + 0.4;
   const auto high = over_b(top + 1.2, model::JointVector{});
   ASSERT_TRUE(high.has_value());
-  double lowest = 1e9;
-  for (const auto& solid : machine.posed_collisions(*high, open.opening))
-    if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
-      for (const auto& v : solid.polytope.vertices)
-        lowest = std::min(lowest, (site_T_base * v).z());
-  const double reach_below = top + 1.2 - lowest;
+  const double reach_below = top + 1.2 - lowest_jaw_z(machine, site_T_base, *high, open.opening);
   std::vector<model::JointVector> descent{*high};
   for (double z = top + 1.18; z > top - 0.2 + reach_below - 1e-9; z -= 0.02) {
     const auto q = over_b(z, descent.back());
