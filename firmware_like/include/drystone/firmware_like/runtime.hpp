@@ -327,8 +327,9 @@ class Runtime {
   /// placement (plan_placement_for, avoiding those).
   std::map<std::string, std::vector<model::Vector3>> failed_targets_;
   std::optional<std::string> replan_held_;
-  /// The way back from a contact stop with the stone held (MotionRequest::back_out), until the
-  /// arm has followed a motion to its end again.
+  /// The way back from a contact stop (MotionRequest::back_out): the stone held on a carry or a
+  /// set-down, or the open jaws on a pick-up descent that met the stone high; kept until the arm
+  /// has followed a motion to its end again.
   struct WayBack {
     std::string stone;
     std::vector<model::JointVector> path;

@@ -237,8 +237,10 @@ struct MotionRequest {
   /// nullopt: unknown (GraspMotionSettings::stone_sweep_opening_m).
   std::optional<double> start_opening_m;
   /// The way the arm came to `start`, most recent first (Trajectory::path_back_from), when a
-  /// contact stopped it there with the stone held: the held stone may still touch what it met,
-  /// so the motion first goes back along this path to where the stone is clear. Empty: none.
+  /// contact stopped it there: with the stone held, the held stone may still touch what it met;
+  /// on a pick-up descent (kSurveySweep after the reset), the open jaws may still stand on the
+  /// stone. The motion first goes back along this path until what touched is clear by 5 cm.
+  /// Empty: none.
   std::vector<model::JointVector> back_out;
   /// kLift: a contact stopped the grasp's guarded descent and the jaws closed with the arm at
   /// these joints, short of the planned pick pose. The stone sits that much deeper in the jaws
