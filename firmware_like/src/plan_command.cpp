@@ -68,31 +68,10 @@ namespace {
 
 void run_plan(CLI::App& command, const PlanOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
-  // Planner settings: the virtual build's defaults, then the site's `planner:` section, then
-  // --planner-set; all checked before any work starts. The virtual build sets its stones 2 cm
-  // proud of the face (more of each rounded face within the report's 10 cm "covered" band),
-  // checks the whole wall for every placement (3 s; session 7), lays its face stones snug
-  // against a neighbour or the wall end on one side (within 15 cm) leaving the other side
-  // closed or at least 45 cm open, and favours stones that cover new target face (0.5 per
-  // m^2; session 11): paper-wall seeds 1-3 then place 26 / 21 / 21, all stable, wall height
-  // 0.75 / 0.75 / 0.5 m, face deviation p95 0.13 / 0.14 / 0.08 m below it; seed 1 without the
-  // joint rules and the cover term: 20 placed, 0 m (docs/status.md). The controller keeps the
-  // library defaults (its 6-stone run placed 5 of 6 with the first two, 6 of 6 without).
-  planner::PlannerSettings settings;
-  settings.face_inset_m = -0.02;
-  settings.whole_wall_check_s = 3.0;
-  settings.snug_joint_max_m = 0.15;
-  settings.min_joint_slot_m = 0.45;
-  settings.weight_face_cover = 0.5;
-  // Session 14: a step stuck on the joint rules is planned again without them: 29 / 23 / 29
-  // placed on seeds 1-3 (26 / 21 / 21 without), all stable, 0.75 m on all three.
-  settings.relax_joint_rules_when_stuck = true;
-  // Session 16: and then without the opposite-face slot rule: 28 / 25 / 31 placed (28 / 24 /
-  // 31 without), the walls otherwise the same.
-  settings.relax_slot_rule_when_stuck = true;
-  // Session 17: the push onto the face measures the rim's own face (a bug fix); seeds 1-3
-  // placed exactly the same walls with it.
-  settings.push_by_near_face = true;
+  // Planner settings: the wall-building ones (planner::wall_building_settings: the library's
+  // defaults and the measured additions), then the site's `planner:` section, then
+  // --planner-set; all checked before any work starts.
+  planner::PlannerSettings settings = planner::wall_building_settings();
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);

@@ -34,6 +34,22 @@ const char* to_string(PlanStatus status) {
   return "unknown";
 }
 
+PlannerSettings wall_building_settings() {
+  PlannerSettings settings;
+  settings.face_inset_m = -0.02;
+  settings.whole_wall_check_s = 3.0;
+  settings.snug_joint_max_m = 0.15;
+  settings.min_joint_slot_m = 0.45;
+  settings.weight_face_cover = 0.5;
+  // Session 14: 29 / 23 / 29 placed on seeds 1-3 (26 / 21 / 21 without), all stable, 0.75 m.
+  settings.relax_joint_rules_when_stuck = true;
+  // Session 16: 28 / 25 / 31 placed (28 / 24 / 31 without), the walls otherwise the same.
+  settings.relax_slot_rule_when_stuck = true;
+  // Session 17: a bug fix; seeds 1-3 placed exactly the same walls with it.
+  settings.push_by_near_face = true;
+  return settings;
+}
+
 std::string stage_summary(const PlanResult& result) {
   std::string text;
   for (const auto& [name, count] : result.stage_counts)

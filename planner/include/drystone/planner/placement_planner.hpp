@@ -44,9 +44,9 @@ struct PlannerSettings {
   double through_stone_tolerance_m{0.08};
   double min_opposite_slot_m{0.35};
   /// The seat search pushes a pose in until its most outward point on the rim's own face is on
-  /// that face. Off (the library default, which the controller's runs were measured with): the
+  /// that face. Off (the library default, which the controller's runs until session 33 used): the
   /// larger protrusion of both faces is used, which pushes a stone sticking out of the far face
-  /// further out of it. On in `drystone plan` (paper-wall seeds 1-3: the same walls).
+  /// further out of it. On in wall_building_settings (paper-wall seeds 1-3: the same walls).
   bool push_by_near_face{false};
   /// Centred through stones (not in the paper): a stone that, set against its face, leaves up to
   /// twice through_stone_tolerance_m before the other face is moved across by half that room,
@@ -236,8 +236,10 @@ struct PlannerSettings {
   /// yet: cells above the current upper surface that its surface comes within covered_face_m of
   /// (the report's "covered"). Favours big face and through stones. 0: off (default). 0.5 with
   /// the whole-wall check, paper-wall seeds 1-3: 26 / 19 / 21 placed, all stable, wall height
-  /// 0.5 / 0.5 / 0 m (docs/status.md); the 6-stone simulate run then meets a turned stone whose
-  /// multi-start ICP picks a wrong pose (0.20 m / 170 deg), so it stays off until that is solved.
+  /// 0.5 / 0.5 / 0 m (docs/status.md). 0.5 in wall_building_settings; the 6-stone simulate run
+  /// of session 11 then met a turned stone whose multi-start ICP picked a wrong pose (0.20 m /
+  /// 170 deg), and the controller kept 0 until session 33 (the turned stones' fits are settled by
+  /// the rays since session 31; its 6-stone run with it found 3 of 3 within 1 cm / 1.6 deg).
   double weight_face_cover{0.0};
   /// Paired face stones (not in the paper): per metre between a face stone's depth into the
   /// wall and its target depth: half the wall's thickness there where the other face is still
@@ -252,6 +254,20 @@ struct PlannerSettings {
   double scoring_cell_m{0.04};
   int threads{2};
 };
+
+/// The settings walls are built with, by `drystone plan` and (with its robustness check on top)
+/// by `drystone simulate`: the library defaults above (the paper's search, heuristics and
+/// physics) plus the additions measured on paper-wall, none of them in the paper. Stones 2 cm
+/// proud of the face (face_inset_m -0.02: more of each rounded face within the report's 10 cm
+/// "covered" band); the whole wall checked for every placement (3 s; session 7); face stones
+/// snug against a neighbour or the wall end on one side (within 15 cm), the other side closed
+/// or at least 45 cm open; new target-face cover favoured (0.5 per m^2; session 11); a stuck
+/// step planned again without the joint rules (session 14), then without the opposite-face slot
+/// rule (session 16); the push onto the face measured on the rim's own face (session 17).
+/// Greedy `plan`, paper-wall seed 1: 28 of 40 placed, 0.75 m; with the library defaults and
+/// simulate's robustness check 20 placed, 0 m, the courses left open below stones stacked up to
+/// 1.8 m (session 33). Sessions' figures: docs/status.md.
+PlannerSettings wall_building_settings();
 
 enum class PlanStatus {
   kPlaced,          ///< a best placement was found
