@@ -1862,6 +1862,20 @@ std::unique_ptr<planner::PlanningScene> PlannerGraspMotionService::make_scene(
   return std::make_unique<planner::PlanningScene>(machine_, std::move(state), scene_settings);
 }
 
+std::string PlannerGraspMotionService::model_verdict(const model::JointVector& q,
+                                                     double opening_m) const {
+  const auto scene = make_scene();
+  planner::ArmQuery query;
+  query.q = q;
+  query.opening = opening_m;
+  query.margin = 0.0;
+  if (const auto touch = scene->check(query); touch.collision) return "touches: " + touch.what;
+  query.margin = 0.05;
+  if (const auto near = scene->check(query); near.collision)
+    return "clear, within 5 cm: " + near.what;
+  return "clear by 5 cm";
+}
+
 tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest& request,
                                                        const tasks::CancellationToken& cancel) {
   tasks::GraspPlan out;

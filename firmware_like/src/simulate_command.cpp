@@ -209,8 +209,11 @@ bool waits_for_operator(const fsm::StateMachine& m) {
 
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
-  // Planner settings, checked up front: the controller's defaults, then the site's planner:
-  // section, then --planner-set. The controller's planner demands robust placements: each must
+  // Planner settings, checked up front: `plan`'s (planner::wall_building_settings; the library
+  // defaults, with which the controller ran until session 33, left the courses open below
+  // stacked stones: greedy `plan` with them and the robustness check placed 20 of 40, 0 m),
+  // then the site's planner: section, then --planner-set. The controller's planner demands
+  // robust placements: each must
   // also come to rest when set down 3 cm off. Without the check a stone balanced on a ridge
   // rolled 0.47 m off right after its release. The set-down itself lands 0.7-1.7 cm off, but the
   // in-grapple ICP is off by up to 3 cm: at 1.5 cm, a stone held 2.6 cm off its target rolled
@@ -222,7 +225,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   // candidate of any round robust) is taken only where at least 6 of its 8 shifted and tilted
   // starts came to rest: a 40-stone run's upper courses took ones with 1-3 of 8, each fell as the
   // jaws opened and brought others down. `drystone plan` places exactly and keeps all three off.
-  planner::PlannerSettings planner_settings;
+  planner::PlannerSettings planner_settings = planner::wall_building_settings();
   planner_settings.robust_offset_m = 0.03;
   planner_settings.robust_tilt_rad = 4.0 * M_PI / 180.0;
   planner_settings.robust_min_stable_share = 0.75;
@@ -552,6 +555,10 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
           const auto p = heap.stone_pose(i).translation();
           spdlog::debug("  {} at ({:.2f}, {:.2f}, {:.2f})", stones[i].id, p.x(), p.y(), p.z());
         }
+        // A stop on contact: does the planners' model see what the machine met?
+        if (state == fsm::State::kSafeStop && !heap.held_stone())
+          spdlog::info("safe stop: the planners' model at the machine's joints: {}",
+                       grasp_motion.model_verdict(q, heap.grapple_opening()));
       }
       if (state == fsm::State::kGrasp && execution_start.count() < 0) {
         execution_start = heap.now();  // from the first grasp move to the release

@@ -910,7 +910,14 @@ PickAndPlaceResult plan_pick_and_place(const PlanningScene& scene, const ArmKine
 
     // The two free-space motions.
     MotionRequest transit{request.start, descent.q.front(), open_pick, request.budget, "transit"};
-    const auto transit_result = plan_joint_motion(scene, transit, settings);
+    MotionResult transit_result;
+    if (settings.transit_margin_m > open_pick.margin) {
+      MotionRequest wide = transit;
+      wide.context.margin = settings.transit_margin_m;
+      transit_result = plan_joint_motion(scene, wide, settings);
+    }
+    if (transit_result.status != MotionStatus::kExact)
+      transit_result = plan_joint_motion(scene, transit, settings);
     if (transit_result.status != MotionStatus::kExact) {
       result.status = transit_result.status;
       last_error = transit_result.message;

@@ -230,6 +230,86 @@ TEST(PickAndPlace, TheStartIsCheckedWithTheJawsAsMeasuredAndEveryOpeningToTheApp
   EXPECT_NE(result.message.find("at the start"), std::string::npos) << result.message;
 }
 
+// MotionSettings::transit_margin_m: the empty grapple's transit keeps the wider berth where it
+// can, and is planned with the scene's margin where its start lies within the wider one.
+TEST(PickAndPlace, TheTransitKeepsTheWiderMarginWhereItCanAndTheScenesWhereItStartsWithinIt) {
+  const ArmKinematics kin(machine());
+  MotionSettings wide;
+  wide.transit_margin_m = 0.10;
+  const auto transit_margins = [](const PickAndPlaceResult& r) {
+    std::vector<double> margins;
+    for (const auto& seg : r.trajectory.segments)
+      if (seg.name == "transit") margins.push_back(seg.context.margin);
+    return margins;
+  };
+  int kept = 0;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    const auto rs = testing::random_scene(seed);
+    const PlanningScene scene(machine(), rs.state);
+    const PickAndPlaceRequest req{rs.target, rs.site_T_place,
+                                  default_start_configuration(machine()),
+                                  PlanningBudget::of_iterations(5000), std::nullopt};
+    const auto result = plan_pick_and_place(scene, kin, req, {}, wide);
+    if (result.status != MotionStatus::kExact) continue;
+    const auto margins = transit_margins(result);
+    ASSERT_FALSE(margins.empty());
+    if (margins.front() < wide.transit_margin_m) continue;
+    ++kept;
+    // Every sample of the transit clears the scene by the wider margin.
+    for (const auto& seg : result.trajectory.segments)
+      if (seg.name == "transit") {
+        std::string what;
+        EXPECT_FALSE(first_invalid_time(scene, seg, 0.01, wide.transit_margin_m, &what)) << what;
+      }
+    // The default plans the same scene with the scene's margin.
+    const auto plain = plan_pick_and_place(scene, kin, req);
+    ASSERT_EQ(plain.status, MotionStatus::kExact) << plain.message;
+    EXPECT_DOUBLE_EQ(transit_margins(plain).front(), scene.settings().margin_m);
+  }
+  EXPECT_GE(kept, 4);
+
+  // A wall 5 cm beside the jaws of the arm at its start (along the jaw plates, beyond them at
+  // any opening): within the wider margin, outside the scene's. The start is not refused, and
+  // the transit falls back to the scene's margin.
+  const auto rs = testing::random_scene(1);
+  const auto start = default_start_configuration(machine());
+  const model::Transform site_T_grapple = rs.state.site_T_base * machine().base_T_grapple(start);
+  const model::Vector3 along = site_T_grapple.linear().col(0);
+  double outer = -1e9, z_low = 1e9, z_high = -1e9;
+  for (const double opening : {0.0, machine().grapple().max_opening})
+    for (const auto& solid : machine().posed_collisions(start, opening))
+      if (solid.link == model::MachineLink::kJawLeft || solid.link == model::MachineLink::kJawRight)
+        for (const auto& v : solid.polytope.vertices) {
+          const model::Vector3 p = rs.state.site_T_base * v;
+          outer = std::max(outer, (p - site_T_grapple.translation()).dot(along));
+          z_low = std::min(z_low, p.z());
+          z_high = std::max(z_high, p.z());
+        }
+  SiteState state = rs.state;
+  SceneStone block;
+  block.id = "block";
+  block.mesh = testing::subdivided_box(0.2, 1.6, 0.3, 0);  // across both jaws at any opening
+  block.site_T_stone = model::Transform::Identity();
+  block.site_T_stone.linear() = site_T_grapple.linear();  // faces along the grapple's axes
+  block.site_T_stone.translation() = site_T_grapple.translation() + (outer + 0.05 + 0.1) * along;
+  block.site_T_stone.translation().z() = 0.5 * (z_low + z_high);
+  state.stones.push_back(block);
+  const PlanningScene scene(machine(), state);
+  ArmQuery at_start;
+  at_start.q = start;
+  at_start.margin = wide.transit_margin_m;
+  ASSERT_TRUE(scene.check(at_start).collision) << "the wall is not within the wider margin";
+  at_start.margin = scene.settings().margin_m;
+  ASSERT_FALSE(scene.check(at_start).collision) << scene.check(at_start).what;
+  const PickAndPlaceRequest req{rs.target, rs.site_T_place, start,
+                                PlanningBudget::of_iterations(5000), std::nullopt};
+  const auto result = plan_pick_and_place(scene, kin, req, {}, wide);
+  ASSERT_EQ(result.status, MotionStatus::kExact) << result.message;
+  EXPECT_DOUBLE_EQ(transit_margins(result).front(), scene.settings().margin_m);
+  testing::expect_trajectory_valid(scene, result.trajectory);
+}
+
 TEST(PickAndPlace, ATooWideStoneIsInfeasibleWithAClearGraspStatus) {
   auto state = empty_state();
   SceneStone big;

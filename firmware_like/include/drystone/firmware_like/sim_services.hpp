@@ -490,10 +490,14 @@ class SimWorldService final : public tasks::WorldService {
 
 /// The motion settings of the end-to-end run: the planner's, with a retreat after the release of
 /// 1.0 m along the grapple axis (the planner's 0.5 m leaves the 0.9 m deep jaws beside the stone's
-/// top, where the next plan's start check, made with the jaws closed, fails).
+/// top, where the next plan's start check, made with the jaws closed, fails), and a grasp's
+/// transit 6 cm clear of the stones where it can be (the planner's 2 cm margin: a 12-stone run's
+/// open jaws passed 2-5 cm from a turned stone found again to 1 cm / 3 deg, met it and pushed it
+/// 2.8 cm; session 33).
 inline planner::MotionSettings simulate_motion_settings() {
   planner::MotionSettings m;
   m.retreat_m = 1.0;
+  m.transit_margin_m = 0.06;
   return m;
 }
 
@@ -652,6 +656,13 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
                                                        const model::JointVector& from,
                                                        const planner::ArmQuery& released,
                                                        const std::string& stone_id);
+
+  /// What the planners' model of the site says of the machine at joints `q` with the jaws
+  /// `opening_m` apart and nothing held (the stones where the services believe them): what it
+  /// touches there (no margin), else "clear" and whether it is within 5 cm of something. For the
+  /// log of a stop on contact: a model that is clear where the machine met something is wrong
+  /// about the site, one that touches it planned or tracked a motion it should not have.
+  std::string model_verdict(const model::JointVector& q, double opening_m) const;
 
  private:
   tasks::MotionPlan spin_scan(const tasks::MotionRequest& request) const;

@@ -88,6 +88,12 @@ struct MotionSettings {
   std::size_t approach_azimuths{8};
   std::uint32_t seed{1};
   std::size_t max_grasp_attempts{3};  ///< ranked grasps tried by plan_pick_and_place
+  /// plan_pick_and_place's transit (the empty grapple to the pre-grasp pose) is planned first
+  /// with the machine grown by this much, m, and with the scene's margin only where that finds
+  /// no path (its start or goal within it of a stone, or no way through): the stones it passes
+  /// are where perception put them, a few centimetres and degrees off, and the arm overshoots
+  /// a stop. 0: the scene's margin only (default).
+  double transit_margin_m{0.0};
 };
 
 /// A natural cubic spline through joint waypoints over the time-like chord length s (s).
