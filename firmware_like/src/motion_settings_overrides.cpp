@@ -1,6 +1,6 @@
-// `drystone simulate --motion-set KEY=VALUE`: GraspMotionSettings' numeric fields by name, so a
-// run can change a clearance or a speed without a rebuild, and a typo is refused by name instead
-// of falling back to a default.
+// `drystone simulate --motion-set KEY=VALUE`: GraspMotionSettings' numeric fields (and the
+// planner motion settings' transit_margin_m) by name, so a run can change a clearance or a speed
+// without a rebuild, and a typo is refused by name instead of falling back to a default.
 #include "drystone/firmware_like/sim_services.hpp"
 #include "drystone/model/errors.hpp"
 
@@ -17,35 +17,46 @@ namespace drystone::firmware_like {
 namespace {
 
 struct Field {
-  double GraspMotionSettings::*member;
-  double min, max;  // inclusive
+  double& (*member)(GraspMotionSettings&);  // the field in the settings
+  double min, max;                          // inclusive
 };
+
+// A field of GraspMotionSettings, or of the planner's motion settings it holds.
+template <double GraspMotionSettings::*M>
+double& own(GraspMotionSettings& s) {
+  return s.*M;
+}
+template <double planner::MotionSettings::*M>
+double& motion(GraspMotionSettings& s) {
+  return s.motion.*M;
+}
 
 const std::map<std::string, Field>& fields() {
   static const std::map<std::string, Field> table{
-      {"escape_lift_m", {&GraspMotionSettings::escape_lift_m, 0.0, 2.0}},
-      {"sample_dt_s", {&GraspMotionSettings::sample_dt_s, 0.01, 0.5}},
-      {"start_tolerance", {&GraspMotionSettings::start_tolerance, 0.0, 1.0}},
-      {"time_scale", {&GraspMotionSettings::time_scale, 1.0, 20.0}},
-      {"max_velocity_fraction", {&GraspMotionSettings::max_velocity_fraction, 0.05, 1.0}},
-      {"scan_reach_m", {&GraspMotionSettings::scan_reach_m, 2.0, 8.0}},
-      {"scan_height_m", {&GraspMotionSettings::scan_height_m, 0.5, 6.0}},
-      {"regrasp_m", {&GraspMotionSettings::regrasp_m, 0.0, 0.5}},
-      {"regrasp_deg", {&GraspMotionSettings::regrasp_deg, 0.0, 45.0}},
-      {"release_height_m", {&GraspMotionSettings::release_height_m, 0.0, 0.3}},
-      {"set_down_from_m", {&GraspMotionSettings::set_down_from_m, 0.05, 1.5}},
-      {"set_down_overtravel_m", {&GraspMotionSettings::set_down_overtravel_m, 0.0, 0.2}},
+      {"escape_lift_m", {own<&GraspMotionSettings::escape_lift_m>, 0.0, 2.0}},
+      {"sample_dt_s", {own<&GraspMotionSettings::sample_dt_s>, 0.01, 0.5}},
+      {"start_tolerance", {own<&GraspMotionSettings::start_tolerance>, 0.0, 1.0}},
+      {"time_scale", {own<&GraspMotionSettings::time_scale>, 1.0, 20.0}},
+      {"max_velocity_fraction", {own<&GraspMotionSettings::max_velocity_fraction>, 0.05, 1.0}},
+      {"scan_reach_m", {own<&GraspMotionSettings::scan_reach_m>, 2.0, 8.0}},
+      {"scan_height_m", {own<&GraspMotionSettings::scan_height_m>, 0.5, 6.0}},
+      {"regrasp_m", {own<&GraspMotionSettings::regrasp_m>, 0.0, 0.5}},
+      {"regrasp_deg", {own<&GraspMotionSettings::regrasp_deg>, 0.0, 45.0}},
+      {"release_height_m", {own<&GraspMotionSettings::release_height_m>, 0.0, 0.3}},
+      {"set_down_from_m", {own<&GraspMotionSettings::set_down_from_m>, 0.05, 1.5}},
+      {"set_down_overtravel_m", {own<&GraspMotionSettings::set_down_overtravel_m>, 0.0, 0.2}},
       {"set_down_overtravel_speed_m_s",
-       {&GraspMotionSettings::set_down_overtravel_speed_m_s, 0.005, 0.5}},
-      {"set_down_raise_max_m", {&GraspMotionSettings::set_down_raise_max_m, 0.0, 0.5}},
+       {own<&GraspMotionSettings::set_down_overtravel_speed_m_s>, 0.005, 0.5}},
+      {"set_down_raise_max_m", {own<&GraspMotionSettings::set_down_raise_max_m>, 0.0, 0.5}},
       {"transfer_contact_tolerance_m",
-       {&GraspMotionSettings::transfer_contact_tolerance_m, -0.3, 0.05}},
-      {"rescan_sweep_rad", {&GraspMotionSettings::rescan_sweep_rad, 0.0, 3.2}},
-      {"stone_sweep_rad", {&GraspMotionSettings::stone_sweep_rad, 0.0, 3.2}},
-      {"stone_sweep_opening_m", {&GraspMotionSettings::stone_sweep_opening_m, 0.0, 2.0}},
-      {"survey_sweep_rad", {&GraspMotionSettings::survey_sweep_rad, 0.0, 6.3}},
-      {"survey_reach_m", {&GraspMotionSettings::survey_reach_m, 2.0, 8.0}},
-      {"survey_height_m", {&GraspMotionSettings::survey_height_m, 0.5, 6.0}},
+       {own<&GraspMotionSettings::transfer_contact_tolerance_m>, -0.3, 0.05}},
+      {"rescan_sweep_rad", {own<&GraspMotionSettings::rescan_sweep_rad>, 0.0, 3.2}},
+      {"stone_sweep_rad", {own<&GraspMotionSettings::stone_sweep_rad>, 0.0, 3.2}},
+      {"stone_sweep_opening_m", {own<&GraspMotionSettings::stone_sweep_opening_m>, 0.0, 2.0}},
+      {"survey_sweep_rad", {own<&GraspMotionSettings::survey_sweep_rad>, 0.0, 6.3}},
+      {"survey_reach_m", {own<&GraspMotionSettings::survey_reach_m>, 2.0, 8.0}},
+      {"survey_height_m", {own<&GraspMotionSettings::survey_height_m>, 0.5, 6.0}},
+      {"transit_margin_m", {motion<&planner::MotionSettings::transit_margin_m>, 0.0, 0.5}},
   };
   return table;
 }
@@ -77,7 +88,7 @@ void apply_motion_overrides(const std::vector<std::string>& assignments, const s
     if (value < field.min || value > field.max)
       throw InputError(fmt::format("{} '{}': {} must be in [{}, {}] (got {})", source, assignment,
                                    key, field.min, field.max, value));
-    updated.*field.member = value;
+    field.member(updated) = value;
   }
   settings = updated;
 }

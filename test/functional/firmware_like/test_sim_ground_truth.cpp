@@ -625,11 +625,12 @@ TEST(PlannerGraspMotionService, TheSetDownGoesOnSlowlyBelowTheReleasePoseUntilCo
 // leaves the settings as they were.
 TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNothingChanged) {
   dfl::GraspMotionSettings s;
-  dfl::apply_motion_overrides(
-      {"transfer_contact_tolerance_m=-0.05", "set_down_from_m=0.4", "set_down_from_m=0.5"},
-      "--motion-set", s);
+  dfl::apply_motion_overrides({"transfer_contact_tolerance_m=-0.05", "set_down_from_m=0.4",
+                               "set_down_from_m=0.5", "transit_margin_m=0.1"},
+                              "--motion-set", s);
   EXPECT_DOUBLE_EQ(s.transfer_contact_tolerance_m, -0.05);
   EXPECT_DOUBLE_EQ(s.set_down_from_m, 0.5);  // the last one wins
+  EXPECT_DOUBLE_EQ(s.motion.transit_margin_m, 0.1);  // the planner's motion settings
 
   const auto refusal = [&](const std::vector<std::string>& assignments) {
     dfl::GraspMotionSettings before = s;
@@ -655,5 +656,5 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
   EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
-  EXPECT_EQ(dfl::motion_setting_keys().size(), 21u);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 22u);
 }

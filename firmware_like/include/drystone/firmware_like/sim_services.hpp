@@ -587,7 +587,8 @@ struct GraspMotionSettings {
 };
 
 /// Applies `KEY=VALUE` overrides of GraspMotionSettings' numeric fields (their names as keys, the
-/// fields' units), in order, all or nothing (`drystone simulate --motion-set`). Throws InputError
+/// fields' units; also `transit_margin_m` of its planner motion settings), in order, all or
+/// nothing (`drystone simulate --motion-set`). Throws InputError
 /// naming `source`, the assignment and the key for a malformed assignment, an unknown key, a value
 /// that is not a number or one out of the key's range.
 void apply_motion_overrides(const std::vector<std::string>& assignments, const std::string& source,
