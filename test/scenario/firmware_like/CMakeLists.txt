@@ -4,7 +4,9 @@
 # session 21, 6 of 6 placed; session 23: 5 of 6 in 1308 s, one stone turned three times and
 # left out; session 24, flips asked for the facet a stone rests on: 6 of 6 in 1361 s; session
 # 29, the simulator on the planner's rigid ground: 5 of 6 in 1414 s, 223 s of wall clock, one
-# stone with no grasp at its pick pose left out); the 12-stone run is labelled long. Both
+# stone with no grasp at its pick pose left out; session 33, with plan's wall-building settings
+# and a 6 cm transit margin: 5 of 6, 377 s of wall clock sharing the cores, one stone whose
+# set-down met an obstacle left out); the 12-stone run is labelled long. Both
 # check that no stone in the wall shifts by 5 cm or more, that no motion moved a stone nobody
 # handled and that every turned stone was found again within 5 cm / 5 deg.
 drystone_add_test(test_scenario_simulate
@@ -34,6 +36,9 @@ target_compile_definitions(test_scenario_simulate PRIVATE DRYSTONE_SIMULATE_STON
 # off and later let go 6 cm high on a neighbour (it fell off the wall, 0.73 m); with the
 # blocked set-down re-planned and the put-back's set-down pose kept over a poor fit: PASSES,
 # 10 placed, one set aside, no push, wall shift 2.4 cm, 2646 s simulated, 495 s wall clock.
+# Session 33 (plan's wall-building settings): 10 placed, but a grasp's transit passed 2-5 cm
+# from a turned loose stone and pushed it 2.8 cm; with the transit 6 cm clear where it can be:
+# PASSES, 11 placed, no push, wall shift 1.0 cm, 2673 s simulated, 748 s wall clock.
 drystone_add_test(test_scenario_simulate_long
   SOURCES test_simulate.cpp
   LIBS drystone::firmware_like nlohmann_json::nlohmann_json
