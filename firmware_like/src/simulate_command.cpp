@@ -210,21 +210,20 @@ bool waits_for_operator(const fsm::StateMachine& m) {
 void run_simulate(CLI::App& command, const SimulateOptions& o) {
   auto site = load_site_with_overrides(command, o.site, o.stones, o.seed);
   // Planner settings, checked up front: `plan`'s (planner::wall_building_settings; the library
-  // defaults, with which the controller ran until session 33, left the courses open below
-  // stacked stones: greedy `plan` with them and the robustness check placed 20 of 40, 0 m),
-  // then the site's planner: section, then --planner-set. The controller's planner demands
-  // robust placements: each must
-  // also come to rest when set down 3 cm off. Without the check a stone balanced on a ridge
+  // defaults, with which the controller ran until session 33, left the courses open below stacked
+  // stones: greedy `plan` with them and the robustness check placed 20 of 40, 0 m), then the site's
+  // planner: section, then --planner-set. The controller's planner demands robust placements: each
+  // must also come to rest when set down 3 cm off. Without the check a stone balanced on a ridge
   // rolled 0.47 m off right after its release. The set-down itself lands 0.7-1.7 cm off, but the
-  // in-grapple ICP is off by up to 3 cm: at 1.5 cm, a stone held 2.6 cm off its target rolled
-  // 1.17 m off the wall in the 12-stone run (docs/status.md, session 21). The check also tilts
-  // the stone by 4 deg: the machine holds it to 2 deg, and the as-built model its supports are
-  // seen in is 1.5-6 deg off the true stones; a stone whose model tipped from every 2 deg tilt
-  // tipped 28 deg and slid 0.35 m as the real stone, and with 2 deg a 40-stone run lost 6 of 20
-  // stones set down after their release (with 4 deg: 0 of 17; session 32). A fragile placement (no
-  // candidate of any round robust) is taken only where at least 6 of its 8 shifted and tilted
-  // starts came to rest: a 40-stone run's upper courses took ones with 1-3 of 8, each fell as the
-  // jaws opened and brought others down. `drystone plan` places exactly and keeps all three off.
+  // in-grapple ICP is off by up to 3 cm: at 1.5 cm, a stone held 2.6 cm off its target rolled 1.17
+  // m off the wall in the 12-stone run (docs/status.md, session 21). The check also tilts the stone
+  // by 4 deg: the machine holds it to 2 deg, and the as-built model its supports are seen in is
+  // 1.5-6 deg off the true stones; a stone whose model tipped from every 2 deg tilt tipped 28 deg
+  // and slid 0.35 m as the real stone, and with 2 deg a 40-stone run lost 6 of 20 stones set down
+  // after their release (with 4 deg: 0 of 17; session 32). A fragile placement (no candidate of any
+  // round robust) is taken only where at least 6 of its 8 shifted and tilted starts came to rest: a
+  // 40-stone run's upper courses took ones with 1-3 of 8, each fell as the jaws opened and brought
+  // others down. `drystone plan` places exactly and keeps all three off.
   planner::PlannerSettings planner_settings = planner::wall_building_settings();
   planner_settings.robust_offset_m = 0.03;
   planner_settings.robust_tilt_rad = 4.0 * M_PI / 180.0;
