@@ -603,6 +603,22 @@ struct PoseChecks {
 
 }  // namespace
 
+double PlacementPlanner::rim_closing_radius(const std::vector<StoneAttributes>& attributes,
+                                            std::span<const std::size_t> available) const {
+  const auto& s = settings_;
+  double radius = s.search.gap_closing_radius_m;
+  if (s.gap_closing_inventory_fraction <= 0.0 || available.empty()) return radius;
+  // A stone goes down into a valley only if its smallest extent is narrower than the valley:
+  // one narrower than every stone left stays empty, and would hold the candidate band at its
+  // bottom while the courses beside it rise (paper-wall seed 1, greedy: a joint 54 cm up held
+  // the band base from the 13th stone to the 24th; once the slimmest stone was placed, the
+  // closing bridged it and the band base rose to 60, then 65 cm).
+  double slimmest = 1e300;
+  for (const std::size_t i : available)
+    slimmest = std::min(slimmest, attributes[i].stone->extents().minCoeff());
+  return std::max(radius, 0.5 * s.gap_closing_inventory_fraction * slimmest);
+}
+
 PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes,
                                   std::span<const std::size_t> available,
                                   std::span<const physics::PlacedStone> placed,
@@ -622,7 +638,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
   // widened step by step so the next course can start on top of the stones.
   // The rim and its candidates come from the closed surface (joints too narrow for a stone are
   // bridged); the poses are seated on the real one.
-  const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
+  const SurfaceMap rim_surface = surface.closed(rim_closing_radius(attributes, available));
   PlanResult last;
   std::optional<PhysicsBaseline> baseline;  // shared by the bands, computed on first use
   double last_band = -1.0;
@@ -772,11 +788,12 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
   if (s.whole_wall_check_s > 0.0) {
     // Which stones move without any candidate, from the poses the check starts at. The
     // reconciliation run already says so when nothing moved in it and it was as long.
-    // Stones held fixed there start the check elsewhere than where it left them.
+    // Stones held fixed there start the check elsewhere than where it left them, and stay
+    // static in it, as in the check itself.
     if (last_run_s < s.whole_wall_check_s || out.held_fixed > 0 ||
         last.max_settle_displacement_m > s.whole_wall_max_translation_m)
       last = check_stability(terrain_, out.placed, s.whole_wall_check_s,
-                             s.whole_wall_max_translation_m, s.settle.world);
+                             s.whole_wall_max_translation_m, s.settle.world, true);
     out.moving_anyway.resize(placed.size());
     for (std::size_t k = 0; k < placed.size(); ++k)
       out.moving_anyway[k] = last.stones[k].translation_m > s.whole_wall_max_translation_m;
@@ -1319,8 +1336,12 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   auto keeps_wall_standing = [&](const Placement& candidate) {
     if (!whole_wall_on) return true;
     whole_wall.back() = {attributes[candidate.stone_index].stone, candidate.settled_site_T_stone};
+    // The stones the reconciliation held fixed stay static here, as in the settle validation:
+    // the rescan saw them where they are, and the model only fails to hold them up there
+    // (40-stone simulate: with 7-8 of 16 wall stones held, their fall in this check moved the
+    // candidates resting on them, and the build ended on "whole_wall_moved").
     const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
-                                       s.whole_wall_max_translation_m, s.settle.world);
+                                       s.whole_wall_max_translation_m, s.settle.world, true);
     ++whole_wall_checked;
     bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
     for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
@@ -1492,14 +1513,26 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
   if (!accepted) {
     result.status = PlanStatus::kAllUnstable;
+    // Each stable candidate failed one of the acceptance checks: say which, and how many of
+    // each (a 40-stone simulate stopped on "every stable candidate rolled off" where the
+    // candidates that did come to rest from every start had all moved the wall).
+    const auto moved_wall = result.rejections.find("whole_wall_moved");
+    const std::size_t moved = moved_wall == result.rejections.end() ? 0 : moved_wall->second;
+    const std::size_t rolled = stable_count - std::min(stable_count, moved + fragile_refused);
+    std::string counts;
+    auto add = [&](std::size_t n, const std::string& what) {
+      if (n > 0) counts += fmt::format("{}{} {}", counts.empty() ? "" : ", ", n, what);
+    };
+    add(moved, "moved the wall in the whole-wall check");
+    add(fragile_refused,
+        fmt::format("came to rest from fewer than {} % of their shifted and tilted starts",
+                    std::lround(100 * s.robust_min_stable_share)));
+    add(rolled, "rolled off from a start a little off their pose");
     result.reason = !had_fragile
                         ? "every stable candidate moved the wall in the whole-wall check"
-                        : "every stable candidate rolled off from a start a little off its pose";
-    if (fragile_refused > 0)
-      result.reason +=
-          " (" + std::to_string(fragile_refused) + " came to rest from fewer than " +
-          std::to_string(static_cast<int>(std::lround(100 * s.robust_min_stable_share))) +
-          " % of those starts)";
+                        : "no stable candidate passed both the robustness and the whole-wall "
+                          "checks";
+    if (!counts.empty()) result.reason += " (" + counts + ")";
     return result;
   }
   // The accepted one first, then the other stable ones as alternatives (the supervised mode
@@ -1520,7 +1553,9 @@ PoseCheck PlacementPlanner::check_pose(const std::vector<StoneAttributes>& attri
   DRYSTONE_DEMAND(stone < attributes.size(), "check_pose: stone index out of range");
   const auto& s = settings_;
   const SurfaceMap surface(wall_, terrain_, placed, s.search.surface_cell_m, 0.6);
-  const SurfaceMap rim_surface = surface.closed(s.search.gap_closing_radius_m);
+  std::vector<std::size_t> every_stone(attributes.size());
+  for (std::size_t i = 0; i < every_stone.size(); ++i) every_stone[i] = i;
+  const SurfaceMap rim_surface = surface.closed(rim_closing_radius(attributes, every_stone));
   const SearchSpace space = build_search_space(wall_, rim_surface, s.search, s.fpfh_radius_m);
   // The rim point the pose belongs to: on the face nearer to the stone's centre, at its u.
   const WallCoordinates w = wall_.to_wall(site_T_stone.translation());

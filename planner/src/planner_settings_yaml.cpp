@@ -143,6 +143,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("search.tangent_window_m", s.search.tangent_window_m, kNonNegative);
   degrees("search.max_tangent_slope_deg", s.search.max_tangent_slope_rad, kNonNegative);
   real("search.gap_closing_radius_m", s.search.gap_closing_radius_m, kNonNegative);
+  real("gap_closing_inventory_fraction", s.gap_closing_inventory_fraction, kNonNegative);
   real("search.rim_depth_m", s.search.rim_depth_m, kNonNegative);
   real("settle.dynamic_radius_m", s.settle.dynamic_radius_m, kNonNegative);
   real("settle.static_margin_m", s.settle.static_margin_m, kNonNegative);

@@ -544,6 +544,78 @@ TEST(PlacementPlanner, AStoneHeldFixedInTheReconciliationHasItsNeighboursSettled
   EXPECT_EQ(stage_count(resettled, "reconcile_held"), 2u);
 }
 
+TEST(PlacementPlanner, AJointNarrowerThanEveryStoneLeftDoesNotHoldTheBandAtItsBottom) {
+  // A first course of two 0.4 m high blocks across the 1 m test wall, with a 0.4 m joint
+  // between them down to the ground. The one stone left is 0.6 m in its smallest extent: it
+  // cannot go down into the joint. With the fixed closing radius (0.15 m) the joint's bottom is
+  // the lowest rim point and the band base; closed over at 0.9 of the slimmest stone, the band
+  // starts on the course.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const auto block =
+      model::make_stone("block", testing::subdivide(testing::centred_box(1.8, 1.0, 0.4), 3));
+  const std::vector<physics::PlacedStone> course = {
+      {&block,
+       model::make_transform(Vector3(0.9, 0.0, 0.2), 0, 0, 0) * block.canonical_T_source.inverse()},
+      {&block, model::make_transform(Vector3(3.1, 0.0, 0.2), 0, 0, 0) *
+                   block.canonical_T_source.inverse()}};
+  const auto stone =
+      model::make_stone("stone", testing::subdivide(testing::centred_box(0.8, 0.7, 0.6), 3));
+  const std::vector<StoneAttributes> attributes = {compute_stone_attributes(stone)};
+  const std::vector<std::size_t> available = {0};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.knn = 0;
+  const auto fixed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, course);
+  EXPECT_EQ(stage_count(fixed, "lowest_rim_cm"), 0u);
+  EXPECT_EQ(stage_count(fixed, "band_base_cm"), 0u);
+  EXPECT_NEAR(static_cast<double>(stage_count(fixed, "lowest_rim_at_cm")), 200.0, 25.0);
+
+  settings.gap_closing_inventory_fraction = 0.9;
+  const auto closed = PlacementPlanner(wall, terrain, settings).plan(attributes, available, course);
+  EXPECT_NEAR(static_cast<double>(stage_count(closed, "band_base_cm")), 40.0, 2.0);
+  EXPECT_NEAR(static_cast<double>(stage_count(closed, "lowest_rim_cm")), 40.0, 2.0);
+  ASSERT_EQ(closed.status, PlanStatus::kPlaced)
+      << closed.reason << "; rejected: " << rejections_text(closed);
+  // On the course, not wedged into the joint.
+  EXPECT_GT(closed.ranked.front().settled_site_T_stone.translation().z(), 0.6);
+
+  // At half the stone's extent the radius is the fixed one again, and the joint stays open.
+  settings.gap_closing_inventory_fraction = 0.5;
+  const auto open = PlacementPlanner(wall, terrain, settings).plan(attributes, available, course);
+  EXPECT_EQ(stage_count(open, "band_base_cm"), 0u);
+}
+
+TEST(PlacementPlanner, TheWholeWallCheckKeepsTheStonesTheReconciliationHeldWhereTheyWereSeen) {
+  // A slab under the whole test wall measured 10 cm above the ground (a reconstruction whose
+  // underside is short of the real stone's): the model cannot hold it up there, so the
+  // reconciliation holds it at its measured pose, and every candidate rests on it. Were the slab
+  // dynamic in the whole-wall check, it would drop the 10 cm with the candidate on it, and every
+  // candidate would "move the wall".
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto slab =
+      model::make_stone("slab", testing::subdivide(testing::centred_box(4.4, 1.0, 0.3), 3));
+  const model::Transform measured =
+      model::make_transform(Vector3(2.0, 0.0, 0.15 + 0.10), 0.0, 0.0, 0.0);
+  const std::vector<physics::PlacedStone> placed = {
+      {&slab, measured * slab.canonical_T_source.inverse()}};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.whole_wall_check_s = 3.0;
+  const auto result =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, placed);
+  ASSERT_EQ(result.status, PlanStatus::kPlaced)
+      << result.reason << "; rejected: " << rejections_text(result);
+  EXPECT_EQ(stage_count(result, "reconcile_held"), 1u);
+  EXPECT_GE(stage_count(result, "whole_wall_checked"), 1u);
+  EXPECT_EQ(result.rejections.count("whole_wall_moved"), 0u);
+  // The stone rests on the slab, not on the ground beside it.
+  const auto& best = result.ranked.front();
+  EXPECT_GT(best.settled_site_T_stone.translation().z(), 0.4);
+}
+
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedOrTiltedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);

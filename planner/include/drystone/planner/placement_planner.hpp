@@ -89,6 +89,13 @@ struct PlannerSettings {
   /// slot no stone fills still covers its own face, where the alternative is to stop the
   /// wall with stones left. Off by default.
   bool relax_slot_rule_when_stuck{false};
+  /// Holes no stone left fits (not in the paper): the rim surface is also closed over valleys
+  /// narrower than this fraction of the smallest extent of the slimmest available stone
+  /// (SurfaceMap::closed with a radius of half that, when it exceeds
+  /// search.gap_closing_radius_m). A joint left in a course that no stone can go down into
+  /// counts as full, and the band starts above it instead of at its bottom; the pose is still
+  /// seated on the real surface. 0: off (the default).
+  double gap_closing_inventory_fraction{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
   /// Stones are posed with their most outward point this far inside the face; negative: proud of
@@ -156,7 +163,8 @@ struct PlannerSettings {
   /// these, without disturbing a placed stone, is re-validated from its rest pose (which must
   /// pass the protrusion and penetration checks) and, if stable there, kept at that pose.
   /// Whole-wall check (not in the paper): the best stable candidate, at its settled pose, is
-  /// simulated for whole_wall_check_s with every placed stone dynamic; if a stone (the
+  /// simulated for whole_wall_check_s with every placed stone dynamic (but those the as-built
+  /// reconciliation holds fixed, which stay static, as in the settle validation); if a stone (the
   /// candidate, or one that stands still without it) moves more than
   /// whole_wall_max_translation_m, the next best is checked. 0 s: off (default: at 3 s / 2 cm it
   /// ended paper-wall seeds 2 and 3 at 18 and 17 stones, "every stable candidate moved the wall",
@@ -378,6 +386,10 @@ class PlacementPlanner {
     std::size_t held_still_moving{0};  ///< of those, held because they kept moving
     std::string most_reconciled_id;
   };
+  /// The closing radius of the rim surface: search.gap_closing_radius_m, or half
+  /// gap_closing_inventory_fraction of the slimmest available stone's smallest extent if larger.
+  double rim_closing_radius(const std::vector<StoneAttributes>& attributes,
+                            std::span<const std::size_t> available) const;
   const PhysicsBaseline& physics_baseline(std::optional<PhysicsBaseline>& cache,
                                           std::span<const physics::PlacedStone> placed) const;
   PlanResult plan_in_band(const SearchSpace& space, const SurfaceMap& surface,
