@@ -1527,7 +1527,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     add(fragile_refused,
         fmt::format("came to rest from fewer than {} % of their shifted and tilted starts",
                     std::lround(100 * s.robust_min_stable_share)));
-    add(rolled, "rolled off from a start a little off their pose");
+    add(rolled, "rolled off from a start a little off its pose");
     result.reason = !had_fragile
                         ? "every stable candidate moved the wall in the whole-wall check"
                         : "no stable candidate passed both the robustness and the whole-wall "
