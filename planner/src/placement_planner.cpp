@@ -788,12 +788,11 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
   if (s.whole_wall_check_s > 0.0) {
     // Which stones move without any candidate, from the poses the check starts at. The
     // reconciliation run already says so when nothing moved in it and it was as long.
-    // Stones held fixed there start the check elsewhere than where it left them, and stay
-    // static in it, as in the check itself.
+    // Stones held fixed there start the check elsewhere than where it left them.
     if (last_run_s < s.whole_wall_check_s || out.held_fixed > 0 ||
         last.max_settle_displacement_m > s.whole_wall_max_translation_m)
       last = check_stability(terrain_, out.placed, s.whole_wall_check_s,
-                             s.whole_wall_max_translation_m, s.settle.world, true);
+                             s.whole_wall_max_translation_m, s.settle.world);
     out.moving_anyway.resize(placed.size());
     for (std::size_t k = 0; k < placed.size(); ++k)
       out.moving_anyway[k] = last.stones[k].translation_m > s.whole_wall_max_translation_m;
@@ -1336,12 +1335,12 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   auto keeps_wall_standing = [&](const Placement& candidate) {
     if (!whole_wall_on) return true;
     whole_wall.back() = {attributes[candidate.stone_index].stone, candidate.settled_site_T_stone};
-    // The stones the reconciliation held fixed stay static here, as in the settle validation:
-    // the rescan saw them where they are, and the model only fails to hold them up there
-    // (40-stone simulate: with 7-8 of 16 wall stones held, their fall in this check moved the
-    // candidates resting on them, and the build ended on "whole_wall_moved").
+    // Every stone dynamic, those the reconciliation held fixed too: a held stone is one the
+    // model cannot hold up where the rescan saw it, but the real one is only as firm as its real
+    // supports. Held static here (tried in session 34), the 40-stone simulate went on past its
+    // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall.
     const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
-                                       s.whole_wall_max_translation_m, s.settle.world, true);
+                                       s.whole_wall_max_translation_m, s.settle.world);
     ++whole_wall_checked;
     bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
     for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
@@ -1532,7 +1531,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
                         ? "every stable candidate moved the wall in the whole-wall check"
                         : "no stable candidate passed both the robustness and the whole-wall "
                           "checks";
-    if (!counts.empty()) result.reason += " (" + counts + ")";
+    if (had_fragile && !counts.empty()) result.reason += " (" + counts + ")";
     return result;
   }
   // The accepted one first, then the other stable ones as alternatives (the supervised mode

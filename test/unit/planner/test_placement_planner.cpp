@@ -586,36 +586,6 @@ TEST(PlacementPlanner, AJointNarrowerThanEveryStoneLeftDoesNotHoldTheBandAtItsBo
   EXPECT_EQ(stage_count(open, "band_base_cm"), 0u);
 }
 
-TEST(PlacementPlanner, TheWholeWallCheckKeepsTheStonesTheReconciliationHeldWhereTheyWereSeen) {
-  // A slab under the whole test wall measured 10 cm above the ground (a reconstruction whose
-  // underside is short of the real stone's): the model cannot hold it up there, so the
-  // reconciliation holds it at its measured pose, and every candidate rests on it. Were the slab
-  // dynamic in the whole-wall check, it would drop the 10 cm with the candidate on it, and every
-  // candidate would "move the wall".
-  const auto terrain = testing::flat_terrain();
-  const WallGeometry wall(testing::straight_wall(), terrain);
-  const SmallInventory inventory(3);
-  const auto slab =
-      model::make_stone("slab", testing::subdivide(testing::centred_box(4.4, 1.0, 0.3), 3));
-  const model::Transform measured =
-      model::make_transform(Vector3(2.0, 0.0, 0.15 + 0.10), 0.0, 0.0, 0.0);
-  const std::vector<physics::PlacedStone> placed = {
-      {&slab, measured * slab.canonical_T_source.inverse()}};
-  PlannerSettings settings;
-  settings.threads = 2;
-  settings.whole_wall_check_s = 3.0;
-  const auto result =
-      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, placed);
-  ASSERT_EQ(result.status, PlanStatus::kPlaced)
-      << result.reason << "; rejected: " << rejections_text(result);
-  EXPECT_EQ(stage_count(result, "reconcile_held"), 1u);
-  EXPECT_GE(stage_count(result, "whole_wall_checked"), 1u);
-  EXPECT_EQ(result.rejections.count("whole_wall_moved"), 0u);
-  // The stone rests on the slab, not on the ground beside it.
-  const auto& best = result.ranked.front();
-  EXPECT_GT(best.settled_site_T_stone.translation().z(), 0.4);
-}
-
 TEST(PlacementPlanner, TheRobustnessCheckRejectsACandidateThatFailsFromAShiftedOrTiltedStart) {
   const auto terrain = testing::flat_terrain();
   const WallGeometry wall(testing::straight_wall(), terrain);

@@ -163,8 +163,8 @@ struct PlannerSettings {
   /// these, without disturbing a placed stone, is re-validated from its rest pose (which must
   /// pass the protrusion and penetration checks) and, if stable there, kept at that pose.
   /// Whole-wall check (not in the paper): the best stable candidate, at its settled pose, is
-  /// simulated for whole_wall_check_s with every placed stone dynamic (but those the as-built
-  /// reconciliation holds fixed, which stay static, as in the settle validation); if a stone (the
+  /// simulated for whole_wall_check_s with every placed stone dynamic (those the as-built
+  /// reconciliation holds fixed too); if a stone (the
   /// candidate, or one that stands still without it) moves more than
   /// whole_wall_max_translation_m, the next best is checked. 0 s: off (default: at 3 s / 2 cm it
   /// ended paper-wall seeds 2 and 3 at 18 and 17 stones, "every stable candidate moved the wall",
