@@ -179,6 +179,13 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
                                        "ended",
                                        built.plans, built.placements, built.walls_ended)
                          : std::string());
+  if (searching && !built.greedy.stop_reason.empty())
+    spdlog::info(
+        "the greedy build's wall: {} stones, {:.2f} m high ({}); the search's: {} stones, "
+        "{:.2f} m high{}",
+        built.greedy.wall.size(), built.greedy.wall_height_m, built.greedy.stop_reason,
+        wall_built.wall.size(), wall_built.wall_height_m,
+        wall_built.greedy ? " (the greedy wall)" : "");
   std::vector<physics::PlacedStone> placed;
   for (std::size_t k = 0; k < wall_built.wall.size(); ++k)
     placed.push_back({&stones[wall_built.wall[k]], wall_built.site_T_wall[k]});

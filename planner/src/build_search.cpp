@@ -106,7 +106,10 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
 
   BuildSearchResult out;
   std::vector<BuildState> beam;
+  start.greedy = true;
   beam.push_back(std::move(start));
+  // Parallel to beam: kept for its value (branches fully), or only as the greedy wall (its best).
+  std::vector<char> kept_for_value{1};
   std::vector<BuildState> ended;
   while (!beam.empty()) {
     std::vector<BuildState> children;
@@ -114,7 +117,9 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
     std::vector<PlanResult> plans;
     plans.reserve(beam.size());
     std::size_t ended_now = 0, plans_now = 0;
-    for (auto& state : beam) {
+    for (std::size_t w = 0; w < beam.size(); ++w) {
+      BuildState& state = beam[w];
+      const int branching = kept_for_value[w] ? s.branching : 1;
       if (state.available.empty()) {
         state.stop_reason = "inventory_used";
         if (searching) measure(state);
@@ -139,7 +144,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
       // The placements this wall tries: the best, then alternatives of other stones or places.
       std::vector<const Placement*> tried;
       for (const auto& p : result.ranked) {
-        if (static_cast<int>(tried.size()) >= s.branching) break;
+        if (static_cast<int>(tried.size()) >= branching) break;
         const bool distinct = std::all_of(tried.begin(), tried.end(), [&](const Placement* t) {
           return t->stone_index != p.stone_index ||
                  (t->site_T_stone.translation() - p.site_T_stone.translation()).norm() >=
@@ -164,6 +169,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
       rest.max_time_s = s.settle_s;
       std::size_t kept = 0;
       std::optional<BuildState> fell_child;  // the best one fell: the greedy build's fallback
+      bool greedy_child_kept = false;        // the best one stood and is a child
       for (std::size_t t = 0; t < tried.size(); ++t) {
         const Placement& p = *tried[t];
         const std::size_t stone = p.stone_index;
@@ -195,6 +201,7 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
             BuildState child = state;
             child.available.erase(std::find(child.available.begin(), child.available.end(), stone));
             child.fallen.push_back(stone);
+            child.greedy = state.greedy;
             world.run_until_rest(rest);
             for (std::size_t k = 0; k < bodies.size(); ++k)
               child.site_T_wall[k] = world.pose(bodies[k]);
@@ -208,6 +215,8 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
         if (t > 0 && (wall_shift > s.max_alternative_shift_m || moved > s.max_alternative_shift_m))
           continue;
         BuildState child = state;
+        child.greedy = state.greedy && t == 0;
+        greedy_child_kept = greedy_child_kept || child.greedy;
         child.site_T_wall = std::move(poses);
         child.wall.push_back(stone);
         child.site_T_wall.push_back(rest_pose);
@@ -227,7 +236,9 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
         child_plan.push_back(&result);
         ++kept;
       }
-      if (kept == 0 && fell_child) {
+      // The greedy build goes on without its fallen stone even where alternatives stood.
+      const bool greedy_fallback = fell_child && fell_child->greedy && !greedy_child_kept;
+      if ((kept == 0 || (greedy_fallback && s.keep_greedy_wall)) && fell_child) {
         if (searching) measure(*fell_child);
         children.push_back(std::move(*fell_child));
         child_plan.push_back(nullptr);
@@ -242,7 +253,21 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
       std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
         return children[a].value > children[b].value;
       });
-    if (order.size() > static_cast<std::size_t>(s.beam_width)) order.resize(s.beam_width);
+    std::vector<char> next_for_value(std::min(order.size(), std::size_t(s.beam_width)), 1);
+    if (s.keep_greedy_wall && order.size() > next_for_value.size()) {
+      // The greedy wall, when its value did not keep it, goes on beside the beam.
+      const auto greedy =
+          std::find_if(order.begin() + std::ptrdiff_t(next_for_value.size()), order.end(),
+                       [&](std::size_t i) { return children[i].greedy; });
+      const bool in_beam =
+          std::any_of(order.begin(), order.begin() + std::ptrdiff_t(next_for_value.size()),
+                      [&](std::size_t i) { return children[i].greedy; });
+      if (greedy != order.end() && !in_beam) {
+        std::swap(*greedy, order[next_for_value.size()]);
+        next_for_value.push_back(0);
+      }
+    }
+    order.resize(next_for_value.size());
     std::vector<BuildState> next;
     for (auto i : order) next.push_back(std::move(children[i]));
     if (in.progress) {
@@ -260,11 +285,14 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
       in.progress(progress);
     }
     beam = std::move(next);
+    kept_for_value = std::move(next_for_value);
   }
   DRYSTONE_DEMAND(!ended.empty(), "every search ends with a wall");
   std::size_t best = 0;
   for (std::size_t i = 1; i < ended.size(); ++i)
     if (better_ended(ended[i], ended[best])) best = i;
+  for (const BuildState& wall : ended)
+    if (wall.greedy) out.greedy = wall;
   out.best = std::move(ended[best]);
   return out;
 }

@@ -157,6 +157,17 @@ TEST(BuildSearch, AGreedyBuildAndABeamSearchBothEndWithConsistentWallsAndTheSear
     ASSERT_NE(rank, record.candidates.end());
     EXPECT_LT(rank->candidates, 2u);
   }
+  // The greedy build's wall went on beside the beam, placement for placement the greedy
+  // build's, and the search's wall is no lower and has no fewer stones at the same height.
+  ASSERT_FALSE(searched.greedy.stop_reason.empty());
+  EXPECT_TRUE(searched.greedy.greedy);
+  ASSERT_EQ(searched.greedy.wall, greedy.best.wall);
+  for (std::size_t k = 0; k < greedy.best.wall.size(); ++k)
+    EXPECT_TRUE(searched.greedy.site_T_wall[k].isApprox(greedy.best.site_T_wall[k], 1e-9));
+  EXPECT_GE(searched.best.wall_height_m, searched.greedy.wall_height_m);
+  if (searched.best.wall_height_m == searched.greedy.wall_height_m) {
+    EXPECT_GE(searched.best.wall.size(), searched.greedy.wall.size());
+  }
   // Deterministic: the same search builds the same wall.
   const auto again = site.build(beam);
   ASSERT_EQ(again.best.wall, searched.best.wall);

@@ -50,6 +50,12 @@ struct BuildSearchSettings {
   /// band_cover_cap (a band already over the report's 70 % gains nothing more).
   double band_value_decay{0.9};
   double band_cover_cap{0.75};
+  /// The greedy build's wall (the planner's best at every step) is kept on beside the beam, one
+  /// placement per step, when the values drop it, and competes for the result: the search never
+  /// ends lower, or with fewer stones at the same height, than the greedy build. Without it
+  /// (session 34) plan's 3 x 3 search placed 22 stones on paper-wall seed 3 where the greedy
+  /// build placed 27, both at 0.75 m. It costs at most one plan per step.
+  bool keep_greedy_wall{true};
   /// How the partial walls are measured for their value (the void lattice is not needed: coarse).
   MetricsSettings value_metrics{.void_grid_m = 0.25};
 };
@@ -64,6 +70,7 @@ struct BuildState {
   std::vector<std::size_t> available;         ///< stones left to place
   std::vector<std::size_t> fallen;            ///< accepted by the planner, left their place
   std::vector<BuildRecord> records;           ///< one per placement made by the search
+  bool greedy{false};  ///< every placement the planner's best (the start wall is greedy)
   std::string stop_reason;                    ///< the planner's status text when it ended
   std::string stop_detail;                    ///< the planner's reason and stage summary
   double value{0.0};          ///< see BuildSearchSettings (measured only when searching, else 0)
@@ -84,6 +91,9 @@ struct BuildSearchProgress {
 
 struct BuildSearchResult {
   BuildState best;             ///< the chosen wall (ended; see its stop_reason)
+  /// The greedy build's ended wall (with keep_greedy_wall, or when the search is greedy);
+  /// empty stop_reason otherwise. It may be `best`.
+  BuildState greedy;
   std::size_t plans{0};        ///< planner calls in all
   std::size_t placements{0};   ///< placements settled in all (children tried)
   std::size_t walls_ended{0};  ///< partial walls that ended
