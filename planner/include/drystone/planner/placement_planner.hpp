@@ -94,9 +94,10 @@ struct PlannerSettings {
   /// (SurfaceMap::closed with a radius of half that, when it exceeds
   /// search.gap_closing_radius_m). A joint left in a course that no stone can go down into
   /// counts as full, and the band starts above it instead of at its bottom; the pose is still
-  /// seated on the real surface. 0: off (the default, also in wall_building_settings: greedy
-  /// paper-wall seeds 1-3 at 0.9 placed 30 / 27 / 27 against 28 / 27 / 23, but the gain did
-  /// not hold at 0.8 or 1.0; docs/status.md, session 34).
+  /// seated on the real surface. 0: off (the default, also in wall_building_settings and so in
+  /// the controller). `drystone plan` uses 0.9: greedy paper-wall seeds 1-3 placed 30 / 27 / 27
+  /// against 28 / 27 / 23, and with the search 34 / 27 / 27, all at 0.75 m; at 0.8 and 1.0 the
+  /// gain did not hold (docs/status.md, sessions 34 and 35).
   double gap_closing_inventory_fraction{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
