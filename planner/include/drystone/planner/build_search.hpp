@@ -91,8 +91,8 @@ struct BuildSearchProgress {
 
 struct BuildSearchResult {
   BuildState best;             ///< the chosen wall (ended; see its stop_reason)
-  /// The greedy build's ended wall (with keep_greedy_wall, or when the search is greedy);
-  /// empty stop_reason otherwise. It may be `best`.
+  /// The greedy build's ended wall when it went on to its end (always with keep_greedy_wall, or
+  /// when the search is greedy); empty stop_reason otherwise. It may be `best`.
   BuildState greedy;
   std::size_t plans{0};        ///< planner calls in all
   std::size_t placements{0};   ///< placements settled in all (children tried)
