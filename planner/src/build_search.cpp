@@ -254,15 +254,13 @@ BuildSearchResult search_build(const BuildSearchInputs& in, BuildState start,
         return children[a].value > children[b].value;
       });
     std::vector<char> next_for_value(std::min(order.size(), std::size_t(s.beam_width)), 1);
-    if (s.keep_greedy_wall && order.size() > next_for_value.size()) {
-      // The greedy wall, when its value did not keep it, goes on beside the beam.
-      const auto greedy =
-          std::find_if(order.begin() + std::ptrdiff_t(next_for_value.size()), order.end(),
-                       [&](std::size_t i) { return children[i].greedy; });
-      const bool in_beam =
-          std::any_of(order.begin(), order.begin() + std::ptrdiff_t(next_for_value.size()),
-                      [&](std::size_t i) { return children[i].greedy; });
-      if (greedy != order.end() && !in_beam) {
+    if (s.keep_greedy_wall) {
+      // The greedy wall (at most one child), when its value did not keep it, goes on beside
+      // the beam.
+      const auto greedy = std::find_if(order.begin(), order.end(),
+                                       [&](std::size_t i) { return children[i].greedy; });
+      const auto rank = static_cast<std::size_t>(greedy - order.begin());
+      if (greedy != order.end() && rank >= next_for_value.size()) {
         std::swap(*greedy, order[next_for_value.size()]);
         next_for_value.push_back(0);
       }
