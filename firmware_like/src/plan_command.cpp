@@ -72,12 +72,6 @@ void run_plan(CLI::App& command, const PlanOptions& o) {
   // defaults and the measured additions), then the site's `planner:` section, then
   // --planner-set; all checked before any work starts.
   planner::PlannerSettings settings = planner::wall_building_settings();
-  // Gap closing by the slimmest stone left (sessions 34-35): with plan's search (the greedy
-  // wall kept) paper-wall seeds 1-3 placed 34 / 27 / 27 stones, all at 0.75 m. Never worse in
-  // 5 paired builds: greedy 30 / 27 / 27 against 28 / 27 / 23 (0.75 / 0.75 / 0.5 m) without it,
-  // session 34's search 34 and 22 (0.75 m) against 33 and 18 (0.5 m) on seeds 1 and 3. The
-  // controller keeps 0 until its runs are measured with it (its 40-stone run: the same 17).
-  settings.gap_closing_inventory_fraction = 0.9;
   planner::apply_planner_yaml(site.planner_yaml, site.source, settings);
   planner::apply_planner_overrides(o.planner_set, "--planner-set", settings);
   const auto terrain = model::build_terrain(site.terrain);

@@ -47,6 +47,10 @@ PlannerSettings wall_building_settings() {
   settings.relax_slot_rule_when_stuck = true;
   // Session 17: a bug fix; seeds 1-3 placed exactly the same walls with it.
   settings.push_by_near_face = true;
+  // Sessions 34-35: with plan's search paper-wall seeds 1-3 placed 34 / 27 / 27 (all 0.75 m);
+  // never worse in 5 paired builds (greedy 30 / 27 / 27 against 28 / 27 / 23 without it). The
+  // controller's 6-stone simulate placed 6 of 6 (5 without), its 40-stone one the same 17.
+  settings.gap_closing_inventory_fraction = 0.9;
   return settings;
 }
 
@@ -593,11 +597,32 @@ struct PoseChecks {
         metrics.pair_depth_mismatch_m = std::abs(depth - target);
       }
     }
+    // The bed the stone leaves for the next course: 1 - the mean upward component of its top's
+    // normals, seen from above. A block set on edge (a diamond in the face) has a mean top normal
+    // straight up, as eq. 2 measures it, but two 45 degree slopes for a top: 0.29 here, 0 level.
+    metrics.top_slope = 0.0;
+    if (s.weight_top_slope > 0.0) {
+      double up_sum = 0.0;
+      int up_count = 0;
+      const double top_cell = 0.06;
+      for (double x = box.min.x() + top_cell / 2; x < box.max.x(); x += top_cell) {
+        for (double y = box.min.y() + top_cell / 2; y < box.max.y(); y += top_cell) {
+          model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5),
+                         stone_T_site.linear() * Vector3(0, 0, -1)};
+          const auto hit = a.caster->cast(ray);
+          if (!hit.hit()) continue;
+          up_sum += std::max(0.0, (pose.linear() * hit.normal).z());
+          ++up_count;
+        }
+      }
+      metrics.top_slope = up_count > 0 ? 1.0 - up_sum / up_count : 1.0;
+    }
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
                     s.weight_course_step * metrics.course_step_m -
                     s.weight_face_cover * metrics.face_cover_m2 +
-                    s.weight_pair_depth * metrics.pair_depth_mismatch_m;
+                    s.weight_pair_depth * metrics.pair_depth_mismatch_m +
+                    s.weight_top_slope * metrics.top_slope;
   }
 };
 
@@ -796,6 +821,21 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
     out.moving_anyway.resize(placed.size());
     for (std::size_t k = 0; k < placed.size(); ++k)
       out.moving_anyway[k] = last.stones[k].translation_m > s.whole_wall_max_translation_m;
+    if (s.whole_wall_static_held_clearance_m > 0.0 && out.held_fixed > 0) {
+      // The baseline of the checks that keep the held stones static: without them falling,
+      // fewer stones move anyway, and those that still do are not the candidate's doing.
+      const StabilityResult held_static =
+          check_stability(terrain_, out.placed, s.whole_wall_check_s,
+                          s.whole_wall_max_translation_m, s.settle.world, true);
+      out.moving_anyway_held_static.resize(placed.size());
+      out.held_shapes.resize(placed.size());
+      for (std::size_t k = 0; k < placed.size(); ++k) {
+        out.moving_anyway_held_static[k] =
+            held_static.stones[k].translation_m > s.whole_wall_max_translation_m;
+        if (out.placed[k].hold_fixed)
+          out.held_shapes[k] = ConvexShape::from_points(out.placed[k].stone->mesh.vertices, false);
+      }
+    }
   }
   return out;
 }
@@ -1268,7 +1308,19 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // whole_wall_max_translation_m. Both run lazily, best score first, and inside the rounds: a
   // round whose stable candidates all fail them lets the next round try (before, the step
   // ended there: paper-wall seed 1 stopped at 16 stones with one stable candidate rejected).
-  std::size_t robust_checked = 0, whole_wall_checked = 0;
+  std::size_t robust_checked = 0, whole_wall_checked = 0, whole_wall_held_static = 0;
+  // Whether a candidate at its settled pose keeps whole_wall_static_held_clearance_m from every
+  // held stone (convex hulls, so a stone in a held one's hollow counts as touching it).
+  auto held_stones_clear = [&](const StoneAttributes& a, const Transform& pose,
+                               const PhysicsBaseline& held) {
+    const ConvexShape shape = ConvexShape::from_points(a.hull.vertices, false);
+    for (std::size_t k = 0; k < held.held_shapes.size(); ++k)
+      if (held.placed[k].hold_fixed &&
+          convex_intersect(shape, pose, held.held_shapes[k], held.placed[k].site_T_stone,
+                           s.whole_wall_static_held_clearance_m))
+        return false;
+    return true;
+  };
   // The share of the last robust() call's starts that came to rest.
   double last_stable_share = 1.0;
   auto robust = [&](const Placement& candidate) {
@@ -1338,14 +1390,21 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     // Every stone dynamic, those the reconciliation held fixed too: a held stone is one the
     // model cannot hold up where the rescan saw it, but the real one is only as firm as its real
     // supports. Held static here (tried in session 34), the 40-stone simulate went on past its
-    // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall.
+    // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall. With
+    // whole_wall_static_held_clearance_m they stay static for a candidate that touches none.
+    const bool held_static = !baseline.held_shapes.empty() &&
+                             held_stones_clear(attributes[candidate.stone_index],
+                                               candidate.settled_site_T_stone, baseline);
     const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
-                                       s.whole_wall_max_translation_m, s.settle.world);
+                                       s.whole_wall_max_translation_m, s.settle.world, held_static);
     ++whole_wall_checked;
+    if (held_static) ++whole_wall_held_static;
+    const std::vector<char>& moving_anyway =
+        held_static ? baseline.moving_anyway_held_static : baseline.moving_anyway;
     bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
     for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
-      moves_wall = !baseline.moving_anyway[k] &&
-                   check.stones[k].translation_m > s.whole_wall_max_translation_m;
+      moves_wall =
+          !moving_anyway[k] && check.stones[k].translation_m > s.whole_wall_max_translation_m;
     if (moves_wall) ++result.rejections["whole_wall_moved"];
     return !moves_wall;
   };
@@ -1510,6 +1569,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
   if (s.robust_offset_m > 0.0) stage("robust", accepted_robust ? 1 : 0);
   if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
+  if (!baseline.held_shapes.empty()) stage("whole_wall_held_static", whole_wall_held_static);
   if (!accepted) {
     result.status = PlanStatus::kAllUnstable;
     // Each stable candidate failed one of the acceptance checks: say which, and how many of

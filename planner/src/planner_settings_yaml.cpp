@@ -113,6 +113,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("reseat_in_physics", s.reseat_in_physics);
   real("whole_wall_check_s", s.whole_wall_check_s, kNonNegative);
   real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
+  real("whole_wall_static_held_clearance_m", s.whole_wall_static_held_clearance_m, kNonNegative);
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
   flag("reconcile_resettle_after_hold", s.reconcile_resettle_after_hold);
@@ -133,6 +134,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_course_step", s.weight_course_step, kNonNegative);
   real("weight_face_cover", s.weight_face_cover, kNonNegative);
   real("weight_pair_depth", s.weight_pair_depth, kNonNegative);
+  real("weight_top_slope", s.weight_top_slope, kNonNegative);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

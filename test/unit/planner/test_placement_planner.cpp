@@ -544,6 +544,79 @@ TEST(PlacementPlanner, AStoneHeldFixedInTheReconciliationHasItsNeighboursSettled
   EXPECT_EQ(stage_count(resettled, "reconcile_held"), 2u);
 }
 
+TEST(PlacementPlanner, TheWholeWallCheckKeepsAHeldStoneStaticForACandidateThatDoesNotTouchIt) {
+  // A 4 m slab across the test wall rests on a block on the ground under its right part
+  // (x 2.2-4.0) and, at its left end, on a block measured 10 cm above the ground (a
+  // reconstruction short of the real stone's underside). Its centre of mass lies left of the
+  // right block's edge: the model cannot hold the left block up, and without it the slab tips
+  // onto it. So the reconciliation holds the left block where it was measured, and the slab,
+  // which moved less than a centimetre there, is resettled on it. Every candidate goes onto the
+  // slab, 0.2 m above the held block: with every stone dynamic the block drops, the slab tips and
+  // carries most candidates with it; with the block static the slab stands still.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto held_block =
+      model::make_stone("held", testing::subdivide(testing::centred_box(0.6, 1.0, 0.3), 3));
+  const auto right_block =
+      model::make_stone("right", testing::subdivide(testing::centred_box(1.8, 1.0, 0.4), 3));
+  const auto slab =
+      model::make_stone("slab", testing::subdivide(testing::centred_box(4.0, 1.0, 0.2), 3));
+  auto at = [](const model::Stone& stone, const Vector3& centre) {
+    return physics::PlacedStone{
+        &stone, model::make_transform(centre, 0.0, 0.0, 0.0) * stone.canonical_T_source.inverse()};
+  };
+  const std::vector<physics::PlacedStone> placed = {at(held_block, Vector3(0.3, 0.0, 0.25)),
+                                                    at(right_block, Vector3(3.1, 0.0, 0.2)),
+                                                    at(slab, Vector3(2.0, 0.0, 0.5))};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.whole_wall_check_s = 3.0;
+  const auto dynamic =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, placed);
+  EXPECT_EQ(stage_count(dynamic, "reconcile_held"), 1u);
+  EXPECT_EQ(stage_count(dynamic, "whole_wall_held_static"), 0u);
+  // Most of the stable candidates move the wall (5 of 6 here); one next to the right block's
+  // edge, where the slab pivots, does not.
+  ASSERT_EQ(dynamic.rejections.count("whole_wall_moved"), 1u);
+  EXPECT_GE(dynamic.rejections.at("whole_wall_moved"), 3u);
+
+  settings.whole_wall_static_held_clearance_m = 0.03;
+  const auto held_static =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, placed);
+  ASSERT_EQ(held_static.status, PlanStatus::kPlaced)
+      << held_static.reason << "; rejected: " << rejections_text(held_static);
+  EXPECT_EQ(stage_count(held_static, "reconcile_held"), 1u);
+  EXPECT_GE(stage_count(held_static, "whole_wall_held_static"), 1u);
+  EXPECT_EQ(held_static.rejections.count("whole_wall_moved"), 0u);
+  EXPECT_EQ(stage_count(held_static, "whole_wall_checked"), 1u);
+  EXPECT_GT(held_static.ranked.front().settled_site_T_stone.translation().z(), 0.6);
+}
+
+TEST(PlacementPlanner, TheWholeWallCheckLetsAHeldStoneFallUnderACandidateThatRestsOnIt) {
+  // A slab under the whole test wall measured 10 cm above the ground: held by the
+  // reconciliation, and every candidate rests on it. However close the clearance, each of them
+  // touches it, so the check runs with every stone dynamic: the slab drops with the candidate.
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto slab =
+      model::make_stone("slab", testing::subdivide(testing::centred_box(4.4, 1.0, 0.3), 3));
+  const std::vector<physics::PlacedStone> placed = {
+      {&slab, model::make_transform(Vector3(2.0, 0.0, 0.15 + 0.10), 0.0, 0.0, 0.0) *
+                  slab.canonical_T_source.inverse()}};
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.whole_wall_check_s = 3.0;
+  settings.whole_wall_static_held_clearance_m = 0.03;
+  const auto result =
+      PlacementPlanner(wall, terrain, settings).plan(inventory.attributes, {{0, 1, 2}}, placed);
+  EXPECT_EQ(stage_count(result, "reconcile_held"), 1u);
+  EXPECT_EQ(stage_count(result, "whole_wall_held_static"), 0u);
+  EXPECT_EQ(result.status, PlanStatus::kAllUnstable) << result.reason;
+  EXPECT_GE(result.rejections.count("whole_wall_moved"), 1u);
+}
+
 TEST(PlacementPlanner, AJointNarrowerThanEveryStoneLeftDoesNotHoldTheBandAtItsBottom) {
   // A first course of two 0.4 m high blocks across the 1 m test wall, with a 0.4 m joint
   // between them down to the ground. The one stone left is 0.6 m in its smallest extent: it
@@ -848,6 +921,27 @@ TEST_F(PoseChecks, FaceCoverCountsTheTargetFaceAStoneCoversOnBothFaces) {
   const auto plain = check(block, at(1.0, 0.265, 0.15));
   EXPECT_EQ(plain.metrics.face_cover_m2, 0.0);
   EXPECT_NEAR(flush.score, plain.metrics.score - flush.face_cover_m2, 1e-9);
+}
+
+TEST_F(PoseChecks, TopSlopeIsZeroForALevelBlockAndAboutAThirdForOneSetOnEdge) {
+  PlannerSettings settings;
+  settings.weight_top_slope = 1.0;
+  const PlacementPlanner levelling(wall, terrain, settings);
+  auto metrics_of = [&](std::size_t stone, const model::Transform& site_T_source) {
+    return levelling.check_pose(attributes_, stone, pose(stone, site_T_source), {}).metrics;
+  };
+  const auto block = add("block", testing::centred_box(0.5, 0.45, 0.5));
+  const auto level = metrics_of(block, at(1.0, 0.265, 0.25));
+  EXPECT_NEAR(level.top_slope, 0.0, 0.01);
+  // Turned 45 degrees about the face normal (site y): a diamond in the face, its top two
+  // 45 degree slopes, 1 - cos 45 = 0.29 (its mean top normal is still straight up).
+  model::Transform on_edge = model::make_transform(Vector3(1.0, 0.265, 0.354), 0.0, M_PI / 4, 0.0);
+  const auto diamond = metrics_of(block, on_edge);
+  EXPECT_NEAR(diamond.top_slope, 1.0 - std::sqrt(0.5), 0.03);
+  // The score pays weight_top_slope per unit; with the weight 0 the term is not computed.
+  const auto plain = check(block, on_edge);
+  EXPECT_EQ(plain.metrics.top_slope, 0.0);
+  EXPECT_NEAR(diamond.score, plain.metrics.score + diamond.top_slope, 1e-9);
 }
 
 TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehindIt) {

@@ -14,6 +14,7 @@
 /// Thread-safety: plan() is const and uses `threads` worker threads internally.
 
 #include "drystone/physics/settle.hpp"
+#include "drystone/planner/planning_scene.hpp"
 #include "drystone/planner/search_space.hpp"
 #include "drystone/planner/stone_attributes.hpp"
 #include "drystone/planner/wall_geometry.hpp"
@@ -94,10 +95,11 @@ struct PlannerSettings {
   /// (SurfaceMap::closed with a radius of half that, when it exceeds
   /// search.gap_closing_radius_m). A joint left in a course that no stone can go down into
   /// counts as full, and the band starts above it instead of at its bottom; the pose is still
-  /// seated on the real surface. 0: off (the default, also in wall_building_settings and so in
-  /// the controller). `drystone plan` uses 0.9: greedy paper-wall seeds 1-3 placed 30 / 27 / 27
-  /// against 28 / 27 / 23, and with the search 34 / 27 / 27, all at 0.75 m; at 0.8 and 1.0 the
-  /// gain did not hold (docs/status.md, sessions 34 and 35).
+  /// seated on the real surface. 0: off (the library default). wall_building_settings (so
+  /// `drystone plan` and the controller) uses 0.9: greedy paper-wall seeds 1-3 placed
+  /// 30 / 27 / 27 against 28 / 27 / 23, and with the search 34 / 27 / 27, all at 0.75 m; the
+  /// 6-stone simulate 6 of 6 (5 without); at 0.8 and 1.0 the gain did not hold (docs/status.md,
+  /// sessions 34-36).
   double gap_closing_inventory_fraction{0.0};
   double covered_face_m{0.10};
   double joint_neighbour_rise_m{0.10};
@@ -174,6 +176,16 @@ struct PlannerSettings {
   /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
   double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
+  /// The whole-wall check keeps the stones the as-built reconciliation holds fixed static when
+  /// the candidate's convex hull, at its settled pose, stays at least this far from each held
+  /// stone's hull; a candidate nearer to one (resting on it, or against it) is checked with every
+  /// stone dynamic, as with 0 (off, the default). Not in the paper. Why: a held stone is one the
+  /// model cannot hold up where the rescan saw it; dynamic, it falls in the check and carries
+  /// the candidates on the stones beside it too (40-stone simulate, session 33: 17 placed, then
+  /// "whole_wall_moved"); static for every candidate (session 34), the build went on onto towers
+  /// over held stones and 13 of them fell in the real wall. A candidate that does not touch a
+  /// held stone does not load it. m.
+  double whole_wall_static_held_clearance_m{0.0};
   /// As-built reconciliation (not in the paper): before the physics validation the placed
   /// stones are simulated together, every one dynamic, for this long, and the candidates are
   /// validated against them at their rest poses; disturbance is then measured from there. A
@@ -262,6 +274,11 @@ struct PlannerSettings {
   /// deviation p95 0.101 / 0.150 / 0.136 m (0.126 / 0.140 / 0.083): mixed (docs/status.md,
   /// sessions 17 and 18).
   double weight_pair_depth{0.0};
+  /// Level beds (not in the paper): per unit of the stone's top slope, 1 - the mean upward
+  /// component of the normals of its top seen from above (0 for a level top, 0.29 for a block
+  /// set on edge, whose mean top normal eq. 2 finds straight up). Stones set on a corner leave
+  /// V-shaped beds and triangular holes in the face on either side. 0: off (default).
+  double weight_top_slope{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -274,7 +291,8 @@ struct PlannerSettings {
 /// snug against a neighbour or the wall end on one side (within 15 cm), the other side closed
 /// or at least 45 cm open; new target-face cover favoured (0.5 per m^2; session 11); a stuck
 /// step planned again without the joint rules (session 14), then without the opposite-face slot
-/// rule (session 16); the push onto the face measured on the rim's own face (session 17).
+/// rule (session 16); the push onto the face measured on the rim's own face (session 17); gap
+/// closing at 0.9 of the slimmest stone left (sessions 34-36).
 /// Greedy `plan`, paper-wall seed 1: 28 of 40 placed, 0.75 m; with the library defaults and
 /// simulate's robustness check 20 placed, 0 m, the courses left open below stones stacked up to
 /// 1.8 m (session 33). Sessions' figures: docs/status.md.
@@ -298,6 +316,7 @@ struct CandidateMetrics {
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
   double pair_depth_mismatch_m{0.0};
+  double top_slope{0.0};  ///< 1 - mean up component of the top's normals (only with its weight)
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
@@ -384,6 +403,12 @@ class PlacementPlanner {
   struct PhysicsBaseline {
     std::vector<physics::PlacedStone> placed;
     std::vector<char> moving_anyway;   ///< filled only with the whole-wall check on
+    /// The same with the held stones static (whole_wall_static_held_clearance_m > 0 and a held
+    /// stone; otherwise empty).
+    std::vector<char> moving_anyway_held_static;
+    /// The held stones' convex shapes (canonical frame), parallel to `placed` (empty shapes for
+    /// the others), for the clearance test; filled like moving_anyway_held_static.
+    std::vector<ConvexShape> held_shapes;
     double max_reconcile_m{0.0};       ///< largest movement in the reconciliation
     std::size_t held_fixed{0};         ///< stones held at their measured pose
     std::size_t held_still_moving{0};  ///< of those, held because they kept moving
