@@ -35,10 +35,13 @@ void validate(const BuildSearchSettings& s) {
 }
 
 std::vector<ScoreTerm> score_terms_of(const CandidateMetrics& m) {
-  return {{"under_gap_m", m.under_gap_m},     {"face_gap_m", m.face_gap_m},
-          {"height_m", m.height_m},           {"course_step_m", m.course_step_m},
-          {"face_cover_m2", m.face_cover_m2}, {"pair_depth_mismatch_m", m.pair_depth_mismatch_m},
-          {"top_slope", m.top_slope},         {"icp_fitness_m2", m.icp_fitness_m2}};
+  return {{"under_gap_m", m.under_gap_m},
+          {"face_gap_m", m.face_gap_m},
+          {"height_m", m.height_m},
+          {"course_step_m", m.course_step_m},
+          {"face_cover_m2", m.face_cover_m2},
+          {"pair_depth_mismatch_m", m.pair_depth_mismatch_m},
+          {"icp_fitness_m2", m.icp_fitness_m2}};
 }
 
 double wall_value(const WallMetrics& metrics, const BuildSearchSettings& settings) {

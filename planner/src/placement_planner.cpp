@@ -597,32 +597,11 @@ struct PoseChecks {
         metrics.pair_depth_mismatch_m = std::abs(depth - target);
       }
     }
-    // The bed the stone leaves for the next course: 1 - the mean upward component of its top's
-    // normals, seen from above. A block set on edge (a diamond in the face) has a mean top normal
-    // straight up, as eq. 2 measures it, but two 45 degree slopes for a top: 0.29 here, 0 level.
-    metrics.top_slope = 0.0;
-    if (s.weight_top_slope > 0.0) {
-      double up_sum = 0.0;
-      int up_count = 0;
-      const double top_cell = 0.06;
-      for (double x = box.min.x() + top_cell / 2; x < box.max.x(); x += top_cell) {
-        for (double y = box.min.y() + top_cell / 2; y < box.max.y(); y += top_cell) {
-          model::Ray ray{stone_T_site * Vector3(x, y, box.max.z() + 0.5),
-                         stone_T_site.linear() * Vector3(0, 0, -1)};
-          const auto hit = a.caster->cast(ray);
-          if (!hit.hit()) continue;
-          up_sum += std::max(0.0, (pose.linear() * hit.normal).z());
-          ++up_count;
-        }
-      }
-      metrics.top_slope = up_count > 0 ? 1.0 - up_sum / up_count : 1.0;
-    }
     metrics.score = s.weight_under_gap * metrics.under_gap_m +
                     s.weight_face_gap * metrics.face_gap_m + s.weight_height * metrics.height_m +
                     s.weight_course_step * metrics.course_step_m -
                     s.weight_face_cover * metrics.face_cover_m2 +
-                    s.weight_pair_depth * metrics.pair_depth_mismatch_m +
-                    s.weight_top_slope * metrics.top_slope;
+                    s.weight_pair_depth * metrics.pair_depth_mismatch_m;
   }
 };
 

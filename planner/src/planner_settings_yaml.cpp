@@ -134,7 +134,6 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   real("weight_course_step", s.weight_course_step, kNonNegative);
   real("weight_face_cover", s.weight_face_cover, kNonNegative);
   real("weight_pair_depth", s.weight_pair_depth, kNonNegative);
-  real("weight_top_slope", s.weight_top_slope, kNonNegative);
   real("scoring_cell_m", s.scoring_cell_m, kPositive);
   real("search.surface_cell_m", s.search.surface_cell_m, kPositive);
   real("search.rim_step_m", s.search.rim_step_m, kPositive);

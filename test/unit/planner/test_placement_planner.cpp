@@ -923,27 +923,6 @@ TEST_F(PoseChecks, FaceCoverCountsTheTargetFaceAStoneCoversOnBothFaces) {
   EXPECT_NEAR(flush.score, plain.metrics.score - flush.face_cover_m2, 1e-9);
 }
 
-TEST_F(PoseChecks, TopSlopeIsZeroForALevelBlockAndAboutAThirdForOneSetOnEdge) {
-  PlannerSettings settings;
-  settings.weight_top_slope = 1.0;
-  const PlacementPlanner levelling(wall, terrain, settings);
-  auto metrics_of = [&](std::size_t stone, const model::Transform& site_T_source) {
-    return levelling.check_pose(attributes_, stone, pose(stone, site_T_source), {}).metrics;
-  };
-  const auto block = add("block", testing::centred_box(0.5, 0.45, 0.5));
-  const auto level = metrics_of(block, at(1.0, 0.265, 0.25));
-  EXPECT_NEAR(level.top_slope, 0.0, 0.01);
-  // Turned 45 degrees about the face normal (site y): a diamond in the face, its top two
-  // 45 degree slopes, 1 - cos 45 = 0.29 (its mean top normal is still straight up).
-  model::Transform on_edge = model::make_transform(Vector3(1.0, 0.265, 0.354), 0.0, M_PI / 4, 0.0);
-  const auto diamond = metrics_of(block, on_edge);
-  EXPECT_NEAR(diamond.top_slope, 1.0 - std::sqrt(0.5), 0.03);
-  // The score pays weight_top_slope per unit; with the weight 0 the term is not computed.
-  const auto plain = check(block, on_edge);
-  EXPECT_EQ(plain.metrics.top_slope, 0.0);
-  EXPECT_NEAR(diamond.score, plain.metrics.score + diamond.top_slope, 1e-9);
-}
-
 TEST_F(PoseChecks, PairDepthFavoursAFaceStoneHalfTheWallDeepOrFillingTheSlotBehindIt) {
   PlannerSettings settings;
   settings.weight_pair_depth = 1.0;

@@ -274,11 +274,6 @@ struct PlannerSettings {
   /// deviation p95 0.101 / 0.150 / 0.136 m (0.126 / 0.140 / 0.083): mixed (docs/status.md,
   /// sessions 17 and 18).
   double weight_pair_depth{0.0};
-  /// Level beds (not in the paper): per unit of the stone's top slope, 1 - the mean upward
-  /// component of the normals of its top seen from above (0 for a level top, 0.29 for a block
-  /// set on edge, whose mean top normal eq. 2 finds straight up). Stones set on a corner leave
-  /// V-shaped beds and triangular holes in the face on either side. 0: off (default).
-  double weight_top_slope{0.0};
   double scoring_cell_m{0.04};
   int threads{2};
 };
@@ -316,7 +311,6 @@ struct CandidateMetrics {
   double face_cover_m2{0.0};  ///< new target-face cover (computed only with weight_face_cover)
   /// |face stone's depth - half the wall thickness| (computed only with weight_pair_depth)
   double pair_depth_mismatch_m{0.0};
-  double top_slope{0.0};  ///< 1 - mean up component of the top's normals (only with its weight)
   double score{0.0};
   physics::SettleStatus settle{physics::SettleStatus::kDidNotSettle};
 };
