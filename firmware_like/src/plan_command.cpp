@@ -262,8 +262,8 @@ void add_plan_command(CLI::App& app) {
                    "planner: section; plan's defaults differ from the library's in "
                    "face_inset_m=-0.02, whole_wall_check_s=3, snug_joint_max_m=0.15, "
                    "min_joint_slot_m=0.45, weight_face_cover=0.5, "
-                   "relax_joint_rules_when_stuck=true, relax_slot_rule_when_stuck=true and "
-                   "push_by_near_face=true). "
+                   "relax_joint_rules_when_stuck=true, relax_slot_rule_when_stuck=true, "
+                   "push_by_near_face=true and gap_closing_inventory_fraction=0.9). "
                    "Keys: " +
                        keys);
   plan->callback([plan, options] { run_plan(*plan, *options); });

@@ -800,21 +800,6 @@ const PlacementPlanner::PhysicsBaseline& PlacementPlanner::physics_baseline(
     out.moving_anyway.resize(placed.size());
     for (std::size_t k = 0; k < placed.size(); ++k)
       out.moving_anyway[k] = last.stones[k].translation_m > s.whole_wall_max_translation_m;
-    if (s.whole_wall_static_held_clearance_m > 0.0 && out.held_fixed > 0) {
-      // The baseline of the checks that keep the held stones static: without them falling,
-      // fewer stones move anyway, and those that still do are not the candidate's doing.
-      const StabilityResult held_static =
-          check_stability(terrain_, out.placed, s.whole_wall_check_s,
-                          s.whole_wall_max_translation_m, s.settle.world, true);
-      out.moving_anyway_held_static.resize(placed.size());
-      out.held_shapes.resize(placed.size());
-      for (std::size_t k = 0; k < placed.size(); ++k) {
-        out.moving_anyway_held_static[k] =
-            held_static.stones[k].translation_m > s.whole_wall_max_translation_m;
-        if (out.placed[k].hold_fixed)
-          out.held_shapes[k] = ConvexShape::from_points(out.placed[k].stone->mesh.vertices, false);
-      }
-    }
   }
   return out;
 }
@@ -1287,19 +1272,7 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   // whole_wall_max_translation_m. Both run lazily, best score first, and inside the rounds: a
   // round whose stable candidates all fail them lets the next round try (before, the step
   // ended there: paper-wall seed 1 stopped at 16 stones with one stable candidate rejected).
-  std::size_t robust_checked = 0, whole_wall_checked = 0, whole_wall_held_static = 0;
-  // Whether a candidate at its settled pose keeps whole_wall_static_held_clearance_m from every
-  // held stone (convex hulls, so a stone in a held one's hollow counts as touching it).
-  auto held_stones_clear = [&](const StoneAttributes& a, const Transform& pose,
-                               const PhysicsBaseline& held) {
-    const ConvexShape shape = ConvexShape::from_points(a.hull.vertices, false);
-    for (std::size_t k = 0; k < held.held_shapes.size(); ++k)
-      if (held.placed[k].hold_fixed &&
-          convex_intersect(shape, pose, held.held_shapes[k], held.placed[k].site_T_stone,
-                           s.whole_wall_static_held_clearance_m))
-        return false;
-    return true;
-  };
+  std::size_t robust_checked = 0, whole_wall_checked = 0;
   // The share of the last robust() call's starts that came to rest.
   double last_stable_share = 1.0;
   auto robust = [&](const Placement& candidate) {
@@ -1369,21 +1342,16 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     // Every stone dynamic, those the reconciliation held fixed too: a held stone is one the
     // model cannot hold up where the rescan saw it, but the real one is only as firm as its real
     // supports. Held static here (tried in session 34), the 40-stone simulate went on past its
-    // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall. With
-    // whole_wall_static_held_clearance_m they stay static for a candidate that touches none.
-    const bool held_static = !baseline.held_shapes.empty() &&
-                             held_stones_clear(attributes[candidate.stone_index],
-                                               candidate.settled_site_T_stone, baseline);
+    // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall. Held
+    // static only for candidates clear of every held stone (session 36), it changed nothing: at
+    // the step the 40-stone run ends on, each candidate touched one of the 9 held of 17.
     const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
-                                       s.whole_wall_max_translation_m, s.settle.world, held_static);
+                                       s.whole_wall_max_translation_m, s.settle.world);
     ++whole_wall_checked;
-    if (held_static) ++whole_wall_held_static;
-    const std::vector<char>& moving_anyway =
-        held_static ? baseline.moving_anyway_held_static : baseline.moving_anyway;
     bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
     for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
-      moves_wall =
-          !moving_anyway[k] && check.stones[k].translation_m > s.whole_wall_max_translation_m;
+      moves_wall = !baseline.moving_anyway[k] &&
+                   check.stones[k].translation_m > s.whole_wall_max_translation_m;
     if (moves_wall) ++result.rejections["whole_wall_moved"];
     return !moves_wall;
   };
@@ -1548,7 +1516,6 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
   }
   if (s.robust_offset_m > 0.0) stage("robust", accepted_robust ? 1 : 0);
   if (whole_wall_on) stage("whole_wall_checked", whole_wall_checked);
-  if (!baseline.held_shapes.empty()) stage("whole_wall_held_static", whole_wall_held_static);
   if (!accepted) {
     result.status = PlanStatus::kAllUnstable;
     // Each stable candidate failed one of the acceptance checks: say which, and how many of

@@ -113,7 +113,6 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("reseat_in_physics", s.reseat_in_physics);
   real("whole_wall_check_s", s.whole_wall_check_s, kNonNegative);
   real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
-  real("whole_wall_static_held_clearance_m", s.whole_wall_static_held_clearance_m, kNonNegative);
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
   flag("reconcile_resettle_after_hold", s.reconcile_resettle_after_hold);

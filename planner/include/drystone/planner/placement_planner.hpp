@@ -14,7 +14,6 @@
 /// Thread-safety: plan() is const and uses `threads` worker threads internally.
 
 #include "drystone/physics/settle.hpp"
-#include "drystone/planner/planning_scene.hpp"
 #include "drystone/planner/search_space.hpp"
 #include "drystone/planner/stone_attributes.hpp"
 #include "drystone/planner/wall_geometry.hpp"
@@ -176,16 +175,6 @@ struct PlannerSettings {
   /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
   double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
-  /// The whole-wall check keeps the stones the as-built reconciliation holds fixed static when
-  /// the candidate's convex hull, at its settled pose, stays at least this far from each held
-  /// stone's hull; a candidate nearer to one (resting on it, or against it) is checked with every
-  /// stone dynamic, as with 0 (off, the default). Not in the paper. Why: a held stone is one the
-  /// model cannot hold up where the rescan saw it; dynamic, it falls in the check and carries
-  /// the candidates on the stones beside it too (40-stone simulate, session 33: 17 placed, then
-  /// "whole_wall_moved"); static for every candidate (session 34), the build went on onto towers
-  /// over held stones and 13 of them fell in the real wall. A candidate that does not touch a
-  /// held stone does not load it. m.
-  double whole_wall_static_held_clearance_m{0.0};
   /// As-built reconciliation (not in the paper): before the physics validation the placed
   /// stones are simulated together, every one dynamic, for this long, and the candidates are
   /// validated against them at their rest poses; disturbance is then measured from there. A
@@ -397,12 +386,6 @@ class PlacementPlanner {
   struct PhysicsBaseline {
     std::vector<physics::PlacedStone> placed;
     std::vector<char> moving_anyway;   ///< filled only with the whole-wall check on
-    /// The same with the held stones static (whole_wall_static_held_clearance_m > 0 and a held
-    /// stone; otherwise empty).
-    std::vector<char> moving_anyway_held_static;
-    /// The held stones' convex shapes (canonical frame), parallel to `placed` (empty shapes for
-    /// the others), for the clearance test; filled like moving_anyway_held_static.
-    std::vector<ConvexShape> held_shapes;
     double max_reconcile_m{0.0};       ///< largest movement in the reconciliation
     std::size_t held_fixed{0};         ///< stones held at their measured pose
     std::size_t held_still_moving{0};  ///< of those, held because they kept moving
