@@ -2101,18 +2101,34 @@ bool line_segments(const planner::PlanningScene& scene, const std::vector<model:
 // is, nullopt when no point is. Each point is unwrapped next to the one before (the path may be
 // written a turn away from the held setpoint: the first 12-stone run with the back-out turned
 // the cabin a full circle and shoved three stones up to 1 m).
+// The way back along `path` until the arm clears the scene; with `kinematics`, also until the
+// grapple is at least min_travel_m from where it started (the path's end if it never is).
 std::optional<std::vector<model::JointVector>> way_back_until_clear(
     const planner::PlanningScene& scene, planner::ArmQuery clear, const model::JointVector& start,
-    const std::vector<model::JointVector>& path) {
+    const std::vector<model::JointVector>& path, const planner::ArmKinematics* kinematics = nullptr,
+    double min_travel_m = 0.0) {
   std::vector<model::JointVector> way{start};
+  const bool far_enough_wanted = kinematics != nullptr && min_travel_m > 0.0;
+  const model::Vector3 stopped_at = far_enough_wanted
+                                        ? model::Vector3(kinematics->forward(start).translation())
+                                        : model::Vector3::Zero();
+  const auto far_enough = [&](const model::JointVector& q) {
+    return !far_enough_wanted ||
+           (kinematics->forward(q).translation() - stopped_at).norm() >= min_travel_m;
+  };
   clear.q = start;
-  if (!scene.check(clear).collision) return way;
+  const bool clear_at_start = !scene.check(clear).collision;
+  if (clear_at_start && !far_enough_wanted) return way;
+  bool cleared = clear_at_start;
   for (const model::JointVector& point : path) {
     const model::JointVector q = model::unwrapped_near(way.back(), point);
     if (max_joint_difference(q, way.back()) > 1e-6) way.push_back(q);
     clear.q = q;
-    if (!scene.check(clear).collision) return way;
+    cleared = !scene.check(clear).collision;
+    if (cleared && far_enough(q)) return way;
   }
+  // Never far enough: the whole way back, if it ends clear.
+  if (far_enough_wanted && cleared && way.size() > 1) return way;
   return std::nullopt;
 }
 
@@ -2537,7 +2553,8 @@ tasks::MotionPlan PlannerGraspMotionService::survey_sweep(
   if (!request.back_out.empty()) {
     planner::ArmQuery clear = context;
     clear.margin = std::max(context.margin, 0.05);
-    const auto way = way_back_until_clear(*make_scene(std::nullopt), clear, from, request.back_out);
+    const auto way = way_back_until_clear(*make_scene(std::nullopt), clear, from, request.back_out,
+                                          &kinematics_, settings_.contact_back_out_min_m);
     std::vector<planner::TrajectorySegment> back;
     std::string why;
     if (way && way->size() > 1 &&

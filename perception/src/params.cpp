@@ -137,6 +137,9 @@ Section reconstruction_section(ReconstructionParams& p) {
   f("poisson_samples_per_node", p.poisson_samples_per_node);
   d("trim_distance_m", p.trim_distance_m);
   d("trim_keep_near_grapple_m", p.trim_keep_near_grapple_m);
+  s.keys["project_onto_grapple"] = [&p](const YAML::Node& n, const std::string& w) {
+    p.project_onto_grapple = scalar<bool>(n, w);
+  };
   s.keys["max_hole_edges"] = [&p](const YAML::Node& n, const std::string& w) {
     p.max_hole_edges = scalar<std::size_t>(n, w);
   };

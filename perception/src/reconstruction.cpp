@@ -61,9 +61,47 @@ struct Surface {
   model::MeshReport report;
   bool poisson_closed{false};  ///< the cleaned Poisson output (before trimming) had no boundary
   double trimmed_fraction{0.0};
+  std::size_t inside_grapple{0};  ///< vertices found inside the grapple geometry
+  double deepest_inside_grapple_m{0.0};
   std::size_t holes_filled{0};
   std::size_t largest_hole_edges{0};
 };
+
+// Whether v lies inside any of the solids; if so, and `move`, v is moved towards the centroid c
+// until it leaves the solid it is in (a few passes: the jaws and the housing overlap). Towards c,
+// not onto the nearest face: a vertex deep in a 12 cm jaw is nearer its back face than the inner
+// face the stone pressed against. `depth` is how far inside (to the nearest face).
+bool move_out_of_grapple(model::Vector3& v, std::span<const ConvexPolytope> solids,
+                         const model::Vector3& c, bool move, double& depth) {
+  bool inside = false;
+  for (int pass = 0; pass < 4; ++pass) {
+    bool moved = false;
+    for (const auto& solid : solids) {
+      if (solid.planes.empty() || !solid.contains(v, 0.0)) continue;
+      double nearest = -1e300;  // inside, every plane value n.v + d <= 0; the largest is nearest
+      for (const auto& plane : solid.planes)
+        nearest = std::max(nearest, plane.head<3>().dot(v) + plane[3]);
+      if (!inside) depth = -nearest;
+      inside = true;
+      if (!move) return true;
+      const model::Vector3 towards = c - v;
+      const double length = towards.norm();
+      if (length <= 1e-9) return true;
+      const model::Vector3 u = towards / length;
+      // The ray leaves the solid through the first plane it crosses outwards.
+      double exit = length;
+      for (const auto& plane : solid.planes) {
+        const double rate = plane.head<3>().dot(u);
+        if (rate <= 1e-12) continue;
+        exit = std::min(exit, -(plane.head<3>().dot(v) + plane[3]) / rate);
+      }
+      v += u * std::min(length, exit + 1e-4);
+      moved = true;
+    }
+    if (!moved) break;
+  }
+  return inside;
+}
 
 // Fills boundary loops of at most max_edges edges and cleans again (fill_small_holes leaves
 // larger ones alone, so a real gap stays a gap).
@@ -111,10 +149,28 @@ Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
   std::vector<float> d2(1);
   std::size_t trimmed = 0;
   for (auto& v : s.mesh.vertices) {
+    // Inside the jaws (or the housing): the stone cannot be there, and it touched the solid
+    // where it was held. The self filter dropped every return within self_filter_margin_m of the
+    // jaws, so the nearest returns lie at the rim of the pad patch and the radial trim would press
+    // a dent in under each pad; the nearest face is the better estimate (a flat face held against
+    // a jaw comes out flat on it).
+    double depth = 0.0;
+    const bool inside = move_out_of_grapple(v, grapple_geometry, c, p.project_onto_grapple, depth);
+    if (inside) {
+      ++s.inside_grapple;
+      s.deepest_inside_grapple_m = std::max(s.deepest_inside_grapple_m, depth);
+      if (p.project_onto_grapple) continue;
+    }
     const pcl::PointXYZ q(float(v.x()), float(v.y()), float(v.z()));
     if (tree.nearestKSearch(q, 1, k, d2) < 1) continue;
     const double d = std::sqrt(double(d2[0]));
     if (d <= p.trim_distance_m) continue;
+    // Within the self filter's margin of the jaws no return can support the surface (the filter
+    // dropped them all): there the surface is left as Poisson has it, outside the jaws.
+    if (p.project_onto_grapple &&
+        std::any_of(grapple_geometry.begin(), grapple_geometry.end(),
+                    [&](const ConvexPolytope& g) { return g.contains(v, p.self_filter_margin_m); }))
+      continue;
     // Near the jaws (not in them) the surface was hidden, not absent: there the trim lets it lie
     // trim_keep_near_grapple_m farther out (pulled in under the pads, every reconstruction came
     // out smaller than its stone; spared entirely, Poisson's bulge made one +5.7 %).
@@ -243,6 +299,8 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
     r.mesh_grapple = std::move(attempt.mesh);
     r.report = attempt.report;
     r.trimmed_vertex_fraction = attempt.trimmed_fraction;
+    r.vertices_inside_grapple = attempt.inside_grapple;
+    r.deepest_inside_grapple_m = attempt.deepest_inside_grapple_m;
     r.holes_filled = attempt.holes_filled;
     r.largest_hole_edges = attempt.largest_hole_edges;
     if (r.report.is_valid_solid()) {
@@ -283,9 +341,10 @@ ReconstructionResult reconstruct_from_cloud(const model::PointCloud& cloud_grapp
               " faces, " + std::to_string(r.stone->mass_properties.volume) + " m3, " +
               std::to_string(r.stone->mass()) + " kg from " + std::to_string(clean->size()) +
               " points (" + std::to_string(int(100.0 * r.trimmed_vertex_fraction)) +
-              "% of vertices trimmed to the support, Poisson depth " +
-              std::to_string(r.poisson_depth_used) + ", " + std::to_string(r.holes_filled) +
-              " small holes filled)";
+              "% of vertices trimmed to the support, " + std::to_string(r.vertices_inside_grapple) +
+              (p.project_onto_grapple ? " put onto the grapple's faces" : " inside the grapple") +
+              ", Poisson depth " + std::to_string(r.poisson_depth_used) + ", " +
+              std::to_string(r.holes_filled) + " small holes filled)";
   return r;
 }
 

@@ -415,6 +415,68 @@ TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayThe
     ASSERT_TRUE(clears_by(points[k].position, 0.0)) << "the jaws cut b at point " << k;
 }
 
+// The same when the planners' model has the stone lower than it is (a survey hull from one side):
+// the descent met it 0.3 m above where the model has its top, so the jaws clear the model where
+// they stopped. They back out the way they came by contact_back_out_min_m all the same before the
+// sweep turns sideways (clear in the model after one sample, a 40-stone run rose from a jaw still
+// on the stone and was stopped 40 times).
+TEST(PlannerGraspMotionService, ASurveyAfterAContactBacksOutEvenWhereTheModelSaysClear) {
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const drystone::planner::ArmKinematics kinematics(machine);
+  const model::Transform site_T_base = site.machine.site_T_base();
+  const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
+  const double x = 4.5, y = 1.5;
+  // Where b is (the descent stopped on it) and where the model has it: 0.3 m lower.
+  const model::Transform site_T_b = pose(x, y, terrain.height_at(x, y) + 0.4, 0.0);
+  const model::Transform site_T_b_model = pose(x, y, terrain.height_at(x, y) + 0.1, 0.0);
+  dfl::SimGroundTruth truth({b});
+  publish_lying(truth, site_T_b_model);
+  const auto over_b = [&](double z, const model::JointVector& seed) {
+    model::Transform grapple = model::Transform::Identity();
+    grapple.linear() = model::Vector3(1.0, -1.0, -1.0).asDiagonal();
+    grapple.translation() = model::Vector3(x, y, z);
+    return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, seed);
+  };
+  const auto grapple_at = [&](const model::JointVector& q) {
+    return (site_T_base * kinematics.forward(q)).translation();
+  };
+  const double opening = std::min(0.56, machine.grapple().max_opening);
+  const double top = site_T_b.translation().z() + 0.4;
+  const auto high = over_b(top + 1.2, model::JointVector{});
+  ASSERT_TRUE(high.has_value());
+  const double reach_below = top + 1.2 - lowest_jaw_z(machine, site_T_base, *high, opening);
+  std::vector<model::JointVector> descent{*high};
+  for (double z = top + 1.18; z > top - 0.1 + reach_below - 1e-9; z -= 0.02) {
+    const auto q = over_b(z, descent.back());
+    ASSERT_TRUE(q.has_value()) << "no IK over b at " << z;
+    descent.push_back(*q);
+  }
+  const model::JointVector start = descent.back();
+  const std::vector<model::JointVector> way_back(descent.rbegin() + 1, descent.rend());
+
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  drystone::tasks::CancellationToken cancel;
+  drystone::tasks::MotionRequest request;
+  request.goal = drystone::tasks::MotionGoal::kSurveySweep;
+  request.start = start;
+  request.start_opening_m = opening;
+  request.back_out = way_back;
+  const auto backed = service.plan_motion(request, cancel);
+  ASSERT_EQ(backed.status, drystone::tasks::ServiceStatus::kOk) << backed.detail;
+  const auto& points = backed.trajectory.points;
+  ASSERT_GE(points.size(), 2u);
+  std::size_t sideways = points.size();
+  for (std::size_t k = 0; k < points.size() && sideways == points.size(); ++k)
+    if ((grapple_at(points[k].position) - model::Vector3(x, y, 0)).head<2>().norm() > 0.01)
+      sideways = k;
+  ASSERT_LT(sideways, points.size());
+  const double risen = grapple_at(points[sideways].position).z() - grapple_at(start).z();
+  // contact_back_out_min_m 0.3 by default; the grapple backs out straight up here.
+  EXPECT_GE(risen, 0.28) << "the sweep turned sideways " << risen
+                         << " m above where the jaws stopped on b";
+}
+
 // PlannerGraspMotionService: an arm standing a little beyond a joint limit (the free-swinging
 // grapple pitch after a fast turn) is planned from that limit, and the approach starts there; far
 // beyond it (more than start_tolerance) the start is refused as before.

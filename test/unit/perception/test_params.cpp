@@ -28,7 +28,7 @@ name: x
 perception:
   map: {voxel_size_m: 0.04, register_scans: false, max_correction_rotation_deg: 5}
   detection: {tile_size_m: 3.0, min_cluster_points: 10}
-  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04}
+  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04, project_onto_grapple: false}
   refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9, degenerate_min_eigenvalue: 0.02}
 )",
                                          "inline.yaml");
@@ -45,6 +45,7 @@ perception:
   EXPECT_EQ(p.refinement.multistart_yaw_steps, 2);
   EXPECT_EQ(p.refinement.seed, 9u);
   EXPECT_DOUBLE_EQ(p.reconstruction.trim_keep_near_grapple_m, 0.04);
+  EXPECT_FALSE(p.reconstruction.project_onto_grapple);
   EXPECT_DOUBLE_EQ(p.refinement.degenerate_min_eigenvalue, 0.02);
 }
 

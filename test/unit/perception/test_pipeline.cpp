@@ -3,11 +3,13 @@
 #include "drystone/model/stone_generator.hpp"
 #include "drystone/perception/reconstruction.hpp"
 #include "drystone/perception/refinement.hpp"
+#include "drystone/perception/testing/surface_distance.hpp"
 #include "perception_test_support.hpp"
 
 #include <gtest/gtest.h>
 
 #include <iostream>
+#include <random>
 
 namespace drystone::perception {
 namespace {
@@ -126,6 +128,70 @@ TEST(Reconstruction, HeldStoneBecomesAClosedInventoryStone) {
   const auto refined = refine_in_cloud(truth, prior, r.points_grapple, OrientationPrior::kKnown);
   EXPECT_TRUE(refined.ok()) << refined.message;
   EXPECT_TRUE(pose_ok(refined.pose, held.grapple_T_stone)) << refined.message;
+}
+
+// A block held between two flat jaws, pressed against its +-y faces: the self filter leaves no
+// return within self_filter_margin_m of the jaws, so the faces under them are unseen. Trimmed by
+// the distance to the nearest return (the rim of the hidden patch), they came out dented; put onto
+// the jaw faces (project_onto_grapple), they come out flat, where the block is.
+TEST(Reconstruction, AFaceHeldFlatAgainstAJawComesOutFlatNotDented) {
+  const model::Vector3 half(0.3, 0.25, 0.2);
+  std::mt19937_64 rng(12);
+  std::normal_distribution<double> noise(0.0, 0.002);
+  model::PointCloud cloud;
+  const double step = 0.01;
+  for (int axis = 0; axis < 3; ++axis) {
+    const int u = (axis + 1) % 3, v = (axis + 2) % 3;
+    for (const double side : {-1.0, 1.0})
+      for (double a = -half[u]; a <= half[u] + 1e-9; a += step)
+        for (double b = -half[v]; b <= half[v] + 1e-9; b += step) {
+          model::Vector3 q;
+          q[axis] = side * half[axis] + noise(rng);
+          q[u] = a;
+          q[v] = b;
+          cloud.push_back(q);
+        }
+  }
+  std::vector<ConvexPolytope> jaws;
+  for (const double side : {-1.0, 1.0}) {
+    model::OrientedBox plate;  // 12 cm thick, 0.4 m wide, 0.5 m deep, flat on the face
+    plate.pose = model::Transform(Eigen::Translation3d(0.0, side * (half.y() + 0.06), 0.0));
+    plate.half_extents = model::Vector3(0.2, 0.06, 0.25);
+    jaws.push_back(ConvexPolytope::from_box(plate));
+  }
+  // Where the block is under the jaws: its +-y faces, within the plates' footprint.
+  std::vector<model::Vector3> under_jaws;
+  for (const double side : {-1.0, 1.0})
+    for (double x = -0.18; x <= 0.18 + 1e-9; x += 0.02)
+      for (double z = -0.18; z <= 0.18 + 1e-9; z += 0.02)
+        under_jaws.emplace_back(x, side * half.y(), z);
+  const auto largest_deviation = [&](const ReconstructionResult& r) {
+    const testing::SurfaceDistance to_surface(r.mesh_grapple);
+    double largest = 0.0;
+    for (const auto& q : under_jaws) largest = std::max(largest, to_surface.distance(q));
+    return largest;
+  };
+  const double true_volume = 8.0 * half.prod();
+
+  // As `drystone simulate` reconstructs: Poisson's surface leaves the points' bounds over the
+  // hidden faces and comes out with a hole there, which the hole filling closes.
+  ReconstructionParams params;
+  params.max_hole_edges = 96;
+  params.poisson_retry_depths = {8, 6, 9};
+  const auto r = reconstruct_from_cloud(cloud, jaws, "block", params);
+  ASSERT_EQ(r.status, ReconstructionStatus::kOk) << r.message;
+  ReconstructionParams trimmed = params;
+  trimmed.project_onto_grapple = false;
+  const auto old = reconstruct_from_cloud(cloud, jaws, "block", trimmed);
+  ASSERT_EQ(old.status, ReconstructionStatus::kOk) << old.message;
+  const double deviation = largest_deviation(r), old_deviation = largest_deviation(old);
+  std::cout << "under the jaws: largest deviation " << deviation << " m put onto the jaws ("
+            << r.vertices_inside_grapple << " vertices inside them), " << old_deviation
+            << " m trimmed; volume " << r.stone->mass_properties.volume / true_volume - 1.0
+            << " vs " << old.stone->mass_properties.volume / true_volume - 1.0 << "\n";
+  EXPECT_LE(deviation, 0.015);
+  EXPECT_GT(old_deviation, 0.03) << "the trim no longer dents the hidden faces: a weaker test";
+  EXPECT_NEAR(r.stone->mass_properties.volume / true_volume, 1.0, 0.03);
 }
 
 // Degeneracy-aware refinement: a one-sided view of a block's flat top constrains only its height

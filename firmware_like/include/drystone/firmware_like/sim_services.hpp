@@ -515,6 +515,12 @@ struct GraspMotionSettings {
   /// plan_after_escape), and of the open jaws after a retreat whose rescan sweep is blocked
   /// (before the sweep is tried again), m; 0: off.
   double escape_lift_m{0.5};
+  /// After a contact stopped the open jaws (a pick-up descent that met the stone high), the
+  /// survey backs out the way the arm came until the jaws clear the planners' model and the
+  /// grapple is at least this far from where it stopped (or the way is used up), m: the contact
+  /// shows the model wrong there. Clear in the model after one sample, a 40-stone run's survey
+  /// rose from a jaw still on the stone and was stopped 40 times. 0: until clear in the model.
+  double contact_back_out_min_m{0.3};
   double sample_dt_s{0.05};      ///< setpoint spacing of the streamed trajectories
   double start_tolerance{0.15};  ///< rad|m: a cached segment must start this near the arm
   /// Streamed trajectories run this many times slower than planned: the planner's timing uses

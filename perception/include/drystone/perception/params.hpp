@@ -78,12 +78,21 @@ struct ReconstructionParams {
   int poisson_depth{7};              ///< octree depth (7: ~1 cm cells on a 1 m stone)
   float poisson_point_weight{4.0f};  ///< screening weight (PCL setPointWeight)
   float poisson_samples_per_node{2.0f};
-  double trim_distance_m{0.03};  ///< mesh vertices farther from every point are pulled back to it
+  /// Mesh vertices farther than this from every point are pulled back towards the centroid. At
+  /// 0.03 m the trim pressed dents of up to 4 cm where the returns were sparse (6 stones spun on
+  /// the simulated HEAP, test_unit_sim_spin: largest deviation 2.0-4.2 cm; at 0.06 m 1.9-2.8 cm).
+  double trim_distance_m{0.06};
   /// Within this of the grapple geometry (not inside it) a vertex is trimmed only beyond
   /// trim_distance_m + this: the jaws hid the stone's surface there. Trimmed as elsewhere, every
   /// reconstruction came out smaller than its stone (12-stone simulate: -0.1 to -6.3 %, the
   /// smallest stone the most); spared entirely, one came out +5.7 %. 0: the same trim everywhere.
   double trim_keep_near_grapple_m{0.05};
+  /// A vertex inside the grapple geometry (the jaws pressed against the stone there, and the
+  /// self filter left no returns within self_filter_margin_m of them) is moved towards the
+  /// centroid onto the face of the solid it is in, where the stone touched it, instead of being
+  /// trimmed by its distance to the pad's rim; a vertex within self_filter_margin_m of it is not
+  /// trimmed (no return can lie there). false: both trimmed like any other vertex.
+  bool project_onto_grapple{true};
   /// Boundary loops of at most this many edges left in the cleaned/trimmed surface are filled
   /// (fill_small_holes); larger holes are never filled and make the result kNotClosed. 0: off.
   std::size_t max_hole_edges{16};

@@ -7,8 +7,11 @@
 /// reconstruction produces a watertight surface. The surface is then cleaned
 /// (model::clean_stone_mesh: weld, degenerate faces, disjoint remnants, orientation) and trimmed to
 /// the support of the points: vertices farther than trim_distance_m from every measured point (e.g.
-/// Poisson's extrapolation behind the jaws) are pulled back towards their nearest point, which
-/// keeps the surface closed. Boundary loops of at most max_hole_edges edges left by the cleaning or
+/// Poisson's extrapolation where nothing was seen) are pulled back towards the centroid, which
+/// keeps the surface closed. Vertices inside the grapple geometry are instead moved onto the face
+/// of the solid they are in (the stone touched the jaws there), and vertices within the self
+/// filter's margin of it are left as they are (no return can lie there): see
+/// ReconstructionParams::project_onto_grapple. Boundary loops of at most max_hole_edges edges left by the cleaning or
 /// the trim (collapsed marching-cubes slivers) are filled (mesh_repair.hpp); if the surface is
 /// still open, Poisson is rerun at each of poisson_retry_depths in turn. Larger holes are never
 /// filled: a result that is not a closed, consistently oriented single solid is reported as
@@ -55,6 +58,10 @@ struct ReconstructionResult {
   std::size_t dropped_outside_roi{0};
   std::size_t dropped_self{0};
   double trimmed_vertex_fraction{0.0};  ///< share of vertices pulled back to the support
+  /// Vertices of the Poisson surface found inside the grapple geometry (put onto its faces when
+  /// ReconstructionParams::project_onto_grapple, else trimmed), and the deepest of them (m).
+  std::size_t vertices_inside_grapple{0};
+  double deepest_inside_grapple_m{0.0};
   int poisson_depth_used{0};            ///< octree depth of the returned surface (0: none)
   std::size_t holes_filled{0};          ///< small boundary loops closed by fill_small_holes
   std::size_t largest_hole_edges{0};    ///< the longest boundary loop seen (filled or not)
