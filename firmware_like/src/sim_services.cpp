@@ -1507,6 +1507,19 @@ void SimWorldService::use_lidar(SimLidarFeed& feed, const model::MachineModel& m
   put_back_params_.prior_error_margin_m = 0.2;
 }
 
+void SimWorldService::apply_site_perception(const model::SiteSpec& site) {
+  if (site.perception_yaml.empty()) return;
+  perception::PerceptionParams base;
+  std::lock_guard lock(mutex_);
+  base.reconstruction = reconstruction_params_;
+  reconstruction_params_ =
+      perception::parse_perception_params(site.perception_yaml, site.source, std::move(base),
+                                          {"reconstruction"}, "drystone simulate")
+          .reconstruction;
+  spdlog::info("site {}: perception.reconstruction applied to the spin-scan reconstruction",
+               site.source.string());
+}
+
 std::vector<std::string> SimWorldService::ground_truth_steps() const {
   std::lock_guard lock(mutex_);
   std::vector<std::string> steps{"survey", "digitize"};

@@ -26,6 +26,7 @@
 #include "drystone/firmware_like/sim_lidar.hpp"
 #include "drystone/firmware_like/sim_services.hpp"
 #include "drystone/firmware_like/simulated_heap.hpp"
+#include "drystone/perception/params.hpp"
 
 #include "drystone/hal/dbc.hpp"
 #include "drystone/hal/heap_can_driver.hpp"
@@ -250,6 +251,15 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
       throw BadInput(e.what());
     }
   }
+  // The site's perception section: simulate applies its reconstruction keys (over the
+  // controller's own settings, SimWorldService::apply_site_perception); any other section is
+  // refused here, before the machine starts, not ignored.
+  try {
+    (void)perception::parse_perception_params(site.perception_yaml, site.source, {},
+                                              {"reconstruction"}, "drystone simulate");
+  } catch (const InputError& e) {
+    throw BadInput(e.what());
+  }
   const model::MachineModel machine = model::MachineModel::load(model::default_machine_urdf_path());
   const hal::Dbc dbc = hal::Dbc::from_file(hal::default_heap_dbc_path());
   const auto terrain = model::build_terrain(site.terrain);
@@ -301,6 +311,7 @@ void run_simulate(CLI::App& command, const SimulateOptions& o) {
   planner_settings.threads = std::max(1, o.threads);
   SimWorldService world(truth, site, terrain, planner_settings);
   world.use_lidar(lidar, machine, site.machine.site_T_base());
+  world.apply_site_perception(site);
   world.set_spin_scan_digitize(o.digitize == "spin-scan");
   PlannerGraspMotionService grasp_motion(truth, machine, site, terrain, gm_settings);
 

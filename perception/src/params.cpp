@@ -7,6 +7,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -305,6 +306,13 @@ std::string validate(const PerceptionParams& p) {
 
 PerceptionParams parse_perception_params(const std::string& yaml_text,
                                          const std::filesystem::path& name) {
+  return parse_perception_params(yaml_text, name, PerceptionParams{}, {}, "");
+}
+
+PerceptionParams parse_perception_params(const std::string& yaml_text,
+                                         const std::filesystem::path& name, PerceptionParams base,
+                                         const std::vector<std::string>& applied_sections,
+                                         const std::string& applied_by) {
   const std::string file = name.string();
   YAML::Node root;
   try {
@@ -312,13 +320,20 @@ PerceptionParams parse_perception_params(const std::string& yaml_text,
   } catch (const YAML::Exception& e) {
     throw InputError(file + ": not valid YAML: " + e.what());
   }
-  PerceptionParams params;
+  PerceptionParams params = std::move(base);
   if (!root.IsMap() || !root["perception"]) return params;
   const YAML::Node section = root["perception"];
   if (!section.IsMap()) throw InputError(file + ": perception: expected a mapping");
   for (const auto& kv : section) {
     const auto key = kv.first.as<std::string>();
     const std::string where = file + ": perception." + key;
+    if (!applied_sections.empty() && std::find(applied_sections.begin(), applied_sections.end(),
+                                               key) == applied_sections.end()) {
+      std::string applied;
+      for (const auto& a : applied_sections) applied += (applied.empty() ? "" : ", ") + a;
+      throw InputError(where + ": not used by " + applied_by + ", which applies only perception." +
+                       applied + " from this file (remove the section)");
+    }
     if (key == "map")
       read_section(kv.second, map_section(params.map), where);
     else if (key == "detection")

@@ -94,5 +94,24 @@ TEST(PerceptionParams, UnknownKeyWrongTypeAndBadValueNameTheField) {
   EXPECT_THROW(load_perception_params("/nonexistent/site.yaml"), InputError);
 }
 
+// A caller that applies only some sections (drystone simulate: reconstruction) reads them over its
+// own settings and refuses any other section by name instead of ignoring it.
+TEST(PerceptionParams, ACallerApplyingOneSectionReadsItOverItsOwnAndRefusesTheOthers) {
+  PerceptionParams base;
+  base.reconstruction.max_hole_edges = 96;
+  const auto p =
+      parse_perception_params("perception:\n  reconstruction: {project_onto_grapple: false}\n",
+                              "site.yaml", base, {"reconstruction"}, "drystone simulate");
+  EXPECT_FALSE(p.reconstruction.project_onto_grapple);
+  EXPECT_EQ(p.reconstruction.max_hole_edges, 96u);  // kept: the file does not set it
+  try {
+    (void)parse_perception_params("perception:\n  map: {voxel_size_m: 0.04}\n", "site.yaml", base,
+                                  {"reconstruction"}, "drystone simulate");
+    FAIL() << "a map section was accepted by a caller that does not apply it";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("site.yaml: perception.map: not used by drystone simulate"));
+  }
+}
+
 }  // namespace
 }  // namespace drystone::perception

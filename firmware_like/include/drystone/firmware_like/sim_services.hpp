@@ -382,6 +382,10 @@ class SimWorldService final : public tasks::WorldService {
   /// `feed` and `machine` must outlive the service.
   void use_lidar(SimLidarFeed& feed, const model::MachineModel& machine,
                  model::Transform site_T_base, double scan_s = 0.3);
+  /// The site's `perception.reconstruction` keys over the reconstruction settings use_lidar set
+  /// (call after it); throws InputError for any other perception section (simulate tunes map,
+  /// detection and refinement per task itself).
+  void apply_site_perception(const model::SiteSpec& site);
   /// With the LiDARs: Digitize picks each surveyed stone up, spin-scans it and reconstructs its
   /// mesh (true, the default), or takes the simulator's mesh (false: GROUND TRUTH stand-in,
   /// `drystone simulate --digitize simulator-mesh`, for quick runs).

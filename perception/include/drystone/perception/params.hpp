@@ -151,6 +151,13 @@ std::string validate(const PerceptionParams& params);
 /// `name` and the dotted field for unknown keys, wrong types and invalid values.
 PerceptionParams parse_perception_params(const std::string& yaml_text,
                                          const std::filesystem::path& name);
+/// Same on top of `base` (only the keys present change it), for a caller that applies only the
+/// sections named in `applied_sections` (e.g. {"reconstruction"}): any other section present is
+/// an InputError naming it, never a value silently ignored. Empty `applied_sections`: all.
+PerceptionParams parse_perception_params(const std::string& yaml_text,
+                                         const std::filesystem::path& name, PerceptionParams base,
+                                         const std::vector<std::string>& applied_sections,
+                                         const std::string& applied_by);
 /// Same, from a file; throws InputError naming the file when it cannot be read.
 PerceptionParams load_perception_params(const std::filesystem::path& path);
 
