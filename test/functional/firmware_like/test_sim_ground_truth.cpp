@@ -718,5 +718,5 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
   EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
-  EXPECT_EQ(dfl::motion_setting_keys().size(), 22u);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 23u);
 }

@@ -28,7 +28,7 @@ name: x
 perception:
   map: {voxel_size_m: 0.04, register_scans: false, max_correction_rotation_deg: 5}
   detection: {tile_size_m: 3.0, min_cluster_points: 10}
-  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04, project_onto_grapple: false}
+  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04, project_onto_grapple: true}
   refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9, degenerate_min_eigenvalue: 0.02}
 )",
                                          "inline.yaml");
@@ -45,7 +45,7 @@ perception:
   EXPECT_EQ(p.refinement.multistart_yaw_steps, 2);
   EXPECT_EQ(p.refinement.seed, 9u);
   EXPECT_DOUBLE_EQ(p.reconstruction.trim_keep_near_grapple_m, 0.04);
-  EXPECT_FALSE(p.reconstruction.project_onto_grapple);
+  EXPECT_TRUE(p.reconstruction.project_onto_grapple);
   EXPECT_DOUBLE_EQ(p.refinement.degenerate_min_eigenvalue, 0.02);
 }
 
@@ -100,9 +100,9 @@ TEST(PerceptionParams, ACallerApplyingOneSectionReadsItOverItsOwnAndRefusesTheOt
   PerceptionParams base;
   base.reconstruction.max_hole_edges = 96;
   const auto p =
-      parse_perception_params("perception:\n  reconstruction: {project_onto_grapple: false}\n",
+      parse_perception_params("perception:\n  reconstruction: {project_onto_grapple: true}\n",
                               "site.yaml", base, {"reconstruction"}, "drystone simulate");
-  EXPECT_FALSE(p.reconstruction.project_onto_grapple);
+  EXPECT_TRUE(p.reconstruction.project_onto_grapple);
   EXPECT_EQ(p.reconstruction.max_hole_edges, 96u);  // kept: the file does not set it
   try {
     (void)parse_perception_params("perception:\n  map: {voxel_size_m: 0.04}\n", "site.yaml", base,

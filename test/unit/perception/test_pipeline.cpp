@@ -178,6 +178,7 @@ TEST(Reconstruction, AFaceHeldFlatAgainstAJawComesOutFlatNotDented) {
   ReconstructionParams params;
   params.max_hole_edges = 96;
   params.poisson_retry_depths = {8, 6, 9};
+  params.project_onto_grapple = true;
   const auto r = reconstruct_from_cloud(cloud, jaws, "block", params);
   ASSERT_EQ(r.status, ReconstructionStatus::kOk) << r.message;
   ReconstructionParams trimmed = params;

@@ -138,7 +138,9 @@ TEST(SpinRecorder, HeldStoneIsReconstructedFromTheSimulatorsOwnScans) {
 // Local shape, not only the mean: the planner rests stones on each other's surfaces, so a patch a
 // few centimetres off (under the jaw pads, where the self filter leaves no returns) decides
 // whether a placed stone holds. Every stone of the small site, its true surface against the
-// reconstruction: the share of it more than 2 cm off, overall and near the jaws.
+// reconstruction: the share of it more than 2 cm off, overall and near the jaws, with
+// project_onto_grapple and trim_distance_m 0.06 (not the defaults: see params.hpp), and for
+// comparison with the defaults.
 TEST(SpinRecorder, EveryStoneHoldsItsLocalShapeUnderTheJawsToo) {
   const std::size_t stones = 6;
   std::size_t measured = 0;
@@ -154,8 +156,9 @@ TEST(SpinRecorder, EveryStoneHoldsItsLocalShapeUnderTheJawsToo) {
     dp::ReconstructionParams params;
     params.max_hole_edges = 96;
     params.poisson_retry_depths = {8, 6, 9};
-    dp::ReconstructionParams radial_trim = params;
-    radial_trim.project_onto_grapple = false;
+    dp::ReconstructionParams radial_trim = params;  // the defaults: radial trim at 0.03 m
+    params.project_onto_grapple = true;
+    params.trim_distance_m = 0.06;
     const auto r = dp::reconstruct_held_stone(rec.scans, rec.grapple_geometry, "held", params);
     ASSERT_EQ(r.status, dp::ReconstructionStatus::kOk) << r.message;
     const auto old =

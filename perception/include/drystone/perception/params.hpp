@@ -79,9 +79,12 @@ struct ReconstructionParams {
   float poisson_point_weight{4.0f};  ///< screening weight (PCL setPointWeight)
   float poisson_samples_per_node{2.0f};
   /// Mesh vertices farther than this from every point are pulled back towards the centroid. At
-  /// 0.03 m the trim pressed dents of up to 4 cm where the returns were sparse (6 stones spun on
-  /// the simulated HEAP, test_unit_sim_spin: largest deviation 2.0-4.2 cm; at 0.06 m 1.9-2.8 cm).
-  double trim_distance_m{0.06};
+  /// 0.03 m the trim dents sparse patches by up to 4 cm (6 stones spun on the simulated HEAP,
+  /// test_unit_sim_spin: largest deviation 1.9-4.2 cm with project_onto_grapple; 1.9-2.8 cm at
+  /// 0.06 m), but at 0.06 m every reconstruction of a 40-stone run came out larger than its stone
+  /// (-0.7 to +1.9 %, at 0.03 m -2.8 to 0 %), so 0.03 m stays the default until a run shows which
+  /// builds more.
+  double trim_distance_m{0.03};
   /// Within this of the grapple geometry (not inside it) a vertex is trimmed only beyond
   /// trim_distance_m + this: the jaws hid the stone's surface there. Trimmed as elsewhere, every
   /// reconstruction came out smaller than its stone (12-stone simulate: -0.1 to -6.3 %, the
@@ -91,8 +94,11 @@ struct ReconstructionParams {
   /// self filter left no returns within self_filter_margin_m of them) is moved towards the
   /// centroid onto the face of the solid it is in, where the stone touched it, instead of being
   /// trimmed by its distance to the pad's rim; a vertex within self_filter_margin_m of it is not
-  /// trimmed (no return can lie there). false: both trimmed like any other vertex.
-  bool project_onto_grapple{true};
+  /// trimmed (no return can lie there). false: both trimmed like any other vertex. Off by default:
+  /// it removes the dents (largest deviation 7.2 -> 4.2 cm on 6 spun stones) but overstates the
+  /// volume where a curved stone only touched the jaw (40-stone simulate with trim 0.06 m: up to
+  /// +3.7 %, 6-stone up to +5.6 %), and its 40-stone run placed 12 stones (17 without).
+  bool project_onto_grapple{false};
   /// Boundary loops of at most this many edges left in the cleaned/trimmed surface are filled
   /// (fill_small_holes); larger holes are never filled and make the result kNotClosed. 0: off.
   std::size_t max_hole_edges{16};
