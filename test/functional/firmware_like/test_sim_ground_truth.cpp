@@ -78,6 +78,42 @@ double lowest_jaw_z(const model::MachineModel& machine, const model::Transform& 
   return lowest;
 }
 
+// A pick-up descent over (x, y), rotator vertical, jaws across the site y axis: from 1.2 m above
+// `top` in 2 cm steps until the jaw tips are `below_top_m` under it; empty if an IK fails. With
+// where the grapple is for a joint vector (site frame), for the survey back-out tests.
+struct DescentOver {
+  DescentOver(const model::MachineModel& machine, const model::Transform& site_T_base, double x,
+              double y, double top, double below_top_m, double opening)
+      : kinematics(machine), site_T_base(site_T_base) {
+    const auto over = [&](double z, const model::JointVector& seed) {
+      model::Transform grapple = model::Transform::Identity();
+      grapple.linear() = model::Vector3(1.0, -1.0, -1.0).asDiagonal();
+      grapple.translation() = model::Vector3(x, y, z);
+      return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, seed);
+    };
+    const auto high = over(top + 1.2, model::JointVector{});
+    if (!high) return;
+    const double reach_below = top + 1.2 - lowest_jaw_z(machine, site_T_base, *high, opening);
+    path.push_back(*high);
+    for (double z = top + 1.18; z > top - below_top_m + reach_below - 1e-9; z -= 0.02) {
+      const auto q = over(z, path.back());
+      if (!q) {
+        path.clear();
+        return;
+      }
+      path.push_back(*q);
+    }
+  }
+  model::Vector3 grapple_at(const model::JointVector& q) const {
+    return (site_T_base * kinematics.forward(q)).translation();
+  }
+  /// Most recent first, as Trajectory::path_back_from gives it (without the stop itself).
+  std::vector<model::JointVector> way_back() const { return {path.rbegin() + 1, path.rend()}; }
+  drystone::planner::ArmKinematics kinematics;
+  model::Transform site_T_base;
+  std::vector<model::JointVector> path;  ///< the descent, highest first; back() is the stop
+};
+
 // Plans the stone's pick (for a placement at `goal`, or a put-back without one) from the default
 // start and the lift after it; the lift's end is where a place starts. nullopt, with the failure
 // reported, when either is not planned.
@@ -328,7 +364,6 @@ TEST(PlannerGraspMotionService, ARescanSweepBlockedByTheStoneJustSetDownLiftsThe
 TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayTheyCameFirst) {
   const PaperWall rig;
   const auto& [site, machine, terrain] = rig;
-  const drystone::planner::ArmKinematics kinematics(machine);
   const model::Transform site_T_base = site.machine.site_T_base();
   // b: a 0.5 x 0.5 x 0.8 m block standing on the ground.
   const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
@@ -345,15 +380,6 @@ TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayThe
   open.opening = std::min(0.56, machine.grapple().max_opening);
   open.as_points = 0;
   open.site_T_as_points = site_T_b;
-  const auto over_b = [&](double z, const model::JointVector& seed) {
-    model::Transform grapple = model::Transform::Identity();
-    grapple.linear() = model::Vector3(1.0, -1.0, -1.0).asDiagonal();
-    grapple.translation() = model::Vector3(x, y, z);
-    return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, seed);
-  };
-  const auto grapple_at = [&](const model::JointVector& q) {
-    return (site_T_base * kinematics.forward(q)).translation();
-  };
   const auto clears_by = [&](const model::JointVector& q, double margin) {
     drystone::planner::ArmQuery probe = open;
     probe.q = q;
@@ -362,20 +388,13 @@ TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayThe
   };
   // The descent, in 2 cm steps from 1.2 m above b's top until the jaw tips are 20 cm below it.
   const double top = site_T_b.translation().z() + 0.4;
-  const auto high = over_b(top + 1.2, model::JointVector{});
-  ASSERT_TRUE(high.has_value());
-  const double reach_below = top + 1.2 - lowest_jaw_z(machine, site_T_base, *high, open.opening);
-  std::vector<model::JointVector> descent{*high};
-  for (double z = top + 1.18; z > top - 0.2 + reach_below - 1e-9; z -= 0.02) {
-    const auto q = over_b(z, descent.back());
-    ASSERT_TRUE(q.has_value()) << "no IK over b at " << z;
-    descent.push_back(*q);
-  }
-  const model::JointVector start = descent.back();
+  const DescentOver descent(machine, site_T_base, x, y, top, 0.2, open.opening);
+  ASSERT_FALSE(descent.path.empty()) << "no IK for the descent over b";
+  const auto grapple_at = [&](const model::JointVector& q) { return descent.grapple_at(q); };
+  const model::JointVector start = descent.path.back();
   ASSERT_TRUE(clears_by(start, 0.0)) << "the jaws cut b where the descent stopped";
   ASSERT_FALSE(clears_by(start, 0.05)) << "the jaws clear b by 5 cm already";
-  // Most recent first, as Trajectory::path_back_from gives it.
-  const std::vector<model::JointVector> way_back(descent.rbegin() + 1, descent.rend());
+  const std::vector<model::JointVector> way_back = descent.way_back();
 
   dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
   drystone::tasks::CancellationToken cancel;
@@ -423,7 +442,6 @@ TEST(PlannerGraspMotionService, ASurveyFromOpenJawsAroundAStoneBacksOutTheWayThe
 TEST(PlannerGraspMotionService, ASurveyAfterAContactBacksOutEvenWhereTheModelSaysClear) {
   const PaperWall rig;
   const auto& [site, machine, terrain] = rig;
-  const drystone::planner::ArmKinematics kinematics(machine);
   const model::Transform site_T_base = site.machine.site_T_base();
   const model::Stone b = model::make_stone("b", model::box_mesh(model::Vector3(0.25, 0.25, 0.4)));
   const double x = 4.5, y = 1.5;
@@ -432,28 +450,13 @@ TEST(PlannerGraspMotionService, ASurveyAfterAContactBacksOutEvenWhereTheModelSay
   const model::Transform site_T_b_model = pose(x, y, terrain.height_at(x, y) + 0.1, 0.0);
   dfl::SimGroundTruth truth({b});
   publish_lying(truth, site_T_b_model);
-  const auto over_b = [&](double z, const model::JointVector& seed) {
-    model::Transform grapple = model::Transform::Identity();
-    grapple.linear() = model::Vector3(1.0, -1.0, -1.0).asDiagonal();
-    grapple.translation() = model::Vector3(x, y, z);
-    return kinematics.solve(site_T_base.inverse(Eigen::Isometry) * grapple, seed);
-  };
-  const auto grapple_at = [&](const model::JointVector& q) {
-    return (site_T_base * kinematics.forward(q)).translation();
-  };
   const double opening = std::min(0.56, machine.grapple().max_opening);
   const double top = site_T_b.translation().z() + 0.4;
-  const auto high = over_b(top + 1.2, model::JointVector{});
-  ASSERT_TRUE(high.has_value());
-  const double reach_below = top + 1.2 - lowest_jaw_z(machine, site_T_base, *high, opening);
-  std::vector<model::JointVector> descent{*high};
-  for (double z = top + 1.18; z > top - 0.1 + reach_below - 1e-9; z -= 0.02) {
-    const auto q = over_b(z, descent.back());
-    ASSERT_TRUE(q.has_value()) << "no IK over b at " << z;
-    descent.push_back(*q);
-  }
-  const model::JointVector start = descent.back();
-  const std::vector<model::JointVector> way_back(descent.rbegin() + 1, descent.rend());
+  const DescentOver descent(machine, site_T_base, x, y, top, 0.1, opening);
+  ASSERT_FALSE(descent.path.empty()) << "no IK for the descent over b";
+  const auto grapple_at = [&](const model::JointVector& q) { return descent.grapple_at(q); };
+  const model::JointVector start = descent.path.back();
+  const std::vector<model::JointVector> way_back = descent.way_back();
 
   dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
   drystone::tasks::CancellationToken cancel;
