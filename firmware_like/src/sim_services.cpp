@@ -2113,9 +2113,10 @@ bool line_segments(const planner::PlanningScene& scene, const std::vector<model:
 // its first point where `clear` (its q set there) is free in `scene`: {start} when start already
 // is, nullopt when no point is. Each point is unwrapped next to the one before (the path may be
 // written a turn away from the held setpoint: the first 12-stone run with the back-out turned
-// the cabin a full circle and shoved three stones up to 1 m).
-// The way back along `path` until the arm clears the scene; with `kinematics`, also until the
-// grapple is at least min_travel_m from where it started (the path's end if it never is).
+// the cabin a full circle and shoved three stones up to 1 m). With `kinematics` and
+// min_travel_m > 0, the first such point where the grapple is also at least min_travel_m from
+// where it stopped (the whole way, if it ends clear but never gets that far), even when start
+// is clear: the contact showed the scene wrong there.
 std::optional<std::vector<model::JointVector>> way_back_until_clear(
     const planner::PlanningScene& scene, planner::ArmQuery clear, const model::JointVector& start,
     const std::vector<model::JointVector>& path, const planner::ArmKinematics* kinematics = nullptr,

@@ -152,8 +152,8 @@ Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
     // Inside the jaws (or the housing): the stone cannot be there, and it touched the solid
     // where it was held. The self filter dropped every return within self_filter_margin_m of the
     // jaws, so the nearest returns lie at the rim of the pad patch and the radial trim would press
-    // a dent in under each pad; the nearest face is the better estimate (a flat face held against
-    // a jaw comes out flat on it).
+    // a dent in under each pad; the solid's face, reached towards the centroid, is the better
+    // estimate (a flat face held against a jaw comes out flat on it).
     double depth = 0.0;
     const bool inside = move_out_of_grapple(v, grapple_geometry, c, p.project_onto_grapple, depth);
     if (inside) {
