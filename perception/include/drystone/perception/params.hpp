@@ -81,9 +81,9 @@ struct ReconstructionParams {
   /// Mesh vertices farther than this from every point are pulled back towards the centroid. At
   /// 0.03 m the trim dents sparse patches by up to 4 cm (6 stones spun on the simulated HEAP,
   /// test_unit_sim_spin: largest deviation 1.9-4.2 cm with project_onto_grapple; 1.9-2.8 cm at
-  /// 0.06 m), but at 0.06 m every reconstruction of a 40-stone run came out larger than its stone
-  /// (-0.7 to +1.9 %, at 0.03 m -2.8 to 0 %), so 0.03 m stays the default until a run shows which
-  /// builds more.
+  /// 0.06 m), but at 0.06 m a 40-stone run's reconstructions came out larger than their stones
+  /// (first 14: -0.7 to +1.9 %; at 0.03 m the whole run: -2.9 to +0.8 %), so 0.03 m stays the
+  /// default until a run shows which builds more.
   double trim_distance_m{0.03};
   /// Within this of the grapple geometry (not inside it) a vertex is trimmed only beyond
   /// trim_distance_m + this: the jaws hid the stone's surface there. Trimmed as elsewhere, every

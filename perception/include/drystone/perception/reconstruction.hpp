@@ -8,14 +8,14 @@
 /// (model::clean_stone_mesh: weld, degenerate faces, disjoint remnants, orientation) and trimmed to
 /// the support of the points: vertices farther than trim_distance_m from every measured point (e.g.
 /// Poisson's extrapolation where nothing was seen) are pulled back towards the centroid, which
-/// keeps the surface closed. Vertices inside the grapple geometry are instead moved onto the face
-/// of the solid they are in (the stone touched the jaws there), and vertices within the self
-/// filter's margin of it are left as they are (no return can lie there): see
-/// ReconstructionParams::project_onto_grapple. Boundary loops of at most max_hole_edges edges left by the cleaning or
-/// the trim (collapsed marching-cubes slivers) are filled (mesh_repair.hpp); if the surface is
-/// still open, Poisson is rerun at each of poisson_retry_depths in turn. Larger holes are never
-/// filled: a result that is not a closed, consistently oriented single solid is reported as
-/// kNotClosed (with the open mesh for inspection), never returned as a stone.
+/// keeps the surface closed. With ReconstructionParams::project_onto_grapple (off by default),
+/// vertices inside the grapple geometry are instead moved onto the face of the solid they are in
+/// (the stone touched the jaws there), and vertices within the self filter's margin of it are left
+/// as they are (no return can lie there). Boundary loops of at most max_hole_edges edges left by
+/// the cleaning or the trim (collapsed marching-cubes slivers) are filled (mesh_repair.hpp); if the
+/// surface is still open, Poisson is rerun at each of poisson_retry_depths in turn. Larger holes
+/// are never filled: a result that is not a closed, consistently oriented single solid is reported
+/// as kNotClosed (with the open mesh for inspection), never returned as a stone.
 ///
 /// Frames: scans in the site frame, site_T_grapple per scan; outputs in the grapple frame except
 /// the Stone, which is canonical (grapple_T_stone maps it back). Thread-safe (pure function).
