@@ -141,6 +141,7 @@ Section reconstruction_section(ReconstructionParams& p) {
   s.keys["project_onto_grapple"] = [&p](const YAML::Node& n, const std::string& w) {
     p.project_onto_grapple = scalar<bool>(n, w);
   };
+  d("project_onto_grapple_inset_m", p.project_onto_grapple_inset_m);
   s.keys["max_hole_edges"] = [&p](const YAML::Node& n, const std::string& w) {
     p.max_hole_edges = scalar<std::size_t>(n, w);
   };
@@ -269,6 +270,13 @@ std::string validate(const PerceptionParams& p) {
       positive("reconstruction.trim_distance_m", p.reconstruction.trim_distance_m),
       non_negative("reconstruction.trim_keep_near_grapple_m",
                    p.reconstruction.trim_keep_near_grapple_m),
+      p.reconstruction.project_onto_grapple_inset_m >= 0.0 &&
+              p.reconstruction.project_onto_grapple_inset_m <= p.reconstruction.self_filter_margin_m
+          ? ""
+          : "reconstruction.project_onto_grapple_inset_m: must be in [0, "
+            "reconstruction.self_filter_margin_m = " +
+                fmt(p.reconstruction.self_filter_margin_m) + "] (got " +
+                fmt(p.reconstruction.project_onto_grapple_inset_m) + ")",
       [&]() -> std::string {
         for (std::size_t k = 0; k < p.reconstruction.poisson_retry_depths.size(); ++k) {
           const int depth = p.reconstruction.poisson_retry_depths[k];

@@ -67,20 +67,23 @@ struct Surface {
   std::size_t largest_hole_edges{0};
 };
 
-// Whether v lies inside any of the solids; if so, and `move`, v is moved towards the centroid c
-// until it leaves the solid it is in (a few passes: the jaws and the housing overlap). Towards c,
-// not onto the nearest face: a vertex deep in a 12 cm jaw is nearer its back face than the inner
-// face the stone pressed against. `depth` is how far inside (to the nearest face).
+// Whether v lies inside any of the solids grown by grown_by_m; if so, and `move`, v is moved
+// towards the centroid c until it leaves the grown solid it is in (a few passes: the jaws and the
+// housing overlap). Towards c, not onto the nearest face: a vertex deep in a 12 cm jaw is nearer
+// its back face than the inner face the stone pressed against. `depth` is how far inside (to the
+// nearest face of the grown solid).
 bool move_out_of_grapple(model::Vector3& v, std::span<const ConvexPolytope> solids,
-                         const model::Vector3& c, bool move, double& depth) {
+                         const model::Vector3& c, bool move, double grown_by_m, double& depth) {
   bool inside = false;
   for (int pass = 0; pass < 4; ++pass) {
     bool moved = false;
     for (const auto& solid : solids) {
-      if (solid.planes.empty() || !solid.contains(v, 0.0)) continue;
-      double nearest = -1e300;  // inside, every plane value n.v + d <= 0; the largest is nearest
+      if (solid.planes.empty() || !solid.contains(v, grown_by_m)) continue;
+      // Inside the grown solid, every plane value n.v + d - grown_by_m <= 0; the largest is
+      // the nearest face.
+      double nearest = -1e300;
       for (const auto& plane : solid.planes)
-        nearest = std::max(nearest, plane.head<3>().dot(v) + plane[3]);
+        nearest = std::max(nearest, plane.head<3>().dot(v) + plane[3] - grown_by_m);
       if (!inside) depth = -nearest;
       inside = true;
       if (!move) return true;
@@ -93,7 +96,7 @@ bool move_out_of_grapple(model::Vector3& v, std::span<const ConvexPolytope> soli
       for (const auto& plane : solid.planes) {
         const double rate = plane.head<3>().dot(u);
         if (rate <= 1e-12) continue;
-        exit = std::min(exit, -(plane.head<3>().dot(v) + plane[3]) / rate);
+        exit = std::min(exit, -(plane.head<3>().dot(v) + plane[3] - grown_by_m) / rate);
       }
       v += u * std::min(length, exit + 1e-4);
       moved = true;
@@ -155,7 +158,9 @@ Surface surface_at_depth(const pcl::PointCloud<pcl::PointNormal>::Ptr& oriented,
     // a dent in under each pad; the solid's face, reached towards the centroid, is the better
     // estimate (a flat face held against a jaw comes out flat on it).
     double depth = 0.0;
-    const bool inside = move_out_of_grapple(v, grapple_geometry, c, p.project_onto_grapple, depth);
+    const bool inside =
+        move_out_of_grapple(v, grapple_geometry, c, p.project_onto_grapple,
+                            p.project_onto_grapple ? p.project_onto_grapple_inset_m : 0.0, depth);
     if (inside) {
       ++s.inside_grapple;
       s.deepest_inside_grapple_m = std::max(s.deepest_inside_grapple_m, depth);

@@ -28,7 +28,7 @@ name: x
 perception:
   map: {voxel_size_m: 0.04, register_scans: false, max_correction_rotation_deg: 5}
   detection: {tile_size_m: 3.0, min_cluster_points: 10}
-  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04, project_onto_grapple: true}
+  reconstruction: {poisson_depth: 8, roi_center_grapple_m: [0, 0, -0.3], max_hole_edges: 8, poisson_retry_depths: [9, 6], trim_keep_near_grapple_m: 0.04, project_onto_grapple: true, project_onto_grapple_inset_m: 0.015}
   refinement: {correspondence_schedule_m: [0.2, 0.05], multistart_yaw_steps: 2, seed: 9, degenerate_min_eigenvalue: 0.02}
 )",
                                          "inline.yaml");
@@ -46,6 +46,7 @@ perception:
   EXPECT_EQ(p.refinement.seed, 9u);
   EXPECT_DOUBLE_EQ(p.reconstruction.trim_keep_near_grapple_m, 0.04);
   EXPECT_TRUE(p.reconstruction.project_onto_grapple);
+  EXPECT_DOUBLE_EQ(p.reconstruction.project_onto_grapple_inset_m, 0.015);
   EXPECT_DOUBLE_EQ(p.refinement.degenerate_min_eigenvalue, 0.02);
 }
 
@@ -75,6 +76,15 @@ TEST(PerceptionParams, UnknownKeyWrongTypeAndBadValueNameTheField) {
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), HasSubstr("perception.reconstruction.trim_keep_near_grapple_m: must be "
                                     ">= 0 (got -0.1)"));
+  }
+  try {  // the inset may not reach past the self filter's margin (0.03 m by default)
+    parse_perception_params("perception:\n  reconstruction: {project_onto_grapple_inset_m: 0.05}\n",
+                            "site.yaml");
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("perception.reconstruction.project_onto_grapple_inset_m: "
+                                    "must be in [0, reconstruction.self_filter_margin_m = 0.03] "
+                                    "(got 0.05)"));
   }
   try {
     parse_perception_params("perception:\n  reconstruction: {poisson_retry_depths: [8, 14]}\n",

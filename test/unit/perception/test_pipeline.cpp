@@ -193,6 +193,25 @@ TEST(Reconstruction, AFaceHeldFlatAgainstAJawComesOutFlatNotDented) {
   EXPECT_LE(deviation, 0.015);
   EXPECT_GT(old_deviation, 0.03) << "the trim no longer dents the hidden faces: a weaker test";
   EXPECT_NEAR(r.stone->mass_properties.volume / true_volume, 1.0, 0.03);
+
+  // With an inset the hidden faces go that far past the jaw faces, into the block: its width
+  // across the jaws (y) shrinks by about twice the inset, the rest of the block stays.
+  ReconstructionParams inset = params;
+  inset.project_onto_grapple_inset_m = 0.02;
+  const auto in = reconstruct_from_cloud(cloud, jaws, "block", inset);
+  ASSERT_EQ(in.status, ReconstructionStatus::kOk) << in.message;
+  const auto extent_y_at_centre = [](const ReconstructionResult& result) {
+    double lo = 1e300, hi = -1e300;  // vertices over the middle of the jaw patch
+    for (const auto& v : result.mesh_grapple.vertices)
+      if (std::abs(v.x()) < 0.1 && std::abs(v.z()) < 0.1)
+        lo = std::min(lo, v.y()), hi = std::max(hi, v.y());
+    return hi - lo;
+  };
+  const double flush = extent_y_at_centre(r), inset_width = extent_y_at_centre(in);
+  std::cout << "width across the jaws at the patch centre: " << flush << " m onto the faces, "
+            << inset_width << " m with a 2 cm inset\n";
+  EXPECT_NEAR(flush, 2.0 * half.y(), 0.01);
+  EXPECT_NEAR(inset_width, 2.0 * half.y() - 2.0 * 0.02, 0.01);
 }
 
 // Degeneracy-aware refinement: a one-sided view of a block's flat top constrains only its height

@@ -99,6 +99,12 @@ struct ReconstructionParams {
   /// volume where a curved stone only touched the jaw (40-stone simulate with trim 0.06 m: up to
   /// +3.7 %, 6-stone up to +5.6 %), and its 40-stone run placed 12 stones (17 without).
   bool project_onto_grapple{false};
+  /// With project_onto_grapple: the vertices are moved this far past the solid's face towards
+  /// the centroid (onto the face of the solid grown by this), and those within this of the solid
+  /// are moved too. A curved stone touched the jaw only where it pressed on it; around that the
+  /// surface under the pad lies behind the face, inside the self filter's margin. 0: onto the
+  /// face itself. In [0, self_filter_margin_m].
+  double project_onto_grapple_inset_m{0.0};
   /// Boundary loops of at most this many edges left in the cleaned/trimmed surface are filled
   /// (fill_small_holes); larger holes are never filled and make the result kNotClosed. 0: off.
   std::size_t max_hole_edges{16};
