@@ -162,6 +162,8 @@ struct Runtime::Job {
   Phase phase{Phase::kPlanning};
   bool retreating{false};  ///< Place: released, now moving the jaws off the stone
   bool replanning{false};  ///< Place: its graph re-plans the held stone's placement first
+  /// Survey after a contact: the jaws open to this (m) before its motion is streamed.
+  std::optional<double> open_first_m;
   DigitizeStage stage{DigitizeStage::kChoose};
   std::uint64_t run{0};
   hal::Time phase_start{0};
@@ -447,8 +449,26 @@ void Runtime::start_job(hal::Time now, const fsm::Action& a) {
       req.start = start;
       req.start_opening_m = measured_opening();
       // After a safe stop with the open jaws on a stone (a pick-up descent that met it high):
-      // first back up the way the descent came.
-      if (way_back_) req.back_out = way_back_->path;
+      // first back up the way the descent came, with the jaws opened wider first. Their tips
+      // may stand wedged on the stone's shoulders: backed out as they stood, a 40-stone run's
+      // survey lifted on the stone, was stopped at 4-25 kN within 0.1-6.5 s 38 times in a row
+      // and the run ended there. The sweep is planned with the jaws as wide as they will be.
+      if (way_back_) {
+        req.back_out = way_back_->path;
+        const double wide = config_.contact_back_out_opening_m;
+        const bool empty = !expect_holding_ && !(grapple_.valid && grapple_.holding);
+        if (wide > 0.0 && empty && req.start_opening_m.value_or(0.0) < wide - 0.02) {
+          j.open_first_m = wide;
+          req.start_opening_m = wide;
+          grapple_command_ = {hal::GrappleMode::kOpen, wide, 0.0};
+          log_.write(now, "work",
+                     "\"event\":\"back_out_open\",\"work_id\":" + std::to_string(a.work_id) +
+                         ",\"from_m\":" + num(measured_opening().value_or(-1.0)) +
+                         ",\"to_m\":" + num(wide));
+          console("survey: opening the jaws to " + fixed(wide, 2) +
+                  " m before backing off the stone they stand on");
+        }
+      }
       add_motion_task(g, "plan_survey_sweep", r, gm, req, config_.plan_budget);
       break;
     }
@@ -661,6 +681,11 @@ void Runtime::poll_work(hal::Time now) {
     // wanted, or none collision-free) localise from where the machine stands.
     const auto follow_sweep_or_localize = [&](std::string_view no_sweep_event) {
       if (r.motion.status == tasks::ServiceStatus::kOk && r.motion.trajectory.points.size() >= 2) {
+        if (job_->open_first_m) {  // the jaws open first (Phase::kOpening starts the motion)
+          job_->phase = Phase::kOpening;
+          job_->phase_start = now;
+          return;
+        }
         start_follow(r.motion.trajectory);
         return;
       }
@@ -914,9 +939,10 @@ void Runtime::advance_job(hal::Time now) {
     case Phase::kLocalizing:
       return;
     case Phase::kOpening:
-      if (grapple_.valid && grapple_.opening >= j.r->grasp.open_m - 0.02) {
+      // A grasp's approach, or a survey's back-out after a contact (Job::open_first_m).
+      if (grapple_.valid && grapple_.opening >= j.open_first_m.value_or(j.r->grasp.open_m) - 0.02) {
         follow_.emplace();
-        follow_->trajectory = j.r->grasp.approach;
+        follow_->trajectory = j.open_first_m ? j.r->motion.trajectory : j.r->grasp.approach;
         follow_->start = now;
         begin_at_current_setpoint();
         stopping_ = false;

@@ -530,6 +530,60 @@ TEST(RuntimeMock, AContactHighOnTheGuardedGraspDescentIsAnObstacleAndSafeStops) 
   EXPECT_FALSE(rig.machine.grapple().grapple_state().holding);
 }
 
+TEST(RuntimeMock, ASurveyBackingTheEmptyJawsOffAStoneOpensThemWiderFirst) {
+  // A Digitize pick-up descent meets its stone 0.27 m above the grasp pose: the jaws' tips,
+  // opened to the grasp's 1.0 m, stand on its shoulders. After the reset the survey backs out
+  // the way the descent came; it first opens the jaws to contact_back_out_opening_m (1.2 m),
+  // plans its motion with them that wide and streams it only once they are open. (Backed out
+  // as they stood, a 40-stone run's survey lifted on the stone and was stopped 38 times.)
+  Rig rig(1);
+  rig.world.spin_scan = true;
+  rig.gm.approach_guarded_from_s = 0.5;
+  rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] {
+    return rig.state() == State::kDigitize && rig.runtime->following() &&
+           rig.machine.true_opening() > 0.98;
+  }));
+  const dh::Time started = rig.t;
+  ASSERT_TRUE(rig.run_until([&] { return rig.t - started >= 550ms; }));
+  rig.machine.set_grapple_load({0.0, 0.0, 6000.0});  // the tips land on the stone
+  ASSERT_TRUE(rig.run_until_state(State::kSafeStop, 100ms));
+  ASSERT_NE(rig.runtime->machine().stop_reason().find("the pick-up descent met an obstacle"),
+            std::string::npos)
+      << rig.runtime->machine().stop_reason();
+  EXPECT_LT(rig.machine.true_opening(), 1.1);
+  rig.machine.set_grapple_load({0.0, 0.0, 0.0});
+  const std::size_t requests_before = rig.gm.motion_requests.size();
+  rig.ack_all();
+  rig.command("reset");
+  ASSERT_TRUE(rig.run_until([&] { return rig.state() != State::kSafeStop; }, 1s));
+  if (rig.state() == State::kIdle) rig.command("start");
+  ASSERT_TRUE(rig.run_until([&] { return rig.count_log("\"event\":\"back_out_open\"") > 0; }, 2s));
+  EXPECT_EQ(rig.state(), State::kSurvey);
+  // Not streamed before the jaws are open: the first cycle it follows, they are.
+  double opening_when_moving = 0.0;
+  ASSERT_TRUE(rig.run_until(
+      [&] {
+        opening_when_moving = rig.machine.true_opening();
+        return rig.runtime->following();
+      },
+      30s));
+  EXPECT_GE(opening_when_moving, 1.18);
+  {
+    std::lock_guard l(rig.world.m);
+    const auto& requests = rig.gm.motion_requests;
+    ASSERT_GT(requests.size(), requests_before);
+    const auto& survey = requests[requests_before];
+    EXPECT_EQ(survey.goal, dt::MotionGoal::kSurveySweep);
+    EXPECT_GE(survey.back_out.size(), 2U);
+    ASSERT_TRUE(survey.start_opening_m.has_value());
+    EXPECT_NEAR(*survey.start_opening_m, 1.2, 1e-9);  // planned with the jaws as wide
+  }
+  ASSERT_TRUE(rig.run_until_state(State::kDone, 300s));
+  EXPECT_EQ(rig.runtime->machine().stones_placed(), 1U);
+  EXPECT_EQ(rig.count_log("\"event\":\"back_out_open\""), 1U);  // once: the way back is done
+}
+
 TEST(RuntimeMock, APlaceWithNoMotionToItsTargetTriesTheSameTargetAfterTheReset) {
   // No set-down motion the first time (a blocked carry from where the arm stands): not an
   // obstacle at the target, so the reset plans the motion there again instead of a new place.

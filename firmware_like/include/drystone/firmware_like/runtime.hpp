@@ -118,6 +118,11 @@ struct RuntimeConfig {
   /// approach opening). After the release the Place work retreats (MotionGoal::kRetreat) before
   /// it reports PlaceDone.
   double release_target_m{1.0};
+  /// A survey that first backs the empty jaws off a stone (after a safe stop on a pick-up
+  /// descent that met it high) opens them to at least this first, m, and streams its motion
+  /// once they are open (within grapple_timeout, else the work fails). 0: backs out as they
+  /// stand.
+  double contact_back_out_opening_m{1.2};
   hal::Duration plan_budget{std::chrono::seconds(60)};  ///< budget of planning tasks (reported)
   /// Place's guarded set-down (tasks::Trajectory::guarded_from_s): contact is a change of the
   /// wrist force sensor's reading from what it read when the set-down began (the held stone in
