@@ -118,6 +118,10 @@ void SimGroundTruth::set_model(std::size_t index, model::Stone stone,
   models_.at(index) = std::make_shared<const model::Stone>(std::move(stone));
   true_T_model_.at(index) = true_T_model;
   if (digitized) digitized_.insert(index);
+  if (digitized)
+    proxies_.erase(index);
+  else
+    proxies_.insert(index);
   // The estimates of the old model's frame mean nothing for the new one.
   estimate_.erase(index);
   loose_estimate_.erase(index);
@@ -131,6 +135,11 @@ model::Transform SimGroundTruth::true_T_model(std::size_t index) const {
 bool SimGroundTruth::is_digitized(std::size_t index) const {
   std::lock_guard lock(mutex_);
   return digitized_.count(index) > 0;
+}
+
+bool SimGroundTruth::is_proxy(std::size_t index) const {
+  std::lock_guard lock(mutex_);
+  return proxies_.count(index) > 0;
 }
 
 model::Transform SimGroundTruth::true_model_pose(std::size_t index,
@@ -1930,10 +1939,29 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
 
   const auto started = std::chrono::steady_clock::now();
   const auto scene = make_scene();
-  auto result = planner::plan_pick_and_place(
-      *scene, kinematics_,
-      {request.stone_id, goal, start, settings_.budget, request.start_opening_m}, settings_.grasp,
-      settings_.motion);
+  // A Digitize pick-up is planned on the survey's hull: one side seen, the far side guessed.
+  // The jaws open wider around it first (the tips of jaws opened 5 cm per side beyond the hull
+  // landed on the stone 0.2-0.39 m above the grasp pose 3-5 times per 40-stone run); where no
+  // grasp that wide works, as wide as the grasp planner's own clearance.
+  const bool on_survey_hull = request.put_back && truth_.is_proxy(*index);
+  const bool wider =
+      on_survey_hull && settings_.survey_hull_grasp_clearance_m > settings_.grasp.clearance_m;
+  planner::GraspSettings grasp_settings = settings_.grasp;
+  if (wider) grasp_settings.clearance_m = settings_.survey_hull_grasp_clearance_m;
+  const planner::PickAndPlaceRequest pick_request{request.stone_id, goal, start, settings_.budget,
+                                                  request.start_opening_m};
+  auto result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, grasp_settings,
+                                             settings_.motion);
+  if (wider && result.status != planner::MotionStatus::kExact &&
+      result.grasps.status != planner::GraspStatus::kFlipRequired) {
+    spdlog::info(
+        "{}: no pick-up with {:.2f} m of jaw clearance around its survey hull ({}); "
+        "planned with {:.2f} m",
+        request.stone_id, settings_.survey_hull_grasp_clearance_m,
+        planner::to_string(result.status), settings_.grasp.clearance_m);
+    result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, settings_.grasp,
+                                          settings_.motion);
+  }
   if (result.status == planner::MotionStatus::kInvalidStart) {
     // The empty jaws stand within the collision margin of a stone's hull (hulls bridge a
     // stone's hollows; a retreat with no rescan sweep after it left them 2 cm off the stone just

@@ -512,6 +512,45 @@ TEST(PlannerGraspMotionService, AStartJustBeyondAJointLimitIsPlannedFromTheLimit
   EXPECT_NE(refused.detail.find("limits"), std::string::npos) << refused.detail;
 }
 
+TEST(PlannerGraspMotionService, APickUpOnASurveyHullOpensTheJawsWiderAroundIt) {
+  // Digitize picks a stone up on the survey's hull of it (a proxy model: one side seen): the
+  // jaws open survey_hull_grasp_clearance_m (0.12 m) per side beyond it, not the grasp
+  // planner's 0.05 m, so that tips a few cm off the unseen side still come down beside it. A
+  // stone with a real model (not a proxy) keeps the grasp planner's clearance.
+  const PaperWall rig;
+  const auto& [site, machine, terrain] = rig;
+  const model::Stone a = generated_stone();
+  dfl::SimGroundTruth truth({a});
+  dfl::SimGroundTruth::Snapshot snap;
+  snap.site_T_stone = {lying_on(a, terrain, 4.5, -1.5)};
+  truth.publish(snap);
+  drystone::tasks::GraspRequest request;
+  request.stone_id = a.id;
+  request.put_back = true;
+  request.start = drystone::planner::default_start_configuration(machine);
+  drystone::tasks::CancellationToken cancel;
+  dfl::GraspMotionSettings narrow;
+  narrow.survey_hull_grasp_clearance_m = narrow.grasp.clearance_m;
+  const auto opening = [&](const dfl::GraspMotionSettings& settings) {
+    dfl::PlannerGraspMotionService service(truth, machine, site, terrain, settings);
+    const auto plan = service.plan_grasp(request, cancel);
+    EXPECT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
+    return plan.open_m;
+  };
+  const double exact_model = opening(dfl::GraspMotionSettings{});
+  EXPECT_NEAR(exact_model, opening(narrow), 1e-9) << "not a proxy: the planner's clearance";
+  truth.set_model(0, a, model::Transform::Identity(), false);  // the survey's proxy
+  truth.set_loose_estimate(0, snap.site_T_stone[0]);
+  const double on_hull = opening(dfl::GraspMotionSettings{}), on_hull_narrow = opening(narrow);
+  std::cout << "open " << exact_model << " m (exact model), " << on_hull << " m on the proxy ("
+            << on_hull_narrow << " m with 0.05 m of clearance)\n";
+  EXPECT_NEAR(on_hull_narrow, exact_model, 1e-9);
+  // 2 x 7 cm wider on the same grasp; the wide one may take a grasp across a narrower width
+  // (here 1.17 against 1.09 m).
+  EXPECT_GT(on_hull - on_hull_narrow, 0.05);
+  EXPECT_LT(on_hull - on_hull_narrow, 2.0 * (0.12 - 0.05) + 0.01);
+}
+
 // PlannerGraspMotionService::plan_motion(kPlace): a put-back aimed where the held stone's hull
 // cuts the ground (the reconstruction's hull bridges the hollows the terrain's bumps stood in) has
 // no clear vertical set-down to that pose; its release pose is raised in 1 cm steps until the
@@ -721,5 +760,5 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
   EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
-  EXPECT_EQ(dfl::motion_setting_keys().size(), 23u);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 24u);
 }

@@ -142,6 +142,8 @@ class SimGroundTruth {
                  bool digitized);
   /// The model has been digitized (reconstructed from a spin scan), not a proxy or the truth.
   bool is_digitized(std::size_t index) const;
+  /// The model is a proxy (set_model with digitized false: the survey's hull of the stone).
+  bool is_proxy(std::size_t index) const;
   /// The simulator's pose of stone `index` in its model's frame: snapshot pose * true_T_model
   /// (GROUND TRUTH, for the error figures and the stand-ins).
   model::Transform true_model_pose(std::size_t index, const Snapshot& snapshot) const;
@@ -208,6 +210,7 @@ class SimGroundTruth {
   std::vector<std::shared_ptr<const model::Stone>> models_;
   std::vector<model::Transform> true_T_model_;
   std::set<std::size_t> digitized_;
+  std::set<std::size_t> proxies_;  ///< models set as proxies (survey hulls), not yet digitized
   Snapshot snapshot_;
   std::vector<std::size_t> placed_;
   std::set<std::size_t> excluded_;
@@ -515,6 +518,10 @@ struct GraspMotionSettings {
   planner::PlanningBudget budget{planner::PlanningBudget::of_iterations(20000)};
   planner::MotionSettings motion{simulate_motion_settings()};
   planner::GraspSettings grasp{};
+  /// A Digitize pick-up (planned on the survey's hull of the stone, one side seen) is planned
+  /// with this much clearance per side between the open jaws and the hull, m, where a grasp
+  /// that wide works (else with grasp.clearance_m). Not above grasp.clearance_m: that one.
+  double survey_hull_grasp_clearance_m{0.12};
   /// Straight lift of the empty grapple out of a start the planner refuses (see
   /// plan_after_escape), and of the open jaws after a retreat whose rescan sweep is blocked
   /// (before the sweep is tried again), m; 0: off.
