@@ -37,6 +37,8 @@ const std::map<std::string, Field>& fields() {
       {"contact_back_out_min_m", {own<&GraspMotionSettings::contact_back_out_min_m>, 0.0, 2.0}},
       {"survey_hull_grasp_clearance_m",
        {own<&GraspMotionSettings::survey_hull_grasp_clearance_m>, 0.0, 0.4}},
+      {"survey_hull_grasp_clearance_step_m",
+       {own<&GraspMotionSettings::survey_hull_grasp_clearance_step_m>, 0.0, 0.3}},
       {"sample_dt_s", {own<&GraspMotionSettings::sample_dt_s>, 0.01, 0.5}},
       {"start_tolerance", {own<&GraspMotionSettings::start_tolerance>, 0.0, 1.0}},
       {"time_scale", {own<&GraspMotionSettings::time_scale>, 1.0, 20.0}},

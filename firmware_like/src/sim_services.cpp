@@ -1941,27 +1941,46 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
   const auto scene = make_scene();
   // A Digitize pick-up is planned on the survey's hull: one side seen, the far side guessed.
   // The jaws open wider around it first (the tips of jaws opened 5 cm per side beyond the hull
-  // landed on the stone 0.2-0.39 m above the grasp pose 3-5 times per 40-stone run); where no
-  // grasp that wide works, as wide as the grasp planner's own clearance.
+  // landed on the stone 0.2-0.39 m above the grasp pose 3-5 times per 40-stone run), and wider
+  // again each time the same stone's pick-up is planned anew (the last one met it high: one
+  // stone was met 9 times in a row); where no grasp that wide works, narrower, down to the
+  // grasp planner's own clearance.
   const bool on_survey_hull = request.put_back && truth_.is_proxy(*index);
-  const bool wider =
-      on_survey_hull && settings_.survey_hull_grasp_clearance_m > settings_.grasp.clearance_m;
-  planner::GraspSettings grasp_settings = settings_.grasp;
-  if (wider) grasp_settings.clearance_m = settings_.survey_hull_grasp_clearance_m;
+  std::vector<double> clearances;
+  if (on_survey_hull) {
+    int attempt = 0;
+    {
+      std::lock_guard lock(mutex_);
+      attempt = ++hull_pickups_[request.stone_id];
+    }
+    const double widest = settings_.survey_hull_grasp_clearance_m +
+                          (attempt - 1) * settings_.survey_hull_grasp_clearance_step_m;
+    for (const double c : {widest, settings_.survey_hull_grasp_clearance_m})
+      if (c > settings_.grasp.clearance_m && (clearances.empty() || c < clearances.back()))
+        clearances.push_back(c);
+  }
+  clearances.push_back(settings_.grasp.clearance_m);
   const planner::PickAndPlaceRequest pick_request{request.stone_id, goal, start, settings_.budget,
                                                   request.start_opening_m};
-  auto result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, grasp_settings,
-                                             settings_.motion);
-  if (wider && result.status != planner::MotionStatus::kExact &&
-      result.grasps.status != planner::GraspStatus::kFlipRequired) {
+  planner::PickAndPlaceResult result;
+  double clearance_used = clearances.front();
+  for (std::size_t k = 0; k < clearances.size(); ++k) {
+    planner::GraspSettings grasp_settings = settings_.grasp;
+    grasp_settings.clearance_m = clearance_used = clearances[k];
+    result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, grasp_settings,
+                                          settings_.motion);
+    const bool last = k + 1 == clearances.size();
+    if (last || result.status == planner::MotionStatus::kExact ||
+        result.grasps.status == planner::GraspStatus::kFlipRequired)
+      break;
     spdlog::info(
         "{}: no pick-up with {:.2f} m of jaw clearance around its survey hull ({}); "
-        "planned with {:.2f} m",
-        request.stone_id, settings_.survey_hull_grasp_clearance_m,
-        planner::to_string(result.status), settings_.grasp.clearance_m);
-    result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, settings_.grasp,
-                                          settings_.motion);
+        "trying {:.2f} m",
+        request.stone_id, clearances[k], planner::to_string(result.status), clearances[k + 1]);
   }
+  if (on_survey_hull && result.status == planner::MotionStatus::kExact)
+    spdlog::info("{}: pick-up on its survey hull planned with {:.2f} m of jaw clearance per side",
+                 request.stone_id, clearance_used);
   if (result.status == planner::MotionStatus::kInvalidStart) {
     // The empty jaws stand within the collision margin of a stone's hull (hulls bridge a
     // stone's hollows; a retreat with no rescan sweep after it left them 2 cm off the stone just

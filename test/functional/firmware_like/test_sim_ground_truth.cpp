@@ -549,6 +549,18 @@ TEST(PlannerGraspMotionService, APickUpOnASurveyHullOpensTheJawsWiderAroundIt) {
   // (here 1.17 against 1.09 m).
   EXPECT_GT(on_hull - on_hull_narrow, 0.05);
   EXPECT_LT(on_hull - on_hull_narrow, 2.0 * (0.12 - 0.05) + 0.01);
+  // Planned again (the last pick-up met it high): wider again, by up to 2 x 8 cm.
+  dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
+  std::vector<double> openings;
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    const auto plan = service.plan_grasp(request, cancel);
+    ASSERT_EQ(plan.status, drystone::tasks::ServiceStatus::kOk) << plan.detail;
+    openings.push_back(plan.open_m);
+  }
+  std::cout << "again: " << openings[0] << ", " << openings[1] << ", " << openings[2] << " m\n";
+  EXPECT_NEAR(openings[0], on_hull, 1e-9);
+  EXPECT_GT(openings[1], openings[0] + 0.05);
+  EXPECT_GT(openings[2], openings[1] + 0.05);
 }
 
 // PlannerGraspMotionService::plan_motion(kPlace): a put-back aimed where the held stone's hull
@@ -760,5 +772,5 @@ TEST(MotionSettingsOverrides, KnownKeysAreSetAndBadOnesRefusedNamingTheKeyWithNo
   EXPECT_NE(refusal({"time_scale"}).find("expected KEY=VALUE"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=3x"}).find("must be a number"), std::string::npos);
   EXPECT_NE(refusal({"time_scale=nan"}).find("must be a number"), std::string::npos);
-  EXPECT_EQ(dfl::motion_setting_keys().size(), 24u);
+  EXPECT_EQ(dfl::motion_setting_keys().size(), 25u);
 }

@@ -522,6 +522,9 @@ struct GraspMotionSettings {
   /// with this much clearance per side between the open jaws and the hull, m, where a grasp
   /// that wide works (else with grasp.clearance_m). Not above grasp.clearance_m: that one.
   double survey_hull_grasp_clearance_m{0.12};
+  /// Each further pick-up of the same stone planned on its survey hull (the one before met the
+  /// stone high) opens this much wider per side than the one before, m.
+  double survey_hull_grasp_clearance_step_m{0.08};
   /// Straight lift of the empty grapple out of a start the planner refuses (see
   /// plan_after_escape), and of the open jaws after a retreat whose rescan sweep is blocked
   /// (before the sweep is tried again), m; 0: off.
@@ -759,6 +762,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::map<std::string, Cached> plans_;
   std::map<std::string, double> planning_s_;
   std::set<std::string> put_back_;  ///< stones picked up to be digitized and set back down
+  std::map<std::string, int> hull_pickups_;  ///< pick-ups planned on a stone's survey hull
   std::optional<std::string> last_flip_;
   model::Vector3 last_flip_face_{model::Vector3::Zero()};
   std::size_t corrected_places_{0};
