@@ -483,21 +483,30 @@ TEST(PlannerGraspMotionService, ASurveyAfterAContactBacksOutEvenWhereTheModelSay
 // PlannerGraspMotionService: an arm standing a little beyond a joint limit (the free-swinging
 // grapple pitch after a fast turn) is planned from that limit, and the approach starts there; far
 // beyond it (more than start_tolerance) the start is refused as before.
+// One generated stone lying on the paper-wall ground at (4.5, -1.5), and a Digitize pick-up of it
+// (a put-back) from the default start.
+struct LyingStone {
+  explicit LyingStone(const PaperWall& rig) : truth({stone}) {
+    snap.site_T_stone = {lying_on(stone, rig.terrain, 4.5, -1.5)};
+    truth.publish(snap);
+    request.stone_id = stone.id;
+    request.put_back = true;
+    request.start = drystone::planner::default_start_configuration(rig.machine);
+  }
+  model::Stone stone = generated_stone();
+  dfl::SimGroundTruth truth;
+  dfl::SimGroundTruth::Snapshot snap;
+  drystone::tasks::GraspRequest request;
+};
+
 TEST(PlannerGraspMotionService, AStartJustBeyondAJointLimitIsPlannedFromTheLimit) {
   const PaperWall rig;
   const auto& [site, machine, terrain] = rig;
-  const model::Stone a = generated_stone();
-  dfl::SimGroundTruth truth({a});
-  dfl::SimGroundTruth::Snapshot snap;
-  snap.site_T_stone = {lying_on(a, terrain, 4.5, -1.5)};
-  truth.publish(snap);
+  LyingStone lying(rig);
+  auto& [a, truth, snap, request] = lying;
 
   const std::size_t pitch = model::index(model::JointId::kGrapplePitch);
   const auto& limit = machine.joint_limits()[pitch];
-  drystone::tasks::GraspRequest request;
-  request.stone_id = a.id;
-  request.put_back = true;
-  request.start = drystone::planner::default_start_configuration(machine);
   request.start[pitch] = limit.upper + 0.03;
   drystone::tasks::CancellationToken cancel;
   dfl::PlannerGraspMotionService service(truth, machine, site, terrain);
@@ -519,15 +528,8 @@ TEST(PlannerGraspMotionService, APickUpOnASurveyHullOpensTheJawsWiderAroundIt) {
   // stone with a real model (not a proxy) keeps the grasp planner's clearance.
   const PaperWall rig;
   const auto& [site, machine, terrain] = rig;
-  const model::Stone a = generated_stone();
-  dfl::SimGroundTruth truth({a});
-  dfl::SimGroundTruth::Snapshot snap;
-  snap.site_T_stone = {lying_on(a, terrain, 4.5, -1.5)};
-  truth.publish(snap);
-  drystone::tasks::GraspRequest request;
-  request.stone_id = a.id;
-  request.put_back = true;
-  request.start = drystone::planner::default_start_configuration(machine);
+  LyingStone lying(rig);
+  auto& [a, truth, snap, request] = lying;
   drystone::tasks::CancellationToken cancel;
   dfl::GraspMotionSettings narrow;
   narrow.survey_hull_grasp_clearance_m = narrow.grasp.clearance_m;
