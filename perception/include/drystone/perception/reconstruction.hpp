@@ -60,6 +60,7 @@ struct ReconstructionResult {
   double trimmed_vertex_fraction{0.0};  ///< share of vertices pulled back to the support
   /// Vertices of the Poisson surface found inside the grapple geometry (put onto its faces when
   /// ReconstructionParams::project_onto_grapple, else trimmed), and the deepest of them (m).
+  /// With project_onto_grapple_inset_m, inside the geometry grown by it, the depth to its faces.
   std::size_t vertices_inside_grapple{0};
   double deepest_inside_grapple_m{0.0};
   int poisson_depth_used{0};            ///< octree depth of the returned surface (0: none)
