@@ -1969,8 +1969,11 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
     grasp_settings.clearance_m = clearance_used = clearances[k];
     result = planner::plan_pick_and_place(*scene, kinematics_, pick_request, grasp_settings,
                                           settings_.motion);
+    // An invalid start does not depend on the jaws' clearance around the stone: the escape
+    // below plans from above it, with this clearance.
     const bool last = k + 1 == clearances.size();
     if (last || result.status == planner::MotionStatus::kExact ||
+        result.status == planner::MotionStatus::kInvalidStart ||
         result.grasps.status == planner::GraspStatus::kFlipRequired)
       break;
     spdlog::info(
@@ -1978,17 +1981,19 @@ tasks::GraspPlan PlannerGraspMotionService::plan_grasp(const tasks::GraspRequest
         "trying {:.2f} m",
         request.stone_id, clearances[k], planner::to_string(result.status), clearances[k + 1]);
   }
-  if (on_survey_hull && result.status == planner::MotionStatus::kExact)
-    spdlog::info("{}: pick-up on its survey hull planned with {:.2f} m of jaw clearance per side",
-                 request.stone_id, clearance_used);
+  planner::GraspSettings grasp_used = settings_.grasp;
+  grasp_used.clearance_m = clearance_used;
   if (result.status == planner::MotionStatus::kInvalidStart) {
     // The empty jaws stand within the collision margin of a stone's hull (hulls bridge a
     // stone's hollows; a retreat with no rescan sweep after it left them 2 cm off the stone just
     // placed, and every grasp after it failed the same way in a 40-stone run).
-    if (auto escaped =
-            plan_after_escape(*scene, request.stone_id, goal, start, request.start_opening_m))
+    if (auto escaped = plan_after_escape(*scene, request.stone_id, goal, start,
+                                         request.start_opening_m, grasp_used))
       result = std::move(*escaped);
   }
+  if (on_survey_hull && result.status == planner::MotionStatus::kExact)
+    spdlog::info("{}: pick-up on its survey hull planned with {:.2f} m of jaw clearance per side",
+                 request.stone_id, clearance_used);
   const double seconds = seconds_since(started);
   {
     std::lock_guard lock(mutex_);
@@ -2197,7 +2202,8 @@ std::optional<std::vector<model::JointVector>> way_back_until_clear(
 
 std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after_escape(
     const planner::PlanningScene& scene, const std::string& stone_id, const model::Transform& goal,
-    const model::JointVector& start, std::optional<double> start_opening_m) {
+    const model::JointVector& start, std::optional<double> start_opening_m,
+    const planner::GraspSettings& grasp) {
   if (settings_.escape_lift_m <= 0.0) return std::nullopt;
   // Which stone refuses the start: the one that, checked as its surface points, lets it pass;
   // with the planning margin, else with none (the jaws a centimetre off it, not in it).
@@ -2241,8 +2247,8 @@ std::optional<planner::PickAndPlaceResult> PlannerGraspMotionService::plan_after
     return std::nullopt;
   }
   auto result = planner::plan_pick_and_place(
-      scene, kinematics_, {stone_id, goal, escape->top, settings_.budget, start_opening_m},
-      settings_.grasp, settings_.motion);
+      scene, kinematics_, {stone_id, goal, escape->top, settings_.budget, start_opening_m}, grasp,
+      settings_.motion);
   if (result.status == planner::MotionStatus::kInvalidStart) return std::nullopt;
   if (result.status == planner::MotionStatus::kExact) {
     const double lifted = escape->lifted_m;

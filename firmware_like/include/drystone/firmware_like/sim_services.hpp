@@ -520,7 +520,8 @@ struct GraspMotionSettings {
   planner::GraspSettings grasp{};
   /// A Digitize pick-up (planned on the survey's hull of the stone, one side seen) is planned
   /// with this much clearance per side between the open jaws and the hull, m, where a grasp
-  /// that wide works (else with grasp.clearance_m). Not above grasp.clearance_m: that one.
+  /// that wide works (else with grasp.clearance_m); a value not above grasp.clearance_m leaves
+  /// such pick-ups at grasp.clearance_m.
   double survey_hull_grasp_clearance_m{0.12};
   /// Each further pick-up of the same stone planned on its survey hull (the one before met the
   /// stone high) opens this much wider per side than the one before, m.
@@ -750,7 +751,7 @@ class PlannerGraspMotionService final : public tasks::GraspMotionService {
   std::optional<planner::PickAndPlaceResult> plan_after_escape(
       const planner::PlanningScene& scene, const std::string& stone_id,
       const model::Transform& goal, const model::JointVector& start,
-      std::optional<double> start_opening_m);
+      std::optional<double> start_opening_m, const planner::GraspSettings& grasp);
 
   SimGroundTruth& truth_;
   const model::MachineModel& machine_;
