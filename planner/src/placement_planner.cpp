@@ -696,6 +696,7 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     relaxed.min_joint_slot_m = 0.0;
     relaxed.snug_joint_max_m = 0.0;
     relaxed.relax_joint_rules_when_stuck = false;
+    relaxed.stuck_search_factor = 1;  // the wider search below relaxes in its turn
     if (auto again = relaxed_plan(relaxed, "relaxed_joint_rules", "the joint rules")) return *again;
   }
   if (s.relax_slot_rule_when_stuck && s.min_opposite_slot_m > s.through_stone_tolerance_m) {
@@ -704,10 +705,25 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     PlannerSettings relaxed = s;
     relaxed.min_opposite_slot_m = 0.0;
     relaxed.relax_slot_rule_when_stuck = false;
+    relaxed.stuck_search_factor = 1;
     // Without both rules was already tried inside the joint-rule relaxation above (it relaxes
     // the slot rule in turn); the same plan again would fail the same way.
     if (s.relax_joint_rules_when_stuck && joint_rules) relaxed.relax_joint_rules_when_stuck = false;
     if (auto again = relaxed_plan(relaxed, "relaxed_slot_rule", "the slot rule")) return *again;
+  }
+  if (s.stuck_search_factor > 1) {
+    // Late in a wall only a few dozen of some 10,000 poses pass the heuristics, and the step
+    // ends when the physics refuses those few: before the wall stops, look wider (more
+    // descriptor matches per rim point, course poses closer together, more seats per pose), with
+    // the rules and their relaxations as before.
+    PlannerSettings wider = s;
+    const int f = s.stuck_search_factor;
+    wider.knn = s.knn * f;
+    wider.seat_tries = s.seat_tries * f;
+    wider.course_candidate_spacing_m = s.course_candidate_spacing_m / f;
+    wider.max_icp_candidates = s.max_icp_candidates * f;
+    wider.stuck_search_factor = 1;
+    if (auto again = relaxed_plan(wider, "wider_search", "more matches and seats")) return *again;
   }
   return last;
 }
@@ -1345,15 +1361,26 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     // 17th stone to 30 on towers over held stones, and 13 of them fell in the real wall. Held
     // static only for candidates clear of every held stone (session 36), it changed nothing: at
     // the step the 40-stone run ends on, each candidate touched one of the 9 held of 17.
-    const auto check = check_stability(terrain_, whole_wall, s.whole_wall_check_s,
-                                       s.whole_wall_max_translation_m, s.settle.world);
+    const bool late_check = s.whole_wall_max_late_translation_m > 0.0;
+    const auto check =
+        check_stability(terrain_, whole_wall, s.whole_wall_check_s, s.whole_wall_max_translation_m,
+                        s.settle.world, false, late_check ? s.whole_wall_late_window_s : 0.0);
     ++whole_wall_checked;
     bool moves_wall = check.stones.back().translation_m > s.whole_wall_max_translation_m;
     for (std::size_t k = 0; k < placed.size() && !moves_wall; ++k)
       moves_wall = !baseline.moving_anyway[k] &&
                    check.stones[k].translation_m > s.whole_wall_max_translation_m;
-    if (moves_wall) ++result.rejections["whole_wall_moved"];
-    return !moves_wall;
+    if (moves_wall) {
+      ++result.rejections["whole_wall_moved"];
+      return false;
+    }
+    // Only the candidate's own late motion: a wall stone creeping anyway is not its doing.
+    if (late_check &&
+        check.stones.back().late_translation_m > s.whole_wall_max_late_translation_m) {
+      ++result.rejections["whole_wall_still_moving"];
+      return false;
+    }
+    return true;
   };
   auto by_score = [](const Placement& a, const Placement& b) {
     return a.metrics.score < b.metrics.score;
@@ -1521,22 +1548,33 @@ PlanResult PlacementPlanner::plan_in_band(const SearchSpace& space, const Surfac
     // Each stable candidate failed one of the acceptance checks: say which, and how many of
     // each (a 40-stone simulate stopped on "every stable candidate rolled off" where the
     // candidates that did come to rest from every start had all moved the wall).
-    const auto moved_wall = result.rejections.find("whole_wall_moved");
-    const std::size_t moved = moved_wall == result.rejections.end() ? 0 : moved_wall->second;
-    const std::size_t rolled = stable_count - std::min(stable_count, moved + fragile_refused);
+    auto rejected = [&](const char* name) {
+      const auto found = result.rejections.find(name);
+      return found == result.rejections.end() ? std::size_t{0} : found->second;
+    };
+    const std::size_t moved = rejected("whole_wall_moved");
+    const std::size_t still_moving = rejected("whole_wall_still_moving");
+    const std::size_t rolled =
+        stable_count - std::min(stable_count, moved + still_moving + fragile_refused);
     std::string counts;
     auto add = [&](std::size_t n, const std::string& what) {
       if (n > 0) counts += fmt::format("{}{} {}", counts.empty() ? "" : ", ", n, what);
     };
     add(moved, "moved the wall in the whole-wall check");
+    add(still_moving, "still moved at the end of the whole-wall check");
     add(fragile_refused,
         fmt::format("came to rest from fewer than {} % of their shifted and tilted starts",
                     std::lround(100 * s.robust_min_stable_share)));
     add(rolled, "rolled off from a start a little off its pose");
-    result.reason = !had_fragile
-                        ? "every stable candidate moved the wall in the whole-wall check"
-                        : "no stable candidate passed both the robustness and the whole-wall "
-                          "checks";
+    result.reason =
+        !had_fragile ? (still_moving == 0 ? "every stable candidate moved the wall in the "
+                                            "whole-wall check"
+                                          : fmt::format("every stable candidate moved the wall in "
+                                                        "the whole-wall check ({} of them still "
+                                                        "moved at its end)",
+                                                        still_moving))
+                     : "no stable candidate passed both the robustness and the "
+                       "whole-wall checks";
     if (had_fragile && !counts.empty()) result.reason += " (" + counts + ")";
     return result;
   }

@@ -101,6 +101,7 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("push_by_near_face", s.push_by_near_face);
   flag("relax_joint_rules_when_stuck", s.relax_joint_rules_when_stuck);
   flag("relax_slot_rule_when_stuck", s.relax_slot_rule_when_stuck);
+  integer("stuck_search_factor", s.stuck_search_factor, kAtLeastOne);
   real("centred_through_max_gap_m", s.centred_through_max_gap_m, kNonNegative);
   real("snug_tolerance_m", s.snug_tolerance_m, kNonNegative);
   real("contact_band_m", s.contact_band_m, kNonNegative);
@@ -113,6 +114,8 @@ std::map<std::string, Field> fields(PlannerSettings& s) {
   flag("reseat_in_physics", s.reseat_in_physics);
   real("whole_wall_check_s", s.whole_wall_check_s, kNonNegative);
   real("whole_wall_max_translation_m", s.whole_wall_max_translation_m, kNonNegative);
+  real("whole_wall_max_late_translation_m", s.whole_wall_max_late_translation_m, kNonNegative);
+  real("whole_wall_late_window_s", s.whole_wall_late_window_s, kPositive);
   real("reconcile_as_built_s", s.reconcile_as_built_s, kNonNegative);
   real("reconcile_hold_beyond_m", s.reconcile_hold_beyond_m, kNonNegative);
   flag("reconcile_resettle_after_hold", s.reconcile_resettle_after_hold);

@@ -527,9 +527,11 @@ WallMetrics measure_wall(const model::WallSpec& spec, const model::TargetWall& t
 StabilityResult check_stability(const model::Heightfield& terrain,
                                 std::span<const physics::PlacedStone> placed, double seconds,
                                 double threshold_m, const physics::WorldSettings& world_settings,
-                                bool hold_fixed_static) {
+                                bool hold_fixed_static, double late_window_s) {
   DRYSTONE_DEMAND(seconds >= 0.0 && std::isfinite(seconds), "stability time must be >= 0");
   DRYSTONE_DEMAND(threshold_m >= 0.0, "stability threshold must be >= 0");
+  DRYSTONE_DEMAND(late_window_s >= 0.0 && std::isfinite(late_window_s),
+                  "the late window must be >= 0");
   StabilityResult result;
   physics::PhysicsWorld world(world_settings);
   world.set_terrain(terrain);
@@ -541,7 +543,17 @@ StabilityResult check_stability(const model::Heightfield& terrain,
         *p.stone, p.site_T_stone,
         hold_fixed_static && p.hold_fixed ? physics::Motion::kStatic : physics::Motion::kDynamic));
   }
-  if (seconds > 0.0 && !placed.empty()) world.advance(seconds);
+  // The run in two parts when the late movement is asked for: a stone that crept under the
+  // threshold over the whole run may still be tipping at its end.
+  const double late_s = std::min(late_window_s, seconds);
+  std::vector<model::Transform> before_late;
+  if (!placed.empty()) {
+    if (seconds - late_s > 0.0) world.advance(seconds - late_s);
+    if (late_s > 0.0) {
+      for (const auto body : bodies) before_late.push_back(world.pose(body));
+      world.advance(late_s);
+    }
+  }
   result.simulated_s = world.time_s();
   for (std::size_t i = 0; i < placed.size(); ++i) {
     const physics::PlacedStone& before = placed[i];
@@ -551,6 +563,7 @@ StabilityResult check_stability(const model::Heightfield& terrain,
     move.id = before.stone->id;
     move.translation_m = (after * com - before.site_T_stone * com).norm();
     move.rotation_rad = model::rotation_angle_between(before.site_T_stone, after);
+    if (!before_late.empty()) move.late_translation_m = (after * com - before_late[i] * com).norm();
     if (result.most_moved_id.empty() || move.translation_m > result.max_settle_displacement_m) {
       result.max_settle_displacement_m = move.translation_m;
       result.most_moved_id = move.id;

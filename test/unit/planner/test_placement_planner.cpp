@@ -447,6 +447,41 @@ TEST(PlacementPlanner,
   EXPECT_GT(stage_count(strict, "whole_wall_checked"), stage_count(second, "whole_wall_checked"));
 }
 
+TEST(PlacementPlanner, TheWholeWallCheckRefusesACandidateStillMovingAtItsEnd) {
+  const auto terrain = testing::flat_terrain();
+  const WallGeometry wall(testing::straight_wall(), terrain);
+  const SmallInventory inventory(3);
+  const auto& attributes = inventory.attributes;
+  PlannerSettings settings;
+  settings.threads = 2;
+  settings.whole_wall_check_s = 1.0;
+  const auto first = PlacementPlanner(wall, terrain, settings).plan(attributes, {{0, 1, 2}}, {});
+  ASSERT_EQ(first.status, PlanStatus::kPlaced) << first.reason;
+  const std::vector<physics::PlacedStone> placed = {best_as_placed(attributes, first)};
+  const auto rest = all_but_best(3, first);
+  // At 5 mm over the check's last 0.5 s the settled candidates are at rest ...
+  settings.whole_wall_max_late_translation_m = 0.005;
+  const auto at_rest = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  ASSERT_EQ(at_rest.status, PlanStatus::kPlaced) << at_rest.reason;
+  EXPECT_EQ(at_rest.rejections.count("whole_wall_still_moving"), 0u);
+  // ... but over a check as short as the window, before a body at rest is put to sleep, every
+  // one still moves by a hair, and at no movement allowed the plan says so.
+  settings.whole_wall_check_s = 0.05;
+  settings.whole_wall_late_window_s = 0.05;
+  settings.whole_wall_max_late_translation_m = 1e-12;
+  const auto strict = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_EQ(strict.status, PlanStatus::kAllUnstable);
+  EXPECT_GE(strict.rejections.count("whole_wall_still_moving"), 1u);
+  EXPECT_EQ(strict.rejections.count("whole_wall_moved"), 0u);
+  EXPECT_NE(strict.reason.find("still moved at its end"), std::string::npos) << strict.reason;
+  // A stuck step is planned once more on a wider search when asked to, and says so.
+  EXPECT_EQ(strict.reason.find("without more matches and seats"), std::string::npos);
+  settings.stuck_search_factor = 2;
+  const auto wider = PlacementPlanner(wall, terrain, settings).plan(attributes, rest, placed);
+  EXPECT_EQ(wider.status, PlanStatus::kAllUnstable);
+  EXPECT_NE(wider.reason.find("without more matches and seats"), std::string::npos) << wider.reason;
+}
+
 TEST(PlacementPlanner, AMeasuredAsBuiltPoseThatFloatsIsSettledBeforeTheCandidatesAreJudged) {
   // The controller's as-built poses are measured (ICP of a reconstructed mesh) and can float a
   // few centimetres above what carries them. Without the reconciliation, that stone drops in

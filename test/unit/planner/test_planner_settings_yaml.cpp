@@ -33,6 +33,9 @@ planner:
   weight_height: 0.5
   course_poses: false
   max_reseat_rotation_deg: 30
+  stuck_search_factor: 3
+  whole_wall_max_late_translation_m: 0.005
+  whole_wall_late_window_s: 0.4
   search:
     low_band_m: 0.4
   settle:
@@ -43,6 +46,9 @@ planner:
   EXPECT_DOUBLE_EQ(settings.weight_height, 0.5);
   EXPECT_FALSE(settings.course_poses);
   EXPECT_NEAR(settings.max_reseat_rotation_rad, 30.0 * M_PI / 180.0, 1e-12);
+  EXPECT_EQ(settings.stuck_search_factor, 3);
+  EXPECT_DOUBLE_EQ(settings.whole_wall_max_late_translation_m, 0.005);
+  EXPECT_DOUBLE_EQ(settings.whole_wall_late_window_s, 0.4);
   EXPECT_DOUBLE_EQ(settings.search.low_band_m, 0.4);
   EXPECT_DOUBLE_EQ(settings.settle.max_time_s, 2.5);
 }
@@ -68,6 +74,12 @@ TEST(PlannerSettingsYaml, BadValuesNameFileAndField) {
             std::string::npos);
   EXPECT_NE(error_of("planner:\n  search:\n    band_base_quantile: 1.5\n")
                 .find("planner.search.band_base_quantile: must be in [0, 1] (got 1.5)"),
+            std::string::npos);
+  EXPECT_NE(error_of("planner:\n  stuck_search_factor: 0\n")
+                .find("planner.stuck_search_factor: must be >= 1 (got 0)"),
+            std::string::npos);
+  EXPECT_NE(error_of("planner:\n  whole_wall_late_window_s: 0\n")
+                .find("planner.whole_wall_late_window_s"),
             std::string::npos);
   EXPECT_NE(error_of("planner: 3\n").find("expected a mapping"), std::string::npos);
 }

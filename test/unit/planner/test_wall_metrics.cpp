@@ -284,6 +284,24 @@ TEST(CheckStability, BoxOnItsEdgeFallsOver) {
   EXPECT_GT(r.stones[0].rotation_rad, 0.3);
 }
 
+TEST(CheckStability, TheLateWindowShowsABoxStillTippingThatCreptUnderTheThreshold) {
+  const auto terrain = test::flat_terrain();
+  Wall wall;
+  // A 1 x 0.5 x 0.5 m box rolled 46 deg onto a long edge: its centre of mass just beyond the
+  // edge, so it starts to tip slowly.
+  const double roll = 46.0 * M_PI / 180.0;
+  wall.add({1.0, 0.5, 0.5}, at(0.0, 0.0, 0.25 * (std::cos(roll) + std::sin(roll)), 0.0, roll));
+  wall.add({1.0, 1.0, 0.5}, at(0.0, 2.0, 0.25));  // a box lying on a face
+  const StabilityResult r = check_stability(terrain, wall.placed, 0.4, 0.02, {}, false, 0.2);
+  EXPECT_TRUE(r.stable) << r.max_settle_displacement_m;  // crept under the threshold ...
+  EXPECT_GT(r.stones[0].late_translation_m, 0.008);      // ... but moves faster and faster
+  EXPECT_GT(r.stones[0].late_translation_m, 0.5 * r.stones[0].translation_m);
+  EXPECT_LT(r.stones[1].late_translation_m, 0.001);
+  EXPECT_NEAR(r.simulated_s, 0.4, 1e-6);
+  // Without the window nothing is measured.
+  EXPECT_EQ(check_stability(terrain, wall.placed, 0.4).stones[0].late_translation_m, 0.0);
+}
+
 TEST(CheckStability, IsDeterministic) {
   const auto terrain = test::flat_terrain();
   Wall wall;

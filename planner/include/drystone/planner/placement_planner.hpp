@@ -89,6 +89,10 @@ struct PlannerSettings {
   /// slot no stone fills still covers its own face, where the alternative is to stop the
   /// wall with stones left. Off by default.
   bool relax_slot_rule_when_stuck{false};
+  /// When a step finds nothing even so, it is planned once more (with the rules and the
+  /// relaxations above) on a wider search: knn, seat_tries and max_icp_candidates times this,
+  /// course_candidate_spacing_m divided by it (stage count wider_search 1). 1: off (default).
+  int stuck_search_factor{1};
   /// Holes no stone left fits (not in the paper): the rim surface is also closed over valleys
   /// narrower than this fraction of the smallest extent of the slimmest available stone
   /// (SurfaceMap::closed with a radius of half that, when it exceeds
@@ -175,6 +179,13 @@ struct PlannerSettings {
   /// against 24 and 25 without it; with weight_face_cover 0.5 it made all three seeds stable).
   double whole_wall_check_s{0.0};
   double whole_wall_max_translation_m{0.02};
+  /// The whole-wall check also refuses a candidate that, over the last whole_wall_late_window_s
+  /// of it, still moves more than this (it crept under whole_wall_max_translation_m but has not
+  /// come to rest; stage count whole_wall_still_moving). 0 m: off (default). Paper-wall seed 3 in
+  /// session 40: a stone that moved under 2 cm in the 3 s check moved 0.27 m in the next step's
+  /// reconciliation, and the build ended 10 stones later with every candidate moving the wall.
+  double whole_wall_max_late_translation_m{0.0};
+  double whole_wall_late_window_s{0.5};
   /// As-built reconciliation (not in the paper): before the physics validation the placed
   /// stones are simulated together, every one dynamic, for this long, and the candidates are
   /// validated against them at their rest poses; disturbance is then measured from there. A

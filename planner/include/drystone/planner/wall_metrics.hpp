@@ -145,6 +145,9 @@ struct StoneMovement {
   std::string id;
   double translation_m{0.0};  ///< of its centre of mass
   double rotation_rad{0.0};
+  /// Of its centre of mass over the last `late_window_s` of the run (check_stability), m; 0
+  /// without a late window. A stone that still moves there has not come to rest.
+  double late_translation_m{0.0};
 };
 
 struct StabilityResult {
@@ -164,10 +167,12 @@ struct StabilityResult {
 /// properties; DEMAND: every PlacedStone::stone is non-null, seconds >= 0, threshold_m >= 0.
 /// `hold_fixed_static`: stones with PlacedStone::hold_fixed are static bodies (they do not
 /// move; the others settle against them); otherwise every stone is dynamic.
+/// `late_window_s` (clamped to `seconds`): each stone's StoneMovement::late_translation_m is
+/// measured over the run's last this many seconds; 0: not measured.
 StabilityResult check_stability(const model::Heightfield& terrain,
                                 std::span<const physics::PlacedStone> placed, double seconds = 5.0,
                                 double threshold_m = 0.02, const physics::WorldSettings& world = {},
-                                bool hold_fixed_static = false);
+                                bool hold_fixed_static = false, double late_window_s = 0.0);
 
 /// Percentile q in [0, 1] of `values` by linear interpolation between order statistics
 /// (numpy's default); 0 for an empty span. The span is copied, not reordered.
