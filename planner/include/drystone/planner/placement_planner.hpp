@@ -91,7 +91,9 @@ struct PlannerSettings {
   bool relax_slot_rule_when_stuck{false};
   /// When a step finds nothing even so, it is planned once more (with the rules and the
   /// relaxations above) on a wider search: knn, seat_tries and max_icp_candidates times this,
-  /// course_candidate_spacing_m divided by it (stage count wider_search 1). 1: off (default).
+  /// course_candidate_spacing_m divided by it (stage count wider_search 1). 1: off (default). At
+  /// 3, greedy paper-wall seeds 4-9 placed 26.3 on average against 26.0, at the same heights,
+  /// with up to 7 minutes per stuck step (docs/status.md, session 40).
   int stuck_search_factor{1};
   /// Holes no stone left fits (not in the paper): the rim surface is also closed over valleys
   /// narrower than this fraction of the smallest extent of the slimmest available stone
