@@ -185,7 +185,7 @@ struct PlannerSettings {
   /// of it, still moves more than this (it crept under whole_wall_max_translation_m but has not
   /// come to rest; stage count whole_wall_still_moving). 0 m: off (default). Paper-wall seed 3 in
   /// session 40: a stone that moved under 2 cm in the 3 s check moved 0.27 m in the next step's
-  /// reconciliation, and the build ended 10 stones later with every candidate moving the wall.
+  /// reconciliation, and the build ended 2 stones later with every candidate moving the wall.
   double whole_wall_max_late_translation_m{0.0};
   double whole_wall_late_window_s{0.5};
   /// As-built reconciliation (not in the paper): before the physics validation the placed
