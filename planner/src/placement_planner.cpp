@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <optional>
 
@@ -718,10 +719,14 @@ PlanResult PlacementPlanner::plan(const std::vector<StoneAttributes>& attributes
     // the rules and their relaxations as before.
     PlannerSettings wider = s;
     const int f = s.stuck_search_factor;
-    wider.knn = s.knn * f;
-    wider.seat_tries = s.seat_tries * f;
+    // Saturating: a site file's factor and counts are any positive ints.
+    auto times = [f](int v) {
+      return v > std::numeric_limits<int>::max() / f ? std::numeric_limits<int>::max() : v * f;
+    };
+    wider.knn = times(s.knn);
+    wider.seat_tries = times(s.seat_tries);
     wider.course_candidate_spacing_m = s.course_candidate_spacing_m / f;
-    wider.max_icp_candidates = s.max_icp_candidates * f;
+    wider.max_icp_candidates = times(s.max_icp_candidates);
     wider.stuck_search_factor = 1;
     if (auto again = relaxed_plan(wider, "wider_search", "more matches and seats")) return *again;
   }
